@@ -1,0 +1,184 @@
+"""Tests for vfdrake.control.ibvs (thesis eqs. 2.24-2.25) on a pure kinematic simulation."""
+import numpy as np
+import pytest
+
+from vfdrake.camera import make_K, project_points
+from vfdrake.control.ibvs import IbvsController, saturate_screw
+from vfdrake.control.image_jacobian import depths_from_points
+from vfdrake.control.screw_trajectory import integrate_screw
+from vfdrake.geometry import make_pose, pose_error, rotation_from_rotvec, transform_points
+
+PERIOD = 1.0 / 30.0
+GAIN = 2.0
+P_TRUE = np.array([0.05, -0.03, 0.25])           # plane Z = p1 X + p2 Y + p4 (about 3.4 deg tilt)
+GRIPPER_POINTS = np.array([[0.03, 0.02, 0.0], [-0.03, 0.025, 0.01], [0.025, -0.02, 0.02],
+                           [-0.02, -0.03, -0.01]])
+DOWN = rotation_from_rotvec([np.pi, 0.0, 0.0])   # gripper z-axis pointing down
+
+
+def look_at(eye, target):
+    eye = np.asarray(eye, float)
+    z = np.asarray(target, float) - eye
+    z /= np.linalg.norm(z)
+    down = np.array([0.0, 0.0, -1.0])
+    y = down - (down @ z) * z
+    y /= np.linalg.norm(y)
+    return make_pose(np.column_stack([np.cross(y, z), y, z]), eye)
+
+
+TARGET = np.array([0.6, 0.0, 0.3])
+X_BC1 = look_at([2.2, 0.35, 1.2], TARGET)        # ~1.8 m away, 0.7 m baseline
+X_BC2 = look_at([2.2, -0.35, 1.2], TARGET)
+K1 = make_K(850.0, 845.0, 160.0, 120.0)
+K2 = make_K(830.0, 840.0, 155.0, 125.0, gamma=2.5)
+
+
+def observe(X_BG, p_GQ):
+    p_BQ = transform_points(X_BG, p_GQ)
+    return (project_points(K1, X_BC1, p_BQ), project_points(K2, X_BC2, p_BQ),
+            depths_from_points(p_BQ, X_BC1), depths_from_points(p_BQ, X_BC2))
+
+
+def simulate(controller, X_start, X_goal, p_GQ, seconds=3.0, p_hat=None):
+    """Integrate the tool pose with the screw (identity 'IK' on poses), return times, |e|, pose."""
+    ref1, ref2, _, _ = observe(X_goal, p_GQ)
+    X = X_start.copy()
+    times, norms, statuses = [], [], []
+    for k in range(int(round(seconds / PERIOD))):
+        uv1, uv2, Z1, Z2 = observe(X, p_GQ)
+        result = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, p_BR=X[:3, 3], p_hat=p_hat)
+        times.append(k * PERIOD)
+        norms.append(np.linalg.norm(result.error))
+        statuses.append(result.status)
+        X = integrate_screw(X, result.screw, PERIOD, "tool")
+    return np.array(times), np.array(norms), statuses, X
+
+
+def decay_rate(times, norms, t1=0.5, t2=2.5):
+    i1, i2 = np.searchsorted(times, [t1, t2])
+    return -(np.log(norms[i2]) - np.log(norms[i1])) / (times[i2] - times[i1])
+
+
+def start_goal(mode, rng):
+    goal_p = TARGET + rng.uniform(-0.05, 0.05, 3)
+    if mode == "6dof":
+        R_goal = rotation_from_rotvec(rng.normal(0, 0.1, 3)) @ DOWN
+        R_start = rotation_from_rotvec(rng.normal(0, 0.08, 3)) @ R_goal
+    elif mode == "4dof":
+        R_goal = rotation_from_rotvec([0, 0, rng.uniform(-0.5, 0.5)]) @ DOWN
+        R_start = rotation_from_rotvec([0, 0, 0.15]) @ R_goal
+    else:
+        R_goal = R_start = DOWN
+    start_p = goal_p + rng.uniform(-0.04, 0.04, 3)
+    if mode == "plane":
+        for p in (goal_p, start_p):
+            p[2] = P_TRUE[0] * p[0] + P_TRUE[1] * p[1] + P_TRUE[2]
+    return make_pose(R_start, start_p), make_pose(R_goal, goal_p)
+
+
+@pytest.mark.parametrize("mode", ["6dof", "4dof", "3dof", "plane"])
+def test_ibvs_converges_exponentially_at_rate_gain(mode):
+    rng = np.random.default_rng({"6dof": 1, "4dof": 2, "3dof": 3, "plane": 4}[mode])
+    p_GQ = np.zeros((1, 3)) if mode in ("3dof", "plane") else GRIPPER_POINTS
+    controller = IbvsController(K1, K2, X_BC1, X_BC2, mode=mode, gain=GAIN)
+    X_start, X_goal = start_goal(mode, rng)
+    times, norms, statuses, X_end = simulate(controller, X_start, X_goal, p_GQ,
+                                             p_hat=P_TRUE if mode == "plane" else None)
+    assert set(statuses) == {"ok"}, f"{mode}: unexpected statuses {set(statuses)}"
+    rate = decay_rate(times, norms)
+    discrete_rate = -np.log(1 - GAIN * PERIOD) / PERIOD         # Euler step of eq. 2.24
+    assert rate == pytest.approx(discrete_rate, rel=0.05), \
+        f"{mode}: image error decays at {rate:.3f}/s, expected ~K_v = {GAIN}/s ({discrete_rate:.3f} discrete)"
+    dt, dr = pose_error(X_end, X_goal)
+    assert norms[-1] < 1e-2 * norms[0] and dt < 2e-3, f"{mode}: not converged ({dt * 1e3:.2f} mm)"
+    if mode == "plane":
+        p = X_end[:3, 3]
+        assert abs(P_TRUE[0] * p[0] + P_TRUE[1] * p[1] + P_TRUE[2] - p[2]) < 1e-9, "left the plane"
+    if mode in ("4dof", "3dof", "plane"):
+        assert abs(X_end[2, 2] + 1.0) < 1e-12, f"{mode}: gripper must stay pointing down"
+
+
+def test_saturation_scales_whole_screw_and_keeps_direction():
+    rng = np.random.default_rng(10)
+    X_start, X_goal = start_goal("6dof", rng)
+    X_start[:3, 3] += [0.2, -0.1, 0.1]
+    ref1, ref2, _, _ = observe(X_goal, GRIPPER_POINTS)
+    uv1, uv2, Z1, Z2 = observe(X_start, GRIPPER_POINTS)
+    free = IbvsController(K1, K2, X_BC1, X_BC2, mode="6dof", gain=GAIN)
+    limited = IbvsController(K1, K2, X_BC1, X_BC2, mode="6dof", gain=GAIN,
+                             max_translational_speed=0.05, max_angular_speed=0.1)
+    a = free.step(uv1, uv2, ref1, ref2, Z1, Z2, p_BR=X_start[:3, 3])
+    b = limited.step(uv1, uv2, ref1, ref2, Z1, Z2, p_BR=X_start[:3, 3])
+    assert a.status == "ok" and b.status == "saturated", (a.status, b.status, b.message)
+    assert np.linalg.norm(b.screw[:3]) <= 0.05 + 1e-12 and np.linalg.norm(b.screw[3:]) <= 0.1 + 1e-12
+    assert max(np.linalg.norm(b.screw[:3]) / 0.05, np.linalg.norm(b.screw[3:]) / 0.1) == pytest.approx(1.0)
+    np.testing.assert_allclose(b.screw, a.screw * b.saturation_scale, atol=1e-12,
+                               err_msg="saturation must preserve the screw direction")
+    screw, scale = saturate_screw(np.array([0.3, 0.4, 0, 0, 0, 0.0]), 0.1, 1.0)
+    assert scale == pytest.approx(0.2) and np.linalg.norm(screw) == pytest.approx(0.1)
+
+
+def test_too_few_features_and_singular_jacobian_hold():
+    rng = np.random.default_rng(11)
+    X_start, X_goal = start_goal("6dof", rng)
+    controller = IbvsController(K1, K2, X_BC1, X_BC2, mode="6dof", gain=GAIN)
+    ref1, ref2, _, _ = observe(X_goal, GRIPPER_POINTS)
+    uv1, uv2, Z1, Z2 = observe(X_start, GRIPPER_POINTS)
+    # three features lost in both cameras: 3 rows for 6 unknowns
+    lost = np.array([True, False, False, False])
+    result = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], valid_cam1=lost, valid_cam2=lost)
+    assert result.status == "hold" and "too few" in result.message and not np.any(result.screw)
+    # two points: rotation about the line through them is unobservable
+    two = np.array([True, True, False, False])
+    result = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], valid_cam1=two, valid_cam2=two)
+    assert result.status == "hold" and "singular" in result.message and not np.any(result.screw), result
+    # three nearly collinear points: ill-conditioned -> damped, bounded motion
+    collinear = np.array([[0.0, 0.0, 0.0], [0.03, 0.0, 0.0], [0.06, 0.001, 0.0]])
+    r1, r2, _, _ = observe(X_goal, collinear)
+    u1, u2, z1, z2 = observe(X_start, collinear)
+    result = controller.step(u1, u2, r1, r2, z1, z2, X_start[:3, 3])
+    assert result.status == "damped" and result.condition_number > controller.cond_limit, result
+    assert np.all(np.isfinite(result.screw)) and np.linalg.norm(result.screw[3:]) < 1.0, result.screw
+    # plane mode without a plane estimate; non-finite inputs
+    plane = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN)
+    assert plane.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3]).status == "hold"
+    assert controller.step(uv1, uv2, ref1, ref2, Z1, Z2, [np.nan, 0, 0]).status == "hold"
+    with pytest.raises(ValueError, match="mode"):
+        IbvsController(K1, K2, X_BC1, X_BC2, mode="5dof")
+
+
+def test_invalid_features_are_dropped_not_used():
+    rng = np.random.default_rng(12)
+    X_start, X_goal = start_goal("4dof", rng)
+    controller = IbvsController(K1, K2, X_BC1, X_BC2, mode="4dof", gain=GAIN)
+    ref1, ref2, _, _ = observe(X_goal, GRIPPER_POINTS)
+    uv1, uv2, Z1, Z2 = observe(X_start, GRIPPER_POINTS)
+    masked = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3],
+                             valid_cam1=[True, True, False, True])
+    uv1_nan = uv1.copy()
+    uv1_nan[2] = [np.nan, np.nan]
+    garbage = uv1.copy()
+    garbage[2] = [1e6, -1e6]
+    nan_result = controller.step(uv1_nan, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3])
+    garbage_masked = controller.step(garbage, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3],
+                                     valid_cam1=[True, True, False, True])
+    assert masked.status == "ok" and masked.kept_rows.size == 3 * 4 - 2
+    np.testing.assert_allclose(nan_result.screw, masked.screw, atol=1e-12)
+    np.testing.assert_allclose(garbage_masked.screw, masked.screw, atol=1e-12,
+                               err_msg="a feature marked invalid must not influence the screw")
+    assert np.all(nan_result.screw[3:5] == 0.0), "4-DOF screw must have omega_x = omega_y = 0"
+
+
+def test_plane_mode_returns_lookahead_velocity_toward_target():
+    rng = np.random.default_rng(13)
+    X_start, X_goal = start_goal("plane", rng)
+    controller = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN)
+    ref1, ref2, _, _ = observe(X_goal, np.zeros((1, 3)))
+    uv1, uv2, Z1, Z2 = observe(X_start, np.zeros((1, 3)))
+    result = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE)
+    direction = X_goal[:3, 3] - X_start[:3, 3]
+    v = result.unconstrained_translation
+    cosine = v @ direction / np.linalg.norm(v) / np.linalg.norm(direction)
+    assert cosine > 0.99, f"look-ahead velocity should point at the target, cos = {cosine:.4f}"
+    normal = np.array([P_TRUE[0], P_TRUE[1], -1.0])
+    assert abs(result.screw[:3] @ normal) < 1e-12, "plane-mode screw must lie in the plane"

@@ -1,0 +1,53 @@
+"""Control core (thesis 2.3-2.4): image Jacobians, IBVS law, screw -> joint trajectory, force law,
+plane RLS and the stereo error analysis. Plain numpy/scipy, no Drake import.
+
+Velocity screws are ``[T (m/s); Omega (rad/s)]`` in the robot base frame, referenced at a point
+``p_BR`` given per call (normally the tool origin; None = base origin, the thesis's form); see
+:mod:`vfdrake.control.image_jacobian`.
+"""
+from .error_analysis import (
+    PositionErrorRms, exact_position_error, first_order_position_error,
+    monte_carlo_position_error, predicted_rms_position_error, project_simplified_rig,
+    worst_case_position_error,
+)
+from .force_law import (
+    ContactMode, ForceController, ForceControllerConfig, ForceStepResult,
+    combined_force_vision_velocity, force_rate,
+)
+from .ibvs import IBVS_MODES, IbvsController, IbvsResult, saturate_screw
+from .image_jacobian import (
+    DOF_COLUMNS, PinvResult, StereoJacobian, camera_jacobian, damped_pinv, depths_from_points,
+    expand_screw, plane_constrained_jacobian, point_jacobian, point_jacobian_pixels,
+    screw_transform, select_dof, stack_stereo_features, stereo_jacobian,
+)
+from .plane_rls import (
+    PlaneRls, contact_point_height, convergence_time, plane_normal, plane_offset_error_m,
+    plane_slope_error_deg,
+)
+from .screw_trajectory import (
+    JointTrajectoryStep, ScrewTrajectoryGenerator, ToolKinematics, integrate_screw,
+    screw_step_transform,
+)
+
+__all__ = [
+    # image_jacobian
+    "DOF_COLUMNS", "PinvResult", "StereoJacobian", "camera_jacobian", "damped_pinv",
+    "depths_from_points", "expand_screw", "plane_constrained_jacobian", "point_jacobian",
+    "point_jacobian_pixels", "screw_transform", "select_dof", "stack_stereo_features",
+    "stereo_jacobian",
+    # ibvs
+    "IBVS_MODES", "IbvsController", "IbvsResult", "saturate_screw",
+    # screw_trajectory
+    "JointTrajectoryStep", "ScrewTrajectoryGenerator", "ToolKinematics", "integrate_screw",
+    "screw_step_transform",
+    # force_law
+    "ContactMode", "ForceController", "ForceControllerConfig", "ForceStepResult",
+    "combined_force_vision_velocity", "force_rate",
+    # plane_rls
+    "PlaneRls", "contact_point_height", "convergence_time", "plane_normal",
+    "plane_offset_error_m", "plane_slope_error_deg",
+    # error_analysis
+    "PositionErrorRms", "exact_position_error", "first_order_position_error",
+    "monte_carlo_position_error", "predicted_rms_position_error", "project_simplified_rig",
+    "worst_case_position_error",
+]

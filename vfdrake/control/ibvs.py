@@ -1,0 +1,236 @@
+"""Image-based visual servoing law (thesis 2.3, eqs. 2.24-2.25, with 2.18-2.23).
+
+Plain numpy, no Drake import.
+
+``u_i = K_v e`` with ``e = y_r - y`` (eq. 2.24) and ``rdot = J_v^+ u_i`` (eq. 2.25), with the
+stacked stereo Jacobian of :mod:`vfdrake.control.image_jacobian` in pixel units. Hand-written
+additions (not in the thesis): velocity saturation that scales the whole screw (its direction is
+kept), dropping invalid features, and a hold (zero screw) with a logged reason whenever too few
+features remain, the input is not finite or the Jacobian is singular.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+from ..geometry import check_pose
+from .image_jacobian import (
+    damped_pinv, expand_screw, plane_constrained_jacobian, select_dof, stack_stereo_features,
+    stereo_jacobian,
+)
+
+__all__ = ["IBVS_MODES", "IbvsResult", "IbvsController", "saturate_screw"]
+
+#: Servo modes and the number of screw components each one solves for.
+IBVS_MODES = {"6dof": 6, "4dof": 4, "3dof": 3, "plane": 2}
+
+
+def saturate_screw(screw, max_translational_speed=np.inf, max_angular_speed=np.inf):
+    """Scale a screw ``[T; Omega]`` so that ``|T| <= v_max`` and ``|Omega| <= w_max``.
+
+    The whole screw is multiplied by one factor, so its direction (and the straight-line motion
+    of the IBVS) is preserved.
+
+    Returns
+    -------
+    screw : numpy.ndarray, shape (6,)
+    scale : float
+        Factor applied, in (0, 1].
+    """
+    screw = np.asarray(screw, dtype=float).reshape(6)
+    translational_speed = np.linalg.norm(screw[:3])
+    angular_speed = np.linalg.norm(screw[3:])
+    scale = 1.0
+    if translational_speed > max_translational_speed:
+        scale = min(scale, max_translational_speed / translational_speed)
+    if angular_speed > max_angular_speed:
+        scale = min(scale, max_angular_speed / angular_speed)
+    return screw * scale, float(scale)
+
+
+class IbvsResult(NamedTuple):
+    """Output of :meth:`IbvsController.step`.
+
+    Attributes
+    ----------
+    screw : numpy.ndarray, shape (6,)
+        ``[T (m/s); Omega (rad/s)]`` in the base frame, referenced at the ``p_BR`` given to
+        ``step``; unused DOF are zero; all zero on hold.
+    status : str
+        ``"ok"``, ``"saturated"`` (speed limit scaled the screw), ``"damped"`` (ill-conditioned
+        Jacobian, damped least squares; may also be saturated) or ``"hold"``.
+    message : str
+        Reason / log line (empty when ``"ok"``).
+    error : numpy.ndarray, shape (k,)
+        Image error ``y_r - y`` of the rows used, px (empty on some holds).
+    kept_rows : numpy.ndarray of int, shape (k,)
+        Rows of the full feature vector ``[cam1 u1 v1 ..., cam2 u1 v1 ...]`` used.
+    condition_number : float
+        Of the Jacobian used (nan when not computed).
+    saturation_scale : float
+        Factor applied by the speed saturation (1: none).
+    unconstrained_translation : numpy.ndarray, shape (3,) or None
+        Plane mode only: ``[J_v^3]^+ (y_r - y)`` (no gain), the "look-ahead" velocity direction of
+        eq. (2.51) for :class:`~vfdrake.control.plane_rls.PlaneRls`.
+    """
+
+    screw: np.ndarray
+    status: str
+    message: str
+    error: np.ndarray
+    kept_rows: np.ndarray
+    condition_number: float
+    saturation_scale: float
+    unconstrained_translation: Optional[np.ndarray] = None
+
+
+class IbvsController:
+    """Proportional image-based visual servo for two fixed cameras (eqs. 2.24-2.25).
+
+    Parameters
+    ----------
+    K1, K2 : array_like, shape (3, 3)
+        Intrinsics of camera 1 and 2 (from the calibration).
+    X_BC1, X_BC2 : array_like, shape (4, 4)
+        Camera poses in the base frame (from the calibration).
+    mode : {"6dof", "4dof", "3dof", "plane"}
+        Full screw; T + omega_z (eq. 2.20); T only; T constrained to the estimated plane
+        (eq. 2.23, needs ``p_hat`` in :meth:`step`).
+    gain : float
+        K_v, 1/s (> 0). The image error decays like ``exp(-K_v t)`` for small steps.
+    max_translational_speed : float
+        m/s (inf: no limit).
+    max_angular_speed : float
+        rad/s (inf: no limit).
+    damping, cond_limit, singular_cond_limit : float
+        Passed to :func:`~vfdrake.control.image_jacobian.damped_pinv`.
+    remove_epipolar : bool
+        Delete camera 2's v rows (thesis after eq. 2.19).
+    """
+
+    def __init__(self, K1, K2, X_BC1, X_BC2, mode="4dof", gain=1.0,
+                 max_translational_speed=np.inf, max_angular_speed=np.inf,
+                 damping=0.05, cond_limit=1e3, singular_cond_limit=1e8, remove_epipolar=True):
+        if mode not in IBVS_MODES:
+            raise ValueError(f"mode must be one of {sorted(IBVS_MODES)}, got {mode!r}")
+        if not (np.isfinite(gain) and gain > 0.0):
+            raise ValueError(f"gain K_v must be a positive finite number (1/s), got {gain}")
+        if not (max_translational_speed > 0.0 and max_angular_speed > 0.0):
+            raise ValueError("speed limits must be positive")
+        self.K1 = np.asarray(K1, dtype=float)
+        self.K2 = np.asarray(K2, dtype=float)
+        self.X_BC1 = check_pose(X_BC1, "X_BC1")
+        self.X_BC2 = check_pose(X_BC2, "X_BC2")
+        self.mode = mode
+        self.gain = float(gain)
+        self.max_translational_speed = float(max_translational_speed)
+        self.max_angular_speed = float(max_angular_speed)
+        self.damping = float(damping)
+        self.cond_limit = float(cond_limit)
+        self.singular_cond_limit = float(singular_cond_limit)
+        self.remove_epipolar = bool(remove_epipolar)
+
+    def jacobian(self, features_cam1, features_cam2, depths_cam1, depths_cam2, p_BR=None,
+                 valid_cam1=None, valid_cam2=None):
+        """Stacked 6-DOF stereo Jacobian and kept rows at the current features (eq. 2.18)."""
+        return stereo_jacobian(features_cam1, features_cam2, depths_cam1, depths_cam2, self.K1,
+                               self.K2, self.X_BC1, self.X_BC2, p_BR, self.remove_epipolar,
+                               valid_cam1, valid_cam2)
+
+    def step(self, features_cam1, features_cam2, references_cam1, references_cam2,
+             depths_cam1, depths_cam2, p_BR=None, p_hat=None, valid_cam1=None, valid_cam2=None):
+        """One control sample: velocity screw from the image error.
+
+        Parameters
+        ----------
+        features_cam1, features_cam2 : array_like, shape (n1, 2), (n2, 2)
+            Measured pixel coordinates y (NaN = lost).
+        references_cam1, references_cam2 : array_like, shape (n1, 2), (n2, 2)
+            Desired pixel coordinates y_r.
+        depths_cam1, depths_cam2 : array_like, shape (n1,), (n2,)
+            Feature depths, m (:func:`~vfdrake.control.image_jacobian.depths_from_points`).
+        p_BR : array_like, shape (3,), optional
+            Reference point of the output screw, m, base frame (normally the tool origin p_BT);
+            None = base origin.
+        p_hat : array_like, (p1, p2) or (p1, p2, p4), optional
+            Estimated plane Z = p1 X + p2 Y + p4; required in "plane" mode.
+        valid_cam1, valid_cam2 : array_like of bool, optional
+            Feature validity from the tracker; invalid features are dropped from the stack.
+
+        Returns
+        -------
+        IbvsResult
+        """
+        n_columns = IBVS_MODES[self.mode]
+        empty = np.zeros(0)
+
+        def hold(reason, error=empty, kept=np.zeros(0, dtype=int), cond=float("nan")):
+            return IbvsResult(np.zeros(6), "hold", f"hold: {reason}", error, kept, cond, 1.0, None)
+
+        if self.mode == "plane":
+            if p_hat is None:
+                return hold("plane mode needs the plane estimate p_hat")
+            p_hat = np.asarray(p_hat, dtype=float).reshape(-1)
+            if p_hat.size < 2 or not np.all(np.isfinite(p_hat[:2])):
+                return hold(f"invalid plane estimate p_hat={p_hat.tolist()}")
+        try:
+            y = stack_stereo_features(features_cam1, features_cam2)
+            y_r = stack_stereo_features(references_cam1, references_cam2)
+        except ValueError as error:
+            return hold(f"bad feature arrays ({error})")
+        if y.shape != y_r.shape:
+            return hold(f"{y.size // 2} features but {y_r.size // 2} references")
+        n1 = np.atleast_2d(np.asarray(features_cam1, dtype=float)).reshape(-1, 2).shape[0]
+        valid1 = np.ones(n1, bool) if valid_cam1 is None else np.asarray(valid_cam1, bool).copy()
+        n2 = y.size // 2 - n1
+        valid2 = np.ones(n2, bool) if valid_cam2 is None else np.asarray(valid_cam2, bool).copy()
+        if valid1.shape != (n1,) or valid2.shape != (n2,):
+            return hold("validity masks do not match the number of features")
+        reference_ok = np.all(np.isfinite(y_r.reshape(-1, 2)), axis=1)
+        valid1 &= reference_ok[:n1]
+        valid2 &= reference_ok[n1:]
+        if p_BR is not None and not np.all(np.isfinite(np.asarray(p_BR, dtype=float))):
+            return hold("reference point p_BR is not finite")
+        try:
+            stacked = self.jacobian(features_cam1, features_cam2, depths_cam1, depths_cam2, p_BR,
+                                    valid1, valid2)
+        except ValueError as error:
+            return hold(f"Jacobian not available ({error})")
+        kept = stacked.kept_rows
+        if kept.size < n_columns:
+            return hold(f"too few valid feature rows ({kept.size}) for mode {self.mode} "
+                        f"({n_columns} unknowns)", kept=kept)
+        error = y_r[kept] - y[kept]
+        J6 = stacked.J
+        if self.mode == "plane":
+            J3 = select_dof(J6, 3)
+            J = plane_constrained_jacobian(J3, p_hat[0], p_hat[1])
+        else:
+            J = select_dof(J6, IBVS_MODES[self.mode])
+        inverse = damped_pinv(J, self.damping, self.cond_limit, self.singular_cond_limit)
+        if inverse.status == "singular":
+            return hold(f"singular Jacobian (condition number {inverse.condition_number:.3g})",
+                        error, kept, inverse.condition_number)
+        u_i = self.gain * error                                   # eq. 2.24
+        reduced = inverse.pinv @ u_i                              # eq. 2.25
+        unconstrained = None
+        if self.mode == "plane":
+            screw = np.zeros(6)
+            screw[0:2] = reduced
+            screw[2] = p_hat[0] * reduced[0] + p_hat[1] * reduced[1]   # eq. 2.48
+            unconstrained = np.linalg.lstsq(J3, error, rcond=None)[0]
+        else:
+            screw = expand_screw(reduced, IBVS_MODES[self.mode])
+        screw, scale = saturate_screw(screw, self.max_translational_speed, self.max_angular_speed)
+        messages = []
+        status = "ok"
+        if scale < 1.0:
+            status = "saturated"
+            messages.append(f"speed limit: screw scaled by {scale:.3f}")
+        if inverse.status == "damped":
+            status = "damped"
+            messages.insert(0, f"damped least squares (condition number "
+                               f"{inverse.condition_number:.3g} > {self.cond_limit:.3g})")
+        return IbvsResult(screw, status, "; ".join(messages), error, kept,
+                          inverse.condition_number, scale, unconstrained)
