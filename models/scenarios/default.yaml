@@ -1,0 +1,59 @@
+# The thesis setup (Olsson 2001, 1.2, 2.4, 3.1-3.4), as modelled by vfdrake.
+# Every field not given here takes its default from vfdrake/scenario.py; a run writes the
+# resolved scenario (all fields) as scenario.yaml next to its results.
+scenario:
+  name: default
+  seed: 0
+  time_step: 0.001
+  robot:
+    q_initial_deg: [0.0, 15.0, 10.0, 0.0, 65.0, 0.0]
+  # Two cameras 1.9 m from the workspace centre (1.03, 0, 0.78), 60 degrees above the table,
+  # 0.7 m baseline, each toed in 11 degrees (optical axes cross 1.8 m out), like thesis 3.1.
+  cameras:
+    - name: camera1
+      width: 320
+      height: 240
+      fx: 816.0
+      fy: 854.0
+      position: [1.98, -0.35, 2.425]
+      look_at: [1.08, 0.0, 0.866]
+      up: [-0.866, 0.0, 0.5]
+      frame_rate_hz: 30.0
+      capture_offset_s: 0.0
+    - name: camera2
+      width: 320
+      height: 240
+      fx: 816.0
+      fy: 854.0
+      position: [1.98, 0.35, 2.425]
+      look_at: [1.08, 0.0, 0.866]
+      up: [-0.866, 0.0, 0.5]
+      frame_rate_hz: 30.0
+      capture_offset_s: 0.011
+  image:
+    noise_sigma_gray: 2.0
+  force_sensor:
+    noise_std_N: 1.5
+    lowpass_cutoff_hz: 125.0
+  whiteboard:
+    # The thesis's plane (3.4): Z = -0.0478 X + 0.0155 Y + p4, p4 chosen for this lab layout.
+    p1: -0.0478
+    p2: 0.0155
+    p4: 0.80
+    center_xy: [1.05, -0.12]
+    dots:
+      - {x: -0.09, y: 0.06}
+      - {x: 0.09, y: 0.06}
+      - {x: 0.09, y: -0.06}
+      - {x: -0.09, y: -0.06}
+  pen:
+    x: 1.00
+    y: 0.15
+    yaw_deg: 170.0
+    tip_stiffness_N_per_m: 400.0
+    start: table
+  table:
+    center_xy: [1.05, 0.0]
+    height: 0.70
+  control:
+    rate_hz: 15.0

@@ -1,0 +1,55 @@
+"""The JR3-like force/torque sensor model: low-pass, noise statistics, bias, reproducibility."""
+import numpy as np
+import pytest
+
+from vfdrake.sensor_models import ForceTorqueSensorModel
+
+
+def run(model, wrench, samples, y0=None):
+    y = np.zeros(6) if y0 is None else y0
+    out = []
+    for k in range(samples):
+        y = model.advance(y, wrench, k * model.sample_period, k)
+        out.append(y)
+    return np.array(out)
+
+
+def test_filtered_noise_has_the_predicted_standard_deviation():
+    model = ForceTorqueSensorModel(dt=1e-3, sample_period=1 / 30, cutoff_hz=125.0, noise_std=[1.5] * 3 + [0.05] * 3,
+                                   seed=3)
+    y = run(model, np.zeros(6), 3000)[10:]
+    predicted = model.filtered_noise_std()
+    measured = y.std(axis=0)
+    assert np.allclose(measured, predicted, rtol=0.05), f"measured {measured}, predicted {predicted}"
+    # At 1-3 N the raw noise is of the magnitude of the signal (thesis 2.4), filtered still ~1 N.
+    assert 0.5 < predicted[0] < 1.5
+
+
+def test_low_pass_settles_to_the_true_wrench_plus_bias():
+    bias = np.array([0.3, -0.2, 0.1, 0.0, 0.01, 0.0])
+    model = ForceTorqueSensorModel(dt=1e-3, sample_period=0.01, cutoff_hz=125.0, noise_std=0.0, bias=bias)
+    wrench = np.array([1.0, 2.0, -3.0, 0.1, 0.2, 0.3])
+    y = run(model, wrench, 5)
+    assert np.allclose(y[-1], wrench + bias, atol=1e-9)
+    # one 10 ms sample of a 125 Hz first-order filter from zero: 1 - exp(-2 pi 125 0.01)
+    assert y[0][0] == pytest.approx((1 + 0.3) * (1 - np.exp(-2 * np.pi * 125 * 0.01)), rel=1e-9)
+
+
+def test_noise_of_a_sample_depends_only_on_seed_and_index():
+    model = ForceTorqueSensorModel(dt=1e-3, sample_period=1 / 30, cutoff_hz=125.0, noise_std=1.0, seed=7)
+    a = model.advance(np.zeros(6), np.zeros(6), 0.0, 42)
+    b = model.advance(np.zeros(6), np.zeros(6), 5.0, 42)
+    c = model.advance(np.zeros(6), np.zeros(6), 0.0, 43)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_bias_drift():
+    model = ForceTorqueSensorModel(dt=1e-3, sample_period=0.1, cutoff_hz=125.0, noise_std=0.0,
+                                   drift_per_s=[0.5, 0, 0, 0, 0, 0])
+    y = run(model, np.zeros(6), 100)
+    assert y[-1][0] == pytest.approx(0.5 * (99 * 0.1 + 0.05), abs=2e-3)
+
+
+def test_bad_periods_are_refused():
+    with pytest.raises(ValueError, match="sample_period"):
+        ForceTorqueSensorModel(dt=1e-3, sample_period=1e-4, cutoff_hz=125.0, noise_std=0.0)

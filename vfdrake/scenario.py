@@ -1,0 +1,376 @@
+"""Scenario configuration: typed dataclasses loaded from YAML (no Drake import at module level).
+
+A scenario file has one top-level key ``scenario``; every field below has a default, so a file
+only states what differs from the built-in default (``models/scenarios/default.yaml`` is the
+thesis setup). Loading uses ``pydrake.common.yaml.yaml_load_typed``: an unknown or mistyped key
+fails with an error naming it. :func:`load_scenario` adds semantic checks with field names.
+
+Units are SI (m, rad unless a name says ``_deg``, s, N); pixels for image quantities.
+"""
+
+import dataclasses as dc
+import math
+from pathlib import Path
+from typing import List
+
+import numpy as np
+
+__all__ = [
+    "RobotConfig", "CameraConfig", "ImageConfig", "ForceSensorConfig", "WhiteboardConfig",
+    "PenConfig", "TableConfig", "CalibrationTargetConfig", "ControlConfig", "Scenario",
+    "ScenarioError", "load_scenario", "save_scenario", "default_scenario_path", "models_dir",
+    "plane_pose", "camera_pose",
+]
+
+
+class ScenarioError(ValueError):
+    """A scenario file or value is invalid; the message names the file and the field."""
+
+
+def models_dir() -> Path:
+    """The ``models/`` folder (``$VFDRAKE_MODELS`` overrides; default: next to the package)."""
+    import os
+    env = os.environ.get("VFDRAKE_MODELS")
+    path = Path(env) if env else Path(__file__).resolve().parent.parent / "models"
+    if not path.is_dir():
+        raise ScenarioError(f"models folder not found: {path} (set VFDRAKE_MODELS or install "
+                            "the project from its checkout with `pip install -e .`)")
+    return path
+
+
+def default_scenario_path() -> Path:
+    return models_dir() / "scenarios" / "default.yaml"
+
+
+@dc.dataclass
+class RobotConfig:
+    """The arm (models/irb2000) and its joint servo (thesis 1.2, Fig. 1.2)."""
+    model: str = "irb2000/irb2000.urdf"
+    gripper_model: str = "gripper/gripper.sdf"
+    #: Initial joint angles, degrees.
+    q_initial_deg: List[float] = dc.field(default_factory=lambda: [0.0, 15.0, 10.0, 0.0, 65.0, 0.0])
+    #: Inner velocity loop time constant of the cascaded joint servo (thesis: T_rob ~ 100 ms).
+    servo_velocity_time_constant_s: float = 0.1
+    #: Outer position-loop gain of the cascaded servo, 1/s (corrects position references that
+    #: disagree with the integral of the velocity references).
+    servo_position_gain: float = 5.0
+    #: Stiffness of the plant's implicit joint PD that tracks the servo's reference, N m/rad.
+    joint_pd_stiffness: float = 1.0e7
+    gripper_pd_stiffness: float = 1500.0
+    gripper_pd_damping: float = 30.0
+
+
+@dc.dataclass
+class CameraConfig:
+    """A fixed camera (thesis 1.2: Sony DFW-V300, 30 frames/s, unsynchronized)."""
+    name: str = "camera1"
+    width: int = 320
+    height: int = 240
+    fx: float = 816.0
+    fy: float = 854.0
+    #: Principal point [u0, v0], OpenCV convention (pixel centres at integers); [] = image centre.
+    principal_point: List[float] = dc.field(default_factory=list)
+    #: Camera position in the world, m.
+    position: List[float] = dc.field(default_factory=lambda: [1.98, -0.35, 2.425])
+    #: Point the optical axis goes through, m.
+    look_at: List[float] = dc.field(default_factory=lambda: [1.08, 0.0, 0.866])
+    #: "Up" direction of the image (its -y axis is the component of this perpendicular to the
+    #: optical axis). For a stereo pair use the same vector, perpendicular to the baseline, so
+    #: that the cameras differ by a toe-in about their own y axes and not by a roll.
+    up: List[float] = dc.field(default_factory=lambda: [-0.866, 0.0, 0.5])
+    frame_rate_hz: float = 30.0
+    #: Capture time offset within the frame period, s (the thesis's cameras were not synchronized).
+    capture_offset_s: float = 0.0
+
+
+@dc.dataclass
+class ImageConfig:
+    """Image realism added to the rendered images."""
+    noise_sigma_gray: float = 2.0
+    blur_sigma_px: float = 0.0
+
+
+@dc.dataclass
+class ForceSensorConfig:
+    """JR3-like six-axis force/torque sensor between flange and gripper (thesis 1.2, 2.4)."""
+    #: White noise on the raw (8 kHz-like) signal, per sample of the 1 kHz plant, N and N m.
+    noise_std_N: float = 1.5
+    noise_std_Nm: float = 0.05
+    #: JR3 internal low-pass cut-off, Hz (the thesis used 125 Hz).
+    lowpass_cutoff_hz: float = 125.0
+    #: Constant offset [Fx, Fy, Fz, Mx, My, Mz] of the raw signal, N and N m.
+    bias: List[float] = dc.field(default_factory=lambda: [0.0] * 6)
+    #: Linear bias drift, N/s (all three force axes).
+    bias_drift_N_per_s: float = 0.0
+    #: The sensor tares itself at this time, s (negative: never; a tare input also exists).
+    tare_time_s: float = 0.2
+    #: Sample period of the sensor output, s (the filter integrates at the plant step inside it).
+    sample_period_s: float = 1.0 / 30.0
+
+
+@dc.dataclass
+class BoardDot:
+    """One of the user's dots, board coordinates in metres from the board centre."""
+    x: float = 0.0
+    y: float = 0.0
+
+
+@dc.dataclass
+class WhiteboardConfig:
+    """Rigid whiteboard; plane Z = p1 X + p2 Y + p4 in the robot base frame (thesis 2.21)."""
+    model: str = "whiteboard/whiteboard.sdf"
+    p1: float = -0.0478
+    p2: float = 0.0155
+    p4: float = 0.8
+    #: Board centre (X, Y) in the base frame, m; the surface height follows from the plane.
+    center_xy: List[float] = dc.field(default_factory=lambda: [1.05, -0.12])
+    #: Rotation of the board about its normal, degrees (board x axis from world x).
+    yaw_deg: float = 0.0
+    #: The user's dots, board coordinates (x, y) in metres from the board centre; drawn in order.
+    dots: List[BoardDot] = dc.field(default_factory=lambda: [
+        BoardDot(-0.09, 0.06), BoardDot(0.09, 0.06), BoardDot(0.09, -0.06), BoardDot(-0.09, -0.06)])
+    dot_radius: float = 0.008
+    #: Board plate half extents (must match the model file), m.
+    half_size: List[float] = dc.field(default_factory=lambda: [0.25, 0.20])
+
+
+@dc.dataclass
+class PenConfig:
+    """The pen on the table (models/pen): a free body with a spring-mounted tip."""
+    model: str = "pen/pen.sdf"
+    #: Pen pose on the table: centre (X, Y) in m and yaw in degrees (pen axis, toward the tip).
+    x: float = 1.00
+    y: float = 0.15
+    yaw_deg: float = 170.0
+    #: Spring stiffness of the tip, N/m (thesis 2.4: pen and board together ~400 N/m).
+    tip_stiffness_N_per_m: float = 400.0
+    #: "table": lying on the table; "gripper": held in the closed gripper at the start.
+    start: str = "table"
+
+
+@dc.dataclass
+class TableConfig:
+    model: str = "table/table.sdf"
+    center_xy: List[float] = dc.field(default_factory=lambda: [1.05, 0.0])
+    height: float = 0.70
+
+
+@dc.dataclass
+class CalibrationTargetConfig:
+    """Chessboard target; mounted on the gripper at X_GT in calibration scenarios."""
+    model: str = "calibration_target/calibration_target.sdf"
+    mounted: bool = False
+    #: Target pose in the tool frame G: [roll, pitch, yaw] degrees (fixed axes) and xyz metres.
+    rpy_deg_GT: List[float] = dc.field(default_factory=lambda: [0.0, 150.0, 90.0])
+    xyz_GT: List[float] = dc.field(default_factory=lambda: [-0.11, 0.07, -0.09])
+
+
+@dc.dataclass
+class ControlConfig:
+    """Controller rates and gains used by the diagrams."""
+    rate_hz: float = 15.0
+    #: First-order robot model time constant used by the controller and Kalman filter (2.34), s.
+    T_rob_s: float = 0.1
+
+
+@dc.dataclass
+class Scenario:
+    name: str = "default"
+    seed: int = 0
+    time_step: float = 0.001
+    robot: RobotConfig = dc.field(default_factory=RobotConfig)
+    cameras: List[CameraConfig] = dc.field(default_factory=lambda: [
+        CameraConfig(name="camera1", position=[1.98, -0.35, 2.425], capture_offset_s=0.0),
+        CameraConfig(name="camera2", position=[1.98, 0.35, 2.425], capture_offset_s=0.011)])
+    image: ImageConfig = dc.field(default_factory=ImageConfig)
+    force_sensor: ForceSensorConfig = dc.field(default_factory=ForceSensorConfig)
+    whiteboard: WhiteboardConfig = dc.field(default_factory=WhiteboardConfig)
+    pen: PenConfig = dc.field(default_factory=PenConfig)
+    table: TableConfig = dc.field(default_factory=TableConfig)
+    calibration_target: CalibrationTargetConfig = dc.field(default_factory=CalibrationTargetConfig)
+    control: ControlConfig = dc.field(default_factory=ControlConfig)
+
+
+def _check(condition, path, field, message):
+    if not condition:
+        raise ScenarioError(f"{path}: scenario.{field}: {message}")
+
+
+def validate_scenario(s: Scenario, path="<scenario>"):
+    """Semantic checks; raises ScenarioError naming the file and the field."""
+    _check(0 < s.time_step <= 0.005, path, "time_step", f"must be in (0, 0.005] s, got {s.time_step}")
+    _check(len(s.robot.q_initial_deg) == 6, path, "robot.q_initial_deg", "needs 6 joint angles")
+    _check(all(math.isfinite(v) for v in s.robot.q_initial_deg), path, "robot.q_initial_deg",
+           "contains NaN or inf")
+    _check(0.01 <= s.robot.servo_velocity_time_constant_s <= 1.0, path,
+           "robot.servo_velocity_time_constant_s", "must be in [0.01, 1] s")
+    _check(len(s.cameras) in (1, 2), path, "cameras", "one or two cameras")
+    names = [c.name for c in s.cameras]
+    _check(len(set(names)) == len(names), path, "cameras", f"camera names must differ: {names}")
+    for i, c in enumerate(s.cameras):
+        f = f"cameras[{i}] ({c.name})"
+        _check(16 <= c.width <= 4096 and 16 <= c.height <= 4096, path, f + ".width/height",
+               f"image size {c.width}x{c.height} out of range")
+        _check(c.fx > 0 and c.fy > 0, path, f + ".fx/fy", "focal lengths must be positive (pixels)")
+        _check(len(c.position) == 3 and len(c.look_at) == 3 and len(c.up) == 3, path,
+               f + ".position/look_at/up", "need 3 coordinates each")
+        axis = np.subtract(c.look_at, c.position)
+        _check(np.linalg.norm(np.cross(axis, c.up)) > 1e-3 * np.linalg.norm(axis) * np.linalg.norm(c.up),
+               path, f + ".up", "must not be parallel to the optical axis")
+        _check(np.linalg.norm(np.subtract(c.look_at, c.position)) > 0.1, path, f + ".look_at",
+               "must be at least 0.1 m from the camera position")
+        _check(len(c.principal_point) in (0, 2), path, f + ".principal_point", "needs [u0, v0] or []")
+        _check(0 < c.frame_rate_hz <= 240, path, f + ".frame_rate_hz", "must be in (0, 240]")
+        _check(0 <= c.capture_offset_s < 1.0 / c.frame_rate_hz, path, f + ".capture_offset_s",
+               "must be within one frame period")
+    _check(s.image.noise_sigma_gray >= 0, path, "image.noise_sigma_gray", "must be >= 0")
+    fs = s.force_sensor
+    _check(len(fs.bias) == 6, path, "force_sensor.bias", "needs 6 values [Fx Fy Fz Mx My Mz]")
+    _check(fs.lowpass_cutoff_hz > 0, path, "force_sensor.lowpass_cutoff_hz", "must be > 0 Hz")
+    _check(s.time_step <= fs.sample_period_s <= 0.2, path, "force_sensor.sample_period_s",
+           "must be between the plant step and 0.2 s")
+    wb = s.whiteboard
+    _check(abs(wb.p1) < 0.5 and abs(wb.p2) < 0.5, path, "whiteboard.p1/p2",
+           "plane slopes above 0.5 (about 27 degrees) are not supported")
+    _check(abs(wb.p4) < 5.0, path, "whiteboard.p4", f"plane offset {wb.p4} m is implausible; "
+           "p4 is metres (did you give millimetres?)")
+    z_centre = wb.p1 * wb.center_xy[0] + wb.p2 * wb.center_xy[1] + wb.p4
+    _check(s.table.height + 0.03 <= z_centre <= s.table.height + 0.6, path, "whiteboard.p4",
+           f"the board surface at its centre would be at Z = {z_centre:.3f} m; it must lie 0.03-0.6 m above "
+           f"the table top (Z = {s.table.height} m)")
+    _check(len(wb.dots) >= 2, path, "whiteboard.dots", "needs at least two dots to draw a line")
+    for j, d in enumerate(wb.dots):
+        _check(abs(d.x) + wb.dot_radius < wb.half_size[0] and abs(d.y) + wb.dot_radius < wb.half_size[1],
+               path, f"whiteboard.dots[{j}]", f"({d.x}, {d.y}) lies off the {2 * wb.half_size[0]} x "
+               f"{2 * wb.half_size[1]} m board (board coordinates are metres from its centre)")
+    pen = s.pen
+    _check(pen.start in ("table", "gripper"), path, "pen.start", f"'table' or 'gripper', got '{pen.start}'")
+    _check(pen.tip_stiffness_N_per_m > 0, path, "pen.tip_stiffness_N_per_m", "must be > 0")
+    _check(s.control.rate_hz in (15.0, 30.0) or 1 <= s.control.rate_hz <= 100, path, "control.rate_hz",
+           "must be in [1, 100] Hz (the thesis: 15 or 30)")
+
+
+def load_scenario(path=None) -> Scenario:
+    """Load and validate a scenario YAML file (default: models/scenarios/default.yaml).
+
+    Raises
+    ------
+    ScenarioError
+        For a missing file, an unknown or mistyped key (named), or an invalid value (named).
+    """
+    from pydrake.common.yaml import yaml_load_typed
+    import yaml
+    path = Path(path) if path is not None else default_scenario_path()
+    if not path.is_file():
+        raise ScenarioError(f"scenario file not found: {path}")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ScenarioError(f"{path}: not valid YAML: {error}") from None
+    if not isinstance(raw, dict) or "scenario" not in raw:
+        raise ScenarioError(f"{path}: the file must have one top-level key 'scenario'")
+    unknown = set(raw) - {"scenario"}
+    if unknown:
+        raise ScenarioError(f"{path}: unknown top-level key(s) {sorted(unknown)}; only 'scenario' is allowed")
+    _check_raw(raw["scenario"], Scenario, "scenario", path)
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path), child_name="scenario")
+    except (RuntimeError, ValueError, TypeError) as error:
+        raise ScenarioError(f"{path}: {error}") from None
+    validate_scenario(scenario, path)
+    for field, rel in [("robot.model", scenario.robot.model), ("robot.gripper_model", scenario.robot.gripper_model),
+                       ("whiteboard.model", scenario.whiteboard.model), ("pen.model", scenario.pen.model),
+                       ("table.model", scenario.table.model),
+                       ("calibration_target.model", scenario.calibration_target.model)]:
+        if not resolve_model_path(rel).is_file():
+            raise ScenarioError(f"{path}: scenario.{field}: model file not found: {resolve_model_path(rel)}")
+    return scenario
+
+
+def _check_raw(value, schema, where, path):
+    """Walk raw YAML against the dataclass schema; name unknown keys and mistyped values."""
+    import difflib
+    import typing
+    if dc.is_dataclass(schema):
+        if value is None:
+            return
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{path}: {where}: expected a mapping of fields, got {value!r}")
+        fields = {f.name: f for f in dc.fields(schema)}
+        for key, item in value.items():
+            if key not in fields:
+                close = difflib.get_close_matches(str(key), fields, n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                raise ScenarioError(f"{path}: unknown key '{where}.{key}'{hint}; known keys: "
+                                    f"{', '.join(fields)}")
+            _check_raw(item, fields[key].type, f"{where}.{key}", path)
+        return
+    origin = typing.get_origin(schema)
+    if origin in (list, List):
+        if not isinstance(value, list):
+            raise ScenarioError(f"{path}: {where}: expected a list, got {value!r}")
+        (item_type,) = typing.get_args(schema)
+        for i, item in enumerate(value):
+            _check_raw(item, item_type, f"{where}[{i}]", path)
+        return
+    if schema is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{path}: {where}: expected a number, got {value!r}")
+    elif schema is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{path}: {where}: expected an integer, got {value!r}")
+    elif schema is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{path}: {where}: expected true or false, got {value!r}")
+    elif schema is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{path}: {where}: expected a string, got {value!r}")
+
+
+def resolve_model_path(rel) -> Path:
+    """A model path relative to models/ (or absolute)."""
+    p = Path(rel)
+    return p if p.is_absolute() else models_dir() / p
+
+
+def save_scenario(scenario: Scenario, path):
+    """Write the resolved scenario (every field) as YAML."""
+    from pydrake.common.yaml import yaml_dump_typed
+    text = yaml_dump_typed(scenario, child_name="scenario")
+    Path(path).write_text(text)
+
+
+def plane_pose(p1, p2, p4, center_xy, yaw_deg=0.0):
+    """Pose X_WBoard (4, 4) of the board surface frame for the plane Z = p1 X + p2 Y + p4.
+
+    Origin at (cx, cy, Z(cx, cy)); +z is the upward unit normal (-p1, -p2, 1)/norm; +x is the
+    world x axis projected on the plane, then turned by ``yaw_deg`` about the normal.
+    """
+    n = np.array([-p1, -p2, 1.0])
+    n /= np.linalg.norm(n)
+    x = np.array([1.0, 0.0, 0.0]) - n[0] * n
+    x /= np.linalg.norm(x)
+    y = np.cross(n, x)
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    x, y = c * x + s * y, -s * x + c * y
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([x, y, n])
+    cx, cy = center_xy
+    X[:3, 3] = [cx, cy, p1 * cx + p2 * cy + p4]
+    return X
+
+
+def camera_pose(position, look_at, up=(0.0, 0.0, 1.0)):
+    """Camera pose X_WC (4, 4): +z toward ``look_at``, +x (image right) = z x up, +y image down."""
+    p = np.asarray(position, dtype=float)
+    z = np.asarray(look_at, dtype=float) - p
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, dtype=float))
+    if np.linalg.norm(x) < 1e-6:
+        raise ScenarioError(f"camera up vector {list(up)} is parallel to the optical axis")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([x, y, z])
+    X[:3, 3] = p
+    return X

@@ -1,0 +1,435 @@
+"""The simulation station: plant, scene graph, cameras, F/T sensor, joint servo, gripper.
+
+:func:`build_station` turns a :class:`vfdrake.scenario.Scenario` into a Drake ``Diagram``
+whose ports are the ones a hardware station of the thesis's lab would offer (thesis 1.2):
+
+Inputs
+    ``joint_position_command`` (6, rad) and ``joint_velocity_command`` (6, rad/s): the
+    trajectory references of the IRB's cascaded joint servo (thesis Fig. 1.2, eq. 2.31).
+    ``gripper_command`` (1): 0 = open, 1 = closed (position-controlled jaws squeeze the object).
+    ``ft_tare_request`` (1, optional): > 0.5 at a sensor sample tares the F/T sensor.
+Outputs
+    ``joint_position_measured`` (6, rad), ``joint_velocity_measured`` (6, rad/s),
+    ``gripper_width_measured`` (1, m, distance between the pads),
+    ``camera1_image``, ``camera2_image`` (ImageGrey8U, noisy, captured at the camera's frame
+    rate with its own offset) and ``camera1_capture_time``, ``camera2_capture_time`` (s),
+    ``ft_wrench`` (6: [Fx Fy Fz Mx My Mz] in the sensor frame S, N and N m; the wrench the
+    environment exerts on the tool, after the tare),
+Ground truth (evaluation only, never for control)
+    ``truth_plant_state``, ``truth_body_poses``, ``truth_contact_results``,
+    ``truth_tip_contact_force_W`` (3, N, the force on the pen tip), ``truth_ft_wrench``
+    (6, the noise-free untared sensor wrench), ``truth_camera1_color`` / ``truth_camera2_color``.
+
+The joint servo is a C++ ``LinearSystem`` at the plant rate modelling the IRB's cascade
+(thesis Fig. 1.2): an outer position loop around an inner velocity loop with a first-order
+lag T_v (see :func:`_servo_system`); the plant's stiff implicit joint PD then tracks the
+servo's output. The response to a consistent velocity step is first order with
+T_rob ~ 0.1 s (thesis 2.34, 2.45; :func:`identify_servo_time_constant` measures it).
+"""
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import (ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
+                              LightParameter, MakeRenderEngineVtk, RenderCameraCore, RenderEngineVtkParams,
+                              Cylinder, IllustrationProperties, PerceptionProperties, Rgba)
+from pydrake.geometry import Role
+from pydrake.math import RigidTransform, RotationMatrix, RollPitchYaw
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import PdControllerGains, PrismaticSpring, WeldJoint
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import AffineSystem, Demultiplexer, LinearSystem, MatrixGain, Multiplexer
+from pydrake.systems.sensors import CameraInfo, RgbdSensor
+
+from .camera import K_from_drake_intrinsics, project_points
+from .kinematics import ArmKinematics
+from .scenario import Scenario, ScenarioError, camera_pose, plane_pose, resolve_model_path
+from .sensor_models import ForceTorqueSensorModel
+from .tool_geometry import X_PG_grasp, features as load_features
+from .systems.station_sensors import CameraCapture, ForceTorqueSensor, TipContactForce
+
+__all__ = ["Station", "build_station", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
+           "ARM_JOINTS"]
+
+ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
+
+
+@dc.dataclass
+class Station:
+    """What :func:`build_station` returns: the diagram and handles into it."""
+    diagram: object
+    plant: object
+    scene_graph: object
+    scenario: Scenario
+    arm: object                    # model instance
+    gripper: object
+    pen: object
+    kinematics: ArmKinematics      # the arm's closed-form kinematics with the tool frame G
+    X_FG: np.ndarray               # tool centre G in the flange frame F (4, 4)
+    X_WBoard: np.ndarray           # board surface frame in the world (4, 4)
+    camera_poses: list             # X_WC (4, 4) per camera (ground truth)
+    camera_K: list                 # K (3, 3) per camera, OpenCV convention (ground truth)
+    servo: object
+    ft_sensor: object
+    captures: list
+    names: list                    # camera names
+
+    def initialize(self, simulator_or_context):
+        """Set the scenario's initial state (arm, servo, pen, gripper).
+
+        Takes a Simulator or the ROOT context of the diagram that contains the station.
+        """
+        context = getattr(simulator_or_context, "get_mutable_context", lambda: simulator_or_context)()
+        s = self.scenario
+        plant_context = self.plant.GetMyMutableContextFromRoot(context)
+        q0 = np.radians(s.robot.q_initial_deg)
+        self.plant.SetPositions(plant_context, self.arm, q0)
+        self.plant.SetVelocities(plant_context, self.arm, np.zeros(6))
+        servo_context = self.servo.GetMyMutableContextFromRoot(context)
+        servo_context.SetDiscreteState(np.concatenate([q0, np.zeros(6), q0]))
+        features = load_features("pen")
+        if s.pen.start == "gripper":
+            X_WG = self.kinematics.fk_tool(q0)
+            X_WP = X_WG @ np.linalg.inv(X_PG_grasp())
+            width = features["size"][1]
+            squeeze = 3e-4       # start with the grip force already built up (no initial slip)
+            self.plant.SetPositions(plant_context, self.gripper, [width / 2 - squeeze, width / 2 - squeeze])
+        else:
+            X_WP = pen_table_pose(s, features)
+            self.plant.SetPositions(plant_context, self.gripper, [0.045, 0.045])
+        self.plant.SetFreeBodyPose(plant_context, self.plant.GetBodyByName("pen_body", self.pen),
+                                   RigidTransform(X_WP))
+        return context
+
+
+def pen_table_pose(scenario, features):
+    """Pose X_WP (4, 4) of the pen lying on the table at the scenario's (x, y, yaw)."""
+    s = scenario
+    z = s.table.height + features["rest_height_above_table"] + 1e-4
+    X = np.eye(4)
+    X[:3, :3] = RotationMatrix.MakeZRotation(math.radians(s.pen.yaw_deg)).matrix()
+    X[:3, 3] = [s.pen.x, s.pen.y, z]
+    return X
+
+
+def workspace_points(scenario):
+    """World points (N, 3) that each camera must see: the board's dots and corners, the pen."""
+    wb = scenario.whiteboard
+    X_WBoard = plane_pose(wb.p1, wb.p2, wb.p4, wb.center_xy, wb.yaw_deg)
+    hx, hy = wb.half_size
+    board = [[d.x, d.y, 0.0] for d in wb.dots] + [[sx * hx, sy * hy, 0.0] for sx in (-1, 1) for sy in (-1, 1)]
+    p = (np.asarray(board) @ X_WBoard[:3, :3].T) + X_WBoard[:3, 3]
+    pen = [[scenario.pen.x, scenario.pen.y, scenario.table.height + 0.012]]
+    return np.vstack([p, pen])
+
+
+def _add_dot(plant, body, name, X_BodyDot, radius, rgba=(0.03, 0.03, 0.03, 1.0)):
+    shape = Cylinder(radius, 0.0004)
+    X = RigidTransform(X_BodyDot)
+    plant.RegisterVisualGeometry(body, X, shape, name, np.array(rgba))
+
+
+def _servo_system(dt, T_v, K_p, n=6):
+    """Discrete cascaded joint servo as a C++ LinearSystem at the plant rate.
+
+    Input u = [q_cmd; v_cmd] (rad, rad/s), state x = [q_s; v_s; p], output y = [q_s; v_s]
+    (the reference the plant's stiff joint PD tracks). ``p`` is the servo's interpolated
+    reference position: its outer position loop (gain K_p, 1/s) corrects any inconsistency
+    between the position and velocity references, p' = v_cmd + K_p (q_cmd - p), and the inner
+    velocity loop follows v_inner = v_cmd + K_p (q_cmd - p) with a first-order lag T_v:
+    v_s' = (v_inner - v_s) / T_v, q_s' = v_s. For consistent references (q_cmd = integral of
+    v_cmd, as eq. 2.31 sends) the velocity response is exactly first order with T_v (thesis
+    2.45) and the joint ends where the references end.
+    """
+    a = math.exp(-dt / T_v)
+    I, Z = np.eye(n), np.zeros((n, n))
+    c = (1.0 - a) * K_p
+    A = np.block([[I, dt * a * I, -dt * c * I],
+                  [Z, a * I, -c * I],
+                  [Z, Z, (1.0 - dt * K_p) * I]])
+    B = np.block([[dt * c * I, dt * (1.0 - a) * I],
+                  [c * I, (1.0 - a) * I],
+                  [dt * K_p * I, dt * I]])
+    C = np.hstack([np.eye(2 * n), np.zeros((2 * n, n))])
+    return LinearSystem(A, B, C, np.zeros((2 * n, 2 * n)), dt)
+
+
+def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibility=True):
+    """Build the station diagram for ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    cameras : bool
+        Add the two RgbdSensor cameras (rendering on demand at their frame rates).
+    meshcat : pydrake.geometry.Meshcat, optional
+        If given, a MeshcatVisualizer (illustration role, 30 Hz) is added; its handle is
+        stored as ``station.visualizer``.
+    check_visibility : bool
+        Raise ScenarioError naming the camera if a camera sees none of the workspace.
+
+    Returns
+    -------
+    Station
+    """
+    s = scenario
+    builder = DiagramBuilder()
+    config = MultibodyPlantConfig(time_step=s.time_step, contact_model="point",
+                                  discrete_contact_approximation="lagged")
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    parser = Parser(plant)
+
+    def add(rel, field):
+        path = resolve_model_path(rel)
+        if not path.is_file():
+            raise ScenarioError(f"scenario.{field}: model file not found: {path}")
+        return parser.AddModels(str(path))[0]
+
+    arm = add(s.robot.model, "robot.model")
+    gripper = add(s.robot.gripper_model, "robot.gripper_model")
+    pen = add(s.pen.model, "pen.model")
+    table = add(s.table.model, "table.model")
+    board = add(s.whiteboard.model, "whiteboard.model")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link", arm))
+    flange = plant.GetFrameByName("flange", arm)
+    plant.AddJoint(WeldJoint("ft_sensor_weld", flange, plant.GetFrameByName("gripper_base", gripper),
+                             RigidTransform()))
+    X_WTable = RigidTransform([s.table.center_xy[0], s.table.center_xy[1], s.table.height])
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table_top", table), X_WTable)
+    wb = s.whiteboard
+    X_WBoard = plane_pose(wb.p1, wb.p2, wb.p4, wb.center_xy, wb.yaw_deg)
+    board_body = plant.GetBodyByName("board_surface", board)
+    plant.WeldFrames(plant.world_frame(), board_body.body_frame(), RigidTransform(X_WBoard))
+    for j, dot in enumerate(wb.dots):
+        X = np.eye(4)
+        X[:3, 3] = [dot.x, dot.y, 0.0002]
+        _add_dot(plant, board_body, f"board_dot_{j}", X, wb.dot_radius)
+    if s.calibration_target.mounted:
+        target = add(s.calibration_target.model, "calibration_target.model")
+        ct = s.calibration_target
+        X_GT = RigidTransform(RollPitchYaw(np.radians(ct.rpy_deg_GT)), ct.xyz_GT)
+        plant.WeldFrames(plant.GetFrameByName("tool_center", gripper), plant.GetFrameByName("target", target), X_GT)
+    plant.AddForceElement(PrismaticSpring(plant.GetJointByName("pen_tip_slide", pen), 0.0,
+                                          s.pen.tip_stiffness_N_per_m))
+    kp = s.robot.joint_pd_stiffness
+    for name in ARM_JOINTS:
+        plant.GetJointActuatorByName(name, arm).set_controller_gains(
+            PdControllerGains(p=kp, d=2.0 * math.sqrt(kp * 20.0)))
+    for name in ("left_finger_slide", "right_finger_slide"):
+        plant.GetJointActuatorByName(name, gripper).set_controller_gains(
+            PdControllerGains(p=s.robot.gripper_pd_stiffness, d=s.robot.gripper_pd_damping))
+    plant.Finalize()
+
+    # --- joint servo (C++, plant rate) ---
+    servo = builder.AddSystem(_servo_system(s.time_step, s.robot.servo_velocity_time_constant_s,
+                                            s.robot.servo_position_gain))
+    servo.set_name("joint_servo")
+    command_mux = builder.AddSystem(Multiplexer([6, 6]))
+    command_mux.set_name("joint_command_mux")
+    builder.Connect(command_mux.get_output_port(0), servo.get_input_port())
+    builder.Connect(servo.get_output_port(), plant.get_desired_state_input_port(arm))
+    builder.ExportInput(command_mux.get_input_port(0), "joint_position_command")
+    builder.ExportInput(command_mux.get_input_port(1), "joint_velocity_command")
+
+    # --- gripper: 0 = open, 1 = closed (target slightly past the centre: the jaws squeeze) ---
+    open_q, closed_q = 0.045, -0.005
+    gripper_map = builder.AddSystem(AffineSystem(
+        A=np.zeros((0, 0)), B=np.zeros((0, 1)), f0=np.zeros(0), C=np.zeros((4, 0)),
+        D=np.array([[closed_q - open_q], [closed_q - open_q], [0.0], [0.0]]),
+        y0=np.array([open_q, open_q, 0.0, 0.0])))
+    gripper_map.set_name("gripper_command_map")
+    builder.Connect(gripper_map.get_output_port(), plant.get_desired_state_input_port(gripper))
+    builder.ExportInput(gripper_map.get_input_port(), "gripper_command")
+
+    # --- measured joints ---
+    demux = builder.AddSystem(Demultiplexer([6, 6]))
+    demux.set_name("arm_state_demux")
+    builder.Connect(plant.get_state_output_port(arm), demux.get_input_port())
+    builder.ExportOutput(demux.get_output_port(0), "joint_position_measured")
+    builder.ExportOutput(demux.get_output_port(1), "joint_velocity_measured")
+    width = builder.AddSystem(MatrixGain(np.array([[1.0, 1.0, 0.0, 0.0]])))
+    width.set_name("gripper_width")
+    builder.Connect(plant.get_state_output_port(gripper), width.get_input_port())
+    builder.ExportOutput(width.get_output_port(), "gripper_width_measured")
+
+    # --- F/T sensor on the weld ---
+    fs = s.force_sensor
+    weld = plant.GetJointByName("ft_sensor_weld")
+    model = ForceTorqueSensorModel(
+        dt=s.time_step, sample_period=fs.sample_period_s, cutoff_hz=fs.lowpass_cutoff_hz,
+        noise_std=[fs.noise_std_N] * 3 + [fs.noise_std_Nm] * 3, bias=fs.bias,
+        drift_per_s=[fs.bias_drift_N_per_s] * 3 + [0.0] * 3, seed=s.seed)
+    ft = builder.AddSystem(ForceTorqueSensor(plant.get_reaction_forces_output_port().Allocate(),
+                                             weld.index(), model, tare_time=fs.tare_time_s))
+    ft.set_name("ft_sensor")
+    builder.Connect(plant.get_reaction_forces_output_port(), ft.get_input_port(0))
+    builder.ExportInput(ft.get_input_port(1), "ft_tare_request")
+    builder.ExportOutput(ft.get_output_port(0), "ft_wrench")
+    truth_ft = builder.AddSystem(_TrueWrench(ft))
+    truth_ft.set_name("truth_ft")
+    builder.Connect(plant.get_reaction_forces_output_port(), truth_ft.get_input_port(0))
+    builder.ExportOutput(truth_ft.get_output_port(0), "truth_ft_wrench")
+
+    tip = TipContactForce(plant.get_contact_results_output_port().Allocate(),
+                          plant.GetBodyByName("pen_tip", pen).index())
+    tip = builder.AddSystem(tip)
+    tip.set_name("truth_tip_contact")
+    builder.Connect(plant.get_contact_results_output_port(), tip.get_input_port(0))
+    builder.ExportOutput(tip.get_output_port(0), "truth_tip_contact_force_W")
+    builder.ExportOutput(plant.get_state_output_port(), "truth_plant_state")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "truth_body_poses")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "truth_contact_results")
+
+    # --- cameras ---
+    camera_poses, camera_K, captures = [], [], []
+    if cameras:
+        scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(render_params()))
+    for i, c in enumerate(s.cameras):
+        X_WC = camera_pose(c.position, c.look_at, c.up)
+        u0, v0 = c.principal_point if c.principal_point else ((c.width - 1) / 2, (c.height - 1) / 2)
+        K = np.array([[c.fx, 0.0, u0], [0.0, c.fy, v0], [0.0, 0.0, 1.0]])
+        camera_poses.append(X_WC)
+        camera_K.append(K)
+        if not cameras:
+            continue
+        info = CameraInfo(c.width, c.height, c.fx, c.fy, u0 + 0.5, v0 + 0.5)
+        core = RenderCameraCore("vtk", info, ClippingRange(0.05, 10.0), RigidTransform())
+        sensor = builder.AddSystem(RgbdSensor(
+            scene_graph.world_frame_id(), RigidTransform(X_WC), ColorRenderCamera(core, False),
+            DepthRenderCamera(core, DepthRange(0.06, 10.0))))
+        sensor.set_name(f"{c.name}_sensor")
+        builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+        capture = builder.AddSystem(CameraCapture(
+            c.width, c.height, 1.0 / c.frame_rate_hz, c.capture_offset_s, s.image.noise_sigma_gray,
+            s.image.blur_sigma_px, seed=s.seed, camera_index=i))
+        capture.set_name(f"{c.name}_capture")
+        builder.Connect(sensor.color_image_output_port(), capture.get_input_port(0))
+        builder.ExportOutput(capture.GetOutputPort("image"), f"camera{i + 1}_image")
+        builder.ExportOutput(capture.GetOutputPort("capture_time"), f"camera{i + 1}_capture_time")
+        builder.ExportOutput(sensor.color_image_output_port(), f"truth_camera{i + 1}_color")
+        captures.append(capture)
+    if check_visibility:
+        _check_cameras_see_workspace(s, camera_poses, camera_K)
+
+    visualizer = None
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+        params = MeshcatVisualizerParams(publish_period=1.0 / 30.0, role=Role.kIllustration)
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+
+    diagram = builder.Build()
+    diagram.set_name("vfdrake_station")
+    X_FG = np.eye(4)
+    X_FG[2, 3] = load_features("gripper")["tool_center_in_sensor_frame"][2]
+    station = Station(diagram=diagram, plant=plant, scene_graph=scene_graph, scenario=s, arm=arm,
+                      gripper=gripper, pen=pen, kinematics=ArmKinematics(X_FT=X_FG), X_FG=X_FG,
+                      X_WBoard=X_WBoard, camera_poses=camera_poses, camera_K=camera_K, servo=servo,
+                      ft_sensor=ft, captures=captures, names=[c.name for c in s.cameras])
+    station.visualizer = visualizer
+    return station
+
+
+def render_params():
+    """Renderer: diffuse lab lighting (a ceiling light, four horizontal side lights and a weak
+    headlight), so that no face of a light object renders nearly as dark as a black dot (with the
+    renderer's default headlight alone, faces seen at grazing angles turn black)."""
+    lights = [LightParameter(type="directional", frame="world", direction=[0.0, 0.0, -1.0], intensity=0.75),
+              LightParameter(type="directional", frame="camera", direction=[0.0, 0.0, 1.0], intensity=0.15)]
+    for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        lights.append(LightParameter(type="directional", frame="world", direction=[dx, dy, 0.0], intensity=0.35))
+    return RenderEngineVtkParams(lights=lights)
+
+
+def _check_cameras_see_workspace(s, camera_poses, camera_K):
+    points = workspace_points(s)
+    for c, X_WC, K in zip(s.cameras, camera_poses, camera_K):
+        uv = project_points(K, X_WC, points)
+        inside = np.isfinite(uv[:, 0]) & (uv[:, 0] >= 0) & (uv[:, 0] <= c.width - 1) & \
+            (uv[:, 1] >= 0) & (uv[:, 1] <= c.height - 1)
+        if not inside.any():
+            raise ScenarioError(f"camera '{c.name}' sees none of the workspace (board, dots, pen): check "
+                                f"scenario.cameras[{c.name}].position/look_at (position {c.position}, "
+                                f"look_at {c.look_at})")
+
+
+from pydrake.systems.framework import LeafSystem as _LeafSystem  # noqa: E402
+
+
+class _TrueWrench(_LeafSystem):
+    """Noise-free, untared sensor wrench (ground truth for evaluation)."""
+
+    def __init__(self, ft_sensor):
+        super().__init__()
+        self._ft = ft_sensor
+        self.DeclareAbstractInputPort("reaction_forces", ft_sensor.get_input_port(0).Allocate())
+        self.DeclareVectorOutputPort("wrench", 6, self._calc)
+
+    def _calc(self, context, output):
+        forces = self.get_input_port(0).Eval(context)
+        F = forces[self._ft._joint_index]
+        output.SetFromVector(-np.concatenate([F.translational(), F.rotational()]))
+
+
+def identify_servo_time_constant(scenario, joint=0, step_rad_per_s=0.2, duration=1.0):
+    """Identify T_rob from a velocity step on one joint (thesis 2.45) in the plant + servo alone.
+
+    Applies a step in the joint's velocity reference at t = 0.1 s (with the consistent position
+    ramp, as the screw-to-trajectory block sends), logs the measured joint velocity at 1 kHz and
+    fits v(t) = v_step (1 - exp(-(t - t0) / T)) by least squares.
+
+    Returns
+    -------
+    dict with ``servo_time_constant_s``, ``fit_rms_rad_per_s``, ``wall_seconds``,
+    ``realtime_factor`` (plant + servo alone).
+    """
+    import time
+    from scipy.optimize import least_squares
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    s = dc.replace(scenario, cameras=scenario.cameras)
+    station = build_station(s, cameras=False, check_visibility=False)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    q0 = np.radians(s.robot.q_initial_deg)
+    t0 = 0.1
+    times = [0.0, t0, duration]
+    v = np.zeros((6, 3))
+    v[joint, 1:] = step_rad_per_s
+    q = np.column_stack([q0, q0, q0 + v[:, 2] * (duration - t0)])
+    q_traj = PiecewisePolynomial.FirstOrderHold(times, q)
+    v_traj = PiecewisePolynomial.ZeroOrderHold(times, v)
+    qs = builder.AddSystem(TrajectorySource(q_traj))
+    vs = builder.AddSystem(TrajectorySource(v_traj))
+    builder.Connect(qs.get_output_port(), station.diagram.GetInputPort("joint_position_command"))
+    builder.Connect(vs.get_output_port(), station.diagram.GetInputPort("joint_velocity_command"))
+    logger = LogVectorOutput(station.diagram.GetOutputPort("joint_velocity_measured"), builder, s.time_step)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    station.initialize(context)
+    station.diagram.GetInputPort("gripper_command").FixValue(
+        station.diagram.GetMyMutableContextFromRoot(context), [0.0])
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    wall = time.perf_counter() - start
+    log = logger.FindLog(context)
+    t = log.sample_times()
+    w = log.data()[joint]
+    mask = t >= t0
+
+    def residual(x):
+        T, delay = x
+        tau = np.maximum(t[mask] - t0 - delay, 0.0)
+        return step_rad_per_s * (1.0 - np.exp(-tau / T)) - w[mask]
+
+    fit = least_squares(residual, [0.1, 0.0], bounds=([1e-3, 0.0], [1.0, 0.05]))
+    return {"servo_time_constant_s": float(fit.x[0]), "servo_delay_s": float(fit.x[1]),
+            "fit_rms_rad_per_s": float(np.sqrt(np.mean(fit.fun ** 2))), "wall_seconds": wall,
+            "realtime_factor": duration / wall}

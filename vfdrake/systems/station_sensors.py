@@ -1,0 +1,162 @@
+"""Sensor LeafSystems of the station: camera capture, force/torque sensor, contact truth.
+
+Each is a thin wrapper: the math is in :mod:`vfdrake.sensor_models` and
+:mod:`vfdrake.vision.image_noise`. They run at sensor rates (30 Hz cameras, the F/T sample
+rate), never at the 1 kHz plant rate.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.math import SpatialForce
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
+
+from ..sensor_models import ForceTorqueSensorModel
+
+__all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "add_gray_noise"]
+
+
+def add_gray_noise(gray, sigma, blur_sigma, rng):
+    """Gray-level Gaussian noise (and optional blur) on a uint8 image; returns uint8."""
+    image = gray.astype(np.float32)
+    if blur_sigma > 0:
+        image = cv2.GaussianBlur(image, (0, 0), blur_sigma)
+    if sigma > 0:
+        image = image + rng.standard_normal(image.shape).astype(np.float32) * sigma
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+
+
+class CameraCapture(LeafSystem):
+    """Samples a rendered color image at the camera's frame rate and outputs it in grayscale.
+
+    Rendering happens only here, once per frame (the RgbdSensor renders on demand). Gray-level
+    noise of ``noise_sigma`` (and optional blur) makes the image realistic; frame k's noise is
+    seeded by (seed, camera_index, k), so runs are reproducible.
+
+    Ports
+    -----
+    color_image (input, ImageRgba8U): the RgbdSensor's color output.
+    image (output, ImageGrey8U): the last captured grayscale frame (uint8).
+    capture_time (output, 1-vector, s): capture time of that frame (NaN before the first).
+    """
+
+    def __init__(self, width, height, period, offset, noise_sigma=0.0, blur_sigma=0.0, seed=0,
+                 camera_index=0):
+        super().__init__()
+        self._width, self._height = int(width), int(height)
+        self._noise_sigma, self._blur_sigma = float(noise_sigma), float(blur_sigma)
+        self._seed, self._camera_index = int(seed), int(camera_index)
+        self._period, self._offset = float(period), float(offset)
+        self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(self._width, self._height)))
+        blank = ImageGrey8U(self._width, self._height)
+        blank.mutable_data[:] = 255
+        self._image_index = self.DeclareAbstractState(AbstractValue.Make(blank))
+        self._time_index = self.DeclareDiscreteState(np.array([np.nan, -1.0]))  # [time, frame index]
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, self._offset, self._capture)
+        self.DeclareAbstractOutputPort(
+            "image", lambda: AbstractValue.Make(ImageGrey8U(self._width, self._height)), self._output_image,
+            prerequisites_of_calc={self.abstract_state_ticket(self._image_index)})
+        self.DeclareVectorOutputPort("capture_time", 1, self._output_time,
+                                     prerequisites_of_calc={self.xd_ticket()})
+
+    def _capture(self, context, state):
+        color = self.get_input_port(0).Eval(context)
+        rgba = np.asarray(color.data)
+        if rgba.shape[0] != self._height or rgba.shape[1] != self._width:
+            raise RuntimeError(f"CameraCapture: rendered image is {rgba.shape[1]}x{rgba.shape[0]}, "
+                               f"expected {self._width}x{self._height}")
+        gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
+        frame = int(context.get_discrete_state(self._time_index).get_value()[1]) + 1
+        rng = np.random.default_rng([self._seed, self._camera_index, frame])
+        gray = add_gray_noise(gray, self._noise_sigma, self._blur_sigma, rng)
+        image = state.get_mutable_abstract_state(self._image_index).get_mutable_value()
+        image.mutable_data[:, :, 0] = gray
+        state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([context.get_time(), frame])
+        return EventStatus.Succeeded()
+
+    def _output_image(self, context, output):
+        output.set_value(context.get_abstract_state(self._image_index).get_value())
+
+    def _output_time(self, context, output):
+        output.SetAtIndex(0, context.get_discrete_state(self._time_index).get_value()[0])
+
+
+class ForceTorqueSensor(LeafSystem):
+    """JR3-like F/T sensor on the weld joint between the flange and the gripper (thesis 1.2).
+
+    Reads the plant's reaction force at the weld joint, F_CJc_Jc (on the gripper, by the flange,
+    at the sensor frame S, expressed in S), negates it (action-reaction), so that after a tare
+    the output is the wrench the environment exerts on the tool, and passes it through
+    :class:`vfdrake.sensor_models.ForceTorqueSensorModel` (bias, drift, noise, low-pass).
+
+    Ports
+    -----
+    reaction_forces (input, abstract std::vector<SpatialForce>): the plant's reaction forces.
+    tare_request (input, optional 1-vector): a value > 0.5 at a sample tares the sensor.
+    wrench (output, 6-vector): [Fx, Fy, Fz, Mx, My, Mz] in the sensor frame S, N and N m,
+        the environment's wrench on the tool (plus the tool's weight until tared).
+    """
+
+    def __init__(self, model_value, joint_index, model: ForceTorqueSensorModel, tare_time=-1.0):
+        super().__init__()
+        self._joint_index = int(joint_index)
+        self._model = model
+        self._tare_time = float(tare_time)
+        self.DeclareAbstractInputPort("reaction_forces", model_value)
+        self.DeclareVectorInputPort("tare_request", 1)
+        # state: filtered wrench (6), tare offset (6), [sample index, tared flag]
+        self._state_index = self.DeclareDiscreteState(np.zeros(14))
+        self.DeclarePeriodicDiscreteUpdateEvent(model.sample_period, 0.0, self._update)
+        self.DeclareVectorOutputPort("wrench", 6, self._output, prerequisites_of_calc={self.xd_ticket()})
+
+    def true_wrench(self, context):
+        """Noise-free, untared wrench [F; M] in S from the reaction input (6,)."""
+        forces = self.get_input_port(0).Eval(context)
+        F = forces[self._joint_index]
+        return -np.concatenate([F.translational(), F.rotational()])
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state_index).get_value()
+        y, tare, k, tared = x[:6], x[6:12], int(x[12]), x[13]
+        t = context.get_time()
+        y_new = self._model.advance(y if k > 0 else self.true_wrench(context), self.true_wrench(context), t, k)
+        request = self.get_input_port(1).HasValue(context) and self.get_input_port(1).Eval(context)[0] > 0.5
+        if request or (tared == 0 and 0 <= self._tare_time <= t):
+            tare, tared = y_new.copy(), 1.0
+        discrete_state.get_mutable_vector(self._state_index).set_value(
+            np.concatenate([y_new, tare, [k + 1, tared]]))
+
+    def _output(self, context, output):
+        x = context.get_discrete_state(self._state_index).get_value()
+        output.SetFromVector(x[:6] - x[6:12])
+
+
+class TipContactForce(LeafSystem):
+    """Ground truth: the contact force on the pen tip, in the world frame (evaluation only).
+
+    Sums the point-contact forces on the tip body's geometries from the plant's ContactResults.
+
+    Ports
+    -----
+    contact_results (input, abstract ContactResults).
+    force_W (output, 3-vector, N): force on the tip by whatever touches it, world frame.
+    """
+
+    def __init__(self, model_value, tip_body_index):
+        super().__init__()
+        self._tip = tip_body_index
+        self.DeclareAbstractInputPort("contact_results", model_value)
+        self.DeclareVectorOutputPort("force_W", 3, self._output)
+
+    def _output(self, context, output):
+        results = self.get_input_port(0).Eval(context)
+        f = np.zeros(3)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            if info.bodyA_index() == self._tip:
+                f -= info.contact_force()
+            elif info.bodyB_index() == self._tip:
+                f += info.contact_force()
+        output.SetFromVector(f)
