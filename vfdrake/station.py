@@ -334,13 +334,15 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
 
 
 def render_params():
-    """Renderer: diffuse lab lighting (a ceiling light, four horizontal side lights and a weak
-    headlight), so that no face of a light object renders nearly as dark as a black dot (with the
-    renderer's default headlight alone, faces seen at grazing angles turn black)."""
-    lights = [LightParameter(type="directional", frame="world", direction=[0.0, 0.0, -1.0], intensity=0.75),
-              LightParameter(type="directional", frame="camera", direction=[0.0, 0.0, 1.0], intensity=0.15)]
-    for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-        lights.append(LightParameter(type="directional", frame="world", direction=[dx, dy, 0.0], intensity=0.35))
+    """Renderer: diffuse lab lighting, a ceiling light plus three horizontal side lights 120
+    degrees apart, so that no face of a light object renders nearly as dark as a black dot
+    (with the renderer's default headlight alone, faces seen at grazing angles turn black).
+    Four lights keep a 320x240 render near 7 ms."""
+    lights = [LightParameter(type="directional", frame="world", direction=[0.0, 0.0, -1.0], intensity=0.75)]
+    for k in range(3):
+        angle = 2.0 * math.pi * k / 3.0 + math.pi / 6.0
+        lights.append(LightParameter(type="directional", frame="world",
+                                     direction=[math.cos(angle), math.sin(angle), 0.0], intensity=0.6))
     return RenderEngineVtkParams(lights=lights)
 
 

@@ -20,12 +20,16 @@ __all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "add_gray_no
 
 def add_gray_noise(gray, sigma, blur_sigma, rng):
     """Gray-level Gaussian noise (and optional blur) on a uint8 image; returns uint8."""
+    if sigma <= 0 and blur_sigma <= 0:
+        return gray
     image = gray.astype(np.float32)
     if blur_sigma > 0:
         image = cv2.GaussianBlur(image, (0, 0), blur_sigma)
     if sigma > 0:
-        image = image + rng.standard_normal(image.shape).astype(np.float32) * sigma
-    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+        image += rng.standard_normal(image.shape, dtype=np.float32) * np.float32(sigma)
+    np.rint(image, out=image)
+    np.clip(image, 0, 255, out=image)
+    return image.astype(np.uint8)
 
 
 class CameraCapture(LeafSystem):
