@@ -1,0 +1,193 @@
+"""Tests of the FeatureTracker LeafSystem (windowed extraction + Kalman tracking, two cameras)."""
+import cv2
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
+
+from vfdrake.systems.feature_tracker import FeatureTracker
+from vfdrake.vision.dots import REASON_WRONG_SIZE, REASON_BAD_IMAGE
+from vfdrake.vision.kalman import (TRACK_GATED, TRACK_LOST, TRACK_MEASURED, TRACK_MISSED,
+                                   TRACK_REASONS, TRACK_UNINITIALIZED)
+
+H = 1.0 / 15.0
+BASE = np.array([[100.3, 100.7], [140.2, 101.1], [100.9, 141.4], [141.5, 139.8]])
+OFFSET_CAM2 = np.array([25.0, -8.0])
+
+
+def draw(centres, size=(320, 240)):
+    """Anti-aliased dark disks (radius 4 px) on a light background, cv2 1/16 px fixed point."""
+    image = np.full((size[1], size[0]), 200, np.uint8)
+    for c in np.atleast_2d(centres):
+        cv2.circle(image, (int(round(c[0] * 16)), int(round(c[1] * 16))), 64, 20, -1,
+                   lineType=cv2.LINE_AA, shift=4)
+    return image
+
+
+def rgba(gray):
+    image = ImageRgba8U(gray.shape[1], gray.shape[0])
+    image.mutable_data[:, :, :3] = gray[:, :, None]
+    image.mutable_data[:, :, 3] = 255
+    return image
+
+
+def quantized(centres):
+    return np.round(np.asarray(centres) * 16) / 16
+
+
+def make(initial=True, **kwargs):
+    start = np.stack([BASE + [0.8, -0.6], BASE + OFFSET_CAM2 + [-0.7, 0.9]]) if initial else None
+    system = FeatureTracker(4, H, initial_positions=start, **kwargs)
+    context = system.CreateDefaultContext()
+    return system, context
+
+
+def outputs(system, context):
+    return {name: system.GetOutputPort(name).Eval(context)
+            for name in ("feature_positions", "feature_valid", "feature_covariance",
+                         "predicted_feature_positions", "feature_status")}
+
+
+def test_port_names_and_sizes():
+    system, _ = make()
+    assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
+        "camera1_image", "camera2_image", "predicted_image_velocity"]
+    assert system.GetInputPort("predicted_image_velocity").size() == 16
+    sizes = {system.get_output_port(i).get_name(): system.get_output_port(i).size()
+             for i in range(system.num_output_ports())}
+    assert sizes == {"feature_positions": 16, "feature_valid": 8, "feature_covariance": 16,
+                     "predicted_feature_positions": 16, "feature_status": 8}
+
+
+def test_static_dots_are_measured_in_both_cameras():
+    system, context = make()
+    system.GetInputPort("camera1_image").FixValue(context, rgba(draw(BASE)))
+    system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2)))
+    Simulator(system, context).AdvanceTo(4.5 * H)
+    out = outputs(system, context)
+    truth = quantized(np.vstack([BASE, BASE + OFFSET_CAM2]))
+    assert np.abs(out["feature_positions"].reshape(-1, 2) - truth).max() < 0.2
+    assert out["feature_valid"].tolist() == [1.0] * 8
+    assert np.all(out["feature_status"] == TRACK_REASONS.index(TRACK_MEASURED))
+    assert np.all((out["feature_covariance"] > 0) & (out["feature_covariance"] < 2.0))
+    assert system.feature_reasons(context) == [TRACK_MEASURED] * 8
+
+
+def run_motion(system, context, n_frames, hidden=(), velocity_input=True, speed=85.0):
+    """Dots move at `speed` px/s along u; frames k in `hidden` show no dot in camera 1."""
+    simulator = Simulator(system, context)
+    if velocity_input:
+        system.GetInputPort("predicted_image_velocity").FixValue(context, np.tile([speed, 0.0], 8))
+    log = []
+    for k in range(n_frames):
+        shift = np.array([speed * H * k, 0.0])
+        image1 = draw(np.zeros((0, 2))) if k in hidden else draw(BASE + shift)
+        system.GetInputPort("camera1_image").FixValue(context, rgba(image1))
+        system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2 + shift)))
+        simulator.AdvanceTo((k + 0.5) * H)
+        out = outputs(system, context)
+        next_truth = np.vstack([BASE, BASE + OFFSET_CAM2]) + [speed * H * (k + 1), 0.0]
+        log.append((out, next_truth))
+    return log
+
+
+def test_moving_dots_tracked_with_commanded_image_velocity():
+    system, context = make()
+    # Start with the dots already moving (the filter starts at velocity 0 -> initial transient).
+    log = run_motion(system, context, 20)
+    errors = [np.abs(out["predicted_feature_positions"].reshape(-1, 2) - truth).max()
+              for out, truth in log[6:]]
+    assert all(out["feature_valid"].min() == 1.0 for out, _ in log), "a dot was lost while moving"
+    assert max(errors) < 0.5, f"prediction error up to {max(errors):.2f} px with the command fed in"
+    step = 85.0 * H
+    assert step > 10 * max(errors), "previous-position prediction would be off by a whole step"
+
+
+def test_hidden_three_frames_coasts_and_reacquires_longer_is_lost():
+    system, context = make()
+    log = run_motion(system, context, 20, hidden=range(8, 11))
+    status = np.array([out["feature_status"][:4] for out, _ in log])
+    valid = np.array([out["feature_valid"] for out, _ in log])
+    assert np.all(status[8:11] == TRACK_REASONS.index(TRACK_MISSED)), status[6:13]
+    assert np.all(status[11:] == TRACK_REASONS.index(TRACK_MEASURED)), "not reacquired"
+    assert np.all(valid[8:11, :4] == 0) and np.all(valid[:, 4:] == 1), "camera 2 must be unaffected"
+    variance = np.array([out["feature_covariance"][0] for out, _ in log])
+    assert variance[8] < variance[9] < variance[10], "covariance should grow while coasting"
+    coast = np.array([out["feature_positions"][:2] for out, _ in log[8:11]])
+    truth = np.array([BASE[0] + [85.0 * H * k, 0.0] for k in range(8, 11)])
+    assert np.abs(coast - truth).max() < 1.0, "coasted positions drifted"
+
+    system, context = make()
+    log = run_motion(system, context, 16, hidden=range(5, 16))
+    status = np.array([out["feature_status"][:4] for out, _ in log])
+    assert np.all(status[9:] == TRACK_REASONS.index(TRACK_LOST)), status[:, 0]
+    assert "lost" in system.feature_reasons(context)[0]
+
+
+def test_bad_images_give_invalid_features_with_reasons_not_exceptions():
+    system, context = make()
+    system.GetInputPort("camera1_image").FixValue(context, rgba(draw(BASE, size=(640, 480))))
+    simulator = Simulator(system, context)
+    system.GetInputPort("predicted_image_velocity").FixValue(context, np.full(16, np.nan))
+    simulator.AdvanceTo(0.5 * H)  # camera 2 not connected, NaN velocity
+    out = outputs(system, context)
+    reasons = system.feature_reasons(context)
+    assert out["feature_valid"].tolist() == [0.0] * 8
+    assert all(REASON_WRONG_SIZE in r for r in reasons[:4]), reasons
+    assert all("not connected" in r for r in reasons[4:]), reasons
+    assert np.isfinite(out["feature_positions"]).all() and np.isfinite(out["feature_covariance"]).all()
+    system.GetInputPort("camera1_image").FixValue(context, ImageRgba8U(0, 0))
+    system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2)))
+    simulator.AdvanceTo(1.5 * H)
+    out = outputs(system, context)
+    reasons = system.feature_reasons(context)
+    assert all(REASON_BAD_IMAGE in r or REASON_WRONG_SIZE in r for r in reasons[:4]), reasons
+    assert out["feature_valid"].tolist() == [0.0] * 4 + [1.0] * 4
+
+
+def test_uninitialized_until_positions_are_set():
+    system, context = make(initial=False)
+    system.GetInputPort("camera1_image").FixValue(context, rgba(draw(BASE)))
+    system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2)))
+    simulator = Simulator(system, context)
+    simulator.AdvanceTo(1.5 * H)
+    out = outputs(system, context)
+    assert np.all(out["feature_status"] == TRACK_REASONS.index(TRACK_UNINITIALIZED))
+    assert out["feature_valid"].max() == 0.0
+    system.set_feature_positions(context, BASE + 0.5, camera=0)
+    simulator.AdvanceTo(2.5 * H)
+    out = outputs(system, context)
+    assert out["feature_valid"].tolist() == [1.0] * 4 + [0.0] * 4
+    assert np.abs(out["feature_positions"][:8].reshape(4, 2) - quantized(BASE)).max() < 0.2
+
+
+def test_grey_images_and_gate_against_foreign_blob():
+    system = FeatureTracker(1, H, initial_positions=[[100.0, 100.0], [100.0, 100.0]], image_type="grey")
+    context = system.CreateDefaultContext()
+    simulator = Simulator(system, context)
+
+    def grey(centres):
+        gray = draw(centres)
+        image = ImageGrey8U(320, 240)
+        image.mutable_data[:, :, 0] = gray
+        return image
+
+    system.GetInputPort("camera1_image").FixValue(context, grey([[100.0, 100.0]]))
+    system.GetInputPort("camera2_image").FixValue(context, grey([[100.0, 100.0]]))
+    simulator.AdvanceTo(3.5 * H)
+    assert outputs(system, context)["feature_valid"].tolist() == [1.0, 1.0]
+    # The dot disappears from camera 1 and another one shows 8 px away: gated, not locked on.
+    system.GetInputPort("camera1_image").FixValue(context, grey([[100.0, 108.0]]))
+    simulator.AdvanceTo(5.5 * H)
+    out = outputs(system, context)
+    assert out["feature_status"][0] == TRACK_REASONS.index(TRACK_GATED), system.feature_reasons(context)
+    assert np.abs(out["predicted_feature_positions"][:2] - [100.0, 100.0]).max() < 0.5
+
+
+def test_configuration_errors_raise_at_construction():
+    with pytest.raises(ValueError, match="odd"):
+        FeatureTracker(4, H, window=14)
+    with pytest.raises(ValueError, match="image_type"):
+        FeatureTracker(4, H, image_type="bgr")
+    with pytest.raises(ValueError, match="num_features"):
+        FeatureTracker(0, H)

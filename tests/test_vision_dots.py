@@ -1,0 +1,163 @@
+"""Tests of the windowed dot extractor (thesis section 2.3, feature extraction)."""
+
+import cv2
+import numpy as np
+import pytest
+
+from vfdrake.vision import bench
+from vfdrake.vision.dots import (DEFAULT_WEIGHTING, REASON_BAD_IMAGE, REASON_BAD_PREDICTION,
+                                 REASON_NO_DARK_PIXEL, REASON_OK, REASON_TOUCHES_BORDER,
+                                 REASON_WINDOW_OUTSIDE, REASON_WRONG_SIZE, extract_dot, extract_dots)
+
+
+def cv2_dot_image(rng, n_dots=4, shape=(240, 320)):
+    """Centroid source drawing anti-aliased disks with cv2.circle (1/16 px fixed point)."""
+    image = np.full(shape, 200, np.uint8)
+    centres = []
+    while len(centres) < n_dots:
+        c = rng.uniform([15, 15], [shape[1] - 15, shape[0] - 15])
+        if all(np.linalg.norm(c - o) > 25 for o in centres):
+            centres.append(c)
+    centres = np.round(np.array(centres) * 16) / 16
+    for c in centres:
+        radius = rng.uniform(3.0, 6.0)
+        cv2.circle(image, (int(c[0] * 16), int(c[1] * 16)), int(round(radius * 16)), 20, -1,
+                   lineType=cv2.LINE_AA, shift=4)
+    return image, centres
+
+
+def rms(errors):
+    return float(np.sqrt(np.mean(np.sum(np.asarray(errors) ** 2, axis=1))))
+
+
+def test_default_weighting_is_darkness():
+    assert DEFAULT_WEIGHTING == "darkness"
+
+
+@pytest.mark.parametrize("source", [bench.synthetic_dot_image, cv2_dot_image], ids=["supersampled", "cv2_aa"])
+def test_centroid_accuracy_noise_free_and_noisy(source):
+    errors, invalid = bench.centroid_errors_px(source, n_images=40, noise_sigma=0.0, seed=1)
+    assert invalid == 0, f"{invalid} dots not extracted on clean images"
+    assert rms(errors) <= 0.2, f"noise-free centroid RMS {rms(errors):.3f} px > 0.2 px"
+    errors, invalid = bench.centroid_errors_px(source, n_images=40, noise_sigma=2.0, seed=2)
+    assert invalid == 0
+    assert rms(errors) <= 0.3, f"centroid RMS with sigma=2 noise {rms(errors):.3f} px > 0.3 px"
+
+
+def test_thesis_intensity_weighting_is_biased_compared_with_darkness():
+    # Anti-aliased dots on a brightness gradient: intensity weights favour the light rim.
+    def source(rng):
+        return bench.synthetic_dot_image(rng, gradient_max=0.5)
+
+    results = {}
+    for weighting in ("intensity", "darkness", "background"):
+        errors, invalid = bench.centroid_errors_px(source, n_images=40, seed=3, weighting=weighting)
+        assert invalid == 0
+        results[weighting] = rms(errors)
+    assert results["intensity"] >= 2.0 * results["darkness"], (
+        f"expected the thesis weighting to be >= 2x worse: {results}")
+    assert results["background"] < results["darkness"], f"background weighting not better: {results}"
+
+
+def test_intensity_weighting_pulls_towards_the_lighter_side():
+    # Strong horizontal gradient: the right side of the dot's rim is lighter.
+    image = bench.render_dots([[160.3, 120.0]], 5.0, gradient=(2.0, 0.0), background=150.0)
+    thesis = extract_dot(image, (160, 120), weighting="intensity")
+    ours = extract_dot(image, (160, 120), weighting="darkness")
+    assert thesis.valid and ours.valid
+    assert thesis.uv[0] - 160.3 > 0.2, f"intensity weighting bias {thesis.uv[0] - 160.3:.3f} px not towards +u"
+    assert abs(ours.uv[0] - 160.3) < abs(thesis.uv[0] - 160.3) / 3
+
+
+def test_nearest_dark_pixel_selects_the_nearer_dot():
+    image = bench.render_dots([[100.0, 100.0], [109.0, 100.0]], 3.0)
+    result = extract_dot(image, (103.0, 100.0))
+    assert result.valid and np.allclose(result.uv, [100.0, 100.0], atol=0.2), result
+    result = extract_dot(image, (106.0, 100.0))
+    assert np.allclose(result.uv, [109.0, 100.0], atol=0.2), result
+
+
+def test_region_touching_window_border_is_reported_but_valid():
+    image = bench.render_dots([[100.0, 100.0]], 9.0)
+    result = extract_dot(image, (100.0, 100.0), window=15)
+    assert result.valid and result.reason == REASON_TOUCHES_BORDER
+    assert result.n_pixels <= 15 * 15
+    small = extract_dot(bench.render_dots([[100.0, 100.0]], 4.0), (101.0, 99.0))
+    assert small.reason == REASON_OK and 40 < small.n_pixels < 60
+
+
+def test_border_retry_window_gives_the_whole_blob():
+    image = bench.render_dots([[100.0, 112.0]], 4.0)
+    # Predicted 6 px above the dot: the 15x15 window (rows 99..113) cuts off its lower part.
+    cut = extract_dot(image, (100.0, 106.0))
+    assert cut.reason == REASON_TOUCHES_BORDER and cut.uv[1] < 111.5, cut
+    whole = extract_dot(image, (100.0, 106.0), border_retry_window=31)
+    assert whole.reason == REASON_OK and np.allclose(whole.uv, [100.0, 112.0], atol=0.2), whole
+    near_edge = bench.render_dots([[10.0, 100.0]], 9.0)
+    kept = extract_dot(near_edge, (10.0, 100.0), border_retry_window=31)
+    assert kept.reason == REASON_TOUCHES_BORDER, "retry leaving the image keeps the first result"
+    with pytest.raises(ValueError, match="exceed"):
+        extract_dot(image, (100, 100), border_retry_window=15)
+
+
+@pytest.mark.parametrize("gray, prediction, reason", [
+    (np.zeros((0, 0), np.uint8), (5, 5), REASON_BAD_IMAGE),
+    (None, (5, 5), REASON_BAD_IMAGE),
+    (np.zeros((240, 320, 4), np.uint8), (50, 50), REASON_BAD_IMAGE),
+    (np.zeros((240, 320), np.int64), (50, 50), REASON_BAD_IMAGE),
+    (np.zeros((240, 320), np.uint8), (np.nan, 50), REASON_BAD_PREDICTION),
+    (np.zeros((240, 320), np.uint8), (np.inf, 50), REASON_BAD_PREDICTION),
+    (np.zeros((240, 320), np.uint8), "not a point", REASON_BAD_PREDICTION),
+    (np.zeros((240, 320), np.uint8), (3.0, 50), REASON_WINDOW_OUTSIDE),
+    (np.zeros((240, 320), np.uint8), (316.6, 50), REASON_WINDOW_OUTSIDE),
+    (np.zeros((240, 320), np.uint8), (1e9, -1e9), REASON_WINDOW_OUTSIDE),
+    (np.full((240, 320), 255, np.uint8), (50, 50), REASON_NO_DARK_PIXEL),
+])
+def test_bad_input_gives_invalid_with_reason(gray, prediction, reason):
+    result = extract_dot(gray, prediction)
+    assert not result.valid
+    assert result.reason == reason
+    assert np.isnan(result.uv).all() and result.n_pixels == 0
+
+
+def test_wrong_image_size_and_clipped_window():
+    image = bench.render_dots([[5.0, 50.0]], 3.0)
+    assert extract_dot(image, (5, 50), expected_shape=(480, 640)).reason == REASON_WRONG_SIZE
+    assert extract_dot(image, (5, 50)).reason == REASON_WINDOW_OUTSIDE
+    clipped = extract_dot(image, (5, 50), clip_window=True)
+    assert clipped.valid and np.allclose(clipped.uv, [5.0, 50.0], atol=0.2), clipped
+    assert extract_dot(image, (-20, 50), clip_window=True).reason == REASON_WINDOW_OUTSIDE
+
+
+def test_configuration_errors_raise():
+    image = np.zeros((240, 320), np.uint8)
+    with pytest.raises(ValueError, match="odd"):
+        extract_dot(image, (50, 50), window=14)
+    with pytest.raises(ValueError, match="weighting"):
+        extract_dot(image, (50, 50), weighting="mass")
+
+
+def test_float_image_matches_uint8():
+    image = bench.render_dots([[80.4, 60.7]], 4.0)
+    a = extract_dot(image, (81, 60))
+    b = extract_dot(image.astype(np.float32), (81, 60))
+    assert np.allclose(a.uv, b.uv, atol=1e-9)
+
+
+def test_extract_dots_mixed_rows():
+    centres = np.array([[50.2, 60.1], [150.7, 90.3], [250.0, 200.0]])
+    image = bench.render_dots(centres, 4.0)
+    result = extract_dots(image, [[51, 59], [np.nan, 1], [2, 2], [250.5, 199.2]])
+    assert result.valid.tolist() == [True, False, False, True]
+    assert result.reasons[1] == REASON_BAD_PREDICTION and result.reasons[2] == REASON_WINDOW_OUTSIDE
+    assert np.allclose(result.uv[[0, 3]], centres[[0, 2]], atol=0.2)
+    bad = extract_dots(np.zeros((0, 0)), np.zeros((2, 2)))
+    assert bad.reasons == [REASON_BAD_IMAGE] * 2 and not bad.valid.any()
+
+
+def test_speed_four_dots_against_full_frame():
+    # Loose bound (shared 2-core machine); the benchmark reports the real median.
+    windowed = bench.extract_4dots_median_ms(repeats=300)
+    full = bench.fullframe_cc_median_ms(repeats=100)
+    assert windowed < 0.5, f"4-dot windowed extraction median {windowed:.3f} ms"
+    assert full > windowed, f"full frame {full:.3f} ms not slower than windows {windowed:.3f} ms"

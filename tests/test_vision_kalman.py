@@ -1,0 +1,166 @@
+"""Tests of the feature Kalman tracker (thesis eqs. 2.34-2.39)."""
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are
+
+from vfdrake.vision import bench
+from vfdrake.vision.dots import extract_dots
+from vfdrake.vision.kalman import (ImageFeatureKalman, KalmanParameters, TRACK_GATED, TRACK_LOST,
+                                   TRACK_MEASURED, TRACK_MISSED, TRACK_REASONS, TRACK_UNINITIALIZED,
+                                   gate_threshold, transition_matrices)
+
+
+def test_thesis_pole_and_matrices():
+    params = KalmanParameters(period=1 / 15)
+    assert params.a == pytest.approx(0.5134, abs=1e-4), "a = exp(-h/T_rob) should match the thesis's 0.5134"
+    A, B = transition_matrices(1 / 15, 0.1)
+    assert np.allclose(A, [[1, 1 / 15], [0, 0.5134]], atol=1e-4) and np.allclose(B, [0, 1 - 0.5134], atol=1e-4)
+    assert gate_threshold(0.99) == pytest.approx(9.2103, abs=1e-3)  # chi2.ppf(0.99, 2)
+
+
+def test_zoh_discretization_is_exact_for_first_order_robot():
+    h, T, command = 1 / 15, 0.1, 85.0
+    A, B = transition_matrices(h, T, "zoh")
+    # Fine-step integration of pdot = v, vdot = (u - v) / T from rest over one period.
+    p, v, dt = 0.0, 0.0, 1e-6
+    for _ in range(int(round(h / dt))):
+        p, v = p + v * dt, v + (command - v) / T * dt
+    x = A @ [0.0, 0.0] + B * command
+    assert np.allclose(x, [p, v], rtol=1e-4), f"zoh step {x} vs integrated {[p, v]}"
+
+
+def reference_predictor(y, u, params, x0, P0):
+    """Textbook scalar-coordinate predictor-form Kalman filter written out from eqs. 2.37-2.39."""
+    A, B = transition_matrices(params.period, params.robot_time_constant)
+    C = np.array([[1.0, 0.0]])
+    R1, R2, R12 = np.array(params.R1), params.R2, np.array(params.R12).reshape(2, 1)
+    x, P = np.array(x0, float).reshape(2, 1), np.array(P0, float)
+    out = []
+    for yk, uk in zip(y, u):
+        K = (A @ P @ C.T + R12) @ np.linalg.inv(R2 + C @ P @ C.T)
+        x = A @ x + B.reshape(2, 1) * uk + K @ (np.array([[yk]]) - C @ x)
+        P = A @ P @ A.T + R1 - K @ (C @ P @ A.T + R12.T)
+        out.append((x.ravel().copy(), P.copy()))
+    return out
+
+
+def test_vectorized_filter_matches_written_out_equations():
+    rng = np.random.default_rng(0)
+    params = KalmanParameters(period=1 / 30, gate_probability=1 - 1e-12)
+    tracker = ImageFeatureKalman(3, params)
+    tracker.initialize(rng.uniform(50, 100, (3, 2)))
+    x0, P0 = tracker.x.copy(), tracker.cov.copy()
+    y = x0[:, :, 0][None] + np.cumsum(rng.normal(0, 1, (20, 3, 2)), axis=0)
+    u = rng.normal(0, 30, (20, 3, 2))
+    for k in range(20):
+        tracker.update(y[k], np.ones(3, bool), u[k])
+    for point in range(3):
+        for coord in range(2):
+            expected = reference_predictor(y[:, point, coord], u[:, point, coord], params,
+                                           x0[point, coord], P0[point, coord])[-1]
+            assert np.allclose(tracker.x[point, coord], expected[0], atol=1e-9)
+            assert np.allclose(tracker.cov[point, coord], expected[1], atol=1e-9)
+
+
+def test_covariance_converges_to_riccati_solution():
+    params = KalmanParameters(period=1 / 15)
+    tracker = ImageFeatureKalman(1, params)
+    tracker.initialize([[100.0, 100.0]])
+    for _ in range(200):
+        tracker.update([[100.0, 100.0]], [True])
+    A, _ = transition_matrices(params.period, params.robot_time_constant)
+    P_are = solve_discrete_are(A.T, np.array([[1.0], [0.0]]), np.array(params.R1), np.array([[params.R2]]))
+    assert np.allclose(tracker.cov[0, 0], P_are, rtol=1e-6), f"{tracker.cov[0, 0]} vs Riccati {P_are}"
+
+
+@pytest.mark.parametrize("rate_hz", [15.0, 30.0])
+def test_prediction_beats_previous_position_during_motion(rate_hz):
+    run = bench.tracking_prediction_errors(rate_hz=rate_hz, seed=4)
+    assert run["all_tracked"], f"dots lost or missed at {rate_hz} Hz: {run}"
+    assert run["kalman_rms_px"] * 2.0 <= run["previous_rms_px"], (
+        f"Kalman prediction {run['kalman_rms_px']:.2f} px not 2x better than previous position "
+        f"{run['previous_rms_px']:.2f} px at {rate_hz} Hz")
+
+
+def moving_dot_frames(rate_hz, n_frames, hidden=(), intruder=None):
+    """Dot moving at 85 px/s along u (steady, so the command equals the velocity)."""
+    h = 1.0 / rate_hz
+    for k in range(n_frames):
+        centre = np.array([60.0 + 85.0 * h * k, 120.0])
+        centres = [] if k in hidden else [centre]
+        if intruder is not None and k in hidden:
+            centres.append(centre + intruder)
+        image = bench.render_dots(np.array(centres).reshape(-1, 2), 4.0) if centres else bench.render_dots(
+            np.zeros((0, 2)), 4.0)
+        yield image, centre
+
+
+def run_track(rate_hz, n_frames, hidden=(), intruder=None):
+    params = KalmanParameters(period=1.0 / rate_hz)
+    tracker = ImageFeatureKalman(1, params)
+    statuses, errors, variances = [], [], []
+    for k, (image, centre) in enumerate(moving_dot_frames(rate_hz, n_frames, hidden, intruder)):
+        if k == 0:
+            tracker.initialize([centre], velocity=[[85.0, 0.0]])
+        variances.append(tracker.predicted_variance[0, 0])
+        result = extract_dots(image, tracker.predicted_uv, border_retry_window=31)
+        errors.append(np.linalg.norm(tracker.predicted_uv[0] - centre))
+        tracker.update(result.uv, result.valid, [[85.0, 0.0]])
+        statuses.append(TRACK_REASONS[tracker.status[0]])
+    return statuses, errors, variances
+
+
+def test_hidden_three_frames_is_coasted_and_reacquired():
+    statuses, errors, variances = run_track(15.0, 20, hidden=range(8, 11))
+    assert statuses[8:11] == [TRACK_MISSED] * 3, statuses
+    assert statuses[11:] == [TRACK_MEASURED] * 9, f"not reacquired after the occlusion: {statuses}"
+    assert variances[9] < variances[10] < variances[11], f"covariance did not grow while coasting: {variances}"
+    assert max(errors[8:12]) < 2.0, f"coasted prediction drifted: {errors[8:12]}"
+
+
+def test_hidden_longer_than_max_misses_is_reported_lost():
+    statuses, _, _ = run_track(15.0, 20, hidden=range(8, 16))
+    assert statuses[8:12] == [TRACK_MISSED] * 4
+    assert statuses[12:] == [TRACK_LOST] * 8, f"expected lost after 5 misses, and to stay lost: {statuses}"
+
+
+@pytest.mark.parametrize("rate_hz", [15.0, 30.0])
+def test_gate_rejects_another_blob_instead_of_locking_on(rate_hz):
+    # While the dot is hidden, another dot of the same size appears 8 px away (its rim inside the
+    # 15x15 window, so the extractor finds it); the gate must reject it in all three frames.
+    statuses, errors, _ = run_track(rate_hz, 16, hidden=range(8, 11), intruder=np.array([0.0, 8.0]))
+    assert statuses[8:11] == [TRACK_GATED] * 3, statuses
+    assert statuses[11:] == [TRACK_MEASURED] * 5, statuses
+    assert max(errors) < 1.0, f"prediction was pulled towards the intruder: {max(errors):.2f} px"
+
+
+def test_lost_and_uninitialized_points_are_frozen():
+    tracker = ImageFeatureKalman(2, KalmanParameters(period=1 / 15, max_misses=2))
+    assert tracker.reasons == [TRACK_UNINITIALIZED] * 2
+    tracker.initialize([[10.0, 10.0]], indices=[0])
+    for _ in range(3):
+        tracker.update(np.full((2, 2), np.nan), [False, False], [[100.0, 0.0], [100.0, 0.0]])
+    assert tracker.reasons == [TRACK_LOST, TRACK_UNINITIALIZED]
+    frozen = tracker.x.copy()
+    tracker.update([[10.0, 10.0], [5.0, 5.0]], [True, True])
+    assert np.array_equal(tracker.x, frozen) and tracker.lost.tolist() == [True, False]
+    tracker.initialize([[12.0, 10.0]], indices=[0])
+    tracker.update([[12.0, 10.0], [0.0, 0.0]], [True, True])
+    assert tracker.reasons[0] == TRACK_MEASURED
+
+
+def test_nan_command_and_measurement_do_not_propagate():
+    tracker = ImageFeatureKalman(1, KalmanParameters(period=1 / 15))
+    tracker.initialize([[50.0, 50.0]])
+    tracker.update([[np.nan, 50.0]], [True], [[np.nan, np.inf]])
+    assert np.isfinite(tracker.x).all() and tracker.reasons == [TRACK_MISSED]
+
+
+@pytest.mark.parametrize("kwargs", [dict(period=0.0), dict(period=1 / 15, R2=0.0),
+                                    dict(period=1 / 15, R1=((1, 2), (3, 4))),
+                                    dict(period=1 / 15, max_misses=0),
+                                    dict(period=1 / 15, gate_probability=1.0),
+                                    dict(period=1 / 15, discretization="euler")])
+def test_parameter_validation(kwargs):
+    with pytest.raises(ValueError):
+        KalmanParameters(**kwargs)

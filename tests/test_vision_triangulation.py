@@ -1,0 +1,69 @@
+"""Tests of stereo triangulation."""
+import numpy as np
+import pytest
+
+from vfdrake.camera import make_K, project_points
+from vfdrake.geometry import invert_pose, transform_points
+from vfdrake.vision.bench import look_at_pose
+from vfdrake.vision.triangulation import triangulate_points
+
+K1 = make_K(850.0, 850.0, 159.5, 119.5)
+K2 = make_K(840.0, 845.0, 162.0, 118.0)
+# The thesis's rig: baseline ~0.7 m, ~2 m from the work space.
+X_WC1 = look_at_pose([-0.35, -0.3, 2.0], [0.0, 0.0, 0.0], up_W=(0.0, 1.0, 0.0))
+X_WC2 = look_at_pose([0.35, -0.3, 2.0], [0.0, 0.0, 0.0], up_W=(0.0, 1.0, 0.0))
+
+
+def scene_points(rng, count=30):
+    return rng.uniform([-0.15, -0.1, -0.1], [0.15, 0.1, 0.1], (count, 3))
+
+
+def test_exact_points_are_recovered():
+    rng = np.random.default_rng(0)
+    p_W = scene_points(rng)
+    dist = (-0.1, 0.02)
+    result = triangulate_points(K1, X_WC1, project_points(K1, X_WC1, p_W, dist), K2, X_WC2,
+                                project_points(K2, X_WC2, p_W), dist1=dist)
+    assert result.valid.all()
+    assert np.abs(result.p_W - p_W).max() < 1e-9, "noise-free triangulation not exact"
+    assert result.reprojection_error_px.max() < 1e-6
+    assert np.all((result.depth > 1.8) & (result.depth < 2.3))
+
+
+def test_refinement_minimises_reprojection_error_and_depth_error_is_small():
+    rng = np.random.default_rng(1)
+    p_W = scene_points(rng, 200)
+    uv1 = project_points(K1, X_WC1, p_W) + rng.normal(0, 0.5, (200, 2))
+    uv2 = project_points(K2, X_WC2, p_W) + rng.normal(0, 0.5, (200, 2))
+    linear = triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2)
+    refined = triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2, refine=True)
+    cost = lambda r: np.sum(r.reprojection_error_px ** 2, axis=1)  # noqa: E731
+    assert np.all(cost(refined) <= cost(linear) + 1e-9), "refinement increased a reprojection error"
+    assert cost(refined).sum() < cost(linear).sum()
+    # Thesis error analysis: dZ ~ Z^2 du / (b f) ~ 4 * 0.5 / (0.7 * 850) ~ 3.4 mm per 0.5 px.
+    error = np.linalg.norm(refined.p_W - p_W, axis=1)
+    assert np.sqrt(np.mean(error ** 2)) < 0.006, f"3-D RMS error {np.sqrt(np.mean(error ** 2)):.4f} m"
+
+
+def test_invalid_rows_and_points_behind_the_cameras():
+    p_W = np.array([[0.0, 0.0, 0.0], [0.05, 0.02, 0.0], [0.0, 0.0, 0.0]])
+    uv1 = project_points(K1, X_WC1, p_W)
+    uv2 = project_points(K2, X_WC2, p_W)
+    uv1[1] = np.nan
+    # A point 3 m behind both cameras projects to finite pixels with negative depth.
+    behind = np.array([[0.0, -0.6, 4.0]])
+    p_C1 = transform_points(invert_pose(X_WC1), behind)
+    uv1[2] = K1[:2, :2] @ (p_C1[0, :2] / p_C1[0, 2]) + K1[:2, 2]
+    p_C2 = transform_points(invert_pose(X_WC2), behind)
+    uv2[2] = K2[:2, :2] @ (p_C2[0, :2] / p_C2[0, 2]) + K2[:2, 2]
+    result = triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2, refine=True)
+    assert result.valid.tolist() == [True, False, False]
+    assert np.isnan(result.p_W[1:]).all() and np.isnan(result.reprojection_error_px[1:]).all()
+
+
+def test_configuration_errors_raise():
+    uv = np.zeros((2, 2))
+    with pytest.raises(ValueError, match="X_WC2"):
+        triangulate_points(K1, X_WC1, uv, K2, 2.0 * X_WC2, uv)
+    with pytest.raises(ValueError, match="shape"):
+        triangulate_points(K1, X_WC1, uv, K2, X_WC2, np.zeros((3, 2)))

@@ -1,0 +1,261 @@
+"""Drake system: windowed dot extraction + Kalman tracking in two (or more) cameras.
+
+Thin wrapper over :func:`vfdrake.vision.dots.extract_dots` and
+:func:`vfdrake.vision.kalman.tracker_step` (thesis section 2.3, eqs. 2.34-2.39). A periodic
+discrete update at the controller period h reads both images, extracts each feature in a
+window placed at its Kalman prediction and advances the filter with the commanded image
+velocity. Bad images, NaN predictions, missing dots and gated measurements never raise: the
+feature is reported invalid (``feature_valid`` = 0) and :meth:`FeatureTracker.feature_reasons`
+says why.
+
+Vector layout of every per-feature port: camera-major, ``[cam1 f1, cam1 f2, ..., cam2 f1, ...]``,
+with (u, v) pairs for the 2-per-feature ports.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
+
+from ..vision.dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, DOT_REASONS,
+                           REASON_BAD_IMAGE, REASON_OK, REASON_WRONG_SIZE, extract_dots)
+from ..vision.kalman import (KalmanParameters, TRACK_LOST, TRACK_MEASURED, TRACK_REASONS,
+                             TRACK_UNINITIALIZED, initial_state, tracker_step)
+
+__all__ = ["FeatureTracker"]
+
+_REASON_NOT_CONNECTED = "image input is not connected"
+_EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED,)
+_ALL_DOT_REASONS = DOT_REASONS + _EXTRA_DOT_REASONS
+
+
+class FeatureTracker(LeafSystem):
+    """Track ``num_features`` black dots in each of ``num_cameras`` images.
+
+    Input ports
+    -----------
+    camera1_image, camera2_image, ... : Abstract ``ImageRgba8U`` (default) or ``ImageGrey8U``
+        Colour images are converted with ``cv2.cvtColor(..., cv2.COLOR_RGBA2GRAY)``.
+    predicted_image_velocity : vector, size 2 * num_features * num_cameras, px/s
+        ``J'' rdot(k)``: the image velocity the commanded velocity screw would give (thesis eq.
+        2.35 input). Optional: unconnected or NaN entries count as 0.
+
+    Output ports
+    ------------
+    feature_positions : vector, size 2 * F * C, px
+        Measured positions from the latest update; for features not measured there (missed,
+        gated, lost) the Kalman prediction used for that frame.
+    feature_valid : vector, size F * C, 0/1
+        1 where the latest update measured the feature and the gate accepted it.
+    feature_covariance : vector, size 2 * F * C, px^2
+        Position variances P[0, 0] of ``predicted_feature_positions`` (they grow while coasting).
+    predicted_feature_positions : vector, size 2 * F * C, px
+        Kalman prediction xhat(k+1 | k): where the next windows go.
+    feature_status : vector, size F * C
+        Track status code, index into ``vfdrake.vision.kalman.TRACK_REASONS``.
+
+    Parameters
+    ----------
+    num_features : int
+        Features per camera.
+    period : float
+        Update period h in seconds (1/15 s in the thesis, 1/30 s at video rate).
+    initial_positions : array_like, shape (C, F, 2) or (2 F C,), optional
+        Start positions in pixels; without them every feature starts ``TRACK_UNINITIALIZED``
+        until :meth:`set_feature_positions`.
+    num_cameras : int
+    image_size : (int, int)
+        Expected (width, height) of every image; another size makes its features invalid.
+    image_type : {"rgba", "grey"}
+    window, threshold, weighting
+        Dot extraction settings (:func:`vfdrake.vision.dots.extract_dot`).
+    border_retry_window : int, optional
+        Window for re-extracting a region that touches the window border (default
+        ``2 * window + 1``), so a foreign blob is gated at its true distance.
+    kalman : KalmanParameters, optional
+        Filter parameters; default the thesis's with ``period``.
+    offset : float
+        Time of the first update in seconds.
+    """
+
+    def __init__(self, num_features, period, initial_positions=None, num_cameras=2,
+                 image_size=(320, 240), image_type="rgba", window=DEFAULT_WINDOW,
+                 threshold=DEFAULT_THRESHOLD, weighting=None, kalman=None, offset=0.0,
+                 border_retry_window=None):
+        super().__init__()
+        if int(num_features) != num_features or num_features < 1:
+            raise ValueError(f"num_features must be a positive integer, got {num_features!r}")
+        if int(num_cameras) != num_cameras or num_cameras < 1:
+            raise ValueError(f"num_cameras must be a positive integer, got {num_cameras!r}")
+        if image_type not in ("rgba", "grey"):
+            raise ValueError(f"image_type must be 'rgba' or 'grey', got {image_type!r}")
+        weighting = DEFAULT_WEIGHTING if weighting is None else weighting
+        self._params = kalman if kalman is not None else KalmanParameters(period=float(period))
+        if abs(self._params.period - period) > 1e-12:
+            raise ValueError(f"kalman.period {self._params.period} differs from period {period}")
+        self._F, self._C = int(num_features), int(num_cameras)
+        self._P = self._F * self._C
+        self._image_size = (int(image_size[0]), int(image_size[1]))
+        self._image_type = image_type
+        self._window, self._threshold, self._weighting = int(window), float(threshold), weighting
+        self._retry = 2 * int(window) + 1 if border_retry_window is None else border_retry_window
+        extract_dots(np.zeros((1, 1), np.uint8), np.zeros((0, 2)), self._window, self._threshold,
+                     weighting, border_retry_window=self._retry)  # validates the settings
+        P = self._P
+        # Discrete state layout (one group): x (4P), cov (8P), misses (P), status (P),
+        # reported positions (2P), valid (P), dot reason code (P).
+        self._slices = {}
+        start = 0
+        for name, size in (("x", 4 * P), ("cov", 8 * P), ("misses", P), ("status", P),
+                           ("positions", 2 * P), ("valid", P), ("dot_reason", P)):
+            self._slices[name] = slice(start, start + size)
+            start += size
+        initial = np.zeros(start)
+        initial[self._slices["status"]] = TRACK_REASONS.index(TRACK_UNINITIALIZED)
+        if initial_positions is not None:
+            self._write_initial(initial, np.asarray(initial_positions, dtype=float).reshape(P, 2),
+                                np.arange(P))
+        self._state_index = self.DeclareDiscreteState(initial)
+
+        model = ImageRgba8U(*self._image_size) if image_type == "rgba" else ImageGrey8U(*self._image_size)
+        self._image_ports = [self.DeclareAbstractInputPort(f"camera{c + 1}_image", AbstractValue.Make(model))
+                             for c in range(self._C)]
+        self._velocity_port = self.DeclareVectorInputPort("predicted_image_velocity", 2 * P)
+        self.DeclarePeriodicDiscreteUpdateEvent(float(period), float(offset), self._update)
+        ticket = {self.xd_ticket()}
+        for name, size, part in (("feature_positions", 2 * P, "positions"), ("feature_valid", P, "valid"),
+                                 ("feature_covariance", 2 * P, None),
+                                 ("predicted_feature_positions", 2 * P, None),
+                                 ("feature_status", P, "status")):
+            self.DeclareVectorOutputPort(name, size, self._make_calc(name, part),
+                                         prerequisites_of_calc=ticket)
+
+    # ------------------------------------------------------------------ state helpers
+    def _unpack(self, vector):
+        s, P = self._slices, self._P
+        return (vector[s["x"]].reshape(P, 2, 2).copy(), vector[s["cov"]].reshape(P, 2, 2, 2).copy(),
+                vector[s["misses"]].astype(int), vector[s["status"]].astype(int))
+
+    def _write_initial(self, vector, uv, indices):
+        s, P = self._slices, self._P
+        x = vector[s["x"]].reshape(P, 2, 2)
+        cov = vector[s["cov"]].reshape(P, 2, 2, 2)
+        x0, cov0 = initial_state(uv, self._params)
+        x[indices], cov[indices] = x0, cov0
+        vector[s["x"]] = x.ravel()
+        vector[s["cov"]] = cov.ravel()
+        vector[s["misses"]][indices] = 0
+        vector[s["status"]][indices] = TRACK_REASONS.index(TRACK_MEASURED)
+        vector[s["positions"]].reshape(P, 2)[indices] = uv
+        vector[s["valid"]][indices] = 0.0
+        vector[s["dot_reason"]][indices] = DOT_REASONS.index(REASON_OK)
+
+    def _make_calc(self, name, part):
+        def calc(context, output):
+            vector = context.get_discrete_state(self._state_index).get_value()
+            if part is not None:
+                output.SetFromVector(vector[self._slices[part]])
+            elif name == "feature_covariance":
+                cov = vector[self._slices["cov"]].reshape(self._P, 2, 2, 2)
+                output.SetFromVector(cov[:, :, 0, 0].ravel())
+            else:
+                output.SetFromVector(vector[self._slices["x"]].reshape(self._P, 2, 2)[:, :, 0].ravel())
+        return calc
+
+    def set_feature_positions(self, context, positions, camera=None):
+        """(Re)initialise tracks in ``context`` at ``positions`` (px).
+
+        Parameters
+        ----------
+        context : Context of this system
+        positions : array_like, shape (F, 2) for one camera or (C, F, 2) for all; NaN rows are
+            left as they are.
+        camera : int, optional
+            0-based camera index when ``positions`` is for one camera.
+        """
+        positions = np.asarray(positions, dtype=float)
+        if camera is None:
+            uv, indices = positions.reshape(self._P, 2), np.arange(self._P)
+        else:
+            uv = positions.reshape(self._F, 2)
+            indices = np.arange(camera * self._F, (camera + 1) * self._F)
+        keep = np.isfinite(uv).all(axis=1)
+        state = context.get_mutable_discrete_state(self._state_index)
+        vector = state.get_value().copy()
+        self._write_initial(vector, uv[keep], indices[keep])
+        state.set_value(vector)
+
+    def feature_reasons(self, context):
+        """Per feature (camera-major) a string: the track status and, if not ok, the dot reason."""
+        vector = context.get_discrete_state(self._state_index).get_value()
+        reasons = []
+        for status, dot in zip(vector[self._slices["status"]].astype(int),
+                               vector[self._slices["dot_reason"]].astype(int)):
+            text = TRACK_REASONS[status]
+            if _ALL_DOT_REASONS[dot] != REASON_OK:
+                text += f" ({_ALL_DOT_REASONS[dot]})"
+            reasons.append(text)
+        return reasons
+
+    # ------------------------------------------------------------------ update
+    def _gray(self, context, camera):
+        """(gray image or None, reason) for one camera; never raises."""
+        port = self._image_ports[camera]
+        if not port.HasValue(context):
+            return None, _REASON_NOT_CONNECTED
+        try:
+            image = port.Eval(context)
+            data = np.asarray(image.data)
+            if data.size == 0:
+                return None, REASON_BAD_IMAGE
+            if (image.width(), image.height()) != self._image_size:
+                return None, REASON_WRONG_SIZE
+            if self._image_type == "rgba":
+                return cv2.cvtColor(data, cv2.COLOR_RGBA2GRAY), REASON_OK
+            return np.ascontiguousarray(data[:, :, 0]), REASON_OK
+        except Exception:  # noqa: BLE001 - any malformed image is reported, not raised
+            return None, REASON_BAD_IMAGE
+
+    def _update(self, context, discrete_state):
+        s, F, P = self._slices, self._F, self._P
+        vector = context.get_discrete_state(self._state_index).get_value()
+        x, cov, misses, status = self._unpack(vector)
+        prediction = x[:, :, 0]
+        active = (status != TRACK_REASONS.index(TRACK_UNINITIALIZED)) & (
+            status != TRACK_REASONS.index(TRACK_LOST))
+        measured = np.full((P, 2), np.nan)
+        measured_valid = np.zeros(P, dtype=bool)
+        dot_reason = np.full(P, DOT_REASONS.index(REASON_OK))
+        for camera in range(self._C):
+            rows = slice(camera * F, (camera + 1) * F)
+            gray, problem = self._gray(context, camera)
+            if gray is None:
+                dot_reason[rows] = _ALL_DOT_REASONS.index(problem)
+                continue
+            windows = np.where(active[rows, None], prediction[rows], np.nan)
+            result = extract_dots(gray, windows, self._window, self._threshold, self._weighting,
+                                  expected_shape=(self._image_size[1], self._image_size[0]),
+                                  border_retry_window=self._retry)
+            measured[rows] = result.uv
+            measured_valid[rows] = result.valid
+            dot_reason[rows] = [_ALL_DOT_REASONS.index(r) for r in result.reasons]
+            dot_reason[rows] = np.where(active[rows], dot_reason[rows], DOT_REASONS.index(REASON_OK))
+        if self._velocity_port.HasValue(context):
+            command = np.asarray(self._velocity_port.Eval(context), dtype=float).reshape(P, 2)
+        else:
+            command = np.zeros((P, 2))
+        step = tracker_step(x, cov, misses, status, measured, measured_valid, command, self._params)
+        accepted = step.status == TRACK_REASONS.index(TRACK_MEASURED)
+        accepted &= measured_valid
+        positions = np.where(accepted[:, None], measured, prediction)
+        new = vector.copy()
+        new[s["x"]] = step.x.ravel()
+        new[s["cov"]] = step.cov.ravel()
+        new[s["misses"]] = step.misses
+        new[s["status"]] = step.status
+        new[s["positions"]] = positions.ravel()
+        new[s["valid"]] = accepted.astype(float)
+        new[s["dot_reason"]] = dot_reason
+        discrete_state.set_value(self._state_index, new)

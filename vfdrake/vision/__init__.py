@@ -1,0 +1,33 @@
+"""Vision core (thesis section 2.3): dot extraction, detection, Kalman tracking, grasp end-point,
+stereo triangulation and image noise. Plain numpy/scipy/OpenCV, no Drake import.
+"""
+from .dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, DOT_REASONS, DotResult,
+                   DotsResult, extract_dot, extract_dots, REASON_BAD_IMAGE, REASON_BAD_PREDICTION,
+                   REASON_NO_DARK_PIXEL, REASON_OK, REASON_TOUCHES_BORDER, REASON_WINDOW_OUTSIDE, REASON_WRONG_SIZE,
+                   REASON_ZERO_WEIGHT)
+from .detection import (Blobs, detect_blobs, Match, match_to_predictions, PatternOrder,
+                        order_planar_pattern, MATCH_AMBIGUOUS, MATCH_NO_BLOB_IN_GATE,
+                        MATCH_NO_PREDICTION, MATCH_OK)
+from .kalman import (ImageFeatureKalman, KalmanParameters, TrackStep, gate_threshold, initial_state,
+                     tracker_step, transition_matrices, TRACK_GATED, TRACK_LOST, TRACK_MEASURED,
+                     TRACK_MISSED, TRACK_REASONS, TRACK_UNINITIALIZED)
+from .grasp_spec import (apply_homography, fit_homography, fit_homography_batch,
+                         grasp_reference_from_pose, grasp_reference_planar, homography_rms_px,
+                         planar_orientation, pose_from_homography)
+from .triangulation import Triangulation, triangulate_points
+from .image_noise import add_image_noise
+
+__all__ = [
+    "DEFAULT_THRESHOLD", "DEFAULT_WEIGHTING", "DEFAULT_WINDOW", "DOT_REASONS", "DotResult", "DotsResult",
+    "extract_dot", "extract_dots", "REASON_BAD_IMAGE", "REASON_BAD_PREDICTION", "REASON_NO_DARK_PIXEL",
+    "REASON_OK",
+    "REASON_TOUCHES_BORDER", "REASON_WINDOW_OUTSIDE", "REASON_WRONG_SIZE", "REASON_ZERO_WEIGHT",
+    "Blobs", "detect_blobs", "Match", "match_to_predictions", "PatternOrder", "order_planar_pattern",
+    "MATCH_AMBIGUOUS", "MATCH_NO_BLOB_IN_GATE", "MATCH_NO_PREDICTION", "MATCH_OK",
+    "ImageFeatureKalman", "KalmanParameters", "TrackStep", "gate_threshold", "initial_state",
+    "tracker_step", "transition_matrices", "TRACK_GATED", "TRACK_LOST", "TRACK_MEASURED",
+    "TRACK_MISSED", "TRACK_REASONS", "TRACK_UNINITIALIZED",
+    "apply_homography", "fit_homography", "fit_homography_batch", "grasp_reference_from_pose",
+    "grasp_reference_planar", "homography_rms_px", "planar_orientation", "pose_from_homography",
+    "Triangulation", "triangulate_points", "add_image_noise",
+]

@@ -1,0 +1,128 @@
+"""Stereo triangulation of image points (depths Z for the image Jacobian, and metrics).
+
+Linear (DLT) triangulation with ``cv2.triangulatePoints`` on undistorted normalised image
+coordinates (projection matrices ``[R | t]`` of ``X_CW``, which keeps the linear system well
+conditioned), optionally refined per point by Gauss-Newton on the pixel reprojection error of
+both cameras. The refinement is hand-written because it is a batch of independent 3-parameter
+problems (vectorised over all points; the Jacobian by central differences through
+:func:`vfdrake.camera.project_points`, so radial distortion is honoured).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from ..camera import normalize_pixels, project_points
+from ..geometry import check_pose, invert_pose
+
+__all__ = ["Triangulation", "triangulate_points"]
+
+
+class Triangulation(NamedTuple):
+    """Triangulated points.
+
+    Attributes
+    ----------
+    p_W : numpy.ndarray, shape (N, 3)
+        Points in the world frame, metres (NaN where not valid).
+    reprojection_error_px : numpy.ndarray, shape (N, 2)
+        Distance between the reprojection and the measurement in camera 1 and camera 2, pixels.
+    depth : numpy.ndarray, shape (N, 2)
+        Depth Z (m) of each point in camera 1 and camera 2.
+    valid : numpy.ndarray of bool, shape (N,)
+        Finite measurements in both cameras and positive depth in both.
+    """
+
+    p_W: np.ndarray
+    reprojection_error_px: np.ndarray
+    depth: np.ndarray
+    valid: np.ndarray
+
+
+def _depths(X_WC, p_W):
+    X_CW = invert_pose(X_WC)
+    return p_W @ X_CW[2, :3] + X_CW[2, 3]
+
+
+def triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2, dist1=None, dist2=None, refine=False,
+                       iterations=5):
+    """Triangulate N stereo correspondences.
+
+    Parameters
+    ----------
+    K1, K2 : array_like, shape (3, 3)
+        Intrinsics of camera 1 and 2 (OpenCV pixel convention).
+    X_WC1, X_WC2 : array_like, shape (4, 4)
+        Camera poses in the world (robot base) frame.
+    uv1, uv2 : array_like, shape (N, 2)
+        Corresponding image points, pixels; NaN rows give invalid points.
+    dist1, dist2 : sequence of float, optional
+        Radial distortion (k1, k2) of each camera.
+    refine : bool
+        Gauss-Newton refinement of the pixel reprojection error in both images.
+    iterations : int
+        Gauss-Newton iterations when refining.
+
+    Returns
+    -------
+    Triangulation
+
+    Raises
+    ------
+    ValueError
+        On a non-rigid pose or mismatched point arrays (configuration errors).
+    """
+    X_WC1 = check_pose(X_WC1, "X_WC1")
+    X_WC2 = check_pose(X_WC2, "X_WC2")
+    uv1 = np.atleast_2d(np.asarray(uv1, dtype=float))
+    uv2 = np.atleast_2d(np.asarray(uv2, dtype=float))
+    if uv1.shape != uv2.shape or uv1.shape[-1] != 2:
+        raise ValueError(f"uv1 and uv2 must both have shape (N, 2), got {uv1.shape} and {uv2.shape}")
+    count = uv1.shape[0]
+    finite = np.isfinite(uv1).all(axis=1) & np.isfinite(uv2).all(axis=1)
+    p_W = np.full((count, 3), np.nan)
+    if finite.any():
+        x1 = normalize_pixels(K1, uv1[finite], dist1)
+        x2 = normalize_pixels(K2, uv2[finite], dist2)
+        P1 = invert_pose(X_WC1)[:3]
+        P2 = invert_pose(X_WC2)[:3]
+        homogeneous = cv2.triangulatePoints(P1, P2, x1.T.copy(), x2.T.copy())
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p_W[finite] = (homogeneous[:3] / homogeneous[3]).T
+    if refine and finite.any():
+        p = p_W[finite]
+        measured = np.concatenate([uv1[finite], uv2[finite]], axis=1)          # (n, 4)
+
+        def residual(points):
+            return np.concatenate([project_points(K1, X_WC1, points, dist1),
+                                   project_points(K2, X_WC2, points, dist2)], axis=1) - measured
+
+        for _ in range(int(iterations)):
+            r = residual(p)
+            step = 1e-6 * np.maximum(1.0, np.abs(p))
+            J = np.empty(r.shape + (3,))
+            for axis in range(3):
+                delta = np.zeros_like(p)
+                delta[:, axis] = step[:, axis]
+                J[:, :, axis] = (residual(p + delta) - residual(p - delta)) / (2 * step[:, axis:axis + 1])
+            ok = np.isfinite(r).all(axis=1) & np.isfinite(J).all(axis=(1, 2))
+            if not ok.any():
+                break
+            JtJ = np.einsum("nki,nkj->nij", J[ok], J[ok])
+            Jtr = np.einsum("nki,nk->ni", J[ok], r[ok])
+            try:
+                p[ok] -= np.linalg.solve(JtJ, Jtr[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                break
+        p_W[finite] = p
+    depth = np.column_stack([_depths(X_WC1, p_W), _depths(X_WC2, p_W)])
+    with np.errstate(invalid="ignore"):
+        valid = finite & np.isfinite(p_W).all(axis=1) & (depth > 0).all(axis=1)
+    p_W[~valid] = np.nan
+    error = np.full((count, 2), np.nan)
+    if valid.any():
+        error[valid, 0] = np.linalg.norm(project_points(K1, X_WC1, p_W[valid], dist1) - uv1[valid], axis=1)
+        error[valid, 1] = np.linalg.norm(project_points(K2, X_WC2, p_W[valid], dist2) - uv2[valid], axis=1)
+    return Triangulation(p_W, error, depth, valid)
