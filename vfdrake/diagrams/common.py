@@ -1,0 +1,54 @@
+"""Shared pieces of the task diagrams: calibration input, cheat recorder, replay."""
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+
+__all__ = ["calibration_from_station", "calibration_from_file", "TruthRecorder"]
+
+
+def calibration_from_station(station):
+    """The TRUE camera parameters of the station (ground truth; only for ``--ideal`` runs)."""
+    return {"K1": station.camera_K[0], "K2": station.camera_K[1],
+            "X_BC1": station.camera_poses[0], "X_BC2": station.camera_poses[1], "source": "ground truth (ideal)"}
+
+
+def calibration_from_file(path):
+    """K1, K2, X_BC1, X_BC2 from a ``calibration.yaml`` written by ``vfdrake calibrate``."""
+    from ..calibration.io import read_calibration_yaml
+    from ..calibration.observations import CalibrationError
+    data = read_calibration_yaml(path)
+    estimate = data["estimate"]
+    if data["setup"] != "eye-to-hand" or estimate.X_RC1 is None or estimate.num_cameras < 2:
+        raise CalibrationError(f"{path}: the servo needs an eye-to-hand stereo calibration with X_BC "
+                               f"(got setup '{data['setup']}' with {estimate.num_cameras} camera(s))")
+    X_BC1 = np.asarray(estimate.X_RC1, float)
+    return {"K1": np.asarray(estimate.K[0], float), "K2": np.asarray(estimate.K[1], float), "X_BC1": X_BC1,
+            "X_BC2": X_BC1 @ np.asarray(estimate.X_C1C[1], float), "source": str(path)}
+
+
+class TruthRecorder(LeafSystem):
+    """Ground-truth ("cheat") recorder for evaluation: body poses at the controller rate.
+
+    Reads the station's ``truth_body_poses`` and keeps, per sample, the poses of the named
+    bodies (4x4) in ``self.samples`` (list of (t, {name: X_WB})). Never connected to a
+    controller input.
+    """
+
+    def __init__(self, plant, bodies, period, model_value):
+        super().__init__()
+        self._indices = {name: int(body.index()) for name, body in bodies.items()}
+        self.DeclareAbstractInputPort("truth_body_poses", model_value)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._record)
+        self.samples = []
+
+    def _record(self, context):
+        poses = self.get_input_port(0).Eval(context)
+        self.samples.append((context.get_time(),
+                             {name: poses[i].GetAsMatrix4() for name, i in self._indices.items()}))
+
+    def at(self, t):
+        """The sample nearest time t."""
+        times = np.array([s[0] for s in self.samples])
+        return self.samples[int(np.argmin(np.abs(times - t)))][1]

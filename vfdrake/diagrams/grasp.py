@@ -1,0 +1,251 @@
+"""The grasp diagram (thesis 2.3, 3.2): detect the pen, specify y_r, 4-DOF IBVS, close, lift.
+
+    station cameras -> FeatureTracker (15x15 windows + Kalman) -> IbvsControllerSystem (4-DOF
+    stereo Jacobian, eqs. 2.18-2.25) -> GraspSupervisor -> ScrewToJointTrajectory (2.26-2.31)
+    -> station joint servo -> plant
+
+The controller sees only the calibration (``calibration`` dict: K1, K2, X_BC1, X_BC2), the
+joint measurements and the images. Ground truth is read only by :class:`TruthRecorder` for the
+metrics.
+"""
+from __future__ import annotations
+
+import dataclasses as dc
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from ..camera import project_points
+from ..geometry import invert_pose, rotation_angle_deg, transform_points
+from ..runio import progress
+from ..station import build_station
+from ..systems.feature_tracker import FeatureTracker
+from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
+from ..systems.supervisor import GRASP_PHASES, GraspSupervisor
+from ..tool_geometry import X_PG_grasp, features, gripper_dots_G, pen_dots_P
+from ..vision.detection import detect_blobs, match_to_predictions, order_planar_pattern
+from .common import TruthRecorder
+
+__all__ = ["GraspDiagram", "build_grasp_diagram", "detect_and_specify", "run_grasp", "PREGRASP_HEIGHT"]
+
+#: Height of the pre-grasp pose above the grasp pose, m (along -z_G, i.e. up).
+PREGRASP_HEIGHT = 0.06
+
+
+@dc.dataclass
+class GraspDiagram:
+    diagram: object
+    station: object
+    tracker: object
+    ibvs: object
+    supervisor: object
+    trajectory: object
+    recorder: object
+    loggers: dict
+    calibration: dict
+    period: float
+
+
+def build_grasp_diagram(scenario, calibration, meshcat=None, gain=1.5, max_speed=0.08):
+    """Wire station, tracker, IBVS, supervisor and trajectory block (see module docstring)."""
+    station = build_station(scenario, meshcat=meshcat)
+    h = 1.0 / scenario.control.rate_hz
+    cam = scenario.cameras[0]
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    sd = station.diagram
+    n = 4
+    tracker = builder.AddSystem(FeatureTracker(n, h, image_size=(cam.width, cam.height), image_type="grey"))
+    tracker.set_name("feature_tracker")
+    ibvs = builder.AddSystem(IbvsControllerSystem(calibration, station.kinematics, gripper_dots_G(), gain=gain,
+                                                  max_translational_speed=max_speed, max_angular_speed=0.4))
+    ibvs.set_name("ibvs")
+    supervisor = builder.AddSystem(GraspSupervisor(h, n))
+    supervisor.set_name("grasp_supervisor")
+    q0 = np.radians(scenario.robot.q_initial_deg)
+    trajectory = builder.AddSystem(ScrewToJointTrajectory(station.kinematics, h, q0,
+                                                          max_joint_speed=np.radians([100, 100, 100, 250, 250, 300])))
+    trajectory.set_name("screw_to_joint_trajectory")
+    builder.Connect(sd.GetOutputPort("camera1_image"), tracker.GetInputPort("camera1_image"))
+    builder.Connect(sd.GetOutputPort("camera2_image"), tracker.GetInputPort("camera2_image"))
+    builder.Connect(ibvs.GetOutputPort("predicted_image_velocity"), tracker.GetInputPort("predicted_image_velocity"))
+    for name in ("feature_positions", "feature_valid"):
+        builder.Connect(tracker.GetOutputPort(name), ibvs.GetInputPort(name))
+        builder.Connect(tracker.GetOutputPort(name), supervisor.GetInputPort(name))
+    builder.Connect(supervisor.GetOutputPort("feature_reference"), ibvs.GetInputPort("feature_reference"))
+    builder.Connect(supervisor.GetOutputPort("servo_mode"), ibvs.GetInputPort("servo_mode"))
+    builder.Connect(sd.GetOutputPort("joint_position_measured"), ibvs.GetInputPort("joint_position_measured"))
+    builder.Connect(trajectory.GetOutputPort("commanded_screw"), ibvs.GetInputPort("commanded_screw"))
+    builder.Connect(ibvs.GetOutputPort("velocity_screw"), supervisor.GetInputPort("ibvs_screw"))
+    builder.Connect(ibvs.GetOutputPort("ibvs_status"), supervisor.GetInputPort("ibvs_status"))
+    builder.Connect(supervisor.GetOutputPort("velocity_screw"), trajectory.GetInputPort("velocity_screw"))
+    builder.Connect(sd.GetOutputPort("joint_position_measured"), trajectory.GetInputPort("joint_position_measured"))
+    builder.Connect(trajectory.GetOutputPort("joint_position_command"), sd.GetInputPort("joint_position_command"))
+    builder.Connect(trajectory.GetOutputPort("joint_velocity_command"), sd.GetInputPort("joint_velocity_command"))
+    builder.Connect(supervisor.GetOutputPort("gripper_command"), sd.GetInputPort("gripper_command"))
+    plant = station.plant
+    bodies = {"gripper_base": plant.GetBodyByName("gripper_base", station.gripper),
+              "pen_body": plant.GetBodyByName("pen_body", station.pen)}
+    recorder = builder.AddSystem(TruthRecorder(plant, bodies, h, sd.GetOutputPort("truth_body_poses").Allocate()))
+    recorder.set_name("truth_recorder (evaluation only)")
+    builder.Connect(sd.GetOutputPort("truth_body_poses"), recorder.get_input_port(0))
+    loggers = {
+        "features": LogVectorOutput(tracker.GetOutputPort("feature_positions"), builder, h),
+        "valid": LogVectorOutput(tracker.GetOutputPort("feature_valid"), builder, h),
+        "reference": LogVectorOutput(supervisor.GetOutputPort("feature_reference"), builder, h),
+        "phase": LogVectorOutput(supervisor.GetOutputPort("phase"), builder, h),
+        "screw": LogVectorOutput(trajectory.GetOutputPort("commanded_screw"), builder, h),
+        "q": LogVectorOutput(sd.GetOutputPort("joint_position_measured"), builder, h),
+        "q_command": LogVectorOutput(trajectory.GetOutputPort("joint_position_command"), builder, h),
+    }
+    diagram = builder.Build()
+    diagram.set_name("vfdrake_grasp")
+    return GraspDiagram(diagram, station, tracker, ibvs, supervisor, trajectory, recorder, loggers, calibration, h)
+
+
+def _images(grasp, context):
+    sc = grasp.station.diagram.GetMyContextFromRoot(context)
+    return [np.asarray(grasp.station.diagram.GetOutputPort(f"camera{i}_image").Eval(sc).data)[:, :, 0].copy()
+            for i in (1, 2)]
+
+
+def detect_and_specify(grasp, context, threshold=100.0):
+    """Full-frame detection and the grasp end point (thesis 2.3), on the station's images.
+
+    Gripper dots: blobs matched to their prediction from the measured joints, the kinematics
+    and the calibration (a coarse guess: a common image offset is estimated). Pen dots: the
+    planar pattern ordered by homography consistency, without any prediction. y_r: the pen's
+    pose from its dots, then the gripper dots in the aligned (and pre-grasp) pose projected
+    into each camera with the calibrated K (thesis 2.32-2.33).
+
+    Returns
+    -------
+    dict with ``gripper_uv`` (2, 4, 2), ``pen_uv`` (2, 4, 2), ``y_r_grasp``, ``y_r_pregrasp``
+    (2, 4, 2) and ``problems`` (list of str; empty when everything was found).
+    """
+    from ..vision.grasp_spec import grasp_reference_from_pose
+    cal = grasp.calibration
+    station = grasp.station
+    images = _images(grasp, context)
+    q = station.diagram.GetOutputPort("joint_position_measured").Eval(station.diagram.GetMyContextFromRoot(context))
+    X_BG = station.kinematics.fk_tool(q)
+    p_B_dots = transform_points(X_BG, gripper_dots_G())
+    pen_top = pen_dots_P()
+    h_top = pen_top[0, 2]
+    model_xy = pen_top[:, :2]
+    X_OP = np.eye(4)
+    X_OP[2, 3] = -h_top                      # O: the pen's top face (z = 0 plane of the homography)
+    X_PG = X_PG_grasp()
+    X_PG_pre = X_PG.copy()
+    X_PG_pre[:3, 3] += PREGRASP_HEIGHT * np.array([0.0, 0.0, 1.0])
+    out = {"gripper_uv": np.full((2, 4, 2), np.nan), "pen_uv": np.full((2, 4, 2), np.nan),
+           "y_r_grasp": np.full((2, 4, 2), np.nan), "y_r_pregrasp": np.full((2, 4, 2), np.nan), "problems": []}
+    for k, (image, K, X_BC) in enumerate(zip(images, (cal["K1"], cal["K2"]), (cal["X_BC1"], cal["X_BC2"]))):
+        blobs = detect_blobs(image, threshold=threshold)
+        predicted = project_points(K, X_BC, p_B_dots)
+        match = match_to_predictions(blobs.uv, predicted, gate_px=5.0, search_radius_px=40.0)
+        out["gripper_uv"][k] = match.uv
+        if np.any(match.blob_index < 0):
+            out["problems"].append(f"camera{k + 1}: gripper dots not all found ({match.reasons})")
+        others = np.setdiff1d(np.arange(len(blobs.uv)), match.blob_index[match.blob_index >= 0])
+        # The top face (z_O up) faces the camera: det H < 0 (no mirror orderings).
+        order = order_planar_pattern(blobs.uv[others], model_xy, orientation=-1)
+        if not order.valid:
+            out["problems"].append(f"camera{k + 1}: pen dots not identified ({order.reason})")
+            continue
+        pen_uv = blobs.uv[others][order.blob_index]
+        out["pen_uv"][k] = pen_uv
+        gripper_O_grasp = transform_points(X_OP @ X_PG, gripper_dots_G())
+        gripper_O_pre = transform_points(X_OP @ X_PG_pre, gripper_dots_G())
+        both = np.vstack([gripper_O_grasp, gripper_O_pre])
+        y_r, _ = grasp_reference_from_pose(K, model_xy, pen_uv, both)
+        out["y_r_grasp"][k], out["y_r_pregrasp"][k] = y_r[:4], y_r[4:]
+    return out
+
+
+def run_grasp(scenario, calibration, sim_seconds=25.0, meshcat=None, out_dir=None):
+    """Simulate the whole grasp; returns (metrics dict, GraspDiagram, context)."""
+    grasp = build_grasp_diagram(scenario, calibration, meshcat=meshcat)
+    simulator = Simulator(grasp.diagram)
+    context = simulator.get_mutable_context()
+    grasp.station.initialize(context)
+    simulator.Initialize()
+    visualizer = grasp.station.visualizer
+    if visualizer is not None:
+        visualizer.StartRecording()
+    start = time.perf_counter()
+    simulator.AdvanceTo(0.1)                # first frames of both cameras
+    spec = detect_and_specify(grasp, context)
+    metrics = {"grasp_detection_problems": "; ".join(spec["problems"])}
+    if spec["problems"]:
+        progress("grasp: detection problems: " + "; ".join(spec["problems"]))
+    tracker_context = grasp.tracker.GetMyMutableContextFromRoot(context)
+    grasp.tracker.set_feature_positions(tracker_context, spec["gripper_uv"])
+    if np.all(np.isfinite(spec["y_r_grasp"])):
+        grasp.supervisor.set_references(grasp.supervisor.GetMyMutableContextFromRoot(context),
+                                        spec["y_r_pregrasp"].ravel(), spec["y_r_grasp"].ravel())
+    supervisor_context = grasp.supervisor.GetMyContextFromRoot(context)
+    t = 0.1
+    last_phase = None
+    while t < sim_seconds:
+        t = min(sim_seconds, t + 1.0)
+        simulator.AdvanceTo(t)
+        phase = grasp.supervisor.phase_name(supervisor_context)
+        if phase != last_phase:
+            progress(f"grasp: t = {t:.1f} s, phase {phase}")
+            last_phase = phase
+        if phase in ("done", "abort", "wait"):
+            break
+    wall = time.perf_counter() - start
+    if visualizer is not None:
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+    metrics.update(grasp_metrics(grasp, context, spec))
+    metrics["sim_seconds"] = float(context.get_time())
+    metrics["wall_seconds_sim"] = wall
+    metrics["realtime_factor"] = float(context.get_time()) / wall
+    metrics["grasp_log"] = [f"{t_:.2f} s {p}: {m}" for t_, p, m in grasp.supervisor.log]
+    metrics["trajectory_log"] = [f"{t_:.2f} s {s}: {m}" for t_, s, m in grasp.trajectory.log[:20]]
+    return metrics, grasp, context
+
+
+def grasp_metrics(grasp, context, spec):
+    """Metrics of thesis 3.2-3.3 from the logs and the ground-truth recorder."""
+    sup = grasp.supervisor
+    sc = sup.GetMyContextFromRoot(context)
+    t_conv = sup.convergence_time(sc)
+    phase = sup.phase_name(sc)
+    m = {"grasp_phase": phase, "grasp_converged_s": t_conv if np.isfinite(t_conv) else None}
+    logs = {k: v.FindLog(context) for k, v in grasp.loggers.items()}
+    times = logs["features"].sample_times()
+    if np.isfinite(t_conv):
+        i = int(np.argmin(np.abs(times - t_conv)))
+        y = logs["features"].data()[:, i]
+        y_r = logs["reference"].data()[:, i]
+        m["grasp_image_error_px"] = float(np.mean(np.abs(y - y_r)))
+        truth = grasp.recorder.at(t_conv)
+        X_WS, X_WP = truth["gripper_base"], truth["pen_body"]
+        X_WG = X_WS @ grasp.station.X_FG
+        X_PG = invert_pose(X_WP) @ X_WG
+        X_PG_des = X_PG_grasp()
+        dp = X_PG[:3, 3] - X_PG_des[:3, 3]
+        m["grasp_position_error_x_mm"] = float(abs(dp[0]) * 1000)
+        m["grasp_position_error_y_mm"] = float(abs(dp[1]) * 1000)
+        m["grasp_position_error_z_mm"] = float(abs(dp[2]) * 1000)
+        m["grasp_rotation_error_deg"] = rotation_angle_deg(X_PG[:3, :3], X_PG_des[:3, :3])
+    # Success: lifted with the pen held (ground truth, evaluation only).
+    first, last = grasp.recorder.samples[0][1], grasp.recorder.samples[-1][1]
+    lift = last["pen_body"][2, 3] - first["pen_body"][2, 3]
+    X_SP_end = invert_pose(last["gripper_base"]) @ last["pen_body"]
+    X_SP_close = None
+    if np.isfinite(t_conv):
+        close = grasp.recorder.at(t_conv + 1.0)
+        X_SP_close = invert_pose(close["gripper_base"]) @ close["pen_body"]
+    slip = float(np.linalg.norm(X_SP_end[:3, 3] - X_SP_close[:3, 3])) if X_SP_close is not None else float("nan")
+    m["pen_lift_m"] = float(lift)
+    m["pen_slip_in_gripper_mm"] = slip * 1000
+    m["grasp_success"] = bool(phase == "done" and lift > 0.07 and slip < 0.005)
+    return m

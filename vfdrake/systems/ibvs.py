@@ -1,0 +1,210 @@
+"""Drake systems of the visual servo: the IBVS controller and the screw-to-joint-trajectory block.
+
+Thin wrappers over :class:`vfdrake.control.ibvs.IbvsController` (thesis eqs. 2.16-2.25) and
+:class:`vfdrake.control.screw_trajectory.ScrewTrajectoryGenerator` (eqs. 2.26-2.31). Both run at
+the controller rate: the IBVS block is a pure function of its inputs (evaluated only when the
+trajectory block samples it), the trajectory block holds its references between samples.
+
+Port layouts (camera-major, like :class:`vfdrake.systems.feature_tracker.FeatureTracker`):
+feature vectors are ``[cam1 u1 v1 ... un vn, cam2 u1 v1 ...]`` (px), validity ``[cam1 f1..fn,
+cam2 f1..fn]`` (0/1). Screws are ``[T (m/s); Omega (rad/s)]`` in the robot base frame B,
+referenced at the tool origin (the gripper's tool centre G), so that omega_z turns the gripper
+about its own vertical axis.
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from ..control.ibvs import IBVS_MODES, IbvsController, IbvsResult
+from ..control.image_jacobian import depths_from_points, stereo_jacobian
+from ..control.screw_trajectory import ScrewTrajectoryGenerator
+from ..geometry import transform_points
+
+__all__ = ["IbvsControllerSystem", "ScrewToJointTrajectory", "SERVO_MODE_CODES", "IBVS_STATUS_CODES"]
+
+#: Codes of the ``servo_mode`` input (a 1-vector): 0 = hold (zero screw).
+SERVO_MODE_CODES = {0: "hold", 6: "6dof", 4: "4dof", 3: "3dof", 2: "plane"}
+#: Codes of the first entry of ``ibvs_status``.
+IBVS_STATUS_CODES = {0: "ok", 1: "saturated", 2: "damped", 3: "hold"}
+_STATUS_TO_CODE = {v: k for k, v in IBVS_STATUS_CODES.items()}
+
+
+class IbvsControllerSystem(LeafSystem):
+    """Image-based visual servo (thesis Fig. 2.2): image error -> velocity screw.
+
+    Parameters
+    ----------
+    calibration : dict
+        ``K1``, ``K2`` (3, 3) and ``X_BC1``, ``X_BC2`` (4, 4): from the calibration file, never
+        from the scenario's ground truth (except in an explicitly "ideal" run).
+    kinematics : vfdrake.kinematics.ArmKinematics
+        With the tool frame G set (``fk_tool``): depths and the screw reference point come from
+        forward kinematics of the measured joints (thesis after eq. 2.19).
+    model_points_G : array_like, shape (n, 3)
+        The tracked features in the tool frame G, m (gripper dots, or the pen tip).
+    gain : float
+        K_v, 1/s (eq. 2.24).
+    max_translational_speed, max_angular_speed : float
+        Saturation, m/s and rad/s.
+
+    Input ports
+    -----------
+    feature_positions (4n, px), feature_valid (2n, 0/1), feature_reference (4n, px: y_r),
+    joint_position_measured (6, rad), commanded_screw (6: the screw last sent to the robot, for
+    the tracker's prediction), servo_mode (1: a key of ``SERVO_MODE_CODES``),
+    plane_estimate (3: p1, p2, p4 of Z = p1 X + p2 Y + p4; only read in plane mode).
+
+    Output ports
+    ------------
+    velocity_screw (6), predicted_image_velocity (4n, px/s: J rdot for the Kalman input,
+    eq. 2.35), ibvs_status (4: [status code, condition number, image error RMS px, valid rows]),
+    lookahead_velocity (3: [J_v^3]^+ (y_r - y) in plane mode, for the plane RLS eq. 2.51; NaN
+    otherwise).
+    """
+
+    def __init__(self, calibration, kinematics, model_points_G, gain=1.0, max_translational_speed=0.1,
+                 max_angular_speed=0.5, damping=0.05, cond_limit=1e3):
+        super().__init__()
+        self._K1, self._K2 = np.asarray(calibration["K1"]), np.asarray(calibration["K2"])
+        self._X_BC1, self._X_BC2 = np.asarray(calibration["X_BC1"]), np.asarray(calibration["X_BC2"])
+        self._kin = kinematics
+        self._points = np.atleast_2d(np.asarray(model_points_G, dtype=float))
+        n = self._points.shape[0]
+        self._n = n
+        self._controllers = {mode: IbvsController(self._K1, self._K2, self._X_BC1, self._X_BC2, mode=mode,
+                                                  gain=gain, max_translational_speed=max_translational_speed,
+                                                  max_angular_speed=max_angular_speed, damping=damping,
+                                                  cond_limit=cond_limit)
+                             for mode in IBVS_MODES}
+        self.DeclareVectorInputPort("feature_positions", 4 * n)
+        self.DeclareVectorInputPort("feature_valid", 2 * n)
+        self.DeclareVectorInputPort("feature_reference", 4 * n)
+        self.DeclareVectorInputPort("joint_position_measured", 6)
+        self.DeclareVectorInputPort("commanded_screw", 6)
+        self.DeclareVectorInputPort("servo_mode", 1)
+        self.DeclareVectorInputPort("plane_estimate", 3)
+        self.DeclareVectorOutputPort("velocity_screw", 6, self._calc_screw)
+        self.DeclareVectorOutputPort("predicted_image_velocity", 4 * n, self._calc_predicted)
+        self.DeclareVectorOutputPort("ibvs_status", 4, self._calc_status)
+        self.DeclareVectorOutputPort("lookahead_velocity", 3, self._calc_lookahead)
+        self._memo = (None, None)
+
+    def _geometry(self, context):
+        q = self.GetInputPort("joint_position_measured").Eval(context)
+        X_BG = self._kin.fk_tool(q)
+        p_B = transform_points(X_BG, self._points)
+        return X_BG, depths_from_points(p_B, self._X_BC1), depths_from_points(p_B, self._X_BC2)
+
+    def result(self, context):
+        """The :class:`vfdrake.control.ibvs.IbvsResult` for the current inputs.
+
+        Memoized on (time, input values): the several output ports of one sample share one solve.
+        """
+        key = (context.get_time(),
+               tuple(self.get_input_port(i).Eval(context).tobytes() for i in range(self.num_input_ports())
+                     if self.get_input_port(i).HasValue(context)))
+        if self._memo[0] == key:
+            return self._memo[1]
+        n = self._n
+        code = int(round(self.GetInputPort("servo_mode").Eval(context)[0]))
+        mode = SERVO_MODE_CODES.get(code, "hold")
+        y = self.GetInputPort("feature_positions").Eval(context).reshape(2, n, 2)
+        valid = self.GetInputPort("feature_valid").Eval(context).reshape(2, n) > 0.5
+        y_r = self.GetInputPort("feature_reference").Eval(context).reshape(2, n, 2)
+        X_BG, Z1, Z2 = self._geometry(context)
+        if mode == "hold":
+            res = IbvsResult(np.zeros(6), "hold", "hold: servo mode 0", np.zeros(0), np.zeros(0, int),
+                             float("nan"), 1.0, None)
+        else:
+            p_hat = None
+            if mode == "plane":
+                port = self.GetInputPort("plane_estimate")
+                p_hat = port.Eval(context) if port.HasValue(context) else None
+            res = self._controllers[mode].step(y[0], y[1], y_r[0], y_r[1], Z1, Z2, p_BR=X_BG[:3, 3], p_hat=p_hat,
+                                               valid_cam1=valid[0], valid_cam2=valid[1])
+        self._memo = (key, res)
+        return res
+
+    def _calc_screw(self, context, output):
+        output.SetFromVector(self.result(context).screw)
+
+    def _calc_status(self, context, output):
+        res = self.result(context)
+        rms = float(np.sqrt(np.mean(res.error ** 2))) if res.error.size else float("nan")
+        output.SetFromVector([_STATUS_TO_CODE.get(res.status, 3), res.condition_number, rms, res.kept_rows.size])
+
+    def _calc_lookahead(self, context, output):
+        v = self.result(context).unconstrained_translation
+        output.SetFromVector(np.full(3, np.nan) if v is None else v)
+
+    def _calc_predicted(self, context, output):
+        n = self._n
+        port = self.GetInputPort("commanded_screw")
+        screw = port.Eval(context) if port.HasValue(context) else np.zeros(6)
+        y = self.GetInputPort("feature_positions").Eval(context).reshape(2, n, 2)
+        X_BG, Z1, Z2 = self._geometry(context)
+        if not np.all(np.isfinite(y)) or not np.any(screw):
+            output.SetFromVector(np.zeros(4 * n))
+            return
+        try:
+            J = stereo_jacobian(y[0], y[1], Z1, Z2, self._K1, self._K2, self._X_BC1, self._X_BC2,
+                                p_BR=X_BG[:3, 3], remove_epipolar=False).J
+            output.SetFromVector(J @ screw)
+        except ValueError:
+            output.SetFromVector(np.zeros(4 * n))
+
+
+class ScrewToJointTrajectory(LeafSystem):
+    """Velocity screw -> one-sample joint trajectory (thesis eqs. 2.26-2.31), held between samples.
+
+    At each sample (period h) it measures q(t), forms X_BG(t+h) = step * X_BG(t), solves the
+    closed-form IK and holds the constant joint velocity (q(t+h) - q(t)) / h. The position
+    reference is the segment's midpoint q(t) + h v / 2, so that the servo's outer position loop
+    sees zero mean error over the segment: the linear interpolation of eq. 2.31 on average,
+    without evaluating anything at the plant rate.
+
+    Input ports: velocity_screw (6), joint_position_measured (6).
+    Output ports: joint_position_command (6), joint_velocity_command (6), commanded_screw (6:
+    the screw actually executed after saturation/holds), trajectory_status (2: [code 0 ok /
+    1 scaled / 2 hold, scale]).
+    """
+
+    def __init__(self, kinematics, period, q_initial, max_joint_speed=None):
+        super().__init__()
+        self._generator = ScrewTrajectoryGenerator(kinematics, period, max_joint_speed=max_joint_speed,
+                                                   reference="tool")
+        self._h = float(period)
+        self.DeclareVectorInputPort("velocity_screw", 6)
+        self.DeclareVectorInputPort("joint_position_measured", 6)
+        q0 = np.asarray(q_initial, dtype=float)
+        # state: q_command (6), v_command (6), commanded screw (6), status code, scale
+        self._state = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(6), np.zeros(6), [0.0, 1.0]]))
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        self.DeclareStateOutputPort("trajectory_state", self._state)  # full state, for logging
+        self.DeclareVectorOutputPort("joint_position_command", 6, self._out(0, 6),
+                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("joint_velocity_command", 6, self._out(6, 12),
+                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("commanded_screw", 6, self._out(12, 18),
+                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("trajectory_status", 2, self._out(18, 20),
+                                     prerequisites_of_calc={self.xd_ticket()})
+        self.log = []
+
+    def _out(self, a, b):
+        def calc(context, output):
+            output.SetFromVector(context.get_discrete_state(self._state).get_value()[a:b])
+        return calc
+
+    def _update(self, context, discrete_state):
+        q = self.GetInputPort("joint_position_measured").Eval(context)
+        screw = self.GetInputPort("velocity_screw").Eval(context)
+        step = self._generator.step(q, screw)
+        code = {"ok": 0.0, "scaled": 1.0, "hold": 2.0}[step.status]
+        executed = screw * step.scale if step.status != "hold" else np.zeros(6)
+        if step.status != "ok":
+            self.log.append((context.get_time(), step.status, step.message))
+        q_mid = q + 0.5 * self._h * step.qdot_reference
+        discrete_state.get_mutable_vector(self._state).set_value(
+            np.concatenate([q_mid, step.qdot_reference, executed, [code, step.scale]]))
