@@ -141,7 +141,7 @@ PEN_LENGTH, PEN_WIDTH, PEN_HEIGHT = 0.16, 0.036, 0.024
 TIP_RADIUS = 0.007
 TIP_REST_X = PEN_LENGTH / 2 + 0.004          # tip sphere centre at rest, pen frame
 # Zig-zag of four dots on the top face: planar, non-collinear features for the homography (2.32-2.33).
-PEN_DOTS_TOP = [(-0.060, 0.009), (-0.020, -0.009), (0.020, 0.009), (0.055, -0.009)]
+PEN_DOTS_TOP = [(-0.065, 0.009), (-0.035, -0.009), (0.005, 0.009), (0.060, -0.009)]   # uneven: no 180-deg symmetry
 GRASP_X = -0.03                               # grasp point on the pen axis (tip protrudes ~0.11 m)
 
 

@@ -15,14 +15,15 @@ def run(model, wrench, samples, y0=None):
 
 
 def test_filtered_noise_has_the_predicted_standard_deviation():
-    model = ForceTorqueSensorModel(dt=1e-3, sample_period=1 / 30, cutoff_hz=125.0, noise_std=[1.5] * 3 + [0.05] * 3,
-                                   seed=3)
+    model = ForceTorqueSensorModel(dt=1 / 8000, sample_period=1 / 30, cutoff_hz=125.0,
+                                   noise_std=[1.5] * 3 + [0.05] * 3, seed=3)
     y = run(model, np.zeros(6), 3000)[10:]
     predicted = model.filtered_noise_std()
     measured = y.std(axis=0)
     assert np.allclose(measured, predicted, rtol=0.05), f"measured {measured}, predicted {predicted}"
-    # At 1-3 N the raw noise is of the magnitude of the signal (thesis 2.4), filtered still ~1 N.
-    assert 0.5 < predicted[0] < 1.5
+    # The raw noise (1.5 N) is of the magnitude of a 1-3 N signal (thesis 2.4); the 125 Hz
+    # filter of an 8 kHz signal leaves about a fifth of it.
+    assert 0.2 < predicted[0] < 0.5
 
 
 def test_low_pass_settles_to_the_true_wrench_plus_bias():

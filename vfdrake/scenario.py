@@ -93,9 +93,12 @@ class ImageConfig:
 @dc.dataclass
 class ForceSensorConfig:
     """JR3-like six-axis force/torque sensor between flange and gripper (thesis 1.2, 2.4)."""
-    #: White noise on the raw (8 kHz-like) signal, per sample of the 1 kHz plant, N and N m.
+    #: White noise on the raw signal at the sensor's internal rate, N and N m (thesis 2.4: at
+    #: 1-3 N the raw signal and its noise are of the same magnitude).
     noise_std_N: float = 1.5
     noise_std_Nm: float = 0.05
+    #: Internal sample rate of the raw signal, Hz (the JR3 samples at 8 kHz).
+    raw_rate_hz: float = 8000.0
     #: JR3 internal low-pass cut-off, Hz (the thesis used 125 Hz).
     lowpass_cutoff_hz: float = 125.0
     #: Constant offset [Fx, Fy, Fz, Mx, My, Mz] of the raw signal, N and N m.
@@ -227,6 +230,8 @@ def validate_scenario(s: Scenario, path="<scenario>"):
     fs = s.force_sensor
     _check(len(fs.bias) == 6, path, "force_sensor.bias", "needs 6 values [Fx Fy Fz Mx My Mz]")
     _check(fs.lowpass_cutoff_hz > 0, path, "force_sensor.lowpass_cutoff_hz", "must be > 0 Hz")
+    _check(fs.raw_rate_hz >= 2 * fs.lowpass_cutoff_hz, path, "force_sensor.raw_rate_hz",
+           "must be at least twice the low-pass cut-off")
     _check(s.time_step <= fs.sample_period_s <= 0.2, path, "force_sensor.sample_period_s",
            "must be between the plant step and 0.2 s")
     wb = s.whiteboard

@@ -18,7 +18,7 @@ class ForceTorqueSensorModel:
 
     Between two output samples (period ``sample_period``) the true wrench is held constant
     (it is read once per sample from the plant) while the bias drifts and independent noise
-    enters at every internal step ``dt`` (the plant step). The first-order filter
+    enters at every internal step ``dt`` of the sensor's raw signal. The first-order filter
     ``y[k+1] = a y[k] + (1 - a) x[k]`` with ``a = exp(-2 pi f_c dt)`` is then advanced
     exactly over the n = sample_period / dt internal steps in one vectorized call, so the
     statistics of the filtered noise are those of a filter running at 1/dt.
@@ -26,7 +26,7 @@ class ForceTorqueSensorModel:
     Parameters
     ----------
     dt : float
-        Internal step, s (the plant's time step).
+        Internal step of the raw signal, s (1/8000 for the JR3).
     sample_period : float
         Output sample period, s.
     cutoff_hz : float

@@ -29,16 +29,21 @@ The DLT is written by hand because it is the thesis's eq. 2.33 and because
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import cv2
 import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
 
 from ..camera import normalize_pixels, project_points
-from ..geometry import invert_pose, make_pose, orthonormalize
+from ..geometry import invert_pose, make_pose, orthonormalize, transform_points
 
 __all__ = [
     "fit_homography", "fit_homography_batch", "apply_homography", "homography_rms_px",
     "pose_from_homography", "planar_orientation", "grasp_reference_planar",
-    "grasp_reference_from_pose",
+    "grasp_reference_from_pose", "PoseCandidate", "planar_pose_candidates", "select_pose_by_normal",
+    "fit_object_pose_stereo", "grasp_reference_stereo",
 ]
 
 # Relative singular-value level below which point sets / DLT systems count as degenerate.
@@ -237,9 +242,146 @@ def grasp_reference_planar(object_model_xy, object_image_uv, gripper_model_xy):
     return apply_homography(H, _planar_model(gripper_model_xy, "gripper_model_xy"))
 
 
+class PoseCandidate(NamedTuple):
+    """One pose hypothesis of a planar object in a camera.
+
+    Attributes
+    ----------
+    X_CO : numpy.ndarray, shape (4, 4)
+        Object frame O in the camera frame C.
+    rms_px : float
+        RMS reprojection error of the object's model points, pixels.
+    """
+
+    X_CO: np.ndarray
+    rms_px: float
+
+
+def _dist_coeffs(dist):
+    coeffs = np.zeros(4)
+    if dist is not None and len(dist):
+        coeffs[:min(len(dist), 2)] = np.asarray(dist, dtype=float)[:2]
+    return coeffs
+
+
+def _rms_px(K, X_CO, points_O, image_uv, dist):
+    residual = project_points(K, invert_pose(X_CO), points_O, dist=dist) - image_uv
+    return float(np.sqrt(np.mean(np.sum(residual ** 2, axis=1))))
+
+
+def _unit(vector, name):
+    n = np.asarray(vector, dtype=float).reshape(3)
+    norm = np.linalg.norm(n)
+    if not (np.isfinite(n).all() and norm > 0):
+        raise ValueError(f"{name} must be a finite non-zero 3-vector, got {vector!r}")
+    return n / norm
+
+
+def _frame_with_z(normal, x_hint):
+    """Rotation (3, 3) whose z column is ``normal`` and whose x column is ``x_hint`` made
+    perpendicular to it (any perpendicular direction if ``x_hint`` is parallel to ``normal``)."""
+    z = _unit(normal, "normal")
+    x = np.asarray(x_hint, dtype=float) - (np.asarray(x_hint, dtype=float) @ z) * z
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _fit_pose_with_normal(X_AO, normal_A, residual_of_pose):
+    """Least-squares pose X_AO with its z axis fixed to ``normal_A``: 4 parameters (rotation
+    about the normal, translation), Levenberg-Marquardt from the given pose."""
+    R0 = _frame_with_z(normal_A, X_AO[:3, 0])
+    t0 = X_AO[:3, 3].copy()
+
+    def pose(x):
+        c, s = np.cos(x[0]), np.sin(x[0])
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return make_pose(R0 @ Rz, t0 + x[1:])
+
+    fit = least_squares(lambda x: residual_of_pose(pose(x)), np.zeros(4), method="lm",
+                        x_scale=np.array([1e-2, 1e-3, 1e-3, 1e-3]))
+    return pose(fit.x) if np.isfinite(fit.x).all() else pose(np.zeros(4))
+
+
+def _check_points(K, object_model_xy, object_image_uv, gripper_model_points):
+    K = np.asarray(K, dtype=float)
+    model_xy = _planar_model(object_model_xy, "object_model_xy")
+    image_uv = np.asarray(object_image_uv, dtype=float)
+    if gripper_model_points is None:
+        return K, model_xy, image_uv, None
+    gripper = np.asarray(gripper_model_points, dtype=float)
+    if gripper.ndim != 2 or gripper.shape[1] != 3:
+        raise ValueError(f"gripper_model_points must have shape (M, 3), got {gripper.shape}")
+    return K, model_xy, image_uv, gripper
+
+
+def planar_pose_candidates(K, object_model_xy, object_image_uv, dist=None, refine=True):
+    """Both pose solutions X_CO of a planar object seen by one camera (IPPE), best fit first.
+
+    A planar pattern in one image is explained almost equally well by the true pose and by its
+    *mirror tilt* (the plane tilted the other way about an axis parallel to the image plane);
+    under weak perspective the two are exactly equivalent, so for a small or distant pattern
+    image noise decides between them. ``cv2.solvePnPGeneric`` with ``SOLVEPNP_IPPE`` returns
+    both; each is then refined by Levenberg-Marquardt on the pixel reprojection error
+    (``cv2.solvePnPRefineLM``). Pick one with :func:`select_pose_by_normal`.
+
+    Parameters
+    ----------
+    K : array_like, shape (3, 3)
+    object_model_xy : array_like, shape (N, 2) or (N, 3) with z = 0
+        Planar object model points in O, metres, N >= 4.
+    object_image_uv : array_like, shape (N, 2)
+        Measured image points, pixels.
+    dist : sequence of float, optional
+        Radial distortion (k1, k2).
+    refine : bool
+
+    Returns
+    -------
+    list of PoseCandidate
+        Usually two, sorted by ``rms_px``.
+
+    Raises
+    ------
+    ValueError
+        As :func:`fit_homography` (too few, non-finite or collinear points).
+    """
+    K, model_xy, image_uv, _ = _check_points(K, object_model_xy, object_image_uv, None)
+    fit_homography(model_xy, normalize_pixels(K, image_uv, dist))   # validates the point sets
+    object_points = np.column_stack([model_xy, np.zeros(len(model_xy))])
+    coeffs = _dist_coeffs(dist)
+    uv = image_uv.reshape(-1, 1, 2)
+    _, rvecs, tvecs, _ = cv2.solvePnPGeneric(object_points, uv, K, coeffs, flags=cv2.SOLVEPNP_IPPE)
+    candidates = []
+    for rvec, tvec in zip(rvecs, tvecs):
+        rvec, tvec = np.asarray(rvec, float).reshape(3, 1), np.asarray(tvec, float).reshape(3, 1)
+        if refine:
+            rvec, tvec = cv2.solvePnPRefineLM(object_points, uv, K, coeffs, rvec.copy(), tvec.copy())
+        if not (np.isfinite(rvec).all() and np.isfinite(tvec).all()):
+            continue
+        X_CO = make_pose(cv2.Rodrigues(rvec)[0], tvec.ravel())
+        candidates.append(PoseCandidate(X_CO, _rms_px(K, X_CO, object_points, image_uv, dist)))
+    if not candidates:  # not expected; fall back on the homography decomposition
+        X_CO = pose_from_homography(np.eye(3), fit_homography(model_xy, normalize_pixels(K, image_uv, dist)))
+        candidates.append(PoseCandidate(X_CO, _rms_px(K, X_CO, object_points, image_uv, dist)))
+    return sorted(candidates, key=lambda c: c.rms_px)
+
+
+def select_pose_by_normal(candidates, normal_prior_C):
+    """Index of the candidate whose object normal z_O (``X_CO[:3, 2]``) is closest to a prior.
+
+    For a pen lying on the table the prior is the table's up direction in the camera frame from
+    the calibration, ``R_CB @ [0, 0, 1]`` (``R_CB = X_BC[:3, :3].T``), with O's z axis the
+    outward normal of the pen's dotted top face.
+    """
+    n = _unit(normal_prior_C, "normal_prior_C")
+    return int(np.argmax([c.X_CO[:3, 2] @ n for c in candidates]))
+
+
 def grasp_reference_from_pose(K, object_model_xy, object_image_uv, gripper_model_points, dist=None,
-                              refine=True):
-    """y_r of 3-D gripper points via the object pose estimated from the homography, one camera.
+                              refine=True, normal_prior_C=None, constrain_normal=False):
+    """y_r of 3-D gripper points via the object pose estimated in one camera.
 
     Parameters
     ----------
@@ -255,8 +397,19 @@ def grasp_reference_from_pose(K, object_model_xy, object_image_uv, gripper_model
     dist : sequence of float, optional
         Radial distortion (k1, k2); image points are undistorted before the homography.
     refine : bool
-        Refine X_CO by Levenberg-Marquardt on the pixel reprojection error (``cv2.solvePnP``
-        from the homography's pose). Without it the pose comes from the linear decomposition.
+        Refine X_CO by Levenberg-Marquardt on the pixel reprojection error. Without it the pose
+        comes from the linear decomposition of the homography (or the raw IPPE solution).
+    normal_prior_C : array_like, shape (3,), optional
+        Prior direction of the object's normal z_O in the camera frame. Without it the pose is
+        the decomposition of the homography, refined; with it both planar solutions
+        (:func:`planar_pose_candidates`) are considered and the one whose normal agrees with
+        the prior is used (:func:`select_pose_by_normal`), which removes the mirror-tilt flips
+        of small, distant patterns.
+    constrain_normal : bool
+        With ``normal_prior_C``: take the normal as known (e.g. a pen lying flat on a calibrated
+        table) and fit only the rotation about it and the translation (4 parameters, LM on the
+        reprojection error). This removes the poorly observed tilt, whose error the lever arm
+        of off-plane gripper points amplifies.
 
     Returns
     -------
@@ -265,25 +418,168 @@ def grasp_reference_from_pose(K, object_model_xy, object_image_uv, gripper_model
     X_CO : numpy.ndarray, shape (4, 4)
         Estimated object pose in the camera frame.
     """
-    K = np.asarray(K, dtype=float)
-    model_xy = _planar_model(object_model_xy, "object_model_xy")
-    image_uv = np.asarray(object_image_uv, dtype=float)
-    gripper = np.asarray(gripper_model_points, dtype=float)
-    if gripper.ndim != 2 or gripper.shape[1] != 3:
-        raise ValueError(f"gripper_model_points must have shape (M, 3), got {gripper.shape}")
+    K, model_xy, image_uv, gripper = _check_points(K, object_model_xy, object_image_uv, gripper_model_points)
+    if constrain_normal and normal_prior_C is None:
+        raise ValueError("constrain_normal needs normal_prior_C")
+    if normal_prior_C is not None:
+        candidates = planar_pose_candidates(K, model_xy, image_uv, dist, refine)
+        X_CO = candidates[select_pose_by_normal(candidates, normal_prior_C)].X_CO
+        if constrain_normal:
+            object_points = np.column_stack([model_xy, np.zeros(len(model_xy))])
+            X_CO = _fit_pose_with_normal(
+                X_CO, normal_prior_C,
+                lambda X: (project_points(K, invert_pose(X), object_points, dist=dist) - image_uv).ravel())
+        return project_points(K, invert_pose(X_CO), gripper, dist=dist), X_CO
     normalized = normalize_pixels(K, image_uv, dist)
     H_normalized = fit_homography(model_xy, normalized)
     X_CO = pose_from_homography(np.eye(3), H_normalized)
     if refine:
         object_points = np.column_stack([model_xy, np.zeros(len(model_xy))])
         rvec, _ = cv2.Rodrigues(X_CO[:3, :3])
-        dist_coeffs = np.zeros(4)
-        if dist is not None:
-            dist_coeffs[:min(len(dist), 2)] = np.asarray(dist, dtype=float)[:2]
-        ok, rvec, tvec = cv2.solvePnP(object_points, image_uv.reshape(-1, 1, 2), K, dist_coeffs,
+        ok, rvec, tvec = cv2.solvePnP(object_points, image_uv.reshape(-1, 1, 2), K, _dist_coeffs(dist),
                                       rvec=rvec, tvec=X_CO[:3, 3].reshape(3, 1).copy(),
                                       useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
         if ok and np.isfinite(rvec).all() and np.isfinite(tvec).all():
             X_CO = make_pose(cv2.Rodrigues(rvec)[0], tvec.ravel())
     y_r = project_points(K, invert_pose(X_CO), gripper, dist=dist)
     return y_r, X_CO
+
+
+def _as_list(value, count, name):
+    if value is None:
+        return [None] * count
+    if len(value) != count:
+        raise ValueError(f"{name} must have one entry per camera ({count}), got {len(value)}")
+    return list(value)
+
+
+def fit_object_pose_stereo(K, X_WC, object_model_points, image_uv, dist=None, refine=True,
+                           normal_prior_W=None):
+    """Object pose X_WO from its points seen by two (or more) calibrated cameras.
+
+    1. Triangulate every model point measured in cameras 1 and 2
+       (:func:`vfdrake.vision.triangulation.triangulate_points`, Gauss-Newton refined);
+    2. fit the rigid pose of the model onto the triangulated points (Kabsch / orthogonal
+       Procrustes, ``scipy.spatial.transform.Rotation.align_vectors``);
+    3. optionally refine the pose by Levenberg-Marquardt (``scipy.optimize.least_squares``) on
+       the pixel reprojection error of the model points in every camera (NaN rows skipped).
+
+    Unlike one camera, two views fix the object's tilt by triangulation, so there is no
+    mirror-tilt ambiguity and the model need not be planar.
+
+    Parameters
+    ----------
+    K : sequence of (3, 3)
+        Intrinsics per camera (C >= 2).
+    X_WC : sequence of (4, 4)
+        Camera poses in the world / robot base frame (from the calibration).
+    object_model_points : array_like, shape (N, 3)
+        Object model points in O, metres (N >= 3, not collinear).
+    image_uv : sequence of (N, 2)
+        Measured image points per camera, pixels; NaN rows for points not measured.
+    dist : sequence of distortion tuples, optional
+    refine : bool
+    normal_prior_W : array_like, shape (3,), optional
+        If given, the object's z axis is taken as known in the world frame (e.g. the table's up
+        direction for a pen lying on it) and only the rotation about it and the translation are
+        fitted (4 parameters, LM on the reprojection error in every camera), starting from the
+        Kabsch pose.
+
+    Returns
+    -------
+    X_WO : numpy.ndarray, shape (4, 4)
+    rms_px : float
+        RMS reprojection error over every measured point in every camera.
+
+    Raises
+    ------
+    ValueError
+        Fewer than two cameras, mismatched shapes, or fewer than 3 non-collinear points
+        triangulated.
+    """
+    from .triangulation import triangulate_points
+
+    count = len(K)
+    if count < 2 or len(X_WC) != count or len(image_uv) != count:
+        raise ValueError(f"need K, X_WC and image_uv for the same C >= 2 cameras, got {len(K)}, "
+                         f"{len(X_WC)}, {len(image_uv)}")
+    dist = _as_list(dist, count, "dist")
+    model = np.asarray(object_model_points, dtype=float)
+    if model.ndim != 2 or model.shape[1] != 3:
+        raise ValueError(f"object_model_points must have shape (N, 3), got {model.shape}")
+    uv = [np.asarray(u, dtype=float).reshape(-1, 2) for u in image_uv]
+    if any(u.shape != (model.shape[0], 2) for u in uv):
+        raise ValueError(f"every image_uv must have shape ({model.shape[0]}, 2)")
+    K = [np.asarray(k, dtype=float) for k in K]
+    X_WC = [np.asarray(x, dtype=float) for x in X_WC]
+    tri = triangulate_points(K[0], X_WC[0], uv[0], K[1], X_WC[1], uv[1], dist[0], dist[1], refine=True)
+    use = tri.valid
+    if use.sum() < 3:
+        raise ValueError(f"only {int(use.sum())} object points triangulated; need >= 3")
+    centred = model[use] - model[use].mean(axis=0)
+    s = np.linalg.svd(centred, compute_uv=False)
+    if s[1] <= _DEGENERATE_RTOL ** 0.5 * max(s[0], 1e-300):
+        raise ValueError("the triangulated object points are collinear: the pose is not unique")
+    p_W = tri.p_W[use]
+    rotation, _ = Rotation.align_vectors(p_W - p_W.mean(axis=0), centred)
+    R = rotation.as_matrix()
+    X_WO = make_pose(R, p_W.mean(axis=0) - R @ model[use].mean(axis=0))
+
+    def residual(x):
+        X = make_pose(Rotation.from_rotvec(x[:3]).as_matrix() @ X_WO[:3, :3], X_WO[:3, 3] + x[3:])
+        p = transform_points(X, model)
+        parts = []
+        for k, x_wc, u, d in zip(K, X_WC, uv, dist):
+            r = project_points(k, x_wc, p, dist=d) - u
+            parts.append(r[np.isfinite(u).all(axis=1)].ravel())
+        return np.concatenate(parts)
+
+    if normal_prior_W is not None:
+        p = model
+
+        def residual_of_pose(X):
+            q = transform_points(X, p)
+            return np.concatenate([(project_points(k, x_wc, q, dist=d) - u)[np.isfinite(u).all(axis=1)].ravel()
+                                   for k, x_wc, u, d in zip(K, X_WC, uv, dist)])
+
+        X_WO = _fit_pose_with_normal(X_WO, normal_prior_W, residual_of_pose)
+        r = residual_of_pose(X_WO)
+        return X_WO, float(np.sqrt(np.mean(r ** 2) * 2.0))
+    if refine:
+        fit = least_squares(residual, np.zeros(6), method="lm", x_scale=np.array([1e-2] * 3 + [1e-3] * 3))
+        if np.isfinite(fit.x).all():
+            X_WO = make_pose(Rotation.from_rotvec(fit.x[:3]).as_matrix() @ X_WO[:3, :3], X_WO[:3, 3] + fit.x[3:])
+            return X_WO, float(np.sqrt(np.mean(fit.fun ** 2) * 2.0))
+    r = residual(np.zeros(6))
+    return X_WO, float(np.sqrt(np.mean(r ** 2) * 2.0))
+
+
+def grasp_reference_stereo(K, X_WC, object_model_points, image_uv, gripper_model_points, dist=None,
+                           refine=True, normal_prior_W=None):
+    """y_r in every camera from the object pose fitted in both calibrated cameras.
+
+    The object pose X_WO comes from :func:`fit_object_pose_stereo`; the gripper's aligned-pose
+    points (in O) are mapped to the world and projected with each camera's calibration.
+
+    Parameters
+    ----------
+    K, X_WC, object_model_points, image_uv, dist, refine, normal_prior_W
+        As in :func:`fit_object_pose_stereo`.
+    gripper_model_points : array_like, shape (M, 3)
+        Gripper feature points in the aligned pose, expressed in O, metres.
+
+    Returns
+    -------
+    y_r : numpy.ndarray, shape (C, M, 2)
+        Pixels, per camera.
+    X_WO : numpy.ndarray, shape (4, 4)
+    """
+    gripper = np.asarray(gripper_model_points, dtype=float)
+    if gripper.ndim != 2 or gripper.shape[1] != 3:
+        raise ValueError(f"gripper_model_points must have shape (M, 3), got {gripper.shape}")
+    X_WO, _ = fit_object_pose_stereo(K, X_WC, object_model_points, image_uv, dist, refine, normal_prior_W)
+    p_W = transform_points(X_WO, gripper)
+    dist = _as_list(dist, len(K), "dist")
+    y_r = np.stack([project_points(np.asarray(k, float), np.asarray(x, float), p_W, dist=d)
+                    for k, x, d in zip(K, X_WC, dist)])
+    return y_r, X_WO

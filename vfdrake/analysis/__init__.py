@@ -1,0 +1,1 @@
+"""Metrics, plots and frequency analysis of the task diagrams."""

@@ -1,0 +1,83 @@
+"""Matplotlib figures like the thesis's (Agg backend: files only, no display)."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["plot_image_trajectories", "plot_features_vs_time", "plot_joint_trajectories", "plot_cartesian"]
+
+
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_image_trajectories(path, times, features, references, num_features, image_size=(320, 240),
+                            title="Image space trajectories"):
+    """Thesis Fig. 3.6 / 3.10-3.11: u-v paths of each feature in each camera with the references."""
+    n = num_features
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for k, ax in enumerate(axes):
+        for j in range(n):
+            u = features[2 * n * k + 2 * j]
+            v = features[2 * n * k + 2 * j + 1]
+            ax.plot(u, v, "-", lw=1)
+            ax.plot(references[2 * n * k + 2 * j, -1], references[2 * n * k + 2 * j + 1, -1], "kx")
+            ax.plot(u[0], v[0], "o", ms=3)
+        ax.set_xlim(0, image_size[0])
+        ax.set_ylim(image_size[1], 0)
+        ax.set_aspect("equal")
+        ax.set_title(f"camera {k + 1}")
+        ax.set_xlabel("u [px]")
+        ax.set_ylabel("v [px]")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_features_vs_time(path, times, features, references, num_features, title="Features and references"):
+    """Thesis Fig. 3.7: image coordinates against time with their references (dashed)."""
+    n = num_features
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for k, ax in enumerate(axes):
+        for j in range(2 * n):
+            line, = ax.plot(times, features[2 * n * k + j], lw=1)
+            ax.plot(times, references[2 * n * k + j], "--", color=line.get_color(), lw=0.8)
+        ax.set_ylabel(f"camera {k + 1} [px]")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_joint_trajectories(path, times, q, q_command=None, title="Joint space trajectories"):
+    """Thesis Fig. 3.8."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for i in range(q.shape[0]):
+        line, = ax.plot(times, np.degrees(q[i]), lw=1, label=f"joint {i + 1}")
+        if q_command is not None:
+            ax.plot(times, np.degrees(q_command[i]), ":", color=line.get_color(), lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("angle [deg]")
+    ax.legend(ncol=3, fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def plot_cartesian(path, times, X_list, title="Cartesian position and orientation of the end effector"):
+    """Thesis Fig. 3.9: tool position (m) and yaw angle (deg) against time."""
+    p = np.array([X[:3, 3] for X in X_list])
+    yaw = np.degrees([np.arctan2(X[1, 0], X[0, 0]) for X in X_list])
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    for i, name in enumerate("XYZ"):
+        axes[0].plot(times, p[:, i], label=name)
+    axes[0].set_ylabel("position [m]")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(times, np.unwrap(np.radians(yaw)) * 180 / np.pi)
+    axes[1].set_ylabel("theta (yaw) [deg]")
+    axes[1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    return _save(fig, path)
