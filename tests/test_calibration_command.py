@@ -1,0 +1,49 @@
+"""Tests of ``vfdrake calibrate`` (vfdrake/commands/calibrate.py)."""
+import json
+
+import numpy as np
+import pytest
+
+from vfdrake.calibration.io import save_corners_npz
+from vfdrake.calibration.pipeline import make_synthetic_dataset
+from vfdrake.cli import main
+
+
+def test_corners_mode_writes_the_three_files(tmp_path):
+    observations, _, _ = make_synthetic_dataset(8, 0.1, seed=0)
+    save_corners_npz(tmp_path / "in.npz", observations)
+    out = tmp_path / "out"
+    assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert {"rms_px", "wall_seconds"} <= set(metrics) and "error" not in metrics
+    assert abs(metrics["rms_px"] - 0.1 * np.sqrt(2)) < 0.03
+    assert (out / "calibration.yaml").is_file() and (out / "corners.npz").is_file()
+
+
+def test_montecarlo_mode(tmp_path, capsys):
+    out = tmp_path / "mc"
+    assert main(["calibrate", "--montecarlo", "--trials", "2", "--sigmas", "0.1,0.5", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["X_BC1_translation_error_mm"] < 20 and metrics["montecarlo_sigma_px"] == 0.1
+    assert (out / "fig3_5_X_GT.png").is_file() and (out / "montecarlo.json").is_file()
+    assert "sigma 0.5 px" in capsys.readouterr().err, "progress lines expected on stderr"
+
+
+def test_failed_run_writes_metrics_with_error(tmp_path):
+    out = tmp_path / "bad"
+    assert main(["calibrate", "--corners", str(tmp_path / "missing.npz"), "--out", str(out)]) == 1
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert "missing.npz" in metrics["error"] and "file not found" in metrics["error"]
+    assert main(["calibrate", "--images", str(tmp_path), "--out", str(out)]) == 1
+    assert "--pattern" in json.loads((out / "metrics.json").read_text())["error"]
+
+
+def test_simulate_mode_reports_missing_module_or_runs(tmp_path):
+    out = tmp_path / "sim"
+    try:
+        import vfdrake.calibration.simulate  # noqa: F401
+    except ModuleNotFoundError:
+        assert main(["calibrate", "--simulate", "--out", str(out)]) == 1
+        assert "not available" in json.loads((out / "metrics.json").read_text())["error"]
+    else:
+        pytest.skip("vfdrake.calibration.simulate exists; its own tests cover --simulate")

@@ -1,0 +1,614 @@
+"""Joint nonlinear least squares over the whole camera/robot system (thesis section 2.2, step 3).
+
+Implements eq. (2.8) of the thesis: minimize the reprojection error of all m corners in the n
+views of every camera over ``K1, K2, T_b^c1 (= X_C1B), T_c2^c1 (= X_C1C2), T_g^t (= X_TG)``,
+here parameterized by what the project reports, ``X_BC1``, ``X_C1C2`` and ``X_GT``:
+
+    p_C1 = X_BC1^-1 X_BG_i X_GT p_T,       p_Ck = X_C1Ck^-1 p_C1,       uv = K_k pi(p_Ck) (+ distortion)
+
+The same code serves eye-in-hand (``X_GC1``, ``X_C1C2``, ``X_BT`` with ``X_GB_i`` for ``X_BG_i``),
+mono (one camera) and camera-only (no robot: per-view target poses ``X_C1T_i`` are free, the
+stereo pose ``X_C1C2`` comes from simultaneous views).
+
+Parameters (:class:`BundleProblem` lists their names):
+
+* per camera ``alpha, beta, [gamma], u0, v0`` (pixels), optionally radial ``k1, k2`` (thesis,
+  "Other sources of error": the improvement it names);
+* per pose a local rotation vector ``w`` (rad) and a translation ``t`` (m): ``R = R_ref exp(w)``
+  about the initial rotation ``R_ref``, so the rotation error of an estimate is ``|w - w_true|``.
+
+The solver is :func:`scipy.optimize.least_squares` with an analytic Jacobian (validated against
+finite differences in the tests) whose block sparsity is available as :meth:`BundleProblem.sparsity`
+(used with ``jacobian="2-point"``); standard deviations come from ``s^2 (J'J)^-1`` at the
+solution with the residual variance ``s^2``, and :func:`cramer_rao_bound` evaluates
+``sigma^2 (J'J)^-1`` at the true parameters.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from ..camera import K_parameters, make_K
+from ..geometry import invert_pose, make_pose, rotation_from_rotvec, rotvec_from_rotation
+from .observations import (CalibrationError, CalibrationEstimate, CalibrationObservations,
+                           NotEnoughViewsError, setup_frame_names)
+
+__all__ = [
+    "DISTORTION_MODELS", "BundleProblem", "BundleResult", "bundle_adjust", "cramer_rao_bound",
+    "CramerRaoBound", "predicted_mean_abs_errors", "metric_names",
+]
+
+#: Lens models of the joint optimization.
+DISTORTION_MODELS = ("none", "radial")
+
+
+def _skew_batch(v):
+    """Skew matrices (n, 3, 3) of vectors v (n, 3)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1] = -v[..., 2]
+    S[..., 0, 2] = v[..., 1]
+    S[..., 1, 0] = v[..., 2]
+    S[..., 1, 2] = -v[..., 0]
+    S[..., 2, 0] = -v[..., 1]
+    S[..., 2, 1] = v[..., 0]
+    return S
+
+
+def _right_jacobian(w):
+    """Right Jacobian J_r(w) (3, 3) of SO(3): exp(w + d) ~ exp(w) exp(J_r(w) d)."""
+    w = np.asarray(w, dtype=float)
+    theta = np.linalg.norm(w)
+    W = _skew_batch(w)
+    if theta < 1e-7:
+        return np.eye(3) - 0.5 * W + W @ W / 6.0
+    return (np.eye(3) - (1.0 - np.cos(theta)) / theta ** 2 * W
+            + (theta - np.sin(theta)) / theta ** 3 * W @ W)
+
+
+@dataclass
+class _PoseBlock:
+    name: str
+    start: int
+    R_ref: np.ndarray
+
+
+class BundleProblem:
+    """Parameter layout, residuals and analytic Jacobian of eq. (2.8) for given observations.
+
+    Parameters
+    ----------
+    observations : CalibrationObservations
+    initial : CalibrationEstimate
+        Starting point; its rotations become the reference rotations ``R_ref``.
+    skew : bool
+        Estimate the skew gamma of each camera (thesis) or keep it at ``initial``'s value.
+    distortion : {"none", "radial"}
+        Estimate radial (k1, k2) per camera or keep the initial distortion fixed.
+    """
+
+    def __init__(self, observations: CalibrationObservations, initial: CalibrationEstimate,
+                 skew=True, distortion="none"):
+        if distortion not in DISTORTION_MODELS:
+            raise CalibrationError(f"distortion: expected one of {DISTORTION_MODELS}, got {distortion!r}")
+        if initial.setup != observations.setup:
+            raise CalibrationError(
+                f"setup: initial estimate is {initial.setup!r} but observations are {observations.setup!r}")
+        if initial.num_cameras != observations.num_cameras:
+            raise CalibrationError(
+                f"cameras: initial estimate has {initial.num_cameras} cameras, observations "
+                f"{observations.num_cameras}")
+        self.observations = observations
+        self.setup = observations.setup
+        self.skew = bool(skew)
+        self.distortion = distortion
+        self.num_cameras = observations.num_cameras
+        valid = observations.valid_mask()
+        self.k_index, self.i_index, self.j_index = np.nonzero(valid)
+        self.num_observations = len(self.k_index)
+        self.uv_observed = observations.image_points[self.k_index, self.i_index, self.j_index]
+        self.p_T = observations.object_points[self.j_index]
+        self.fixed_gamma = np.array([K_parameters(K)[2] for K in initial.K])
+        self.fixed_dist = np.array([np.resize(np.asarray(d, dtype=float), 2) if len(d) else np.zeros(2)
+                                    for d in initial.dist])
+        names = []
+        self.intrinsic_start = []
+        for k in range(self.num_cameras):
+            self.intrinsic_start.append(len(names))
+            cam = f"cam{k + 1}"
+            names += [f"{cam}_alpha", f"{cam}_beta"] + ([f"{cam}_gamma"] if self.skew else []) + [
+                f"{cam}_u0", f"{cam}_v0"]
+        self.distortion_start = []
+        for k in range(self.num_cameras):
+            self.distortion_start.append(len(names))
+            if distortion == "radial":
+                names += [f"cam{k + 1}_k1", f"cam{k + 1}_k2"]
+        self.pose_blocks = {}
+
+        def add_pose(name, X):
+            self.pose_blocks[name] = _PoseBlock(name, len(names), np.array(X[:3, :3], dtype=float))
+            names.extend([f"{name}_rx", f"{name}_ry", f"{name}_rz", f"{name}_tx", f"{name}_ty", f"{name}_tz"])
+
+        for k in range(1, self.num_cameras):
+            add_pose(f"X_C1C{k + 1}", initial.X_C1C[k])
+        self.rc_name, self.st_name = setup_frame_names(self.setup)
+        if self.setup == "camera-only":
+            self.view_slots = np.full(observations.num_views, -1)
+            used_views = np.unique(self.i_index)
+            if initial.X_C1T is None:
+                raise CalibrationError("X_C1T: camera-only calibration needs initial per-view target poses")
+            for slot, i in enumerate(used_views):
+                if not np.all(np.isfinite(initial.X_C1T[i])):
+                    raise CalibrationError(
+                        f"X_C1T: no initial target pose for {observations.view_name(i)}")
+                self.view_slots[i] = slot
+                add_pose(f"X_C1T[{i}]", initial.X_C1T[i])
+            self.used_views = used_views
+            self.first_view_start = self.pose_blocks[f"X_C1T[{used_views[0]}]"].start
+        else:
+            if initial.X_RC1 is None or initial.X_ST is None:
+                raise CalibrationError(f"{self.rc_name}/{self.st_name}: initial estimate is missing")
+            add_pose(self.rc_name, initial.X_RC1)
+            add_pose(self.st_name, initial.X_ST)
+            self.X_A = observations.X_robot()
+        self.parameter_names = names
+        self.num_parameters = len(names)
+        self.num_residuals = 2 * self.num_observations
+        if self.num_residuals <= self.num_parameters:
+            raise NotEnoughViewsError(
+                f"bundle: {self.num_residuals} residuals for {self.num_parameters} parameters; "
+                "add views or corners")
+        self.initial = initial
+
+    # ----------------------------------------------------------------------------- packing
+    def pack(self, estimate: CalibrationEstimate):
+        """Parameter vector (P,) of an estimate (rotations relative to the reference rotations)."""
+        x = np.zeros(self.num_parameters)
+        for k in range(self.num_cameras):
+            alpha, beta, gamma, u0, v0 = K_parameters(estimate.K[k])
+            values = [alpha, beta] + ([gamma] if self.skew else []) + [u0, v0]
+            s = self.intrinsic_start[k]
+            x[s:s + len(values)] = values
+            if self.distortion == "radial":
+                d = np.resize(np.asarray(estimate.dist[k], dtype=float), 2) if len(estimate.dist[k]) else np.zeros(2)
+                x[self.distortion_start[k]:self.distortion_start[k] + 2] = d
+        for name, block in self.pose_blocks.items():
+            X = self._pose_of(estimate, name)
+            x[block.start:block.start + 3] = rotvec_from_rotation(block.R_ref.T @ X[:3, :3])
+            x[block.start + 3:block.start + 6] = X[:3, 3]
+        return x
+
+    def _pose_of(self, estimate, name):
+        if name.startswith("X_C1T["):
+            return estimate.X_C1T[int(name[6:-1])]
+        if name.startswith("X_C1C"):
+            return estimate.X_C1C[int(name[5:]) - 1]
+        if name == self.rc_name:
+            return estimate.X_RC1
+        return estimate.X_ST
+
+    def _pose_from_x(self, x, name):
+        block = self.pose_blocks[name]
+        w = x[block.start:block.start + 3]
+        R = block.R_ref @ rotation_from_rotvec(w)
+        return R, x[block.start + 3:block.start + 6].copy(), w
+
+    def intrinsics(self, x, k):
+        """(alpha, beta, gamma, u0, v0, k1, k2) of camera k from the parameter vector."""
+        s = self.intrinsic_start[k]
+        if self.skew:
+            alpha, beta, gamma, u0, v0 = x[s:s + 5]
+        else:
+            alpha, beta, u0, v0 = x[s:s + 4]
+            gamma = self.fixed_gamma[k]
+        if self.distortion == "radial":
+            k1, k2 = x[self.distortion_start[k]:self.distortion_start[k] + 2]
+        else:
+            k1, k2 = self.fixed_dist[k]
+        return alpha, beta, gamma, u0, v0, k1, k2
+
+    def unpack(self, x):
+        """CalibrationEstimate of a parameter vector."""
+        K, dist = [], []
+        for k in range(self.num_cameras):
+            alpha, beta, gamma, u0, v0, k1, k2 = self.intrinsics(x, k)
+            K.append(make_K(alpha, beta, u0, v0, gamma))
+            dist.append(np.array([k1, k2]))
+        X_C1C = [np.eye(4)]
+        for k in range(1, self.num_cameras):
+            R, t, _ = self._pose_from_x(x, f"X_C1C{k + 1}")
+            X_C1C.append(make_pose(R, t))
+        estimate = CalibrationEstimate(setup=self.setup, K=K, dist=dist, X_C1C=np.array(X_C1C))
+        n_views = self.observations.num_views
+        if self.setup == "camera-only":
+            X_C1T = np.full((n_views, 4, 4), np.nan)
+            for i in self.used_views:
+                R, t, _ = self._pose_from_x(x, f"X_C1T[{i}]")
+                X_C1T[i] = make_pose(R, t)
+            estimate.X_C1T = X_C1T
+        else:
+            R, t, _ = self._pose_from_x(x, self.rc_name)
+            estimate.X_RC1 = make_pose(R, t)
+            R, t, _ = self._pose_from_x(x, self.st_name)
+            estimate.X_ST = make_pose(R, t)
+            estimate.X_C1T = np.einsum("ij,njk,kl->nil", invert_pose(estimate.X_RC1), self.X_A, estimate.X_ST)
+        return estimate
+
+    # ----------------------------------------------------------------------------- model
+    def evaluate(self, x, jacobian=False):
+        """Residuals (2n,) = predicted - observed pixels, and optionally the Jacobian (2n, P)."""
+        n = self.num_observations
+        p_T = self.p_T
+        if self.setup == "camera-only":
+            R_views = np.zeros((len(self.used_views), 3, 3))
+            t_views = np.zeros((len(self.used_views), 3))
+            w_views = np.zeros((len(self.used_views), 3))
+            for slot, i in enumerate(self.used_views):
+                R_views[slot], t_views[slot], w_views[slot] = self._pose_from_x(x, f"X_C1T[{i}]")
+            slots = self.view_slots[self.i_index]
+            p_1 = np.einsum("nij,nj->ni", R_views[slots], p_T) + t_views[slots]
+        else:
+            R_rc, t_rc, w_rc = self._pose_from_x(x, self.rc_name)
+            R_st, t_st, w_st = self._pose_from_x(x, self.st_name)
+            X_A = self.X_A[self.i_index]
+            q = p_T @ R_st.T + t_st
+            s = np.einsum("nij,nj->ni", X_A[:, :3, :3], q) + X_A[:, :3, 3]
+            p_1 = (s - t_rc) @ R_rc
+        p_k = p_1.copy()
+        camera_rotations = [np.eye(3)]
+        camera_data = [None]
+        for k in range(1, self.num_cameras):
+            R_c, t_c, w_c = self._pose_from_x(x, f"X_C1C{k + 1}")
+            rows = self.k_index == k
+            p_k[rows] = (p_1[rows] - t_c) @ R_c
+            camera_rotations.append(R_c)
+            camera_data.append((rows, R_c, t_c, w_c))
+        intrinsics = np.array([self.intrinsics(x, k) for k in range(self.num_cameras)])[self.k_index]
+        alpha, beta, gamma, u0, v0, k1, k2 = intrinsics.T
+        Z = p_k[:, 2]
+        if np.any(Z <= 1e-9):
+            # A point behind a camera: return a large finite residual so the solver backs off.
+            Z = np.where(Z <= 1e-9, 1e-9, Z)
+        xn = p_k[:, 0] / Z
+        yn = p_k[:, 1] / Z
+        r2 = xn ** 2 + yn ** 2
+        f = 1.0 + k1 * r2 + k2 * r2 ** 2
+        xd = xn * f
+        yd = yn * f
+        u = alpha * xd + gamma * yd + u0
+        v = beta * yd + v0
+        residuals = np.column_stack([u, v]) - self.uv_observed
+        if not jacobian:
+            return residuals.ravel()
+
+        J = np.zeros((n, 2, self.num_parameters))
+        rows_all = np.arange(n)
+        # Intrinsic and distortion columns.
+        for k in range(self.num_cameras):
+            rows = np.flatnonzero(self.k_index == k)
+            s0 = self.intrinsic_start[k]
+            J[rows, 0, s0] = xd[rows]
+            J[rows, 1, s0 + 1] = yd[rows]
+            if self.skew:
+                J[rows, 0, s0 + 2] = yd[rows]
+                J[rows, 0, s0 + 3] = 1.0
+                J[rows, 1, s0 + 4] = 1.0
+            else:
+                J[rows, 0, s0 + 2] = 1.0
+                J[rows, 1, s0 + 3] = 1.0
+            if self.distortion == "radial":
+                d0 = self.distortion_start[k]
+                # d(xd, yd)/dk1 = (x, y) r2, /dk2 = (x, y) r2^2; then through [[a, g], [0, b]].
+                for column, power in ((d0, 1), (d0 + 1, 2)):
+                    dxd = xn[rows] * r2[rows] ** power
+                    dyd = yn[rows] * r2[rows] ** power
+                    J[rows, 0, column] = alpha[rows] * dxd + gamma[rows] * dyd
+                    J[rows, 1, column] = beta[rows] * dyd
+        # d(uv)/d(p_k): K_d (2x2) @ D_dist (2x2) @ D_norm (2x3).
+        fp = k1 + 2.0 * k2 * r2
+        D_dist = np.empty((n, 2, 2))
+        D_dist[:, 0, 0] = f + 2.0 * xn ** 2 * fp
+        D_dist[:, 0, 1] = 2.0 * xn * yn * fp
+        D_dist[:, 1, 0] = D_dist[:, 0, 1]
+        D_dist[:, 1, 1] = f + 2.0 * yn ** 2 * fp
+        K_d = np.zeros((n, 2, 2))
+        K_d[:, 0, 0] = alpha
+        K_d[:, 0, 1] = gamma
+        K_d[:, 1, 1] = beta
+        D_norm = np.zeros((n, 2, 3))
+        D_norm[:, 0, 0] = 1.0 / Z
+        D_norm[:, 1, 1] = 1.0 / Z
+        D_norm[:, 0, 2] = -xn / Z
+        D_norm[:, 1, 2] = -yn / Z
+        G_k = K_d @ D_dist @ D_norm  # d(uv)/d(p_k), (n, 2, 3)
+        G_1 = G_k.copy()  # d(uv)/d(p_1)
+        for k in range(1, self.num_cameras):
+            rows, R_c, t_c, w_c = camera_data[k]
+            block = self.pose_blocks[f"X_C1C{k + 1}"]
+            G_1[rows] = G_k[rows] @ R_c.T
+            # p_k = exp(w)^T u, u = R_ref^T (p_1 - t): dp_k/dw = exp(w)^T [u]x J_r(-w).
+            u_vec = (p_1[rows] - t_c) @ block.R_ref
+            E_T = rotation_from_rotvec(w_c).T
+            dpk_dw = np.einsum("ij,njk->nik", E_T, _skew_batch(u_vec)) @ _right_jacobian(-w_c)
+            J[rows, :, block.start:block.start + 3] = G_k[rows] @ dpk_dw
+            J[rows, :, block.start + 3:block.start + 6] = G_k[rows] @ (-R_c.T)
+        if self.setup == "camera-only":
+            M_skew = _skew_batch(p_T)
+            Jr_views = np.array([_right_jacobian(w) for w in w_views])
+            dp1_dw = -np.einsum("nij,njk->nik", R_views[slots] @ M_skew, Jr_views[slots])
+            columns = self.first_view_start + 6 * slots
+            block_w = G_1 @ dp1_dw
+            for c in range(3):
+                J[rows_all, :, columns + c] = block_w[:, :, c]
+                J[rows_all, :, columns + 3 + c] = G_1[:, :, c]
+        else:
+            block_rc = self.pose_blocks[self.rc_name]
+            block_st = self.pose_blocks[self.st_name]
+            u_vec = (s - t_rc) @ block_rc.R_ref
+            E_T = rotation_from_rotvec(w_rc).T
+            dp1_dw = np.einsum("ij,njk->nik", E_T, _skew_batch(u_vec)) @ _right_jacobian(-w_rc)
+            J[:, :, block_rc.start:block_rc.start + 3] = G_1 @ dp1_dw
+            J[:, :, block_rc.start + 3:block_rc.start + 6] = G_1 @ (-R_rc.T)
+            G_q = G_1 @ R_rc.T @ X_A[:, :3, :3]  # d(uv)/dq, (n, 2, 3)
+            dq_dw = -(R_st @ _skew_batch(p_T)) @ _right_jacobian(w_st)
+            J[:, :, block_st.start:block_st.start + 3] = G_q @ dq_dw
+            J[:, :, block_st.start + 3:block_st.start + 6] = G_q
+        return residuals.ravel(), J.reshape(2 * n, self.num_parameters)
+
+    def residuals(self, x):
+        """Residuals (2n,) in pixels (predicted - observed)."""
+        return self.evaluate(x)
+
+    def jacobian(self, x):
+        """Analytic Jacobian (2n, P) of :meth:`residuals`."""
+        return self.evaluate(x, jacobian=True)[1]
+
+    def sparsity(self):
+        """Block sparsity (2n, P) of the Jacobian as a scipy sparse matrix (for ``jac_sparsity``).
+
+        Intrinsics and distortion of camera k touch only camera k's rows; X_C1Ck only camera k's
+        rows; a per-view target pose only its view's rows; X_RC1 and X_ST every row.
+        """
+        pattern = lil_matrix((self.num_residuals, self.num_parameters), dtype=int)
+        for o in range(self.num_observations):
+            k, i = self.k_index[o], self.i_index[o]
+            columns = list(range(self.intrinsic_start[k], self.intrinsic_start[k] + (5 if self.skew else 4)))
+            if self.distortion == "radial":
+                columns += [self.distortion_start[k], self.distortion_start[k] + 1]
+            if k > 0:
+                start = self.pose_blocks[f"X_C1C{k + 1}"].start
+                columns += list(range(start, start + 6))
+            if self.setup == "camera-only":
+                start = self.pose_blocks[f"X_C1T[{i}]"].start
+                columns += list(range(start, start + 6))
+            else:
+                for name in (self.rc_name, self.st_name):
+                    start = self.pose_blocks[name].start
+                    columns += list(range(start, start + 6))
+            pattern[2 * o, columns] = 1
+            pattern[2 * o + 1, columns] = 1
+        return pattern.tocsr()
+
+    def covariance(self, J, sigma2):
+        """``sigma2 (J'J)^-1`` (P, P), computed with column scaling and an SVD pseudo-inverse."""
+        scale = np.linalg.norm(J, axis=0)
+        scale[scale == 0] = 1.0
+        Js = J / scale
+        _, singular_values, Vt = np.linalg.svd(Js, full_matrices=False)
+        keep = singular_values > 1e-12 * singular_values[0]
+        inverse = (Vt[keep].T / singular_values[keep] ** 2) @ Vt[keep]
+        return sigma2 * inverse / np.outer(scale, scale)
+
+
+@dataclass
+class BundleResult:
+    """Outcome of :func:`bundle_adjust`.
+
+    Attributes
+    ----------
+    estimate : CalibrationEstimate
+        The optimized parameters.
+    problem : BundleProblem
+    x : numpy.ndarray, shape (P,)
+    covariance : numpy.ndarray, shape (P, P)
+        ``s^2 (J'J)^-1`` with the residual variance ``s^2 = |r|^2 / (2n - P)`` (pixels^2).
+    std : dict
+        Standard deviation per parameter name (pixels, rad, m).
+    rms_px : float
+        Reprojection RMS per corner, ``sqrt(mean(du^2 + dv^2))``.
+    sigma_px : float
+        Estimated per-coordinate pixel noise ``s``.
+    residuals_px : numpy.ndarray, shape (n, 2)
+    seconds : float
+        Wall time of the optimization.
+    """
+
+    estimate: CalibrationEstimate
+    problem: BundleProblem
+    x: np.ndarray
+    covariance: np.ndarray
+    std: dict
+    rms_px: float
+    sigma_px: float
+    residuals_px: np.ndarray
+    initial_rms_px: float
+    seconds: float
+    nfev: int
+    success: bool
+    message: str
+    per_camera_rms_px: list = field(default_factory=list)
+
+
+def bundle_adjust(observations, initial, skew=True, distortion="none", loss="linear", f_scale_px=1.0,
+                  jacobian="analytic", max_nfev=200, tolerance=1e-10):
+    """Joint nonlinear least squares of eq. (2.8) (thesis step 3).
+
+    Parameters
+    ----------
+    observations : CalibrationObservations
+    initial : CalibrationEstimate
+        Steps 1-2 estimate (Zhang + hand-target), or any starting point.
+    skew : bool
+        Estimate gamma (5 intrinsics per camera) or keep ``initial``'s gamma (4 intrinsics).
+    distortion : {"none", "radial"}
+        Also estimate (k1, k2) per camera.
+    loss : str
+        :func:`scipy.optimize.least_squares` loss: "linear" (Gaussian ML), "huber", "soft_l1",
+        "cauchy", "arctan"; robust losses down-weight corners beyond ``f_scale_px`` pixels.
+    jacobian : {"analytic", "2-point"}
+        Analytic Jacobian (default) or scipy finite differences with ``jac_sparsity``.
+
+    Returns
+    -------
+    BundleResult
+    """
+    start = time.perf_counter()
+    problem = BundleProblem(observations, initial, skew=skew, distortion=distortion)
+    x0 = problem.pack(initial)
+    initial_residuals = problem.residuals(x0)
+    if not np.all(np.isfinite(initial_residuals)):
+        raise CalibrationError("bundle: the initial estimate projects corners to non-finite pixels")
+    method = "lm" if (loss == "linear" and jacobian == "analytic") else "trf"
+    kwargs = dict(method=method, x_scale="jac", xtol=tolerance, ftol=tolerance, gtol=tolerance,
+                  max_nfev=max_nfev)
+    if method == "trf":
+        kwargs.update(loss=loss, f_scale=f_scale_px)
+    if jacobian == "analytic":
+        solution = least_squares(problem.residuals, x0, jac=problem.jacobian, **kwargs)
+    elif jacobian == "2-point":
+        kwargs["max_nfev"] = max(max_nfev, 2000)  # lsmr steps are inexact: more iterations
+        solution = least_squares(problem.residuals, x0, jac="2-point", jac_sparsity=problem.sparsity(),
+                                 tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12}, **kwargs)
+    else:
+        raise CalibrationError(f"jacobian: expected 'analytic' or '2-point', got {jacobian!r}")
+    x = solution.x
+    for k in range(problem.num_cameras):
+        alpha, beta = problem.intrinsics(x, k)[:2]
+        if alpha <= 0 or beta <= 0:
+            raise CalibrationError(
+                f"{observations.camera_names[k]}: the joint optimization converged to a mirrored "
+                f"solution (alpha {alpha:.1f}, beta {beta:.1f} px <= 0); the initial estimate is wrong")
+    residuals, J = problem.evaluate(x, jacobian=True)
+    dof = problem.num_residuals - problem.num_parameters
+    sigma2 = float(residuals @ residuals) / dof
+    covariance = problem.covariance(J, sigma2)
+    std = dict(zip(problem.parameter_names, np.sqrt(np.clip(np.diag(covariance), 0.0, None))))
+    residuals_px = residuals.reshape(-1, 2)
+    squared = (residuals_px ** 2).sum(axis=1)
+    per_camera = [float(np.sqrt(squared[problem.k_index == k].mean())) for k in range(problem.num_cameras)]
+    return BundleResult(
+        estimate=problem.unpack(x), problem=problem, x=x, covariance=covariance, std=std,
+        rms_px=float(np.sqrt(squared.mean())), sigma_px=float(np.sqrt(sigma2)), residuals_px=residuals_px,
+        initial_rms_px=float(np.sqrt((initial_residuals.reshape(-1, 2) ** 2).sum(axis=1).mean())),
+        seconds=time.perf_counter() - start, nfev=int(solution.nfev), success=bool(solution.success),
+        message=str(solution.message), per_camera_rms_px=per_camera)
+
+
+# ------------------------------------------------------------------------------ error metrics
+def metric_names(setup, num_cameras):
+    """Names of the poses whose errors are reported, e.g. ["X_BC1", "X_C1C2", "X_GT"]."""
+    name_rc, name_st = setup_frame_names(setup)
+    names = [name_rc] if name_rc else []
+    names += [f"X_C1C{k + 1}" for k in range(1, num_cameras)]
+    if name_st:
+        names.append(name_st)
+    return names
+
+
+def _parameter_errors_to_metrics(problem, deltas, truth_x):
+    """Metric samples (dict of (S,) arrays) of parameter errors ``deltas`` (S, P) about ``truth_x``.
+
+    Uses the local rotation parameterization: the rotation error of ``R_ref exp(w)`` against the
+    true ``R_ref exp(w_true)`` is ``|w - w_true|`` when ``w_true = 0`` (reference = truth), and the
+    translation error is ``|t - t_true|``.
+    """
+    index = {name: n for n, name in enumerate(problem.parameter_names)}
+    metrics = {}
+    for k in range(problem.num_cameras):
+        cam = f"cam{k + 1}"
+        alpha, beta = truth_x[index[f"{cam}_alpha"]], truth_x[index[f"{cam}_beta"]]
+        metrics[f"{cam}_alpha_rel_error_pct"] = 100.0 * np.abs(deltas[:, index[f"{cam}_alpha"]]) / alpha
+        metrics[f"{cam}_beta_rel_error_pct"] = 100.0 * np.abs(deltas[:, index[f"{cam}_beta"]]) / beta
+        if f"{cam}_gamma" in index:
+            metrics[f"{cam}_gamma_abs_error"] = np.abs(deltas[:, index[f"{cam}_gamma"]])
+        metrics[f"{cam}_principal_point_error_px"] = np.hypot(
+            deltas[:, index[f"{cam}_u0"]], deltas[:, index[f"{cam}_v0"]])
+    for name in metric_names(problem.setup, problem.num_cameras):
+        start = problem.pose_blocks[name].start
+        metrics[f"{name}_rotation_error_deg"] = np.degrees(np.linalg.norm(deltas[:, start:start + 3], axis=1))
+        metrics[f"{name}_translation_error_mm"] = 1000.0 * np.linalg.norm(deltas[:, start + 3:start + 6], axis=1)
+    return metrics
+
+
+def predicted_mean_abs_errors(problem, covariance, x_reference=None, samples=200000, seed=0):
+    """Expected value of each reported error metric for Gaussian parameter errors N(0, covariance).
+
+    The scalar metrics have closed forms (``E|x| = sigma sqrt(2/pi)``); the norms (principal point,
+    translation, rotation angle) are averaged over ``samples`` seeded draws of the relevant
+    covariance block. Linear in the parameter errors, i.e. first order (exact for the
+    Cramer-Rao bound's Gaussian approximation).
+
+    Returns
+    -------
+    dict
+        Same keys as :func:`vfdrake.calibration.pipeline.compare_with_truth` (without rms/wall time).
+    """
+    x_reference = problem.pack(problem.initial) if x_reference is None else x_reference
+    rng = np.random.default_rng(seed)
+    deltas = rng.multivariate_normal(np.zeros(problem.num_parameters), covariance, size=samples,
+                                     method="svd")
+    return {name: float(values.mean()) for name, values in
+            _parameter_errors_to_metrics(problem, deltas, x_reference).items()}
+
+
+@dataclass
+class CramerRaoBound:
+    """Cramer-Rao bound of the joint calibration for one geometry.
+
+    Attributes
+    ----------
+    covariance : numpy.ndarray, shape (P, P)
+        ``sigma^2 (J'J)^-1`` with J evaluated at the true parameters (pixels, rad, m).
+    parameter_names : list of str
+    std : dict
+        Square roots of the diagonal by parameter name.
+    mean_abs_errors : dict
+        CRB-predicted mean absolute value of each reported error metric
+        (:func:`predicted_mean_abs_errors`).
+    """
+
+    covariance: np.ndarray
+    parameter_names: list
+    std: dict
+    mean_abs_errors: dict
+    sigma_px: float
+
+
+def cramer_rao_bound(observations, truth, sigma_px, skew=True, distortion="none", samples=200000, seed=0):
+    """Cramer-Rao bound ``sigma^2 (J'J)^-1`` at the true parameters for i.i.d. pixel noise sigma.
+
+    The Jacobian of eq. (2.8) depends only on the geometry (true parameters, robot poses, which
+    corners are seen), not on the noisy pixel values, so ``observations`` may be noisy or exact.
+    Any unbiased estimator (the ML estimate of :func:`bundle_adjust` asymptotically is one) has
+    covariance >= this bound; the reported metric expectations follow from it by
+    :func:`predicted_mean_abs_errors`.
+
+    Parameters
+    ----------
+    observations : CalibrationObservations
+    truth : CalibrationEstimate
+        True parameters (the reference rotations of the parameterization).
+    sigma_px : float
+        Standard deviation of the pixel noise per coordinate.
+    """
+    problem = BundleProblem(observations, truth, skew=skew, distortion=distortion)
+    x_truth = problem.pack(truth)
+    _, J = problem.evaluate(x_truth, jacobian=True)
+    covariance = problem.covariance(J, float(sigma_px) ** 2)
+    std = dict(zip(problem.parameter_names, np.sqrt(np.clip(np.diag(covariance), 0.0, None))))
+    mean_abs = predicted_mean_abs_errors(problem, covariance, x_truth, samples=samples, seed=seed)
+    return CramerRaoBound(covariance=covariance, parameter_names=list(problem.parameter_names), std=std,
+                          mean_abs_errors=mean_abs, sigma_px=float(sigma_px))

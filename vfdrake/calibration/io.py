@@ -1,0 +1,444 @@
+"""Calibration files (DESIGN.md section 4): ``corners.npz``, ``calibration.yaml``, image folders.
+
+* ``corners.npz``: ``object_points`` (M, 3) target frame, metres, z = 0; ``image_points``
+  (C, N, M, 2) pixels, NaN where missing; ``X_BG`` (N, 4, 4) optional; ``image_size`` [w, h];
+  ``setup`` string; optional ``view_names``, ``camera_names``.
+* ``calibration.yaml``: ``image_size``; ``cameras: [{name, K, dist, X_BC}]`` (eye-in-hand: ``X_GC``);
+  ``X_C1C2``; ``X_GT`` (eye-in-hand: ``X_BT``); ``rms_px``; ``std`` (standard deviations).
+* Image folders of a real rig: ``DIR/cam1/*.png|jpg``, optional ``DIR/cam2/*``, optional
+  ``DIR/poses.txt`` (one row-major 4x4 gripper-in-base pose ``X_BG`` per view, 16 numbers a line,
+  translation in m or mm as the caller says). Views pair by sorted file name.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+import cv2
+
+from ..geometry import check_pose, orthonormalize
+from .corners import (detect_chessboard_corners, is_symmetric_pattern, resolve_corner_order,
+                      resolve_orders_with_robot_poses)
+from .observations import (SETUPS, CalibrationError, CalibrationEstimate, CalibrationObservations,
+                           NotEnoughViewsError, ObservationFormatError, setup_frame_names)
+from .pipeline import chessboard_object_points
+
+__all__ = [
+    "IMAGE_SUFFIXES", "save_corners_npz", "load_corners_npz", "write_calibration_yaml",
+    "read_calibration_yaml", "read_poses_txt", "ImageFolderReport", "load_image_folder",
+]
+
+#: File suffixes read as images (case-insensitive).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+# ------------------------------------------------------------------------------ corners.npz
+def save_corners_npz(path, observations: CalibrationObservations):
+    """Write observations to ``corners.npz`` (DESIGN.md section 4)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = dict(object_points=observations.object_points, image_points=observations.image_points,
+                  image_size=np.array(observations.image_size, dtype=int), setup=np.array(observations.setup),
+                  view_names=np.array(observations.view_names), camera_names=np.array(observations.camera_names))
+    if observations.X_BG is not None:
+        arrays["X_BG"] = observations.X_BG
+    np.savez(path, **arrays)
+    return path
+
+
+def load_corners_npz(path, setup=None):
+    """Read ``corners.npz`` into :class:`CalibrationObservations`; errors name the file and field.
+
+    Parameters
+    ----------
+    path : str or Path
+    setup : str, optional
+        Override the file's ``setup`` (default "eye-to-hand" with poses, "camera-only" without).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ObservationFormatError(f"{path}: file not found")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except Exception as error:  # noqa: BLE001 - any unreadable file
+        raise ObservationFormatError(f"{path}: not a readable .npz file ({error})") from None
+    with data:
+        for key in ("object_points", "image_points", "image_size"):
+            if key not in data.files:
+                raise ObservationFormatError(f"{path}: missing field '{key}' (has {sorted(data.files)})")
+        X_BG = data["X_BG"] if "X_BG" in data.files else None
+        file_setup = str(data["setup"]) if "setup" in data.files else None
+        setup = setup or file_setup or ("eye-to-hand" if X_BG is not None else "camera-only")
+        kwargs = dict(object_points=data["object_points"], image_points=data["image_points"],
+                      image_size=tuple(np.asarray(data["image_size"]).ravel().tolist()), X_BG=X_BG,
+                      setup=setup)
+        if "view_names" in data.files:
+            kwargs["view_names"] = [str(s) for s in data["view_names"]]
+        if "camera_names" in data.files:
+            kwargs["camera_names"] = [str(s) for s in data["camera_names"]]
+    try:
+        return CalibrationObservations(**kwargs)
+    except ObservationFormatError as error:
+        raise ObservationFormatError(f"{path}: {error}") from None
+
+
+# ------------------------------------------------------------------------------ calibration.yaml
+def _matrix(M):
+    return [[float(v) for v in row] for row in np.asarray(M, dtype=float)]
+
+
+def _std_tree(std, setup, num_cameras):
+    """Nest the flat parameter std dict into cameras / poses (units in the key names)."""
+    if not std:
+        return None
+    tree = {}
+    for k in range(num_cameras):
+        cam = f"cam{k + 1}"
+        entry = {}
+        for name in ("alpha", "beta", "gamma", "u0", "v0"):
+            if f"{cam}_{name}" in std:
+                entry[f"{name}_px"] = float(std[f"{cam}_{name}"])
+        for name in ("k1", "k2"):
+            if f"{cam}_{name}" in std:
+                entry[name] = float(std[f"{cam}_{name}"])
+        tree[cam] = entry
+    for prefix in sorted({key.rsplit("_", 1)[0] for key in std if key.startswith("X_") and "[" not in key}):
+        tree[prefix] = {
+            "rotation_rad": [float(std[f"{prefix}_r{a}"]) for a in "xyz"],
+            "translation_m": [float(std[f"{prefix}_t{a}"]) for a in "xyz"],
+        }
+    return tree
+
+
+def write_calibration_yaml(path, result, camera_names=None, image_size=None, extra=None):
+    """Write ``calibration.yaml`` from a CalibrationResult (or a CalibrationEstimate).
+
+    Parameters
+    ----------
+    path : str or Path
+    result : CalibrationResult or CalibrationEstimate
+    camera_names, image_size : optional
+        Needed only for a bare CalibrationEstimate.
+    extra : dict, optional
+        More top-level keys (plain YAML types).
+    """
+    from .pipeline import CalibrationResult
+
+    if isinstance(result, CalibrationResult):
+        estimate, std, rms = result.final, result.std, result.rms_px
+        camera_names = result.camera_names
+        image_size = result.image_size
+    elif isinstance(result, CalibrationEstimate):
+        estimate, std, rms = result, None, None
+    else:
+        raise CalibrationError(f"calibration.yaml: cannot write a {type(result).__name__}")
+    camera_names = camera_names or [f"cam{k + 1}" for k in range(estimate.num_cameras)]
+    name_rc, name_st = setup_frame_names(estimate.setup)
+    pose_key = {"eye-to-hand": "X_BC", "eye-in-hand": "X_GC"}.get(estimate.setup)
+    cameras = []
+    for k in range(estimate.num_cameras):
+        entry = {"name": camera_names[k], "K": _matrix(estimate.K[k]),
+                 "dist": [float(d) for d in np.resize(np.asarray(estimate.dist[k], dtype=float), 2)],
+                 "X_C1C": _matrix(estimate.X_C1C[k])}
+        if pose_key and estimate.X_RC1 is not None:
+            entry[pose_key] = _matrix(estimate.camera_pose_in_reference(k))
+        cameras.append(entry)
+    document = {"setup": estimate.setup,
+                "image_size": [int(v) for v in image_size] if image_size is not None else None,
+                "cameras": cameras}
+    if estimate.num_cameras > 1:
+        document["X_C1C2"] = _matrix(estimate.X_C1C[1])
+    if name_st and estimate.X_ST is not None:
+        document[name_st] = _matrix(estimate.X_ST)
+    if name_rc and estimate.X_RC1 is not None:
+        document[name_rc] = _matrix(estimate.X_RC1)
+    if rms is not None:
+        document["rms_px"] = float(rms)
+    tree = _std_tree(std, estimate.setup, estimate.num_cameras)
+    if tree:
+        document["std"] = tree
+    if extra:
+        document.update(extra)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as stream:
+        stream.write("# vfdrake calibration (thesis 2.2): SI units, poses X_AB = pose of B in A, "
+                     "OpenCV pixel convention\n")
+        yaml.safe_dump(document, stream, sort_keys=False, default_flow_style=None)
+    return path
+
+
+def _read_matrix(value, shape, where):
+    try:
+        M = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ObservationFormatError(f"{where}: not a numeric matrix") from None
+    if M.shape != shape:
+        raise ObservationFormatError(f"{where}: expected shape {shape}, got {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise ObservationFormatError(f"{where}: contains NaN or infinite values")
+    return M
+
+
+def read_calibration_yaml(path):
+    """Read ``calibration.yaml``.
+
+    Returns
+    -------
+    dict
+        ``setup``, ``image_size``, ``camera_names``, ``estimate`` (CalibrationEstimate), ``rms_px``,
+        ``std`` and the raw ``document``; matrices as numpy arrays. Errors name the file and field.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ObservationFormatError(f"{path}: file not found")
+    try:
+        with open(path) as stream:
+            document = yaml.safe_load(stream)
+    except yaml.YAMLError as error:
+        raise ObservationFormatError(f"{path}: not valid YAML ({error})") from None
+    if not isinstance(document, dict) or "cameras" not in document:
+        raise ObservationFormatError(f"{path}: missing field 'cameras'")
+    setup = document.get("setup", "eye-to-hand")
+    if setup not in SETUPS:
+        raise ObservationFormatError(f"{path}: setup: unknown setup {setup!r}")
+    cameras = document["cameras"]
+    if not isinstance(cameras, list) or not cameras:
+        raise ObservationFormatError(f"{path}: cameras: expected a non-empty list")
+    K, dist, X_C1C, names = [], [], [], []
+    for k, camera in enumerate(cameras):
+        where = f"{path}: cameras[{k}]"
+        if not isinstance(camera, dict) or "K" not in camera:
+            raise ObservationFormatError(f"{where}: missing field 'K'")
+        K.append(_read_matrix(camera["K"], (3, 3), f"{where}.K"))
+        dist.append(np.asarray(camera.get("dist", [0.0, 0.0]), dtype=float))
+        names.append(str(camera.get("name", f"cam{k + 1}")))
+        if "X_C1C" in camera:
+            X = check_pose(_read_matrix(camera["X_C1C"], (4, 4), f"{where}.X_C1C"), f"{where}.X_C1C", tol=1e-5)
+        elif k == 0:
+            X = np.eye(4)
+        elif k == 1 and "X_C1C2" in document:
+            X = check_pose(_read_matrix(document["X_C1C2"], (4, 4), f"{path}: X_C1C2"), f"{path}: X_C1C2", tol=1e-5)
+        else:
+            raise ObservationFormatError(f"{where}: missing field 'X_C1C'")
+        X_C1C.append(X)
+    name_rc, name_st = setup_frame_names(setup)
+    estimate = CalibrationEstimate(setup=setup, K=K, dist=dist, X_C1C=np.array(X_C1C))
+    if name_rc:
+        pose_key = "X_BC" if setup == "eye-to-hand" else "X_GC"
+        if name_rc in document:
+            estimate.X_RC1 = check_pose(_read_matrix(document[name_rc], (4, 4), f"{path}: {name_rc}"),
+                                        f"{path}: {name_rc}", tol=1e-5)
+        elif pose_key in cameras[0]:
+            estimate.X_RC1 = check_pose(_read_matrix(cameras[0][pose_key], (4, 4), f"{path}: cameras[0].{pose_key}"),
+                                        f"{path}: cameras[0].{pose_key}", tol=1e-5)
+        if name_st in document:
+            estimate.X_ST = check_pose(_read_matrix(document[name_st], (4, 4), f"{path}: {name_st}"),
+                                       f"{path}: {name_st}", tol=1e-5)
+    return {"setup": setup, "image_size": document.get("image_size"), "camera_names": names,
+            "estimate": estimate, "rms_px": document.get("rms_px"), "std": document.get("std"),
+            "document": document}
+
+
+# ------------------------------------------------------------------------------ image folders
+def read_poses_txt(path, units="m", expected=None):
+    """Read ``poses.txt``: one row-major 4x4 pose per line (16 numbers; blank and # lines ignored).
+
+    Parameters
+    ----------
+    path : str or Path
+    units : {"m", "mm"}
+        Units of the translations in the file; returned poses are in metres.
+    expected : int, optional
+        Number of views the poses must match.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 4, 4)
+        Rotations re-orthonormalized (printed poses carry rounding); a rotation more than 1e-2
+        from orthonormal, a bad last row, or a wrong count is an error naming the line.
+    """
+    path = Path(path)
+    if units not in ("m", "mm"):
+        raise CalibrationError(f"pose units: expected 'm' or 'mm', got {units!r}")
+    scale = 1e-3 if units == "mm" else 1.0
+    poses = []
+    with open(path) as stream:
+        for line_number, line in enumerate(stream, start=1):
+            text = line.split("#", 1)[0].strip()
+            if not text:
+                continue
+            try:
+                numbers = [float(v) for v in re.split(r"[\s,;]+", text) if v]
+            except ValueError:
+                raise ObservationFormatError(f"{path}:{line_number}: not a list of numbers: {text[:60]!r}") from None
+            if len(numbers) != 16:
+                raise ObservationFormatError(
+                    f"{path}:{line_number}: expected 16 numbers (row-major 4x4 pose), got {len(numbers)}")
+            X = np.array(numbers).reshape(4, 4)
+            if not np.all(np.isfinite(X)):
+                raise ObservationFormatError(f"{path}:{line_number}: pose contains NaN or infinite values")
+            R = X[:3, :3]
+            if np.abs(R.T @ R - np.eye(3)).max() > 1e-2 or np.linalg.det(R) < 0:
+                raise ObservationFormatError(
+                    f"{path}:{line_number}: rotation part is not a rotation matrix (row-major 4x4 expected)")
+            if np.abs(X[3] - [0, 0, 0, 1]).max() > 1e-6:
+                raise ObservationFormatError(f"{path}:{line_number}: last row must be 0 0 0 1, got {X[3].tolist()}")
+            X[:3, :3] = orthonormalize(R)
+            X[:3, 3] *= scale
+            poses.append(X)
+    poses = np.array(poses).reshape(-1, 4, 4)
+    if expected is not None and len(poses) != expected:
+        raise ObservationFormatError(
+            f"{path}: {len(poses)} poses but {expected} images: image and pose counts disagree")
+    return poses
+
+
+def _image_files(folder):
+    return sorted(p for p in Path(folder).iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+@dataclass
+class ImageFolderReport:
+    """What :func:`load_image_folder` read and skipped.
+
+    Attributes
+    ----------
+    skipped : list of (str, str)
+        (file name, reason) for every image not used: unreadable, wrong size, board not found.
+    used_views : list of str
+        Names of the views kept.
+    relabelled : list of str
+        Views whose corner order was changed by the robot-motion check.
+    """
+
+    directory: str
+    image_size: tuple = None
+    skipped: list = field(default_factory=list)
+    used_views: list = field(default_factory=list)
+    relabelled: list = field(default_factory=list)
+
+    def summary(self):
+        lines = [f"{self.directory}: {len(self.used_views)} usable views"]
+        lines += [f"  skipped {name}: {reason}" for name, reason in self.skipped]
+        if self.relabelled:
+            lines.append(f"  corner order turned by the robot-motion check: {', '.join(self.relabelled)}")
+        return "\n".join(lines)
+
+
+def load_image_folder(directory, pattern, square, pose_units="m", setup=None, upscale="auto", progress=None):
+    """Detect chessboard corners in a rig's image folder and build observations.
+
+    Parameters
+    ----------
+    directory : str or Path
+        Holds ``cam1/`` (required), ``cam2/`` (optional), ``poses.txt`` (optional).
+    pattern : (int, int)
+        Inner corners (cols, rows).
+    square : float
+        Square size in metres.
+    pose_units : {"m", "mm"}
+        Units of the translations in ``poses.txt``.
+    setup : str, optional
+        "eye-to-hand", "eye-in-hand" or "camera-only"; default eye-to-hand with poses, camera-only
+        without.
+    progress : callable, optional
+        Called with a message per image.
+
+    Returns
+    -------
+    (CalibrationObservations, ImageFolderReport)
+
+    Raises
+    ------
+    NotEnoughViewsError
+        Fewer than 3 usable views for a camera (the message lists the skipped files).
+    ObservationFormatError
+        Missing folder, counts of images (cam1 vs cam2) or poses that disagree, bad poses file.
+    """
+    directory = Path(directory)
+    cam_folders = [directory / "cam1"]
+    if not cam_folders[0].is_dir():
+        raise ObservationFormatError(f"{cam_folders[0]}: folder not found (expected DIR/cam1/*.png|jpg)")
+    if (directory / "cam2").is_dir() and _image_files(directory / "cam2"):
+        cam_folders.append(directory / "cam2")
+    files = [_image_files(folder) for folder in cam_folders]
+    if not files[0]:
+        raise NotEnoughViewsError(f"{cam_folders[0]}: no images ({', '.join(IMAGE_SUFFIXES)})")
+    if len(files) > 1 and len(files[1]) != len(files[0]):
+        raise ObservationFormatError(
+            f"{directory}: cam1 has {len(files[0])} images but cam2 has {len(files[1])}: image counts "
+            "disagree (views pair by sorted file name)")
+    n_views = len(files[0])
+    poses_path = directory / "poses.txt"
+    X_BG = read_poses_txt(poses_path, pose_units, expected=n_views) if poses_path.is_file() else None
+    if setup is None:
+        setup = "eye-to-hand" if X_BG is not None else "camera-only"
+    if setup not in SETUPS:
+        raise CalibrationError(f"setup: unknown setup {setup!r}; expected one of {SETUPS}")
+    if setup != "camera-only" and X_BG is None:
+        raise ObservationFormatError(f"{poses_path}: setup {setup!r} needs robot poses (file not found)")
+    cols, rows = (int(n) for n in pattern)
+    object_points = chessboard_object_points((cols, rows), square)
+    report = ImageFolderReport(directory=str(directory))
+    C = len(cam_folders)
+    image_points = np.full((C, n_views, cols * rows, 2), np.nan)
+    image_size = None
+    for i in range(n_views):
+        for k in range(C):
+            path = files[k][i]
+            label = f"{cam_folders[k].name}/{path.name}"
+            image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            if image is None:
+                report.skipped.append((label, "unreadable image file"))
+                continue
+            size = (image.shape[1], image.shape[0])
+            if image_size is None:
+                image_size = size
+            elif size != image_size:
+                report.skipped.append((label, f"image size {size[0]}x{size[1]} differs from "
+                                              f"{image_size[0]}x{image_size[1]}"))
+                continue
+            corners = detect_chessboard_corners(image, (cols, rows), upscale=upscale, name=label)
+            if corners is None:
+                report.skipped.append((label, f"chessboard {cols}x{rows} not found"))
+                if progress:
+                    progress(f"{label}: board not found, skipped")
+                continue
+            if is_symmetric_pattern((cols, rows)):
+                # The detector cannot tell a symmetric board's first corner: camera 1 by the image
+                # rule, further cameras like camera 1 in the same view (corners.py).
+                reference = image_points[0, i] if k > 0 and not np.isnan(image_points[0, i, 0, 0]) else None
+                corners, _ = resolve_corner_order(corners, (cols, rows), reference=reference)
+            image_points[k, i] = corners
+            if progress:
+                progress(f"{label}: {cols * rows} corners")
+    seen = ~np.isnan(image_points[..., 0, 0])  # (C, N)
+    keep = np.flatnonzero(seen.any(axis=0))
+    for k in range(C):
+        n_seen = int(seen[k].sum())
+        if n_seen < 3:
+            skipped = "; ".join(f"{name} ({reason})" for name, reason in report.skipped) or "none"
+            raise NotEnoughViewsError(
+                f"{cam_folders[k]}: {n_seen} usable views, at least 3 are needed. Skipped: {skipped}")
+    view_names = [files[0][i].stem if C == 1 else f"{files[0][i].stem}|{files[1][i].stem}" for i in range(n_views)]
+    image_points = image_points[:, keep]
+    X_BG = None if X_BG is None else X_BG[keep]
+    view_names = [view_names[i] for i in keep]
+    if X_BG is not None and setup != "camera-only":
+        X_robot = X_BG if setup == "eye-to-hand" else np.linalg.inv(X_BG)
+        image_points, choice = resolve_orders_with_robot_poses(
+            image_points, object_points, (cols, rows), X_robot, image_size=image_size,
+            camera_names=[f.name for f in cam_folders])
+        report.relabelled = [f"{cam_folders[k].name}:{view_names[i]}" for k in range(C) for i in range(len(keep))
+                             if choice[k, i] > 0]
+    report.image_size = image_size
+    report.used_views = view_names
+    observations = CalibrationObservations(
+        object_points=object_points, image_points=image_points, image_size=image_size,
+        X_BG=X_BG, setup=setup, view_names=view_names,
+        camera_names=[f.name for f in cam_folders])
+    return observations, report

@@ -1,0 +1,237 @@
+"""Monte Carlo error analysis of the calibration (thesis section 3.1, Figures 3.1-3.5, Tables 3.1-3.4).
+
+As in the thesis ("Error analysis", eqs. 3.1-3.2): a known rig is reprojected into "virtual
+images" of the target in n = 8 robot poses, white pixel noise of standard deviation sigma is
+added, the calibration runs T times per noise level, and the mean absolute errors are plotted
+against sigma, before (dashed: steps 1-2) and after (solid: step 3) the final optimization.
+The Cramer-Rao bound of the same geometry is added (dotted) for reference.
+
+Figure mapping: 3.1 / 3.2 intrinsics of camera 1 / 2 (alpha, beta, gamma, u0, v0, pixels);
+3.3 ``X_C1C2`` (thesis ``T_c2^c1``), 3.4 ``X_BC1`` (the thesis's ``T_b^c1 = X_C1B`` inverted; the
+errors of the reported pose), 3.5 ``X_GT`` (thesis ``T_g^t = X_TG``): translation components (mm)
+and roll-pitch-yaw angles (deg). The subset comparison of Tables 3.1-3.4 calibrates with all
+views, the odd views (1, 3, 5, 7) and the even views (2, 4, 6, 8).
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..camera import K_parameters
+from ..geometry import invert_pose, rpy_deg_from_rotation
+from .bundle import cramer_rao_bound
+from .observations import CalibrationError
+from .pipeline import calibrate, compare_with_truth, make_synthetic_dataset
+
+__all__ = ["run_monte_carlo", "plot_monte_carlo", "subset_comparison", "write_monte_carlo_outputs"]
+
+_INTRINSICS = ("alpha", "beta", "gamma", "u0", "v0")
+
+
+def _component_errors(estimate, truth):
+    """Absolute component errors: intrinsics (px) per camera, poses (mm, deg) per name."""
+    errors = {}
+    for k in range(estimate.num_cameras):
+        values = np.array(K_parameters(estimate.K[k]))
+        true_values = np.array(K_parameters(truth.K[k]))
+        order = [0, 1, 2, 3, 4]  # K_parameters gives alpha, beta, gamma, u0, v0
+        for name, index in zip(_INTRINSICS, order):
+            errors[f"cam{k + 1}_{name}_px"] = float(abs(values[index] - true_values[index]))
+    true_poses = truth.named_poses()
+    for name, X in estimate.named_poses().items():
+        X_true = true_poses[name]
+        dt = 1000.0 * np.abs(X[:3, 3] - X_true[:3, 3])
+        drpy = rpy_deg_from_rotation(X[:3, :3]) - rpy_deg_from_rotation(X_true[:3, :3])
+        drpy = np.abs((drpy + 180.0) % 360.0 - 180.0)
+        for axis, value in zip("xyz", dt):
+            errors[f"{name}_t{axis}_mm"] = float(value)
+        for axis, value in zip("xyz", drpy):
+            errors[f"{name}_theta_{axis}_deg"] = float(value)
+    return errors
+
+
+def run_monte_carlo(sigmas=(0.05, 0.1, 0.2, 0.5, 1.0), trials=10, num_poses=8, seed=0, skew=True,
+                    setup="eye-to-hand", num_cameras=2, progress=None, with_crb=True):
+    """Errors against pixel noise sigma, mean over ``trials`` noise draws per sigma.
+
+    Parameters
+    ----------
+    sigmas : sequence of float
+        Pixel noise levels (per coordinate).
+    trials : int
+        Noise draws per level (the thesis used 10).
+    progress : callable, optional
+        Called with a one-line message after each noise level.
+
+    Returns
+    -------
+    dict
+        ``sigmas``, ``trials``, ``before`` / ``after``: {component key: [mean abs error per sigma]},
+        ``metrics``: {issue-3 metric key (after, plus ``before_``): [mean per sigma]},
+        ``crb``: {metric key: [CRB-predicted mean abs error per sigma]}, ``failures`` per sigma,
+        ``wall_seconds``.
+    """
+    if trials < 1:
+        raise CalibrationError(f"trials: must be >= 1, got {trials}")
+    sigmas = [float(s) for s in sigmas]
+    if not sigmas or min(sigmas) < 0:
+        raise CalibrationError(f"sigmas: need non-negative noise levels, got {sigmas}")
+    start = time.perf_counter()
+    before, after, metrics, crb, failures = {}, {}, {}, {}, []
+    crb_unit = None
+    for n_sigma, sigma in enumerate(sigmas):
+        sums_before, sums_after, sums_metrics, count, failed = {}, {}, {}, 0, 0
+        for trial in range(trials):
+            observations, truth, _ = make_synthetic_dataset(
+                num_poses=num_poses, sigma_px=sigma, seed=seed + 1000 * n_sigma + trial, setup=setup,
+                num_cameras=num_cameras)
+            try:
+                result = calibrate(observations, skew=skew)
+            except CalibrationError:
+                failed += 1
+                continue
+            count += 1
+            for store, estimate in ((sums_before, result.initial), (sums_after, result.final)):
+                for key, value in _component_errors(estimate, truth).items():
+                    store[key] = store.get(key, 0.0) + value
+            for key, value in compare_with_truth(result, truth).items():
+                sums_metrics[key] = sums_metrics.get(key, 0.0) + value
+            if with_crb and crb_unit is None:
+                crb_unit = cramer_rao_bound(observations, truth, 1.0, skew=skew, samples=50000).mean_abs_errors
+        for store, sums in ((before, sums_before), (after, sums_after), (metrics, sums_metrics)):
+            for key, value in sums.items():
+                store.setdefault(key, [np.nan] * len(sigmas))[n_sigma] = value / max(count, 1)
+        failures.append(failed)
+        if progress:
+            summary = metrics.get("X_BC1_translation_error_mm", [np.nan] * len(sigmas))[n_sigma]
+            progress(f"sigma {sigma:g} px: {count}/{trials} trials, mean X_BC1 translation error "
+                     f"{summary:.2f} mm ({time.perf_counter() - start:.1f} s)")
+    if crb_unit is not None:
+        crb = {key: [value * s for s in sigmas] for key, value in crb_unit.items()}
+    return {"sigmas": sigmas, "trials": int(trials), "num_poses": int(num_poses), "setup": setup,
+            "before": before, "after": after, "metrics": metrics, "crb": crb, "failures": failures,
+            "wall_seconds": time.perf_counter() - start}
+
+
+def plot_monte_carlo(results, out_dir):
+    """Figures 3.1-3.5 as PNGs (matplotlib, Agg backend). Returns the list of paths."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sigmas = results["sigmas"]
+    before, after, crb = results["before"], results["after"], results.get("crb", {})
+    paths = []
+    colors = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"]
+    cameras = sorted({key.split("_")[0] for key in after if key.startswith("cam")})
+    for figure_number, cam in enumerate(cameras, start=1):
+        fig, axes = plt.subplots(1, 5, figsize=(16, 3.4))
+        for ax, name, color in zip(axes, _INTRINSICS, colors):
+            key = f"{cam}_{name}_px"
+            ax.plot(sigmas, before.get(key, []), "--", color=color, label="before")
+            ax.plot(sigmas, after.get(key, []), "-", color=color, label="after")
+            ax.set_title(f"{name} error (px)")
+            ax.set_xlabel("sigma (px)")
+            ax.grid(True, alpha=0.3)
+        axes[0].legend()
+        fig.suptitle(f"Figure 3.{figure_number}: intrinsic errors, camera {cam[3:]} "
+                     f"(dashed before, solid after the final optimization; mean of {results['trials']} trials)")
+        fig.tight_layout()
+        path = out_dir / f"fig3_{figure_number}_intrinsics_{cam}.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        paths.append(path)
+    pose_names = [name for name in ("X_C1C2", "X_BC1", "X_GT", "X_GC1", "X_BT")
+                  if f"{name}_tx_mm" in after]
+    numbers = {"X_C1C2": 3, "X_BC1": 4, "X_GC1": 4, "X_GT": 5, "X_BT": 5}
+    for name in pose_names:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+        for axis, color in zip("xyz", colors):
+            axes[0].plot(sigmas, before[f"{name}_t{axis}_mm"], "--", color=color)
+            axes[0].plot(sigmas, after[f"{name}_t{axis}_mm"], "-", color=color, label=f"t_{axis}")
+            axes[1].plot(sigmas, before[f"{name}_theta_{axis}_deg"], "--", color=color)
+            axes[1].plot(sigmas, after[f"{name}_theta_{axis}_deg"], "-", color=color, label=f"theta_{axis}")
+        for key, ax in ((f"{name}_translation_error_mm", axes[0]), (f"{name}_rotation_error_deg", axes[1])):
+            if key in crb:
+                ax.plot(sigmas, crb[key], ":", color="black", label="CRB (norm)")
+        axes[0].set_ylabel("|translation error| (mm)")
+        axes[1].set_ylabel("|Euler angle error| (deg)")
+        for ax in axes:
+            ax.set_xlabel("sigma (px)")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.suptitle(f"Figure 3.{numbers[name]}: errors in {name} (dashed before, solid after)")
+        fig.tight_layout()
+        path = out_dir / f"fig3_{numbers[name]}_{name}.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def subset_comparison(observations, skew=True, distortion="none"):
+    """Tables 3.1-3.4: calibrate with all views, odd views (1, 3, 5, ...) and even views (2, 4, ...).
+
+    Returns
+    -------
+    dict
+        {subset label: {"views": [...], "cam{k}": {alpha, beta, gamma, u0, v0}, "T_b^c1" / "T_c2^c1":
+        {t_m: [...], rpy_deg: [...]}, "rms_px"}}; ``T_b^c1`` is ``X_C1B`` (thesis Table 3.3),
+        ``T_c2^c1`` is ``X_C1C2`` (Table 3.4). A subset that fails gets an ``error`` entry.
+    """
+    n = observations.num_views
+    subsets = {f"images 1-{n}": list(range(n)), "odd images": list(range(0, n, 2)),
+               "even images": list(range(1, n, 2))}
+    table = {}
+    for label, views in subsets.items():
+        entry = {"views": [v + 1 for v in views]}
+        try:
+            result = calibrate(observations.subset(views), skew=skew, distortion=distortion)
+        except CalibrationError as error:
+            entry["error"] = str(error)
+            table[label] = entry
+            continue
+        for k, K in enumerate(result.final.K):
+            entry[f"cam{k + 1}"] = dict(zip(_INTRINSICS, (float(v) for v in K_parameters(K))))
+        if result.final.X_RC1 is not None and result.setup == "eye-to-hand":
+            X_C1B = invert_pose(result.final.X_RC1)
+            entry["T_b^c1"] = {"t_m": X_C1B[:3, 3].tolist(), "rpy_deg": rpy_deg_from_rotation(X_C1B[:3, :3]).tolist()}
+        if result.final.num_cameras > 1:
+            X = result.final.X_C1C2
+            entry["T_c2^c1"] = {"t_m": X[:3, 3].tolist(), "rpy_deg": rpy_deg_from_rotation(X[:3, :3]).tolist()}
+        entry["rms_px"] = result.rms_px
+        table[label] = entry
+    return table
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        return None if not np.isfinite(value) else float(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def write_monte_carlo_outputs(results, out_dir, subsets=None):
+    """Write ``montecarlo.json`` (+ ``subsets`` if given) and the PNG figures into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = plot_monte_carlo(results, out_dir)
+    document = dict(results)
+    if subsets is not None:
+        document["subset_comparison"] = subsets
+    document["figures"] = [p.name for p in paths]
+    json_path = out_dir / "montecarlo.json"
+    json_path.write_text(json.dumps(_jsonable(document), indent=2))
+    return [json_path] + paths
