@@ -1,5 +1,6 @@
 """Vision core (thesis section 2.3): dot extraction, detection, Kalman tracking, grasp end-point,
-stereo triangulation and image noise. Plain numpy/scipy/OpenCV, no Drake import.
+stereo triangulation and image noise. Plain numpy/scipy/OpenCV, no Drake import (except
+:mod:`vfdrake.vision.rendered_bench`, which drives the station and is not imported here).
 """
 from .dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, DOT_REASONS, DotResult,
                    DotsResult, extract_dot, extract_dots, REASON_BAD_IMAGE, REASON_BAD_PREDICTION,
@@ -11,9 +12,10 @@ from .detection import (Blobs, detect_blobs, Match, match_to_predictions, Patter
 from .kalman import (ImageFeatureKalman, KalmanParameters, TrackStep, gate_threshold, initial_state,
                      tracker_step, transition_matrices, TRACK_GATED, TRACK_LOST, TRACK_MEASURED,
                      TRACK_MISSED, TRACK_REASONS, TRACK_UNINITIALIZED)
-from .grasp_spec import (apply_homography, fit_homography, fit_homography_batch,
-                         grasp_reference_from_pose, grasp_reference_planar, homography_rms_px,
-                         planar_orientation, pose_from_homography)
+from .grasp_spec import (apply_homography, fit_homography, fit_homography_batch, fit_object_pose_stereo,
+                         grasp_reference_from_pose, grasp_reference_planar, grasp_reference_stereo,
+                         homography_rms_px, planar_orientation, planar_pose_candidates, pose_from_homography,
+                         PoseCandidate, select_pose_by_normal)
 from .triangulation import Triangulation, triangulate_points
 from .image_noise import add_image_noise
 

@@ -24,6 +24,13 @@ sub-pixel position, a brightness gradient across the dot). Two alternatives are 
   removes most of the remaining anti-aliasing bias (3x smaller RMS error on synthetic dots) at
   ~50 % more time per dot.
 
+On the station's *rendered* images the advantage disappears: the renderer's edge smoothing is
+not proportional to coverage, and near the pen's edge the window's light pixels mix the pen
+top (~170), its side (~134) and the table (~107), which biases ``I_b``. ``vfdrake bench vision``
+(12 arm / pen poses, 276 dots) measured RMS errors of 0.143 px (darkness), 0.152 px (intensity)
+and 0.152 px (background), 0.155 / 0.179 px on the pen dots (darkness / background): so
+``"darkness"`` stays the default.
+
 ``tests/test_vision_dots.py`` measures the three.
 
 Pixel coordinates follow OpenCV: ``(u, v)`` = (column, row), pixel centres at integers.

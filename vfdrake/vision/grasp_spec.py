@@ -10,18 +10,33 @@ the object and of the gripper *in the aligned (grasp) pose*, both in one object-
 2. the gripper's model points mapped through the same ``H``: their images are ``y_r``.
 
 This is :func:`grasp_reference_planar`. It is exact only when the gripper's points lie in the
-object's plane z = 0. When they lie in a parallel plane offset along z (a gripper face in front
-of the pen's marker plane) or anywhere else in 3-D, use :func:`grasp_reference_from_pose`: it
-decomposes ``H`` with the intrinsics K into the object pose X_CO (as in Zhang's calibration,
-thesis section 2.2), optionally refines it by minimising the reprojection error
-(``cv2.solvePnP``), and projects the 3-D gripper model points with the camera model.
+object's plane z = 0. When they lie off it (the default models: the gripper's dots in the aligned
+grasp pose are 12-14 cm above the pen's dotted top face) the object pose is needed, and the
+gripper's 3-D model points are projected with the camera model:
 
-Conditioning: both methods extrapolate from the object's points, so y_r errors grow with the
-distance of the gripper points from the object pattern. The pose method also needs the plane's
-tilt, which a small, distant pattern fixes poorly: with a 6 x 5 cm pattern at 1.8 m and 0.1 px
-image noise, some noisy views flip to the mirror tilt and a 2 cm off-plane point moves by up
-to ~7 px; at 1 m with 12 x 10 cm it stays within ~0.5 px. Prefer the planar method whenever the
-gripper points are (nearly) in the object plane.
+* :func:`grasp_reference_from_pose` (one camera): the object pose X_CO from the homography and K
+  (the decomposition of Zhang's method, thesis section 2.2), refined on the reprojection error.
+  With ``normal_prior_C`` it instead takes both planar pose solutions
+  (:func:`planar_pose_candidates`, IPPE: the true pose and its mirror tilt) and keeps the one
+  whose normal agrees with the prior (:func:`select_pose_by_normal`); with
+  ``constrain_normal=True`` it takes the normal as known and fits only the rotation about it
+  and the translation.
+* :func:`grasp_reference_stereo` (both calibrated cameras, :func:`fit_object_pose_stereo`):
+  triangulation of the object points, Kabsch fit of the model in the base frame, LM refinement
+  on the reprojection error in both images; ``normal_prior_W`` again fixes the normal.
+
+Conditioning, and which to use: a small, distant pattern fixes its tilt poorly, and the lever
+arm of off-plane gripper points amplifies the tilt error. For the pen (4 dots over 12.5 x 1.8 cm,
+~2 m from the cameras) with ~0.15 px centroid errors, measured on rendered station images
+(``vfdrake bench vision``, 12 pen poses, largest error over gripper points and cameras): the
+homography pose flips to the mirror tilt (up to ~70 px); the normal prior alone removes the
+flips but leaves ~5 px of tilt error; stereo without the prior ~2.7 px; with the normal
+constrained to the table's up direction: one camera <= ~0.5 px, stereo <= ~0.23 px (noise-free
+and with sigma = 2 gray levels alike). **The grasp should use** :func:`grasp_reference_stereo`
+with ``normal_prior_W`` = the table's up direction in the base frame (the pen lies flat on the
+calibrated table); :func:`grasp_reference_from_pose` with ``normal_prior_C = R_CB @ up_B`` and
+``constrain_normal=True`` is the one-camera fallback. The planar method remains right whenever
+the gripper points are (nearly) in the object plane.
 
 The DLT is written by hand because it is the thesis's eq. 2.33 and because
 :mod:`vfdrake.vision.detection` needs it batched over many candidate point orders;
@@ -482,8 +497,8 @@ def fit_object_pose_stereo(K, X_WC, object_model_points, image_uv, dist=None, re
     normal_prior_W : array_like, shape (3,), optional
         If given, the object's z axis is taken as known in the world frame (e.g. the table's up
         direction for a pen lying on it) and only the rotation about it and the translation are
-        fitted (4 parameters, LM on the reprojection error in every camera), starting from the
-        Kabsch pose.
+        fitted (4 parameters, LM on the reprojection error in every camera, whatever ``refine``),
+        starting from the Kabsch pose.
 
     Returns
     -------
@@ -525,33 +540,23 @@ def fit_object_pose_stereo(K, X_WC, object_model_points, image_uv, dist=None, re
     R = rotation.as_matrix()
     X_WO = make_pose(R, p_W.mean(axis=0) - R @ model[use].mean(axis=0))
 
-    def residual(x):
-        X = make_pose(Rotation.from_rotvec(x[:3]).as_matrix() @ X_WO[:3, :3], X_WO[:3, 3] + x[3:])
+    def residual_of_pose(X):
         p = transform_points(X, model)
-        parts = []
-        for k, x_wc, u, d in zip(K, X_WC, uv, dist):
-            r = project_points(k, x_wc, p, dist=d) - u
-            parts.append(r[np.isfinite(u).all(axis=1)].ravel())
-        return np.concatenate(parts)
+        return np.concatenate([(project_points(k, x_wc, p, dist=d) - u)[np.isfinite(u).all(axis=1)].ravel()
+                               for k, x_wc, u, d in zip(K, X_WC, uv, dist)])
+
+    def perturbed(x):
+        return make_pose(Rotation.from_rotvec(x[:3]).as_matrix() @ X_WO[:3, :3], X_WO[:3, 3] + x[3:])
 
     if normal_prior_W is not None:
-        p = model
-
-        def residual_of_pose(X):
-            q = transform_points(X, p)
-            return np.concatenate([(project_points(k, x_wc, q, dist=d) - u)[np.isfinite(u).all(axis=1)].ravel()
-                                   for k, x_wc, u, d in zip(K, X_WC, uv, dist)])
-
         X_WO = _fit_pose_with_normal(X_WO, normal_prior_W, residual_of_pose)
-        r = residual_of_pose(X_WO)
-        return X_WO, float(np.sqrt(np.mean(r ** 2) * 2.0))
-    if refine:
-        fit = least_squares(residual, np.zeros(6), method="lm", x_scale=np.array([1e-2] * 3 + [1e-3] * 3))
+    elif refine:
+        fit = least_squares(lambda x: residual_of_pose(perturbed(x)), np.zeros(6), method="lm",
+                            x_scale=np.array([1e-2] * 3 + [1e-3] * 3))
         if np.isfinite(fit.x).all():
-            X_WO = make_pose(Rotation.from_rotvec(fit.x[:3]).as_matrix() @ X_WO[:3, :3], X_WO[:3, 3] + fit.x[3:])
-            return X_WO, float(np.sqrt(np.mean(fit.fun ** 2) * 2.0))
-    r = residual(np.zeros(6))
-    return X_WO, float(np.sqrt(np.mean(r ** 2) * 2.0))
+            X_WO = perturbed(fit.x)
+    r = residual_of_pose(X_WO)
+    return X_WO, float(np.sqrt(2.0 * np.mean(r ** 2)))
 
 
 def grasp_reference_stereo(K, X_WC, object_model_points, image_uv, gripper_model_points, dist=None,
