@@ -137,11 +137,18 @@ def write_gripper():
 # ----------------------------------------------------------------------------------------------
 # Pen (a chunky whiteboard marker): free body with a spring-mounted tip (thesis 2.4).
 # ----------------------------------------------------------------------------------------------
-PEN_LENGTH, PEN_WIDTH, PEN_HEIGHT = 0.16, 0.036, 0.024
+PEN_LENGTH, PEN_WIDTH, PEN_HEIGHT = 0.14, 0.036, 0.024   # the body box, x in [-0.08, 0.06]
+PEN_BODY_CENTRE_X = -0.01
+NIB_END_X, NIB_RADIUS = 0.10, 0.005           # slim light nib between the body and the tip
 TIP_RADIUS = 0.007
-TIP_REST_X = PEN_LENGTH / 2 + 0.004          # tip sphere centre at rest, pen frame
+# Tip sphere centre at rest, pen frame: 4.5 cm beyond the body, so that cameras looking 30 deg off
+# the axis of a pen held vertically still see the dark tip past the body.
+TIP_REST_X = 0.105
+# Dark tracking band on the nib, 3.7 cm above the tip centre: the feature the cameras track while
+# drawing (the tip itself ends every line on a black dot, where it cannot be told apart).
+MARKER_X, MARKER_RADIUS, MARKER_LENGTH = 0.068, 0.0085, 0.012
 # Zig-zag of four dots on the top face: planar, non-collinear features for the homography (2.32-2.33).
-PEN_DOTS_TOP = [(-0.065, 0.009), (-0.035, -0.009), (0.005, 0.009), (0.060, -0.009)]   # uneven: no 180-deg symmetry
+PEN_DOTS_TOP = [(-0.070, 0.009), (-0.042, -0.009), (-0.005, 0.009), (0.045, -0.009)]   # uneven gaps: no 180-deg symmetry
 GRASP_X = -0.03                               # grasp point on the pen axis (tip protrudes ~0.11 m)
 
 
@@ -150,7 +157,7 @@ def write_pen():
     collisions = ""
     # Table contact: four spheres at the bottom corners.
     r = 0.004
-    for i, (x, y) in enumerate([(0.07, 0.013), (0.07, -0.013), (-0.07, 0.013), (-0.07, -0.013)]):
+    for i, (x, y) in enumerate([(0.05, 0.013), (0.05, -0.013), (-0.07, 0.013), (-0.07, -0.013)]):
         collisions += sphere_collision(f"pen_foot_{i}", (x, y, -PEN_HEIGHT / 2 + r), r, body_props)
     # Finger contact: two rows of spheres on each side face around the grasp region.
     k = 0
@@ -164,7 +171,7 @@ def write_pen():
         for i, (x, y) in enumerate(PEN_DOTS_TOP))
     tip_props = proximity(1e6, 0.3, dissipation=5.0)
     sdf = f"""<?xml version="1.0"?>
-<!-- Pen: a chunky marker, {PEN_LENGTH} x {PEN_WIDTH} x {PEN_HEIGHT} m, free body (no world joint).
+<!-- Pen: a chunky marker, body {PEN_LENGTH} x {PEN_WIDTH} x {PEN_HEIGHT} m plus a slim nib, free body.
      Written by models/generate_models.py; edit that file, not this one.
      Frame pen_body: origin at the body centre, +x along the axis toward the tip, +z out of the top
      face (which carries four black dots in a zig-zag, the planar features of thesis 2.3).
@@ -178,7 +185,7 @@ def write_pen():
         <mass>0.03</mass>
         <inertia><ixx>4.0e-6</ixx><iyy>6.5e-5</iyy><izz>6.7e-5</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia>
       </inertial>
-{box_visual("pen_body_visual", "0 0 0 0 0 0", f"{PEN_LENGTH} {PEN_WIDTH} {PEN_HEIGHT}", "0.95 0.92 0.55 1")}{dots}{collisions}    </link>
+{box_visual("pen_body_visual", f"{PEN_BODY_CENTRE_X} 0 0 0 0 0", f"{PEN_LENGTH} {PEN_WIDTH} {PEN_HEIGHT}", "0.95 0.92 0.55 1")}{cylinder_visual("pen_nib", f"{(0.06 + NIB_END_X) / 2} 0 0 0 1.5707963 0", NIB_RADIUS, NIB_END_X - 0.06, "0.85 0.85 0.85 1")}{cylinder_visual("pen_marker_band", f"{MARKER_X} 0 0 0 1.5707963 0", MARKER_RADIUS, MARKER_LENGTH, "0.04 0.04 0.06 1")}{dots}{collisions}    </link>
     <link name="pen_tip">
       <pose relative_to="pen_body">{TIP_REST_X} 0 0 0 0 0</pose>
       <inertial>
@@ -187,11 +194,6 @@ def write_pen():
       </inertial>
       <visual name="pen_tip_visual">
         <geometry><sphere><radius>{TIP_RADIUS}</radius></sphere></geometry>
-        <material><diffuse>0.05 0.05 0.08 1</diffuse></material>
-      </visual>
-      <visual name="pen_tip_stem">
-        <pose>-0.004 0 0 0 1.5707963 0</pose>
-        <geometry><cylinder><radius>0.005</radius><length>0.008</length></cylinder></geometry>
         <material><diffuse>0.05 0.05 0.08 1</diffuse></material>
       </visual>
       <collision name="pen_tip_contact">
@@ -214,10 +216,13 @@ def write_pen():
     features = {
         "description": "Pen features and frames in the pen_body frame, metres.",
         "size": [PEN_LENGTH, PEN_WIDTH, PEN_HEIGHT],
+        "body_centre": [PEN_BODY_CENTRE_X, 0.0, 0.0],
         "dot_radius": DOT_RADIUS,
         "dots_top_face": [[x, y, PEN_HEIGHT / 2] for x, y in PEN_DOTS_TOP],
         "tip_rest_centre": [TIP_REST_X, 0.0, 0.0],
         "tip_radius": TIP_RADIUS,
+        "marker_centre": [MARKER_X, 0.0, 0.0],
+        "marker_radius": MARKER_RADIUS,
         "grasp_point": [GRASP_X, 0.0, 0.004],
         "rest_height_above_table": PEN_HEIGHT / 2,
     }

@@ -12,7 +12,8 @@ import yaml
 
 from .scenario import resolve_model_path
 
-__all__ = ["features", "gripper_dots_G", "pen_dots_P", "pen_tip_rest_P", "X_PG_grasp", "tip_in_tool_frame",
+__all__ = ["features", "gripper_dots_G", "pen_dots_P", "pen_tip_rest_P", "pen_marker_P", "marker_in_tool_frame",
+           "X_PG_grasp", "tip_in_tool_frame",
            "R_WG_pointing_down", "R_WG_drawing", "tool_pose_for_tip"]
 
 
@@ -38,6 +39,17 @@ def pen_dots_P():
 def pen_tip_rest_P():
     """Centre of the pen's tip sphere at rest, pen frame, (3,) metres."""
     return np.asarray(features("pen")["tip_rest_centre"], dtype=float)
+
+
+def pen_marker_P():
+    """Centre of the pen's dark tracking band (on the nib, above the tip), pen frame, (3,)."""
+    return np.asarray(features("pen")["marker_centre"], dtype=float)
+
+
+def marker_in_tool_frame():
+    """The tracking band's centre in G when the pen is held in the aligned grasp, (3,)."""
+    X_GP = np.linalg.inv(X_PG_grasp())
+    return X_GP[:3, :3] @ pen_marker_P() + X_GP[:3, 3]
 
 
 def X_PG_grasp():

@@ -1,27 +1,36 @@
 description: Pen features and frames in the pen_body frame, metres.
 size:
-- 0.16
+- 0.14
 - 0.036
 - 0.024
+body_centre:
+- -0.01
+- 0.0
+- 0.0
 dot_radius: 0.008
 dots_top_face:
-- - -0.065
+- - -0.07
   - 0.009
   - 0.012
-- - -0.035
+- - -0.042
   - -0.009
   - 0.012
-- - 0.005
+- - -0.005
   - 0.009
   - 0.012
-- - 0.06
+- - 0.045
   - -0.009
   - 0.012
 tip_rest_centre:
-- 0.084
+- 0.105
 - 0.0
 - 0.0
 tip_radius: 0.007
+marker_centre:
+- 0.068
+- 0.0
+- 0.0
+marker_radius: 0.0085
 grasp_point:
 - -0.03
 - 0.0

@@ -16,10 +16,11 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..control.ibvs import IBVS_MODES, IbvsController, IbvsResult
+from ..control.ibvs import IBVS_MODES, IbvsController, IbvsResult, saturate_screw
 from ..control.image_jacobian import depths_from_points, stereo_jacobian
 from ..control.screw_trajectory import ScrewTrajectoryGenerator
 from ..geometry import transform_points
+from ..vision.kalman import TRACK_GATED, TRACK_MISSED, TRACK_REASONS
 
 __all__ = ["IbvsControllerSystem", "ScrewToJointTrajectory", "SERVO_MODE_CODES", "IBVS_STATUS_CODES"]
 
@@ -28,6 +29,7 @@ SERVO_MODE_CODES = {0: "hold", 6: "6dof", 4: "4dof", 3: "3dof", 2: "plane"}
 #: Codes of the first entry of ``ibvs_status``.
 IBVS_STATUS_CODES = {0: "ok", 1: "saturated", 2: "damped", 3: "hold"}
 _STATUS_TO_CODE = {v: k for k, v in IBVS_STATUS_CODES.items()}
+_COASTING_CODES = [TRACK_REASONS.index(TRACK_MISSED), TRACK_REASONS.index(TRACK_GATED)]
 
 
 class IbvsControllerSystem(LeafSystem):
@@ -53,7 +55,11 @@ class IbvsControllerSystem(LeafSystem):
     feature_positions (4n, px), feature_valid (2n, 0/1), feature_reference (4n, px: y_r),
     joint_position_measured (6, rad), commanded_screw (6: the screw last sent to the robot, for
     the tracker's prediction), servo_mode (1: a key of ``SERVO_MODE_CODES``),
-    plane_estimate (3: p1, p2, p4 of Z = p1 X + p2 Y + p4; only read in plane mode).
+    plane_estimate (3: p1, p2, p4 of Z = p1 X + p2 Y + p4; only read in plane mode),
+    speed_limit (1, m/s, optional: a lower translational speed limit than the parameter, e.g.
+    while drawing), feature_status (2n, optional: the tracker's track status codes; when
+    connected, a feature the tracker coasts through a short occlusion counts as usable, at its
+    Kalman prediction, and only lost or uninitialised tracks are dropped).
 
     Output ports
     ------------
@@ -84,6 +90,8 @@ class IbvsControllerSystem(LeafSystem):
         self.DeclareVectorInputPort("commanded_screw", 6)
         self.DeclareVectorInputPort("servo_mode", 1)
         self.DeclareVectorInputPort("plane_estimate", 3)
+        self.DeclareVectorInputPort("speed_limit", 1)
+        self.DeclareVectorInputPort("feature_status", 2 * n)
         self.DeclareVectorOutputPort("velocity_screw", 6, self._calc_screw)
         self.DeclareVectorOutputPort("predicted_image_velocity", 4 * n, self._calc_predicted)
         self.DeclareVectorOutputPort("ibvs_status", 4, self._calc_status)
@@ -111,6 +119,10 @@ class IbvsControllerSystem(LeafSystem):
         mode = SERVO_MODE_CODES.get(code, "hold")
         y = self.GetInputPort("feature_positions").Eval(context).reshape(2, n, 2)
         valid = self.GetInputPort("feature_valid").Eval(context).reshape(2, n) > 0.5
+        status_port = self.GetInputPort("feature_status")
+        if status_port.HasValue(context):
+            status = np.rint(status_port.Eval(context)).astype(int).reshape(2, n)
+            valid = valid | np.isin(status, _COASTING_CODES)
         y_r = self.GetInputPort("feature_reference").Eval(context).reshape(2, n, 2)
         X_BG, Z1, Z2 = self._geometry(context)
         if mode == "hold":
@@ -123,6 +135,14 @@ class IbvsControllerSystem(LeafSystem):
                 p_hat = port.Eval(context) if port.HasValue(context) else None
             res = self._controllers[mode].step(y[0], y[1], y_r[0], y_r[1], Z1, Z2, p_BR=X_BG[:3, 3], p_hat=p_hat,
                                                valid_cam1=valid[0], valid_cam2=valid[1])
+            limit_port = self.GetInputPort("speed_limit")
+            if limit_port.HasValue(context) and res.status != "hold":
+                limit = float(limit_port.Eval(context)[0])
+                if np.isfinite(limit) and limit > 0:
+                    screw, scale = saturate_screw(res.screw, limit, np.inf)
+                    if scale < 1.0:
+                        res = res._replace(screw=screw, status="saturated" if res.status == "ok" else res.status,
+                                           saturation_scale=res.saturation_scale * scale)
         self._memo = (key, res)
         return res
 

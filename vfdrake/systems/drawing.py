@@ -1,0 +1,326 @@
+"""Drake systems of the drawing task (thesis 2.4, 3.3-3.4).
+
+* :class:`ForcePipeline`: F/T wrench -> contact force along the pen axis, low-passed.
+* :class:`ForceLoop`: the force P loop (eq. 2.47) added to the vision screw with its plane
+  feed-forward (eq. 2.49), or the guarded approach.
+* :class:`PlaneEstimator`: recursive least squares of the board plane (eqs. 2.50-2.51).
+* :class:`DrawSupervisor`: transport, guarded approach, one segment per dot pair, lift; the
+  safety stop (force limit, lost feature) with a retract.
+
+All run at the controller rate; the math is in :mod:`vfdrake.control.force_law` and
+:mod:`vfdrake.control.plane_rls`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from ..control.force_law import force_rate
+from ..control.plane_rls import PlaneRls
+from ..geometry import transform_points
+
+__all__ = ["ForcePipeline", "ForceLoop", "PlaneEstimator", "DrawSupervisor", "DRAW_PHASES", "FORCE_MODES"]
+
+#: ``force_mode`` codes of :class:`ForceLoop`.
+FORCE_MODES = {0: "vision only", 1: "guarded approach", 2: "force control (2.49)", 3: "retract", 4: "stop"}
+DRAW_PHASES = ("wait", "transport", "approach", "draw", "lift", "done", "safety_stop")
+
+
+class ForcePipeline(LeafSystem):
+    """Contact force along the pen axis from the (tared) F/T wrench, with a first-order low-pass.
+
+    F = -(f_S . a_S), where a_S is the pen axis (toward the tip) in the sensor frame: positive
+    when the board pushes the pen back (thesis 2.46). The discrete low-pass
+    ``F[k+1] = b F[k] + (1 - b) F_raw`` with ``b = exp(-2 pi f_c h)`` trades noise for lag
+    (thesis 2.4: at 1-3 N the signal-to-noise ratio is low).
+
+    Input: ft_wrench (6, [F; M] in S). Output: contact_force (1, N), raw_contact_force (1, N).
+    """
+
+    def __init__(self, period, pen_axis_S, cutoff_hz=6.0):
+        super().__init__()
+        self._axis = np.asarray(pen_axis_S, dtype=float) / np.linalg.norm(pen_axis_S)
+        self._b = math.exp(-2.0 * math.pi * cutoff_hz * period) if cutoff_hz > 0 else 0.0
+        self.DeclareVectorInputPort("ft_wrench", 6)
+        self._state = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("contact_force", 1, self._calc_filtered)
+        self.DeclareVectorOutputPort("raw_contact_force", 1, self._calc_raw)
+
+    def _raw(self, context):
+        return -float(self.get_input_port(0).Eval(context)[:3] @ self._axis)
+
+    def _filtered(self, context):
+        previous = context.get_discrete_state(self._state).get_value()[0]
+        return self._b * previous + (1.0 - self._b) * self._raw(context)
+
+    def _update(self, context, discrete_state):
+        discrete_state.get_mutable_vector(self._state).SetAtIndex(0, self._filtered(context))
+
+    def _calc_filtered(self, context, output):
+        # The estimate including this sample (direct feedthrough: no extra delay).
+        output.SetAtIndex(0, self._filtered(context))
+
+    def _calc_raw(self, context, output):
+        output.SetAtIndex(0, self._raw(context))
+
+
+class ForceLoop(LeafSystem):
+    """Force control with vision feed-forward (thesis Fig. 2.4, eqs. 2.47-2.49).
+
+    Inputs: vision_screw (6: the plane-constrained IBVS screw, whose Z part is the feed-forward
+    p1 Xdot + p2 Ydot of eq. 2.48), contact_force (1, N), force_mode (1, see ``FORCE_MODES``),
+    force_reference (1, N). Output: velocity_screw (6).
+
+    Mode 2 adds ``press_z * K_F (F_r - F)`` along the base z axis (eq. 2.49; the thesis's
+    gripper z points down onto the board, press_z = -1); mode 1 moves toward the board at the
+    approach speed with the vision XY motion; mode 3 retracts straight up; mode 4 stops.
+    """
+
+    def __init__(self, force_gain=0.01, approach_speed=0.01, retract_speed=0.03, max_press_speed=0.03,
+                 press_z=-1.0):
+        super().__init__()
+        self._K_F, self._v_app, self._v_ret = float(force_gain), float(approach_speed), float(retract_speed)
+        self._v_max, self._press = float(max_press_speed), float(press_z)
+        self.DeclareVectorInputPort("vision_screw", 6)
+        self.DeclareVectorInputPort("contact_force", 1)
+        self.DeclareVectorInputPort("force_mode", 1)
+        self.DeclareVectorInputPort("force_reference", 1)
+        self.DeclareVectorOutputPort("velocity_screw", 6, self._calc)
+
+    def _calc(self, context, output):
+        vision = np.array(self.GetInputPort("vision_screw").Eval(context))
+        mode = int(round(self.GetInputPort("force_mode").Eval(context)[0]))
+        screw = np.zeros(6)
+        if mode in (0, 1, 2):
+            screw[:] = vision
+        if mode == 1:
+            screw[2] += self._press * self._v_app
+        elif mode == 2:
+            F = self.GetInputPort("contact_force").Eval(context)[0]
+            F_r = self.GetInputPort("force_reference").Eval(context)[0]
+            dz = force_rate(F_r, F, self._K_F)                     # eq. 2.47
+            dz = min(max(dz, -self._v_max), self._v_max)
+            screw[2] += self._press * dz                          # eq. 2.49
+        elif mode == 3:
+            screw[:] = 0.0
+            screw[2] = -self._press * self._v_ret
+        output.SetFromVector(screw)
+
+
+class PlaneEstimator(LeafSystem):
+    """Recursive least-squares estimate of the board plane Z = p1 X + p2 Y + p4 (eqs. 2.50-2.51).
+
+    In contact it adds a contact row from the pen tip's kinematic position (forward kinematics
+    of the measured joints and the nominal grasp) corrected by the spring compression F / k_z,
+    and, while the pen moves toward the next dot, a look-ahead row from the unconstrained 3-DOF
+    vision velocity (the "look-ahead" of the vision system).
+
+    Inputs: joint_position_measured (6), contact_force (1, N), lookahead_velocity (3),
+    estimator_enable (1: 0 off, 1 contact rows only, 2 contact + look-ahead), feature_valid (2).
+
+    Contact rows are added only in contact (F above ``contact_force_min``). A look-ahead row
+    v / |v| is added only when both cameras measured the pen this sample; its standard deviation
+    grows as the remaining distance |v| shrinks (``depth_std_m / |v|``): its slope comes from the
+    stereo depth, which a 1 px disparity error changes by about 13 mm at 2 m.
+    Output: plane_estimate (3: p1, p2, p4). The state holds p_hat (3) and P (9).
+    """
+
+    def __init__(self, period, kinematics, tip_G, k_z, p_hat0, P0=(4e-3, 4e-3, 4e-4), forgetting_factor=0.995,
+                 use_contact_rows=True, use_lookahead_rows=True, contact_std_m=5e-4, lookahead_std=0.02,
+                 tip_radius=0.0, fixed=False, contact_force_min=0.5, depth_std_m=0.006, min_lookahead_m=0.02):
+        super().__init__()
+        self._kin, self._tip_G, self._k = kinematics, np.asarray(tip_G, float), float(k_z)
+        self._r = float(tip_radius)
+        self._options = dict(forgetting_factor=forgetting_factor, use_contact_rows=use_contact_rows,
+                             use_lookahead_rows=use_lookahead_rows, contact_std_m=contact_std_m,
+                             lookahead_std=lookahead_std, keep_history=False, max_covariance_trace=float(np.sum(P0)))
+        self._fixed = bool(fixed)
+        self._F_min, self._depth_std, self._min_v = float(contact_force_min), float(depth_std_m), float(min_lookahead_m)
+        self.DeclareVectorInputPort("joint_position_measured", 6)
+        self.DeclareVectorInputPort("contact_force", 1)
+        self.DeclareVectorInputPort("lookahead_velocity", 3)
+        self.DeclareVectorInputPort("estimator_enable", 1)
+        self.DeclareVectorInputPort("feature_valid", 2)
+        initial = np.concatenate([np.asarray(p_hat0, float), np.diag(P0).ravel()])
+        self._state = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("plane_estimate", 3, self._calc, prerequisites_of_calc={self.xd_ticket()})
+
+    def reset(self, context, p_hat0, P0):
+        context.get_mutable_discrete_state(self._state).set_value(
+            np.concatenate([np.asarray(p_hat0, float), np.diag(P0).ravel()]))
+
+    def _calc(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[:3])
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state).get_value()
+        enable = int(round(self.GetInputPort("estimator_enable").Eval(context)[0]))
+        if self._fixed or enable == 0:
+            return
+        rls = PlaneRls(p_hat0=x[:3], P0=x[3:].reshape(3, 3), **self._options)
+        q = self.GetInputPort("joint_position_measured").Eval(context)
+        F = self.GetInputPort("contact_force").Eval(context)[0]
+        p_tip = transform_points(self._kin.fk_tool(q), self._tip_G[None, :])[0] - np.array([0, 0, self._r])
+        if F > self._F_min:
+            rls.add_contact(p_tip, F, self._k, press_direction_z=-1.0, t=context.get_time())
+        valid_port = self.GetInputPort("feature_valid")
+        measured = (not valid_port.HasValue(context)) or bool(np.all(valid_port.Eval(context) > 0.5))
+        if enable >= 2 and measured:
+            v = np.asarray(self.GetInputPort("lookahead_velocity").Eval(context), float)
+            speed = float(np.linalg.norm(v)) if np.all(np.isfinite(v)) else 0.0
+            if speed > self._min_v:
+                rls.lookahead_std = max(self._options["lookahead_std"], self._depth_std / speed)
+                rls.add_lookahead(v, t=context.get_time())
+        discrete_state.get_mutable_vector(self._state).set_value(np.concatenate([rls.theta, rls.P.ravel()]))
+
+
+class DrawSupervisor(LeafSystem):
+    """Sequences the drawing (thesis 3.3): transport, guarded approach, segments, lift; safety.
+
+    References (camera-major [u1 v1 u2 v2] of the pen tip per target) are set from outside
+    after the board dots are detected in the images (:meth:`set_targets`): target 0 is the
+    pre-contact point above the first dot, targets 1..n the dots in drawing order.
+
+    Inputs: contact_force (1), feature_positions (4), feature_valid (2), ibvs_status (4).
+    Outputs: servo_mode (1), feature_reference (4), force_mode (1), estimator_enable (1),
+    ft_tare_request (1), speed_limit (1, m/s: transport or drawing speed), phase (2: [phase index,
+    segment index]).
+    """
+
+    def __init__(self, period, max_targets=16, contact_threshold=0.5, loss_threshold=0.1, force_limit=15.0,
+                 segment_done_px=0.8, segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0,
+                 lost_samples=8, lift_seconds=1.5, lookahead=True, settle_seconds=0.4, transport_speed=0.08,
+                 draw_speed=0.02):
+        super().__init__()
+        self._h = float(period)
+        self._max = int(max_targets)
+        self._contact, self._loss, self._limit = float(contact_threshold), float(loss_threshold), float(force_limit)
+        self._seg_px, self._seg_n, self._transport_px = float(segment_done_px), int(segment_done_samples), \
+            float(transport_done_px)
+        self._timeout, self._lost_samples, self._lift = float(timeout_s), int(lost_samples), float(lift_seconds)
+        self._lookahead, self._settle = bool(lookahead), float(settle_seconds)
+        self._speeds = (float(transport_speed), float(draw_speed))
+        self.DeclareVectorInputPort("contact_force", 1)
+        self.DeclareVectorInputPort("feature_positions", 4)
+        self.DeclareVectorInputPort("feature_valid", 2)
+        self.DeclareVectorInputPort("ibvs_status", 4)
+        # state: phase, segment, phase start, count, lost count, n_targets, first contact time,
+        #        tare flag, targets (4 * max)
+        self._T0 = 8
+        self._state = self.DeclareDiscreteState(np.concatenate([[0, 0, 0, 0, 0, 0, np.nan, 0],
+                                                                np.full(4 * self._max, np.nan)]))
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        tick = {self.xd_ticket()}
+        self.DeclareVectorOutputPort("servo_mode", 1, self._calc_mode, prerequisites_of_calc=tick)
+        self.DeclareVectorOutputPort("feature_reference", 4, self._calc_reference, prerequisites_of_calc=tick)
+        self.DeclareVectorOutputPort("force_mode", 1, self._calc_force_mode, prerequisites_of_calc=tick)
+        self.DeclareVectorOutputPort("estimator_enable", 1, self._calc_estimator, prerequisites_of_calc=tick)
+        self.DeclareVectorOutputPort("ft_tare_request", 1, self._calc_tare, prerequisites_of_calc=tick)
+        self.DeclareVectorOutputPort("speed_limit", 1, self._calc_speed, prerequisites_of_calc=tick)
+        self.DeclareVectorOutputPort("phase", 2, self._calc_phase, prerequisites_of_calc=tick)
+        self.log = []
+
+    def set_targets(self, context, targets):
+        """targets: (n, 4) tip image references; row 0 above the first dot, then the dots."""
+        targets = np.asarray(targets, float).reshape(-1, 4)
+        if targets.shape[0] > self._max:
+            raise ValueError(f"at most {self._max - 1} dots, got {targets.shape[0] - 1}")
+        x = context.get_discrete_state(self._state).get_value().copy()
+        x[self._T0:self._T0 + targets.size] = targets.ravel()
+        x[5] = targets.shape[0]
+        x[0], x[1], x[2] = DRAW_PHASES.index("transport"), 0, context.get_time()
+        context.get_mutable_discrete_state(self._state).set_value(x)
+
+    def _x(self, context):
+        return context.get_discrete_state(self._state).get_value()
+
+    def phase_name(self, context):
+        return DRAW_PHASES[int(self._x(context)[0])]
+
+    def first_contact_time(self, context):
+        return float(self._x(context)[6])
+
+    def _calc_phase(self, context, output):
+        output.SetFromVector(self._x(context)[:2])
+
+    def _calc_mode(self, context, output):
+        phase = DRAW_PHASES[int(self._x(context)[0])]
+        output.SetAtIndex(0, {"transport": 3.0, "approach": 2.0, "draw": 2.0}.get(phase, 0.0))
+
+    def _calc_reference(self, context, output):
+        x = self._x(context)
+        k = int(x[1])
+        ref = x[self._T0 + 4 * k:self._T0 + 4 * k + 4]
+        output.SetFromVector(np.where(np.isfinite(ref), ref, 0.0))
+
+    def _calc_force_mode(self, context, output):
+        phase = DRAW_PHASES[int(self._x(context)[0])]
+        output.SetAtIndex(0, {"transport": 0.0, "approach": 1.0, "draw": 2.0, "lift": 3.0,
+                              "safety_stop": 3.0}.get(phase, 4.0))
+
+    def _calc_estimator(self, context, output):
+        phase = DRAW_PHASES[int(self._x(context)[0])]
+        output.SetAtIndex(0, (2.0 if self._lookahead else 1.0) if phase == "draw" else 0.0)
+
+    def _calc_speed(self, context, output):
+        phase = DRAW_PHASES[int(self._x(context)[0])]
+        output.SetAtIndex(0, self._speeds[0] if phase == "transport" else self._speeds[1])
+
+    def _calc_tare(self, context, output):
+        output.SetAtIndex(0, self._x(context)[7])
+
+    def _update(self, context, discrete_state):
+        x = self._x(context).copy()
+        t = context.get_time()
+        phase = DRAW_PHASES[int(x[0])]
+        F = self.GetInputPort("contact_force").Eval(context)[0]
+        valid = self.GetInputPort("feature_valid").Eval(context) > 0.5
+        x[7] = 0.0
+
+        def go(new_phase, message=""):
+            x[0], x[2], x[3] = DRAW_PHASES.index(new_phase), t, 0
+            self.log.append((t, new_phase, message))
+
+        if phase in ("transport", "approach", "draw"):
+            x[4] = x[4] + 1 if not valid.any() else 0
+            if F > self._limit:
+                go("safety_stop", f"force {F:.1f} N above the {self._limit:.0f} N limit: stop and retract")
+            elif x[4] >= self._lost_samples:
+                go("safety_stop", f"pen tip lost in both cameras for {int(x[4])} samples: stop and retract")
+            elif t - x[2] > self._timeout:
+                go("safety_stop", f"{phase} took longer than {self._timeout:.0f} s: stop and retract")
+        phase = DRAW_PHASES[int(x[0])]
+        k = int(x[1])
+        # Image error of the rows the IBVS uses (camera 2's v row is the redundant epipolar one).
+        status = self.GetInputPort("ibvs_status").Eval(context)
+        err_max = float(status[2]) if np.isfinite(status[2]) and status[0] != 3 else np.inf
+        if phase == "transport":
+            if t - x[2] < 2 * self._h:
+                x[7] = 1.0                                       # tare in free space
+            x[3] = x[3] + 1 if err_max < self._transport_px else 0
+            if x[3] >= 3 and t - x[2] > self._settle:
+                x[1] = 1                                         # reference: the first dot
+                go("approach", f"above the first dot (|e| {err_max:.2f} px): guarded approach")
+        elif phase == "approach":
+            if F > self._contact:
+                x[6] = t
+                if int(x[5]) > 2:
+                    x[1] = 2
+                go("draw", f"contact at {F:.2f} N: drawing segment 1")
+        elif phase == "draw":
+            x[3] = x[3] + 1 if err_max < self._seg_px else 0
+            if x[3] >= self._seg_n:
+                if k + 1 < int(x[5]):
+                    x[1] = k + 1
+                    self.log.append((t, "draw", f"dot {k} reached (|e| {err_max:.2f} px): segment {k}"))
+                    x[3] = 0
+                    x[2] = t
+                else:
+                    go("lift", f"last dot reached (|e| {err_max:.2f} px): lift")
+        elif phase == "lift" and t - x[2] > self._lift:
+            go("done")
+        discrete_state.get_mutable_vector(self._state).set_value(x)

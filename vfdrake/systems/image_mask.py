@@ -1,0 +1,61 @@
+"""Image pre-processing system: paint known static dots out of a camera image.
+
+While drawing, the tracked pen tip passes over the board's own black dots (it ends every
+segment on one). The dots are static and were located by the initial full-frame detection, so
+they are removed from the image the tip tracker sees: each known dot is painted with the board's
+local background level. Where the tip overlaps a masked dot the extraction sees less of the tip
+or nothing, and the Kalman tracker coasts on its prediction for those frames (thesis 2.3) instead
+of locking onto the dot.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageGrey8U
+
+__all__ = ["StaticDotMask"]
+
+
+class StaticDotMask(LeafSystem):
+    """Input ``image`` (ImageGrey8U) -> output ``masked_image`` with the known dots painted out.
+
+    The dots (u, v, radius in px) live in the context (:meth:`set_dots`); without dots the image
+    passes through unchanged.
+    """
+
+    def __init__(self, width, height, max_dots=16):
+        super().__init__()
+        self._w, self._h, self._max = int(width), int(height), int(max_dots)
+        self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageGrey8U(self._w, self._h)))
+        self._state = self.DeclareDiscreteState(np.full(3 * self._max, np.nan))
+        self.DeclareAbstractOutputPort("masked_image", lambda: AbstractValue.Make(ImageGrey8U(self._w, self._h)),
+                                       self._calc)
+
+    def set_dots(self, context, uv, radius_px):
+        """Known static dots: uv (n, 2) px and radius (n,) or scalar px."""
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        radius = np.broadcast_to(np.asarray(radius_px, float), (len(uv),))
+        x = np.full(3 * self._max, np.nan)
+        n = min(len(uv), self._max)
+        x[:3 * n] = np.column_stack([uv[:n], radius[:n]]).ravel()
+        context.get_mutable_discrete_state(self._state).set_value(x)
+
+    def _calc(self, context, output):
+        image = self.get_input_port(0).Eval(context)
+        gray = np.array(np.asarray(image.data)[:, :, 0])
+        dots = context.get_discrete_state(self._state).get_value().reshape(-1, 3)
+        for u, v, r in dots[np.isfinite(dots[:, 0])]:
+            x0, x1 = max(int(u - r - 3), 0), min(int(u + r + 4), self._w)
+            y0, y1 = max(int(v - r - 3), 0), min(int(v + r + 4), self._h)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            patch = gray[y0:y1, x0:x1]
+            yy, xx = np.mgrid[y0:y1, x0:x1]
+            inside = (xx - u) ** 2 + (yy - v) ** 2 <= r * r
+            ring = ~inside & ((xx - u) ** 2 + (yy - v) ** 2 <= (r + 2.5) ** 2)
+            if ring.any():
+                patch[inside] = np.uint8(np.median(patch[ring]) if np.median(patch[ring]) > 120 else 200)
+        out = output.get_mutable_value()
+        out.mutable_data[:, :, 0] = gray
