@@ -148,7 +148,7 @@ TIP_REST_X = 0.105
 # drawing (the tip itself ends every line on a black dot, where it cannot be told apart).
 MARKER_X, MARKER_RADIUS, MARKER_LENGTH = 0.068, 0.0085, 0.012
 # Zig-zag of four dots on the top face: planar, non-collinear features for the homography (2.32-2.33).
-PEN_DOTS_TOP = [(-0.070, 0.009), (-0.042, -0.009), (-0.005, 0.009), (0.045, -0.009)]   # uneven gaps: no 180-deg symmetry
+PEN_DOTS_TOP = [(-0.068, 0.009), (-0.040, -0.009), (-0.010, 0.009), (0.018, -0.009), (0.048, 0.009)]   # 5: over-determined homography; odd zig-zag has no 180-deg symmetry
 GRASP_X = -0.03                               # grasp point on the pen axis (tip protrudes ~0.11 m)
 
 
