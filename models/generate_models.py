@@ -77,9 +77,9 @@ def finger(side, sign):
         <mass>0.08</mass>
         <inertia><ixx>1.3e-4</ixx><iyy>1.3e-4</iyy><izz>4e-6</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia>
       </inertial>
-{box_visual(f"{side}_finger_visual", f"0 {sign * 0.006} 0.1435 0 0 0", "0.024 0.012 0.137", "0.72 0.72 0.75 1")}      <collision name="{side}_finger_pad">
+{box_visual(f"{side}_finger_visual", f"0 {sign * 0.006} 0.1435 0 0 0", "0.05 0.012 0.137", "0.72 0.72 0.75 1")}      <collision name="{side}_finger_pad">
         <pose>0 {sign * 0.005} 0.198 0 0 0</pose>
-        <geometry><box><size>0.03 0.01 0.028</size></box></geometry>
+        <geometry><box><size>0.05 0.01 0.028</size></box></geometry>
 {pad}      </collision>
     </link>
     <joint name="{side}_finger_slide" type="prismatic">
@@ -144,9 +144,11 @@ TIP_RADIUS = 0.007
 # Tip sphere centre at rest, pen frame: 4.5 cm beyond the body, so that cameras looking 30 deg off
 # the axis of a pen held vertically still see the dark tip past the body.
 TIP_REST_X = 0.105
-# Dark tracking band on the nib, 3.7 cm above the tip centre: the feature the cameras track while
-# drawing (the tip itself ends every line on a black dot, where it cannot be told apart).
-MARKER_X, MARKER_RADIUS, MARKER_LENGTH = 0.068, 0.0085, 0.012
+# Dark tracking marker: a disk on the pen's bottom face near the nib, 6.5 cm above the tip. It
+# faces the cameras when the pen is held for drawing and the table when the pen lies there. It is
+# the feature tracked while drawing: the tip itself ends every line on a black dot, where it
+# cannot be told apart from it.
+MARKER_X, MARKER_RADIUS = 0.040, DOT_RADIUS
 # Zig-zag of four dots on the top face: planar, non-collinear features for the homography (2.32-2.33).
 PEN_DOTS_TOP = [(-0.068, 0.009), (-0.040, -0.009), (-0.010, 0.009), (0.018, -0.009), (0.048, 0.009)]   # 5: over-determined homography; odd zig-zag has no 180-deg symmetry
 GRASP_X = -0.03                               # grasp point on the pen axis (tip protrudes ~0.11 m)
@@ -161,9 +163,11 @@ def write_pen():
         collisions += sphere_collision(f"pen_foot_{i}", (x, y, -PEN_HEIGHT / 2 + r), r, body_props)
     # Finger contact: two rows of spheres on each side face around the grasp region.
     k = 0
-    for x in (GRASP_X - 0.03, GRASP_X, GRASP_X + 0.03):
+    # Three columns under the 5 cm pads and two rows 16 mm apart: the grip resists the torque
+    # of the board's friction on the tip (about the jaw axis) with a useful lever arm.
+    for x in (GRASP_X - 0.02, GRASP_X, GRASP_X + 0.02):
         for y in (PEN_WIDTH / 2 - r, -(PEN_WIDTH / 2 - r)):
-            for z in (-0.006, 0.006):
+            for z in (-0.008 + 0.004, 0.008 + 0.004):
                 collisions += sphere_collision(f"pen_side_{k}", (x, y, z), r, body_props)
                 k += 1
     dots = "".join(
@@ -185,7 +189,7 @@ def write_pen():
         <mass>0.03</mass>
         <inertia><ixx>4.0e-6</ixx><iyy>6.5e-5</iyy><izz>6.7e-5</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia>
       </inertial>
-{box_visual("pen_body_visual", f"{PEN_BODY_CENTRE_X} 0 0 0 0 0", f"{PEN_LENGTH} {PEN_WIDTH} {PEN_HEIGHT}", "0.95 0.92 0.55 1")}{cylinder_visual("pen_nib", f"{(0.06 + NIB_END_X) / 2} 0 0 0 1.5707963 0", NIB_RADIUS, NIB_END_X - 0.06, "0.85 0.85 0.85 1")}{cylinder_visual("pen_marker_band", f"{MARKER_X} 0 0 0 1.5707963 0", MARKER_RADIUS, MARKER_LENGTH, "0.04 0.04 0.06 1")}{dots}{collisions}    </link>
+{box_visual("pen_body_visual", f"{PEN_BODY_CENTRE_X} 0 0 0 0 0", f"{PEN_LENGTH} {PEN_WIDTH} {PEN_HEIGHT}", "0.95 0.92 0.55 1")}{cylinder_visual("pen_nib", f"{(0.06 + NIB_END_X) / 2} 0 0 0 1.5707963 0", NIB_RADIUS, NIB_END_X - 0.06, "0.85 0.85 0.85 1")}{cylinder_visual("pen_tracking_marker", f"{MARKER_X} 0 {-PEN_HEIGHT / 2 - 0.0002} 0 0 0", MARKER_RADIUS, 0.0004, BLACK)}{dots}{collisions}    </link>
     <link name="pen_tip">
       <pose relative_to="pen_body">{TIP_REST_X} 0 0 0 0 0</pose>
       <inertial>
@@ -221,7 +225,7 @@ def write_pen():
         "dots_top_face": [[x, y, PEN_HEIGHT / 2] for x, y in PEN_DOTS_TOP],
         "tip_rest_centre": [TIP_REST_X, 0.0, 0.0],
         "tip_radius": TIP_RADIUS,
-        "marker_centre": [MARKER_X, 0.0, 0.0],
+        "marker_centre": [MARKER_X, 0.0, -PEN_HEIGHT / 2 - 0.0002],
         "marker_radius": MARKER_RADIUS,
         "grasp_point": [GRASP_X, 0.0, 0.004],
         "rest_height_above_table": PEN_HEIGHT / 2,

@@ -54,3 +54,17 @@ def test_bias_drift():
 def test_bad_periods_are_refused():
     with pytest.raises(ValueError, match="sample_period"):
         ForceTorqueSensorModel(dt=1e-3, sample_period=1e-4, cutoff_hz=125.0, noise_std=0.0)
+
+
+def test_averaged_reading_has_less_noise_and_the_same_mean():
+    kwargs = dict(dt=1 / 8000, sample_period=1 / 30, cutoff_hz=125.0, noise_std=1.5, seed=5)
+    last = ForceTorqueSensorModel(**kwargs)
+    mean = ForceTorqueSensorModel(**kwargs, average=True)
+    wrench = np.array([2.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    y_last, y_mean, readings = np.zeros(6), np.zeros(6), []
+    for k in range(600):
+        y_mean, reading = mean.advance_with_reading(y_mean, wrench, k / 30, k)
+        readings.append(reading)
+    readings = np.array(readings)[5:]
+    assert readings[:, 0].mean() == pytest.approx(2.0, abs=0.02)
+    assert readings[:, 0].std() < 0.3 * last.filtered_noise_std()[0], "averaging over the read period"

@@ -107,8 +107,11 @@ class ForceSensorConfig:
     bias_drift_N_per_s: float = 0.0
     #: The sensor tares itself at this time, s (negative: never; a tare input also exists).
     tare_time_s: float = 0.2
-    #: Sample period of the sensor output, s (the filter integrates at the plant step inside it).
+    #: Sample period of the sensor output, s (the filter runs at raw_rate_hz inside it).
     sample_period_s: float = 1.0 / 30.0
+    #: Report the mean of the filtered signal over each sample period (the sensor's averaging
+    #: of its filtered samples between two reads) rather than the last filtered value.
+    average_samples: bool = True
 
 
 @dc.dataclass
@@ -164,8 +167,15 @@ class CalibrationTargetConfig:
     model: str = "calibration_target/calibration_target.sdf"
     mounted: bool = False
     #: Target pose in the tool frame G: [roll, pitch, yaw] degrees (fixed axes) and xyz metres.
-    rpy_deg_GT: List[float] = dc.field(default_factory=lambda: [0.0, 150.0, 90.0])
-    xyz_GT: List[float] = dc.field(default_factory=lambda: [-0.11, 0.07, -0.09])
+    #: Default: the printed face (-z_T) looks along (-0.5, 0, -0.866) in G, i.e. toward the
+    #: cameras (60 degrees up, from the +x side) when the tool points down with yaw 0; the board
+    #: centre (T at (0.05775, 0.04125, 0)) at (-0.155, 0, 0.055) in G: beside the tool axis on
+    #: the cameras' side and beyond the finger tips, so that neither the fingers nor the dot
+    #: plate hide it; the rows (x_T) turned 30 degrees in the board plane from y_G, so that the
+    #: board's edges do not run along the image rows and columns (the renderer does not
+    #: anti-alias: edges aligned with the pixel grid localize corners 2x worse).
+    rpy_deg_GT: List[float] = dc.field(default_factory=lambda: [26.5651, -14.4775, 116.5651])
+    xyz_GT: List[float] = dc.field(default_factory=lambda: [-0.09906, -0.02939, 0.0227])
 
 
 @dc.dataclass

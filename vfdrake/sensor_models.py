@@ -39,9 +39,13 @@ class ForceTorqueSensorModel:
         Linear bias drift per second.
     seed : int
         Seed of the noise; sample k's noise depends only on (seed, k), not on history.
+    average : bool
+        Report the mean of the filtered signal over the sample period (the sensor's DSP
+        averaging its filtered samples between two reads) instead of its last value.
     """
 
-    def __init__(self, dt, sample_period, cutoff_hz, noise_std, bias=None, drift_per_s=None, seed=0):
+    def __init__(self, dt, sample_period, cutoff_hz, noise_std, bias=None, drift_per_s=None, seed=0,
+                 average=False):
         if dt <= 0 or sample_period < dt:
             raise ValueError(f"force sensor: need 0 < dt <= sample_period, got dt={dt}, "
                              f"sample_period={sample_period}")
@@ -57,17 +61,32 @@ class ForceTorqueSensorModel:
         # Weight of the noise entering at internal step k on the output after n_sub steps.
         self._noise_weights = (1.0 - self.a) * self.a ** (self.n_sub - 1 - k)
         self._an = self.a ** self.n_sub
+        self.average = bool(average)
 
     def raw_offset(self, t):
         """Bias plus drift at time t, shape (6,)."""
         return self.bias + self.drift * t
 
     def advance(self, y, wrench_true, t, sample_index):
-        """Filter state after one sample period, starting at time t from state y (6,)."""
+        """Filter state after one sample period, starting at time t from state y (6,).
+
+        Returns the new filter state (6,); with ``average`` use :meth:`advance_with_reading`.
+        """
+        return self.advance_with_reading(y, wrench_true, t, sample_index)[0]
+
+    def advance_with_reading(self, y, wrench_true, t, sample_index):
+        """(new filter state, reading) after one sample period; reading = state unless averaging."""
         rng = np.random.default_rng([self.seed, int(sample_index)])
         noise = rng.standard_normal((self.n_sub, 6)) * self.noise_std
         x_mean = np.asarray(wrench_true, dtype=float) + self.raw_offset(t + 0.5 * self.sample_period)
-        return self._an * np.asarray(y) + (1.0 - self._an) * x_mean + self._noise_weights @ noise
+        y = np.asarray(y, dtype=float)
+        if not self.average:
+            y_new = self._an * y + (1.0 - self._an) * x_mean + self._noise_weights @ noise
+            return y_new, y_new
+        from scipy.signal import lfilter
+        x = x_mean + noise                                   # (n, 6) raw samples
+        trajectory, _ = lfilter([1.0 - self.a], [1.0, -self.a], x, axis=0, zi=(self.a * y)[None, :])
+        return trajectory[-1], trajectory.mean(axis=0)
 
     def filtered_noise_std(self):
         """Stationary standard deviation of the filtered noise, shape (6,)."""

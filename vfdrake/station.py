@@ -262,7 +262,7 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     model = ForceTorqueSensorModel(
         dt=1.0 / fs.raw_rate_hz, sample_period=fs.sample_period_s, cutoff_hz=fs.lowpass_cutoff_hz,
         noise_std=[fs.noise_std_N] * 3 + [fs.noise_std_Nm] * 3, bias=fs.bias,
-        drift_per_s=[fs.bias_drift_N_per_s] * 3 + [0.0] * 3, seed=s.seed)
+        drift_per_s=[fs.bias_drift_N_per_s] * 3 + [0.0] * 3, seed=s.seed, average=fs.average_samples)
     ft = builder.AddSystem(ForceTorqueSensor(plant.get_reaction_forces_output_port().Allocate(),
                                              weld.index(), model, tare_time=fs.tare_time_s))
     ft.set_name("ft_sensor")

@@ -42,12 +42,12 @@ def pen_tip_rest_P():
 
 
 def pen_marker_P():
-    """Centre of the pen's dark tracking band (on the nib, above the tip), pen frame, (3,)."""
+    """Centre of the pen's dark tracking marker (bottom face, near the nib), pen frame, (3,)."""
     return np.asarray(features("pen")["marker_centre"], dtype=float)
 
 
 def marker_in_tool_frame():
-    """The tracking band's centre in G when the pen is held in the aligned grasp, (3,)."""
+    """The tracking marker's centre in G when the pen is held in the aligned grasp, (3,)."""
     X_GP = np.linalg.inv(X_PG_grasp())
     return X_GP[:3, :3] @ pen_marker_P() + X_GP[:3, 3]
 

@@ -30,10 +30,10 @@ tip_rest_centre:
 - 0.0
 tip_radius: 0.007
 marker_centre:
-- 0.068
+- 0.04
 - 0.0
-- 0.0
-marker_radius: 0.0085
+- -0.0122
+marker_radius: 0.008
 grasp_point:
 - -0.03
 - 0.0

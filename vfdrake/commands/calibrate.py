@@ -8,8 +8,10 @@ Modes (exactly one):
 * ``--montecarlo [--trials T] [--sigmas 0.05,0.1,0.2,0.5,1]``: thesis Figures 3.1-3.5 and
   Tables 3.1-3.4 on synthetic thesis-like data.
 * ``--simulate [--scenario FILE] [--poses N] [--sigma PX]``: rendered images in the Drake
-  station, via ``vfdrake.calibration.simulate.run_simulated_calibration(args)``, which returns
-  ``(observations, result, truth)`` (truth may be None) or a metrics dict it has written itself.
+  station, via ``vfdrake.calibration.simulate.run_simulated_calibration(args, metrics=...)``,
+  which adds its measurements to the run's metrics dict as it goes, writes ``scenario.yaml`` and
+  the first view's PNG images, and returns ``(observations, result, truth)`` (truth may be None)
+  or a metrics dict it has written itself.
 
 Each writes ``--out DIR`` (default ``out/calibrate``): ``calibration.yaml``, ``corners.npz``,
 ``metrics.json`` (issue-3 keys where the truth is known, always ``rms_px`` and ``wall_seconds``);
@@ -147,7 +149,7 @@ def _run_simulate(args, run):
             raise RuntimeError("vfdrake calibrate --simulate: vfdrake.calibration.simulate is not available in "
                                "this checkout yet (it renders the station's cameras)") from None
         raise
-    outcome = run_simulated_calibration(args)
+    outcome = run_simulated_calibration(args, metrics=run.metrics)  # fills run.metrics as it goes
     if isinstance(outcome, dict):
         run.metrics.update(outcome)
         return

@@ -49,7 +49,7 @@ class DrawOptions:
     vision_gain: float = 1.2             # K_v, 1/s
     draw_speed: float = 0.02             # m/s, IBVS saturation while drawing
     approach_speed: float = 0.01         # m/s
-    force_filter_hz: float = 5.0
+    force_filter_hz: float = 8.0
     feed_forward: bool = True            # eq. 2.48 (the Z part of the constrained screw)
     estimate_plane: bool = True          # RLS (2.50); False: plane taken horizontal
     lookahead_rows: bool = True          # eq. 2.51
@@ -360,7 +360,12 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
         normal = np.array([0.0, 0.0, 1.0])
         draw.estimator.reset(draw.estimator.GetMyMutableContextFromRoot(context), p_hat0, (4e-3, 4e-3, 4e-4))
         R_BG = draw.station.kinematics.fk_tool(q_ready)[:3, :3]
-        marker_offset = R_BG @ (marker_in_tool_frame() - tip_in_tool_frame())
+        # Tip centre -> marker in the base frame while pressing at F_r: the spring is compressed by
+        # F_r / k_z, so the pen body (and its marker) sits that much closer to the board.
+        axis_B = R_BG @ (tip_in_tool_frame() - marker_in_tool_frame())
+        axis_B /= np.linalg.norm(axis_B)
+        compression = options.force_reference_N / scenario.pen.tip_stiffness_N_per_m
+        marker_offset = R_BG @ (marker_in_tool_frame() - tip_in_tool_frame()) + compression * axis_B
         targets = tip_targets(calibration, spec["dots_B"], normal, options.hover_height, features("pen")["tip_radius"],
                               marker_offset)
         draw.tracker.set_feature_positions(draw.tracker.GetMyMutableContextFromRoot(context), spec["tip_uv"])

@@ -179,10 +179,13 @@ class ScrewToJointTrajectory(LeafSystem):
     """Velocity screw -> one-sample joint trajectory (thesis eqs. 2.26-2.31), held between samples.
 
     At each sample (period h) it measures q(t), forms X_BG(t+h) = step * X_BG(t), solves the
-    closed-form IK and holds the constant joint velocity (q(t+h) - q(t)) / h. The position
-    reference is the segment's midpoint q(t) + h v / 2, so that the servo's outer position loop
-    sees zero mean error over the segment: the linear interpolation of eq. 2.31 on average,
-    without evaluating anything at the plant rate.
+    closed-form IK and holds the constant joint velocity (q(t+h) - q(t)) / h (eq. 2.31). The
+    position reference is the integral of the velocity references sent so far (what the servo's
+    interpolator integrates, so the two are consistent) taken at the segment's midpoint,
+    q_ref + h v / 2: the servo's outer position loop then sees zero mean error over the segment,
+    the linear interpolation of eq. 2.31 on average, without evaluating anything at the plant
+    rate. (A position reference built from the measured q(t) would lag the servo's own reference
+    by T_rob v and its position loop would slow the arm down.)
 
     Input ports: velocity_screw (6), joint_position_measured (6).
     Output ports: joint_position_command (6), joint_velocity_command (6), commanded_screw (6:
@@ -198,8 +201,9 @@ class ScrewToJointTrajectory(LeafSystem):
         self.DeclareVectorInputPort("velocity_screw", 6)
         self.DeclareVectorInputPort("joint_position_measured", 6)
         q0 = np.asarray(q_initial, dtype=float)
-        # state: q_command (6), v_command (6), commanded screw (6), status code, scale
-        self._state = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(6), np.zeros(6), [0.0, 1.0]]))
+        # state: q_command (6), v_command (6), commanded screw (6), status code, scale,
+        #        q_reference at the start of the current segment (6)
+        self._state = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(6), np.zeros(6), [0.0, 1.0], q0]))
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         self.DeclareStateOutputPort("trajectory_state", self._state)  # full state, for logging
         self.DeclareVectorOutputPort("joint_position_command", 6, self._out(0, 6),
@@ -225,6 +229,10 @@ class ScrewToJointTrajectory(LeafSystem):
         executed = screw * step.scale if step.status != "hold" else np.zeros(6)
         if step.status != "ok":
             self.log.append((context.get_time(), step.status, step.message))
-        q_mid = q + 0.5 * self._h * step.qdot_reference
+        x = context.get_discrete_state(self._state).get_value()
+        q_reference = x[20:26] + self._h * x[6:12]          # end of the previous segment
+        if np.max(np.abs(q_reference - q)) > 0.05:          # far from the arm (e.g. after a reset)
+            q_reference = q.copy()
+        q_mid = q_reference + 0.5 * self._h * step.qdot_reference
         discrete_state.get_mutable_vector(self._state).set_value(
-            np.concatenate([q_mid, step.qdot_reference, executed, [code, step.scale]]))
+            np.concatenate([q_mid, step.qdot_reference, executed, [code, step.scale], q_reference]))

@@ -110,8 +110,8 @@ class ForceTorqueSensor(LeafSystem):
         self._tare_time = float(tare_time)
         self.DeclareAbstractInputPort("reaction_forces", model_value)
         self.DeclareVectorInputPort("tare_request", 1)
-        # state: filtered wrench (6), tare offset (6), [sample index, tared flag]
-        self._state_index = self.DeclareDiscreteState(np.zeros(14))
+        # state: filter state (6), tare offset (6), [sample index, tared flag], reading (6)
+        self._state_index = self.DeclareDiscreteState(np.zeros(20))
         self.DeclarePeriodicDiscreteUpdateEvent(model.sample_period, 0.0, self._update)
         self.DeclareVectorOutputPort("wrench", 6, self._output, prerequisites_of_calc={self.xd_ticket()})
 
@@ -125,16 +125,17 @@ class ForceTorqueSensor(LeafSystem):
         x = context.get_discrete_state(self._state_index).get_value()
         y, tare, k, tared = x[:6], x[6:12], int(x[12]), x[13]
         t = context.get_time()
-        y_new = self._model.advance(y if k > 0 else self.true_wrench(context), self.true_wrench(context), t, k)
+        true = self.true_wrench(context)
+        y_new, reading = self._model.advance_with_reading(y if k > 0 else true, true, t, k)
         request = self.get_input_port(1).HasValue(context) and self.get_input_port(1).Eval(context)[0] > 0.5
         if request or (tared == 0 and 0 <= self._tare_time <= t):
-            tare, tared = y_new.copy(), 1.0
+            tare, tared = reading.copy(), 1.0
         discrete_state.get_mutable_vector(self._state_index).set_value(
-            np.concatenate([y_new, tare, [k + 1, tared]]))
+            np.concatenate([y_new, tare, [k + 1, tared], reading]))
 
     def _output(self, context, output):
         x = context.get_discrete_state(self._state_index).get_value()
-        output.SetFromVector(x[:6] - x[6:12])
+        output.SetFromVector(x[14:20] - x[6:12])
 
 
 class TipContactForce(LeafSystem):
