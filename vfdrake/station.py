@@ -158,7 +158,23 @@ def _servo_system(dt, T_v, K_p, n=6):
     return LinearSystem(A, B, C, np.zeros((2 * n, 2 * n)), dt)
 
 
-def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibility=True):
+def used_frame_schedule(frame_period, offset, reader_period):
+    """(period, offset) rendering only the camera frames a reader sampling at ``reader_period``
+    uses: the last frame completed strictly before each of its samples.
+
+    A controller at 15 Hz reading a 30 Hz camera uses every other frame; rendering only those
+    gives it identical images at half the rendering cost. Without a slower reader (or when the
+    periods are not integer multiples) the camera's own schedule is returned.
+    """
+    ratio = reader_period / frame_period
+    if ratio < 1.5 or abs(ratio - round(ratio)) > 1e-9:
+        return frame_period, offset
+    # Frames at offset + j * frame_period; the reader at k * reader_period uses the latest frame
+    # with time < k * reader_period, i.e. (k * reader_period - frame_period) + offset.
+    return reader_period, (reader_period - frame_period + offset) % reader_period
+
+
+def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibility=True, reader_period=None):
     """Build the station diagram for ``scenario``.
 
     Parameters
@@ -171,6 +187,9 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
         stored as ``station.visualizer``.
     check_visibility : bool
         Raise ScenarioError naming the camera if a camera sees none of the workspace.
+    reader_period : float, optional
+        Period of the only consumer of the images (a controller): render only the frames it
+        uses (:func:`used_frame_schedule`). Default: every frame at the camera's rate.
 
     Returns
     -------
@@ -178,8 +197,11 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     """
     s = scenario
     builder = DiagramBuilder()
+    # Point contact, "lagged" SAP approximation (DESIGN.md section 5). The near-rigid
+    # regularization is off: our contacts (1e5-1e6 N/m) and joint PDs are stiff but well resolved
+    # at 1 ms, and the regularized solve costs about 1.5x with the pen held.
     config = MultibodyPlantConfig(time_step=s.time_step, contact_model="point",
-                                  discrete_contact_approximation="lagged")
+                                  discrete_contact_approximation="lagged", sap_near_rigid_threshold=0.0)
     plant, scene_graph = AddMultibodyPlant(config, builder)
     parser = Parser(plant)
 
@@ -303,8 +325,11 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
             DepthRenderCamera(core, DepthRange(0.06, 10.0))))
         sensor.set_name(f"{c.name}_sensor")
         builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+        period, offset = 1.0 / c.frame_rate_hz, c.capture_offset_s
+        if reader_period is not None:
+            period, offset = used_frame_schedule(period, offset, reader_period)
         capture = builder.AddSystem(CameraCapture(
-            c.width, c.height, 1.0 / c.frame_rate_hz, c.capture_offset_s, s.image.noise_sigma_gray,
+            c.width, c.height, period, offset, s.image.noise_sigma_gray,
             s.image.blur_sigma_px, seed=s.seed, camera_index=i))
         capture.set_name(f"{c.name}_capture")
         builder.Connect(sensor.color_image_output_port(), capture.get_input_port(0))

@@ -88,8 +88,8 @@ def ready_configuration(station, q_reference=None):
 def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     """Wire the drawing diagram; ``scenario.pen.start`` should be "gripper"."""
     options = options or DrawOptions()
-    station = build_station(scenario, meshcat=meshcat)
     h = 1.0 / scenario.control.rate_hz
+    station = build_station(scenario, meshcat=meshcat, reader_period=h)
     cam = scenario.cameras[0]
     sd = station.diagram
     builder = DiagramBuilder()
@@ -186,7 +186,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
         "force_raw": LogVectorOutput(pipeline.GetOutputPort("raw_contact_force"), builder, h),
         "plane": LogVectorOutput(estimator.GetOutputPort("plane_estimate"), builder, h),
         "q": LogVectorOutput(sd.GetOutputPort("joint_position_measured"), builder, h),
-        "truth_force_W": LogVectorOutput(sd.GetOutputPort("truth_tip_contact_force_W"), builder, 0.005),
+        "truth_force_W": LogVectorOutput(sd.GetOutputPort("truth_tip_contact_force_W"), builder, 0.01),
     }
     diagram = builder.Build()
     diagram.set_name("vfdrake_draw")

@@ -51,8 +51,8 @@ class GraspDiagram:
 
 def build_grasp_diagram(scenario, calibration, meshcat=None, gain=1.5, max_speed=0.08):
     """Wire station, tracker, IBVS, supervisor and trajectory block (see module docstring)."""
-    station = build_station(scenario, meshcat=meshcat)
     h = 1.0 / scenario.control.rate_hz
+    station = build_station(scenario, meshcat=meshcat, reader_period=h)
     cam = scenario.cameras[0]
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)

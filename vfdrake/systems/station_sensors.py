@@ -18,6 +18,21 @@ from ..sensor_models import ForceTorqueSensorModel
 __all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "add_gray_noise"]
 
 
+_NOISE_BANK = {}
+
+
+def _noise_field(shape, rng, bank_size=32, bank_seed=12345):
+    """A unit-variance Gaussian noise field: one of a bank of precomputed fields, rolled by a
+    random offset (a fresh 320x240 field costs ~1 ms per frame; this ~0.1 ms)."""
+    key = tuple(shape)
+    if key not in _NOISE_BANK:
+        bank_rng = np.random.default_rng(bank_seed)
+        _NOISE_BANK[key] = bank_rng.standard_normal((bank_size,) + key, dtype=np.float32)
+    bank = _NOISE_BANK[key]
+    i, dy, dx = rng.integers(len(bank)), rng.integers(shape[0]), rng.integers(shape[1])
+    return np.roll(bank[i], (int(dy), int(dx)), axis=(0, 1))
+
+
 def add_gray_noise(gray, sigma, blur_sigma, rng):
     """Gray-level Gaussian noise (and optional blur) on a uint8 image; returns uint8."""
     if sigma <= 0 and blur_sigma <= 0:
@@ -26,7 +41,7 @@ def add_gray_noise(gray, sigma, blur_sigma, rng):
     if blur_sigma > 0:
         image = cv2.GaussianBlur(image, (0, 0), blur_sigma)
     if sigma > 0:
-        image += rng.standard_normal(image.shape, dtype=np.float32) * np.float32(sigma)
+        image += _noise_field(image.shape, rng) * np.float32(sigma)
     np.rint(image, out=image)
     np.clip(image, 0, 255, out=image)
     return image.astype(np.uint8)
