@@ -46,7 +46,7 @@ class DrawOptions:
     """Controller settings of the drawing (defaults: the full method of the thesis)."""
     force_reference_N: float = 2.0
     force_gain: float = 0.008            # K_F, m/(N s)
-    vision_gain: float = 1.2             # K_v, 1/s
+    vision_gain: float = 1.5             # K_v, 1/s
     draw_speed: float = 0.02             # m/s, IBVS saturation while drawing
     approach_speed: float = 0.01         # m/s
     force_filter_hz: float = 8.0
@@ -351,7 +351,8 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
     start = time.perf_counter()
     simulator.AdvanceTo(0.3)
     spec = detect_board_dots(draw.station, calibration, context)
-    metrics = {"draw_detection_problems": "; ".join(spec["problems"]), "dots_detected": int(len(spec["dots_B"]))}
+    metrics = {"draw_detection_problems": "; ".join(spec["problems"]), "dots_detected": int(len(spec["dots_B"])),
+               "dots_detected_B": np.asarray(spec["dots_B"]).tolist()}
     if spec["problems"]:
         progress("draw: detection problems: " + "; ".join(spec["problems"]))
     if len(spec["dots_B"]) >= 2 and np.all(np.isfinite(spec["tip_uv"])):

@@ -75,8 +75,9 @@ class ForceLoop(LeafSystem):
     force_reference (1, N). Output: velocity_screw (6).
 
     Mode 2 adds ``press_z * K_F (F_r - F)`` along the base z axis (eq. 2.49; the thesis's
-    gripper z points down onto the board, press_z = -1); mode 1 moves toward the board at the
-    approach speed with the vision XY motion; mode 3 retracts straight up; mode 4 stops.
+    gripper z points down onto the board, press_z = -1); mode 1 (guarded approach) keeps the
+    vision X and Y motion and replaces its Z by the approach speed toward the board; mode 3
+    retracts straight up; mode 4 stops.
     """
 
     def __init__(self, force_gain=0.01, approach_speed=0.01, retract_speed=0.03, max_press_speed=0.03,
@@ -97,7 +98,7 @@ class ForceLoop(LeafSystem):
         if mode in (0, 1, 2):
             screw[:] = vision
         if mode == 1:
-            screw[2] += self._press * self._v_app
+            screw[2] = self._press * self._v_app
         elif mode == 2:
             F = self.GetInputPort("contact_force").Eval(context)[0]
             F_r = self.GetInputPort("force_reference").Eval(context)[0]
@@ -195,7 +196,7 @@ class DrawSupervisor(LeafSystem):
     """
 
     def __init__(self, period, max_targets=16, contact_threshold=0.5, loss_threshold=0.1, force_limit=15.0,
-                 segment_done_px=0.8, segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0,
+                 segment_done_px=0.25, segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0,
                  lost_samples=8, lift_seconds=1.5, lookahead=True, settle_seconds=0.4, transport_speed=0.08,
                  draw_speed=0.02):
         super().__init__()
@@ -252,7 +253,10 @@ class DrawSupervisor(LeafSystem):
 
     def _calc_mode(self, context, output):
         phase = DRAW_PHASES[int(self._x(context)[0])]
-        output.SetAtIndex(0, {"transport": 3.0, "approach": 2.0, "draw": 2.0}.get(phase, 0.0))
+        # The approach servoes in 3 DOF on the hover target: its X, Y are unbiased by the
+        # descent (the 3-DOF solve attributes the height difference to Z, which the force loop
+        # replaces by the approach speed).
+        output.SetAtIndex(0, {"transport": 3.0, "approach": 3.0, "draw": 2.0}.get(phase, 0.0))
 
     def _calc_reference(self, context, output):
         x = self._x(context)
@@ -306,13 +310,11 @@ class DrawSupervisor(LeafSystem):
                 x[7] = 1.0                                       # tare in free space
             x[3] = x[3] + 1 if err_max < self._transport_px else 0
             if x[3] >= 3 and t - x[2] > self._settle:
-                x[1] = 1                                         # reference: the first dot
                 go("approach", f"above the first dot (|e| {err_max:.2f} px): guarded approach")
         elif phase == "approach":
             if F > self._contact:
                 x[6] = t
-                if int(x[5]) > 2:
-                    x[1] = 2
+                x[1] = 2 if int(x[5]) > 2 else 1
                 go("draw", f"contact at {F:.2f} N: drawing segment 1")
         elif phase == "draw":
             x[3] = x[3] + 1 if err_max < self._seg_px else 0
