@@ -15,6 +15,8 @@ COMMAND_MODULES = [
     "scene",
     "calibrate",
     "grasp",
+    "draw",
+    "demo",
     "bench",
 ]
 

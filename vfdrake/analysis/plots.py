@@ -81,3 +81,58 @@ def plot_cartesian(path, times, X_list, title="Cartesian position and orientatio
     axes[1].set_xlabel("t [s]")
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_pen_cartesian(path, ink, dots_true, dots_detected=None, title="Pen trajectory, Cartesian space (ink)"):
+    """Thesis Fig. 3.12: the ink (tip contact points) over the board's true dots."""
+    fig, ax = plt.subplots(figsize=(6, 5))
+    if len(ink):
+        ax.plot(ink[:, 1], ink[:, 0], "-", lw=1.2, label="ink (tip in contact)")
+    ax.plot(dots_true[:, 1], dots_true[:, 0], "ko", ms=7, mfc="none", label="dots (true)")
+    if dots_detected is not None and len(dots_detected):
+        d = np.asarray(dots_detected)
+        ax.plot(d[:, 1], d[:, 0], "r+", ms=8, label="dots (triangulated)")
+    ax.set_xlabel("Y [m]")
+    ax.set_ylabel("X [m]")
+    ax.set_aspect("equal")
+    ax.invert_xaxis()
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def plot_screw(path, times, screw, title="3-DOF velocity screw"):
+    """Thesis Fig. 3.13."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for i, name in enumerate(("T_x", "T_y", "T_z")):
+        ax.plot(times, screw[i] * 1000, lw=1, label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("[mm/s]")
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def plot_force(path, times_true, force_true, times_meas, force_meas, force_reference, title="Contact force"):
+    """Thesis Fig. 3.14: measured (filtered sensor) and true contact force against F_r."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.plot(times_meas, force_meas, lw=0.8, color="0.6", label="F (sensor, filtered)")
+    ax.plot(times_true, force_true, lw=1.2, label="F (true contact force)")
+    ax.axhline(force_reference, color="k", ls="--", lw=0.8, label=f"F_r = {force_reference:g} N")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("[N]")
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def plot_plane(path, times, plane, p_true, title="Plane parameters p1, p2, p4"):
+    """Thesis Fig. 3.15: the RLS estimate against the true plane (dashed)."""
+    fig, axes = plt.subplots(3, 1, figsize=(9, 6), sharex=True)
+    for i, (ax, name) in enumerate(zip(axes, ("p1", "p2", "p4"))):
+        ax.plot(times, plane[i], lw=1)
+        ax.axhline(p_true[i], color="k", ls="--", lw=0.8)
+        ax.set_ylabel(name)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    return _save(fig, path)

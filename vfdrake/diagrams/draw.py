@@ -166,6 +166,8 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     C(pipeline.GetOutputPort("contact_force"), supervisor.GetInputPort("contact_force"))
     C(ibvs.GetOutputPort("ibvs_status"), supervisor.GetInputPort("ibvs_status"))
     C(supervisor.GetOutputPort("ft_tare_request"), sd.GetInputPort("ft_tare_request"))
+    C(supervisor.GetOutputPort("joint_waypoint"), trajectory.GetInputPort("joint_waypoint"))
+    C(sd.GetOutputPort("joint_position_measured"), supervisor.GetInputPort("joint_position_measured"))
     gripper_closed = builder.AddSystem(ConstantVectorSource([1.0]))
     C(gripper_closed.get_output_port(), sd.GetInputPort("gripper_command"))
 
@@ -333,23 +335,46 @@ def tip_targets(calibration, dots_B, normal_B, hover_height, tip_radius, marker_
     return np.array(rows)
 
 
-def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0, q_start=None, initial_context=None):
-    """Simulate the drawing starting with the pen held at the ready pose; returns (metrics, draw, context)."""
+def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0, initial_state=None):
+    """Simulate the drawing; returns (metrics, draw, context).
+
+    Without ``initial_state`` the pen starts held in the nominal grasp at the ready pose (the
+    ``vfdrake draw`` case). With ``initial_state`` (the plant state at the end of a grasp, same
+    scenario) the arm first turns the held pen toward the board in joint space (``reorient``),
+    carrying whatever grasp error the grasp left.
+    """
     options = options or DrawOptions()
-    scenario = dc.replace(scenario, pen=dc.replace(scenario.pen, start="gripper"))
-    probe = build_station(scenario, cameras=False)
-    q_ready = ready_configuration(probe) if q_start is None else q_start
-    scenario = dc.replace(scenario, robot=dc.replace(scenario.robot, q_initial_deg=list(np.degrees(q_ready))))
+    probe = build_station(dc.replace(scenario, pen=dc.replace(scenario.pen, start="gripper")), cameras=False)
+    if initial_state is None:
+        scenario = dc.replace(scenario, pen=dc.replace(scenario.pen, start="gripper"))
+        q_ready = ready_configuration(probe)
+        scenario = dc.replace(scenario, robot=dc.replace(scenario.robot, q_initial_deg=list(np.degrees(q_ready))))
+    else:
+        q_now = np.asarray(initial_state)[:6]
+        scenario = dc.replace(scenario, robot=dc.replace(scenario.robot, q_initial_deg=list(np.degrees(q_now))))
+        q_ready = ready_configuration(probe, q_reference=q_now)
     draw = build_draw_diagram(scenario, calibration, options, meshcat=meshcat)
     simulator = Simulator(draw.diagram)
     context = simulator.get_mutable_context()
     draw.station.initialize(context)
+    sup_context = draw.supervisor.GetMyMutableContextFromRoot(context)
+    if initial_state is not None:
+        plant = draw.station.plant
+        plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context), np.asarray(initial_state))
+        draw.supervisor.set_reorient(sup_context, q_ready)
     simulator.Initialize()
     visualizer = draw.station.visualizer
     if visualizer is not None:
         visualizer.StartRecording()
     start = time.perf_counter()
     simulator.AdvanceTo(0.3)
+    while draw.supervisor.phase_name(sup_context) == "reorient" and context.get_time() < 20.0:
+        simulator.AdvanceTo(context.get_time() + 0.5)
+    if draw.supervisor.phase_name(sup_context) == "reorient":
+        raise RuntimeError("the arm did not reach the ready pose within 20 s")
+    if initial_state is not None:
+        progress(f"draw: ready pose reached at t = {context.get_time():.1f} s")
+        simulator.AdvanceTo(context.get_time() + 0.3)     # settle, fresh frames
     spec = detect_board_dots(draw.station, calibration, context)
     metrics = {"draw_detection_problems": "; ".join(spec["problems"]), "dots_detected": int(len(spec["dots_B"])),
                "dots_detected_B": np.asarray(spec["dots_B"]).tolist()}
@@ -370,13 +395,12 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
         targets = tip_targets(calibration, spec["dots_B"], normal, options.hover_height, features("pen")["tip_radius"],
                               marker_offset)
         draw.tracker.set_feature_positions(draw.tracker.GetMyMutableContextFromRoot(context), spec["tip_uv"])
-        draw.supervisor.set_targets(draw.supervisor.GetMyMutableContextFromRoot(context), targets)
+        draw.supervisor.set_targets(sup_context, targets)
         for k, mask in enumerate(draw.masks):
             uv = spec["dots_uv"][k]
             mask.set_dots(mask.GetMyMutableContextFromRoot(context), uv, spec["dots_radius_px"][k] + 1.0)
         metrics["plane_fit_from_dots"] = list(map(float, fit))
-    sup_context = draw.supervisor.GetMyContextFromRoot(context)
-    t, last = 0.3, None
+    t, last = context.get_time(), None
     while t < sim_seconds:
         t = min(sim_seconds, t + 1.0)
         simulator.AdvanceTo(t)
@@ -385,7 +409,7 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
         if (phase, segment) != last:
             progress(f"draw: t = {t:.1f} s, phase {phase}, target {segment}")
             last = (phase, segment)
-        if phase in ("done", "safety_stop", "wait"):
+        if phase in ("done", "safety_stop", "wait", "ready"):
             if phase != "safety_stop" or t > draw.supervisor.log[-1][0] + 1.5:
                 break
     wall = time.perf_counter() - start

@@ -25,7 +25,7 @@ __all__ = ["ForcePipeline", "ForceLoop", "PlaneEstimator", "DrawSupervisor", "DR
 
 #: ``force_mode`` codes of :class:`ForceLoop`.
 FORCE_MODES = {0: "vision only", 1: "guarded approach", 2: "force control (2.49)", 3: "retract", 4: "stop"}
-DRAW_PHASES = ("wait", "transport", "approach", "draw", "lift", "done", "safety_stop")
+DRAW_PHASES = ("wait", "transport", "approach", "draw", "lift", "done", "safety_stop", "reorient", "ready", "tare")
 
 
 class ForcePipeline(LeafSystem):
@@ -191,8 +191,11 @@ class DrawSupervisor(LeafSystem):
 
     Inputs: contact_force (1), feature_positions (4), feature_valid (2), ibvs_status (4).
     Outputs: servo_mode (1), feature_reference (4), force_mode (1), estimator_enable (1),
-    ft_tare_request (1), speed_limit (1, m/s: transport or drawing speed), phase (2: [phase index,
-    segment index]).
+    ft_tare_request (1), speed_limit (1, m/s: transport or drawing speed), joint_waypoint (7:
+    [active, q]), phase (2: [phase index, segment index]).
+
+    Optional first phase ``reorient`` (:meth:`set_reorient`): a joint-space move to the ready
+    pose (the held pen turned toward the board), then ``ready`` until the targets are set.
     """
 
     def __init__(self, period, max_targets=16, contact_threshold=0.5, loss_threshold=0.1, force_limit=15.0,
@@ -215,8 +218,10 @@ class DrawSupervisor(LeafSystem):
         # state: phase, segment, phase start, count, lost count, n_targets, first contact time,
         #        tare flag, targets (4 * max)
         self._T0 = 8
+        self._W0 = self._T0 + 4 * self._max          # reorient waypoint q (6)
+        self.DeclareVectorInputPort("joint_position_measured", 6)
         self._state = self.DeclareDiscreteState(np.concatenate([[0, 0, 0, 0, 0, 0, np.nan, 0],
-                                                                np.full(4 * self._max, np.nan)]))
+                                                                np.full(4 * self._max, np.nan), np.zeros(6)]))
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         tick = {self.xd_ticket()}
         self.DeclareVectorOutputPort("servo_mode", 1, self._calc_mode, prerequisites_of_calc=tick)
@@ -225,8 +230,21 @@ class DrawSupervisor(LeafSystem):
         self.DeclareVectorOutputPort("estimator_enable", 1, self._calc_estimator, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("ft_tare_request", 1, self._calc_tare, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("speed_limit", 1, self._calc_speed, prerequisites_of_calc=tick)
+        self.DeclareVectorOutputPort("joint_waypoint", 7, self._calc_waypoint, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("phase", 2, self._calc_phase, prerequisites_of_calc=tick)
         self.log = []
+
+    def set_reorient(self, context, q_ready):
+        """Start with a joint-space move to q_ready (phase ``reorient``), then wait in ``ready``."""
+        x = context.get_discrete_state(self._state).get_value().copy()
+        x[self._W0:self._W0 + 6] = q_ready
+        x[0], x[2] = DRAW_PHASES.index("reorient"), context.get_time()
+        context.get_mutable_discrete_state(self._state).set_value(x)
+
+    def _calc_waypoint(self, context, output):
+        x = self._x(context)
+        active = 1.0 if DRAW_PHASES[int(x[0])] == "reorient" else 0.0
+        output.SetFromVector(np.concatenate([[active], x[self._W0:self._W0 + 6]]))
 
     def set_targets(self, context, targets):
         """targets: (n, 4) tip image references; row 0 above the first dot, then the dots."""
@@ -236,7 +254,9 @@ class DrawSupervisor(LeafSystem):
         x = context.get_discrete_state(self._state).get_value().copy()
         x[self._T0:self._T0 + targets.size] = targets.ravel()
         x[5] = targets.shape[0]
-        x[0], x[1], x[2] = DRAW_PHASES.index("transport"), 0, context.get_time()
+        # Tare the F/T sensor first, with the arm at rest (a tare while the arm accelerates would
+        # put the tool's inertial force into the offset), then transport.
+        x[0], x[1], x[2] = DRAW_PHASES.index("tare"), 0, context.get_time()
         context.get_mutable_discrete_state(self._state).set_value(x)
 
     def _x(self, context):
@@ -305,9 +325,12 @@ class DrawSupervisor(LeafSystem):
         # Image error of the rows the IBVS uses (camera 2's v row is the redundant epipolar one).
         status = self.GetInputPort("ibvs_status").Eval(context)
         err_max = float(status[2]) if np.isfinite(status[2]) and status[0] != 3 else np.inf
-        if phase == "transport":
-            if t - x[2] < 2 * self._h:
-                x[7] = 1.0                                       # tare in free space
+        if phase == "tare":
+            x[7] = 1.0                                           # request: tare in free space, at rest
+            if t - x[2] >= 3 * self._h:
+                x[7] = 0.0
+                go("transport", "F/T sensor tared at rest")
+        elif phase == "transport":
             x[3] = x[3] + 1 if err_max < self._transport_px else 0
             if x[3] >= 3 and t - x[2] > self._settle:
                 go("approach", f"above the first dot (|e| {err_max:.2f} px): guarded approach")
@@ -328,4 +351,8 @@ class DrawSupervisor(LeafSystem):
                     go("lift", f"last dot reached (|e| {err_max:.2f} px): lift")
         elif phase == "lift" and t - x[2] > self._lift:
             go("done")
+        elif phase == "reorient":
+            q = self.GetInputPort("joint_position_measured").Eval(context)
+            if np.max(np.abs(q - x[self._W0:self._W0 + 6])) < 2e-3:
+                go("ready", "ready pose reached: detecting the board dots")
         discrete_state.get_mutable_vector(self._state).set_value(x)

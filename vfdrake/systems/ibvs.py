@@ -187,7 +187,9 @@ class ScrewToJointTrajectory(LeafSystem):
     rate. (A position reference built from the measured q(t) would lag the servo's own reference
     by T_rob v and its position loop would slow the arm down.)
 
-    Input ports: velocity_screw (6), joint_position_measured (6).
+    Input ports: velocity_screw (6), joint_position_measured (6), joint_waypoint (7, optional:
+    [active flag, q (6)]: while the flag is > 0.5 the block moves the arm straight to q in joint
+    space at the joint speed limit instead, e.g. to turn the held pen toward the board).
     Output ports: joint_position_command (6), joint_velocity_command (6), commanded_screw (6:
     the screw actually executed after saturation/holds), trajectory_status (2: [code 0 ok /
     1 scaled / 2 hold, scale]).
@@ -200,6 +202,9 @@ class ScrewToJointTrajectory(LeafSystem):
         self._h = float(period)
         self.DeclareVectorInputPort("velocity_screw", 6)
         self.DeclareVectorInputPort("joint_position_measured", 6)
+        self.DeclareVectorInputPort("joint_waypoint", 7)
+        self._max_speed = None if max_joint_speed is None else np.broadcast_to(
+            np.asarray(max_joint_speed, float), (6,)).copy()
         q0 = np.asarray(q_initial, dtype=float)
         # state: q_command (6), v_command (6), commanded screw (6), status code, scale,
         #        q_reference at the start of the current segment (6)
@@ -221,8 +226,29 @@ class ScrewToJointTrajectory(LeafSystem):
             output.SetFromVector(context.get_discrete_state(self._state).get_value()[a:b])
         return calc
 
+    def _joint_move(self, context, q):
+        """Joint-space step toward the waypoint, or None when no waypoint is active."""
+        port = self.GetInputPort("joint_waypoint")
+        if not port.HasValue(context):
+            return None
+        waypoint = port.Eval(context)
+        if waypoint[0] <= 0.5:
+            return None
+        limit = (self._max_speed if self._max_speed is not None else np.full(6, 1.0)) * 0.5
+        dq = np.clip(waypoint[1:] - q, -limit * self._h, limit * self._h)
+        return dq / self._h
+
     def _update(self, context, discrete_state):
         q = self.GetInputPort("joint_position_measured").Eval(context)
+        qdot = self._joint_move(context, q)
+        if qdot is not None:
+            x = context.get_discrete_state(self._state).get_value()
+            q_reference = x[20:26] + self._h * x[6:12]
+            if np.max(np.abs(q_reference - q)) > 0.05:
+                q_reference = q.copy()
+            discrete_state.get_mutable_vector(self._state).set_value(
+                np.concatenate([q_reference + 0.5 * self._h * qdot, qdot, np.zeros(6), [0.0, 1.0], q_reference]))
+            return
         screw = self.GetInputPort("velocity_screw").Eval(context)
         step = self._generator.step(q, screw)
         code = {"ok": 0.0, "scaled": 1.0, "hold": 2.0}[step.status]
