@@ -37,13 +37,3 @@ def test_failed_run_writes_metrics_with_error(tmp_path):
     assert main(["calibrate", "--images", str(tmp_path), "--out", str(out)]) == 1
     assert "--pattern" in json.loads((out / "metrics.json").read_text())["error"]
 
-
-def test_simulate_mode_reports_missing_module_or_runs(tmp_path):
-    out = tmp_path / "sim"
-    try:
-        import vfdrake.calibration.simulate  # noqa: F401
-    except ModuleNotFoundError:
-        assert main(["calibrate", "--simulate", "--out", str(out)]) == 1
-        assert "not available" in json.loads((out / "metrics.json").read_text())["error"]
-    else:
-        pytest.skip("vfdrake.calibration.simulate exists; its own tests cover --simulate")

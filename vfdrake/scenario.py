@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = [
     "RobotConfig", "CameraConfig", "ImageConfig", "ForceSensorConfig", "WhiteboardConfig",
-    "PenConfig", "TableConfig", "CalibrationTargetConfig", "ControlConfig", "Scenario",
+    "PenConfig", "TableConfig", "CalibrationTargetConfig", "ControlConfig", "FaultConfig", "Scenario",
     "ScenarioError", "load_scenario", "save_scenario", "default_scenario_path", "models_dir",
     "plane_pose", "camera_pose",
 ]
@@ -187,6 +187,14 @@ class ControlConfig:
 
 
 @dc.dataclass
+class FaultConfig:
+    """Faults injected by the station (robustness tests); all off by default."""
+    #: The board jumps along its normal by this much (m, + = toward the pen) at board_shift_time_s.
+    board_shift_m: float = 0.0
+    board_shift_time_s: float = -1.0
+
+
+@dc.dataclass
 class Scenario:
     name: str = "default"
     seed: int = 0
@@ -202,6 +210,7 @@ class Scenario:
     table: TableConfig = dc.field(default_factory=TableConfig)
     calibration_target: CalibrationTargetConfig = dc.field(default_factory=CalibrationTargetConfig)
     control: ControlConfig = dc.field(default_factory=ControlConfig)
+    faults: FaultConfig = dc.field(default_factory=FaultConfig)
 
 
 def _check(condition, path, field, message):
@@ -261,6 +270,7 @@ def validate_scenario(s: Scenario, path="<scenario>"):
     pen = s.pen
     _check(pen.start in ("table", "gripper"), path, "pen.start", f"'table' or 'gripper', got '{pen.start}'")
     _check(pen.tip_stiffness_N_per_m > 0, path, "pen.tip_stiffness_N_per_m", "must be > 0")
+    _check(abs(s.faults.board_shift_m) <= 0.1, path, "faults.board_shift_m", "at most 0.1 m")
     _check(s.control.rate_hz in (15.0, 30.0) or 1 <= s.control.rate_hz <= 100, path, "control.rate_hz",
            "must be in [1, 100] Hz (the thesis: 15 or 30)")
 

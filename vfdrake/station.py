@@ -225,7 +225,7 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     wb = s.whiteboard
     X_WBoard = plane_pose(wb.p1, wb.p2, wb.p4, wb.center_xy, wb.yaw_deg)
     board_body = plant.GetBodyByName("board_surface", board)
-    plant.WeldFrames(plant.world_frame(), board_body.body_frame(), RigidTransform(X_WBoard))
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("board_mount", board), RigidTransform(X_WBoard))
     for j, dot in enumerate(wb.dots):
         X = np.eye(4)
         X[:3, 3] = [dot.x, dot.y, 0.0002]
@@ -244,6 +244,9 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     for name in ("left_finger_slide", "right_finger_slide"):
         plant.GetJointActuatorByName(name, gripper).set_controller_gains(
             PdControllerGains(p=s.robot.gripper_pd_stiffness, d=s.robot.gripper_pd_damping))
+    # The board's normal joint: held at 0 by a very stiff PD (1e7 N/m: the board is rigid), or
+    # moved by the board-shift fault.
+    plant.GetJointActuatorByName("board_shift", board).set_controller_gains(PdControllerGains(p=1e7, d=2e4))
     plant.Finalize()
 
     # --- joint servo (C++, plant rate) ---
@@ -266,6 +269,19 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     gripper_map.set_name("gripper_command_map")
     builder.Connect(gripper_map.get_output_port(), plant.get_desired_state_input_port(gripper))
     builder.ExportInput(gripper_map.get_input_port(), "gripper_command")
+
+    # --- the board's position (a fault source; C++, constant unless a shift is scheduled) ---
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+    shift, t_shift = s.faults.board_shift_m, s.faults.board_shift_time_s
+    if shift != 0.0 and t_shift >= 0.0:
+        board_traj = PiecewisePolynomial.FirstOrderHold([0.0, t_shift, t_shift + 0.05, t_shift + 1e4],
+                                                        [[0.0, 0.0, shift, shift], [0.0, 0.0, 0.0, 0.0]])
+    else:
+        board_traj = PiecewisePolynomial(np.zeros((2, 1)))
+    board_source = builder.AddSystem(TrajectorySource(board_traj))
+    board_source.set_name("board_position (fault injection)")
+    builder.Connect(board_source.get_output_port(), plant.get_desired_state_input_port(board))
 
     # --- measured joints ---
     demux = builder.AddSystem(Demultiplexer([6, 6]))

@@ -480,17 +480,20 @@ def draw_metrics(draw, context, spec):
     return m
 
 
-def ink_polyline(draw, context, threshold_N=0.05):
-    """Tip contact points (N, 3) while the true contact force exceeds ``threshold_N`` (ground truth)."""
-    n = draw.station.X_WBoard[:3, 2]
+def ink_polyline(draw, context, threshold_N=0.05, board_tolerance_m=0.003):
+    """Tip contact points on the board (N, 3): while the true contact force on the tip exceeds
+    ``threshold_N`` and the contact point lies on the board's surface (ground truth)."""
+    X_WBoard = draw.station.X_WBoard
+    n, origin = X_WBoard[:3, 2], X_WBoard[:3, 3]
     r = features("pen")["tip_radius"]
     logs = draw.loggers["truth_force_W"].FindLog(context)
     tf, F = logs.sample_times(), logs.data().T @ n
     points = []
     for t, poses in draw.recorder.samples:
-        i = int(np.searchsorted(tf, t))
-        if i < len(F) and F[min(i, len(F) - 1)] > threshold_N:
-            points.append(poses["pen_tip"][:3, 3] - r * n)
+        i = min(int(np.searchsorted(tf, t)), len(F) - 1)
+        p = poses["pen_tip"][:3, 3] - r * n
+        if len(F) and F[i] > threshold_N and abs((p - origin) @ n) < board_tolerance_m:
+            points.append(p)
     return np.array(points).reshape(-1, 3)
 
 

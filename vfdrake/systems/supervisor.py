@@ -29,11 +29,18 @@ class GraspSupervisor(LeafSystem):
         Gripper features per camera (4).
     converge_px : float
         A servo phase ends when, for ``converge_samples`` samples, the RMS image error of the rows
-        the IBVS uses stays below this, or the servo has settled (its screw below
-        ``settle_speed`` m/s and ``settle_rate`` rad/s: the error a rigid 4-DOF motion can remove
-        is gone, thesis 3.2).
+        the IBVS uses stays below this, or the servo has settled: the error a rigid 4-DOF motion
+        can remove is gone (thesis 3.2), i.e. its mean screw (an exponential average over
+        ``settle_filter_samples`` samples, the net motion) is below ``settle_speed`` m/s and
+        ``settle_rate`` rad/s, the screw itself below ``settle_peak`` times these and the IBVS
+        not holding. The average, not the instantaneous screw: with a calibration error the
+        reference y_r is not exactly reachable in 4 DOF and a residual stays in the used rows;
+        the rendered dots' centroids then jump by ~0.1-0.3 px with sub-millimetre motions (no
+        anti-aliasing) and the servo chatters about the least-squares optimum (~1 mm/s,
+        ~7 mrad/s, period ~0.8 s, a ~0.3 mm limit cycle) without moving on average.
     lift_speed, lift_height : float
-        m/s and m.
+        m/s and m (0.2 m: high enough to turn the held pen toward the board without touching
+        the table).
     close_seconds : float
         Time given to the gripper to close.
     phase_timeout_s : float
@@ -49,15 +56,16 @@ class GraspSupervisor(LeafSystem):
     :meth:`set_references`.
     """
 
-    def __init__(self, period, num_features=4, converge_px=0.3, converge_samples=8, lift_speed=0.05,
-                 lift_height=0.10, close_seconds=0.8, phase_timeout_s=20.0, lost_samples=10,
-                 settle_speed=5e-4, settle_rate=5e-3):
+    def __init__(self, period, num_features=4, converge_px=0.3, converge_samples=8, lift_speed=0.06,
+                 lift_height=0.20, close_seconds=0.8, phase_timeout_s=20.0, lost_samples=10,
+                 settle_speed=5e-4, settle_rate=5e-3, settle_filter_samples=12, settle_peak=10.0):
         super().__init__()
         n = num_features
         self._n = n
         self._h = float(period)
         self._converge_px, self._converge_samples = float(converge_px), int(converge_samples)
         self._settle_speed, self._settle_rate = float(settle_speed), float(settle_rate)
+        self._settle_alpha, self._settle_peak = 1.0 / max(1.0, float(settle_filter_samples)), float(settle_peak)
         self._lift_speed, self._lift_height = float(lift_speed), float(lift_height)
         self._close_seconds, self._timeout = float(close_seconds), float(phase_timeout_s)
         self._lost_samples = int(lost_samples)
@@ -66,10 +74,11 @@ class GraspSupervisor(LeafSystem):
         self.DeclareVectorInputPort("feature_positions", 4 * n)
         self.DeclareVectorInputPort("feature_valid", 2 * n)
         # state: phase, phase start time, converged count, lost count, convergence time, gripper,
-        #        y_r pregrasp (4n), y_r grasp (4n)
+        #        y_r pregrasp (4n), y_r grasp (4n), averaged IBVS screw (6, NaN = restart at the next sample)
         self._layout = {"phase": 0, "start": 1, "count": 2, "lost": 3, "converged_at": 4, "gripper": 5}
         self._refs = 6
-        initial = np.concatenate([[0.0, 0.0, 0.0, 0.0, np.nan, 0.0], np.full(8 * n, np.nan)])
+        self._mean_screw = 6 + 8 * n
+        initial = np.concatenate([[0.0, 0.0, 0.0, 0.0, np.nan, 0.0], np.full(8 * n, np.nan), np.full(6, np.nan)])
         self._state = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         self.DeclareVectorOutputPort("servo_mode", 1, self._calc_mode, prerequisites_of_calc={self.xd_ticket()})
@@ -88,6 +97,7 @@ class GraspSupervisor(LeafSystem):
         x[self._refs:self._refs + n4] = np.asarray(y_r_pregrasp, dtype=float).ravel()
         x[self._refs + n4:self._refs + 2 * n4] = np.asarray(y_r_grasp, dtype=float).ravel()
         x[0], x[1] = 1.0, context.get_time()
+        x[self._mean_screw:self._mean_screw + 6] = np.nan
         context.get_mutable_discrete_state(self._state).set_value(x)
 
     def phase_name(self, context):
@@ -136,6 +146,7 @@ class GraspSupervisor(LeafSystem):
 
         def go(new_phase, message=""):
             x[0], x[1], x[2] = GRASP_PHASES.index(new_phase), t, 0.0
+            x[self._mean_screw:self._mean_screw + 6] = np.nan
             self.log.append((t, new_phase, message))
 
         if phase in ("pregrasp", "descend"):
@@ -151,8 +162,12 @@ class GraspSupervisor(LeafSystem):
             error = np.abs(x[start:start + n4] - y).reshape(2, n, 2)[valid]
             mean_abs = float(error.mean()) if error.size else np.inf
             rms_used = status[2] if np.isfinite(status[2]) else np.inf
-            settled = (np.linalg.norm(screw[:3]) < self._settle_speed and
-                       np.linalg.norm(screw[3:]) < self._settle_rate and status[0] != 3)
+            m = slice(self._mean_screw, self._mean_screw + 6)
+            x[m] = x[m] + self._settle_alpha * (screw - x[m]) if np.all(np.isfinite(x[m])) else screw
+            settled = (np.linalg.norm(x[m][:3]) < self._settle_speed and
+                       np.linalg.norm(x[m][3:]) < self._settle_rate and
+                       np.linalg.norm(screw[:3]) < self._settle_peak * self._settle_speed and
+                       np.linalg.norm(screw[3:]) < self._settle_peak * self._settle_rate and status[0] != 3)
             x[2] = x[2] + 1 if (rms_used < self._converge_px or settled) else 0.0
             if self._lost_samples and x[3] >= self._lost_samples:
                 go("abort", f"feature lost in both cameras for {int(x[3])} samples during {phase}: hold")
