@@ -1,5 +1,4 @@
 """Tests of the joint least squares of eq. (2.8), its Jacobian, standard deviations and the CRB."""
-import time
 
 import numpy as np
 import pytest
@@ -87,14 +86,12 @@ def test_finite_difference_mode_with_sparsity_agrees():
     assert worst < 0.02, f"finite-difference solution differs by {worst:.3f} standard deviations"
 
 
-def test_eight_stereo_views_optimize_in_under_half_a_second():
+def test_eight_stereo_views_optimize_from_the_closed_form_start():
+    # The speed (median ~14 ms here) is a benchmark figure, not a timed test: see
+    # `vfdrake bench calibration`.
     observations, truth, _ = make_synthetic_dataset(8, 0.1, seed=5)
     start, _ = initial_estimate(observations)
-    bundle_adjust(observations, start)  # warm up imports and caches
-    t0 = time.perf_counter()
     result = bundle_adjust(observations, start)
-    seconds = time.perf_counter() - t0
-    assert seconds < 0.5, f"joint optimization of 8 stereo views x 48 corners took {seconds:.3f} s"
     assert result.success
 
 

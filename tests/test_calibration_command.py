@@ -2,7 +2,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from vfdrake.calibration.io import save_corners_npz
 from vfdrake.calibration.pipeline import make_synthetic_dataset

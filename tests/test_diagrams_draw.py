@@ -6,7 +6,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from vfdrake.scenario import load_scenario
-from vfdrake.systems.drawing import DRAW_PHASES, DrawSupervisor, ForceLoop
+from vfdrake.systems.drawing import DrawSupervisor, ForceLoop
 
 
 def force_loop_output(mode, F, vision=(0.01, 0.0, 0.001, 0, 0, 0), F_r=2.0):

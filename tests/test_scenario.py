@@ -5,8 +5,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from vfdrake.scenario import (ScenarioError, camera_pose, default_scenario_path, load_scenario, models_dir,
-                              plane_pose, save_scenario)
+from vfdrake.scenario import ScenarioError, camera_pose, load_scenario, models_dir, plane_pose, save_scenario
 
 
 def write(tmp_path, text, name="s.yaml"):

@@ -61,7 +61,7 @@ def test_averaged_reading_has_less_noise_and_the_same_mean():
     last = ForceTorqueSensorModel(**kwargs)
     mean = ForceTorqueSensorModel(**kwargs, average=True)
     wrench = np.array([2.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    y_last, y_mean, readings = np.zeros(6), np.zeros(6), []
+    y_mean, readings = np.zeros(6), []
     for k in range(600):
         y_mean, reading = mean.advance_with_reading(y_mean, wrench, k / 30, k)
         readings.append(reading)

@@ -4,7 +4,6 @@ import dataclasses as dc
 import cv2
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Demultiplexer, TrajectorySource
@@ -91,7 +90,6 @@ def press_scenario():
 
 def run_press(s, press_depth):
     """Hold the pen 10 mm above the board, tare, then move down to press_depth into it."""
-    from vfdrake.kinematics import ArmKinematics
     from vfdrake.tool_geometry import features as feat
     station0 = build_station(s, cameras=False)
     kin = station0.kinematics

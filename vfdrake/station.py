@@ -30,12 +30,11 @@ from __future__ import annotations
 
 import dataclasses as dc
 import math
-from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import (ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
                               LightParameter, MakeRenderEngineVtk, RenderCameraCore, RenderEngineVtkParams,
-                              Cylinder, IllustrationProperties, PerceptionProperties, Rgba)
+                              Cylinder)
 from pydrake.geometry import Role
 from pydrake.math import RigidTransform, RotationMatrix, RollPitchYaw
 from pydrake.multibody.parsing import Parser
@@ -45,7 +44,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, Demultiplexer, LinearSystem, MatrixGain, Multiplexer
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from .camera import K_from_drake_intrinsics, project_points
+from .camera import project_points
 from .kinematics import ArmKinematics
 from .scenario import Scenario, ScenarioError, camera_pose, plane_pose, resolve_model_path
 from .sensor_models import ForceTorqueSensorModel

@@ -1,4 +1,4 @@
-"""``vfdrake bench``: benchmarks. ``vfdrake bench vision`` measures the issue-4 vision figures.
+"""``vfdrake bench``: benchmarks (numbers, not tests): ``vision``, ``calibration``, ``station``.
 
 ``vfdrake bench vision [--out DIR] [--scenario FILE]`` (default ``out/bench_vision``) renders the
 station's cameras and writes ``metrics.json`` and the resolved ``scenario.yaml``. The work is
@@ -38,7 +38,58 @@ def register(subparsers):
     vision.add_argument("--poses", type=int, default=12, help="arm / pen poses for the centroid and grasp figures")
     vision.add_argument("--seed", type=int, default=0, help="random seed (poses, noise, window offsets)")
     vision.set_defaults(func=run_vision)
+    cal = sub.add_parser("calibration", help="joint calibration optimization speed (8 stereo views) vs OpenCV")
+    cal.add_argument("--out", type=Path, default=Path("out/bench_calibration"))
+    cal.add_argument("--repeats", type=int, default=20)
+    cal.set_defaults(func=run_calibration)
+    station = sub.add_parser("station", help="real-time factors: plant + servo alone, and with both cameras")
+    station.add_argument("--out", type=Path, default=Path("out/bench_station"))
+    station.add_argument("--scenario", type=Path, default=None)
+    station.add_argument("--sim-seconds", type=float, default=4.0)
+    station.set_defaults(func=run_station)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
+
+
+def run_calibration(args):
+    """Median wall time of the joint least squares (thesis 2.8) on 8 stereo views x 48 corners,
+    with OpenCV's stereoCalibrate on the same observations measured in the same run."""
+    import numpy as np
+    from ..calibration.bundle import bundle_adjust
+    from ..calibration.opencv_reference import opencv_reference_calibration
+    from ..calibration.pipeline import initial_estimate, make_synthetic_dataset
+    with RunRecorder(args.out, "bench calibration") as rec:
+        observations, _, _ = make_synthetic_dataset(8, 0.1, seed=5)
+        start, _ = initial_estimate(observations)
+        bundle_adjust(observations, start)
+        times = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            bundle_adjust(observations, start)
+            times.append(time.perf_counter() - t0)
+        rec.metrics["joint_optimization_8_stereo_views_median_s"] = float(np.median(times))
+        t0 = time.perf_counter()
+        opencv_reference_calibration(observations, distortion="none")
+        rec.metrics["opencv_reference_chain_s"] = time.perf_counter() - t0
+        progress(f"bench calibration: joint optimization median {np.median(times) * 1000:.1f} ms "
+                 f"(OpenCV chain {rec.metrics['opencv_reference_chain_s'] * 1000:.1f} ms); wrote {rec.out}")
+    return 0
+
+
+def run_station(args):
+    """Real-time factors of the station: plant + servo alone and with both cameras at 30 Hz."""
+    from ..commands.scene import simulate_scene
+    from ..scenario import load_scenario
+    from ..station import identify_servo_time_constant
+    with RunRecorder(args.out, "bench station") as rec:
+        scenario = load_scenario(args.scenario)
+        plain, _, _ = simulate_scene(scenario, args.sim_seconds, cameras=False)
+        rec.metrics["realtime_factor_plant_servo"] = plain["realtime_factor"]
+        cams, _, _ = simulate_scene(scenario, args.sim_seconds, cameras=True)
+        rec.metrics["realtime_factor_cameras_30hz"] = cams["realtime_factor"]
+        rec.metrics["servo_time_constant_s"] = identify_servo_time_constant(scenario)["servo_time_constant_s"]
+        progress(f"bench station: plant + servo {plain['realtime_factor']:.1f}x real time, with both cameras "
+                 f"at 30 Hz {cams['realtime_factor']:.2f}x; wrote {rec.out}")
+    return 0
 
 
 def run_vision(args):

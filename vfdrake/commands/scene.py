@@ -111,7 +111,7 @@ def simulate_scene(scenario, sim_seconds, cameras=True, meshcat=None, out=None):
 
 
 def run(args):
-    from ..scenario import ScenarioError, load_scenario, save_scenario
+    from ..scenario import load_scenario, save_scenario
     from ..station import identify_servo_time_constant
 
     with RunRecorder(args.out, "scene") as rec:

@@ -24,8 +24,8 @@ from ..runio import progress
 from ..station import build_station
 from ..systems.feature_tracker import FeatureTracker
 from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
-from ..systems.supervisor import GRASP_PHASES, GraspSupervisor
-from ..tool_geometry import X_PG_grasp, features, gripper_dots_G, pen_dots_P
+from ..systems.supervisor import GraspSupervisor
+from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
 from ..vision.detection import detect_blobs, match_to_predictions, order_planar_pattern
 from .common import TruthRecorder
 

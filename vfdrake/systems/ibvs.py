@@ -14,7 +14,7 @@ about its own vertical axis.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from ..control.ibvs import IBVS_MODES, IbvsController, IbvsResult, saturate_screw
 from ..control.image_jacobian import depths_from_points, stereo_jacobian

@@ -9,7 +9,6 @@ of locking onto the dot.
 """
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
