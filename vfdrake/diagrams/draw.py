@@ -56,6 +56,7 @@ class DrawOptions:
     force_limit_N: float = 15.0
     hover_height: float = 0.03           # m above the first dot before the guarded approach
     dark_threshold: float = 70.0         # I_t of the dot extraction, gray levels
+    targets_on_plane: bool = True        # dot references recomputed on the estimated plane
 
 
 @dc.dataclass
@@ -114,7 +115,8 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
         tip_radius=features("pen")["tip_radius"], fixed=not options.estimate_plane))
     estimator.set_name("plane_rls")
     supervisor = builder.AddSystem(DrawSupervisor(h, force_limit=options.force_limit_N,
-                                                  lookahead=options.lookahead_rows, draw_speed=options.draw_speed))
+                                                  lookahead=options.lookahead_rows, draw_speed=options.draw_speed,
+                                                  calibration=calibration if options.targets_on_plane else None))
     supervisor.set_name("draw_supervisor")
     q0 = np.radians(scenario.robot.q_initial_deg)
     trajectory = builder.AddSystem(ScrewToJointTrajectory(station.kinematics, h, q0,
@@ -168,6 +170,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     C(supervisor.GetOutputPort("ft_tare_request"), sd.GetInputPort("ft_tare_request"))
     C(supervisor.GetOutputPort("joint_waypoint"), trajectory.GetInputPort("joint_waypoint"))
     C(sd.GetOutputPort("joint_position_measured"), supervisor.GetInputPort("joint_position_measured"))
+    C(estimator.GetOutputPort("plane_estimate"), supervisor.GetInputPort("plane_estimate"))
     gripper_closed = builder.AddSystem(ConstantVectorSource([1.0]))
     C(gripper_closed.get_output_port(), sd.GetInputPort("gripper_command"))
 
@@ -395,7 +398,8 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
         targets = tip_targets(calibration, spec["dots_B"], normal, options.hover_height, features("pen")["tip_radius"],
                               marker_offset)
         draw.tracker.set_feature_positions(draw.tracker.GetMyMutableContextFromRoot(context), spec["tip_uv"])
-        draw.supervisor.set_targets(sup_context, targets)
+        draw.supervisor.set_targets(sup_context, targets, dots_xy=spec["dots_B"][:, :2], marker_offset_B=marker_offset,
+                                    tip_radius=features("pen")["tip_radius"])
         for k, mask in enumerate(draw.masks):
             uv = spec["dots_uv"][k]
             mask.set_dots(mask.GetMyMutableContextFromRoot(context), uv, spec["dots_radius_px"][k] + 1.0)

@@ -201,7 +201,7 @@ class DrawSupervisor(LeafSystem):
     def __init__(self, period, max_targets=16, contact_threshold=0.5, loss_threshold=0.1, force_limit=15.0,
                  segment_done_px=0.25, segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0,
                  lost_samples=8, lift_seconds=1.5, lookahead=True, settle_seconds=0.4, transport_speed=0.08,
-                 draw_speed=0.02):
+                 draw_speed=0.02, calibration=None):
         super().__init__()
         self._h = float(period)
         self._max = int(max_targets)
@@ -219,9 +219,13 @@ class DrawSupervisor(LeafSystem):
         #        tare flag, targets (4 * max)
         self._T0 = 8
         self._W0 = self._T0 + 4 * self._max          # reorient waypoint q (6)
+        self._G0 = self._W0 + 6                      # dot XY (2 * max), marker offset (3), contact radius
+        self._calibration = calibration
         self.DeclareVectorInputPort("joint_position_measured", 6)
+        self.DeclareVectorInputPort("plane_estimate", 3)
         self._state = self.DeclareDiscreteState(np.concatenate([[0, 0, 0, 0, 0, 0, np.nan, 0],
-                                                                np.full(4 * self._max, np.nan), np.zeros(6)]))
+                                                                np.full(4 * self._max, np.nan), np.zeros(6),
+                                                                np.full(2 * self._max + 4, np.nan)]))
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         tick = {self.xd_ticket()}
         self.DeclareVectorOutputPort("servo_mode", 1, self._calc_mode, prerequisites_of_calc=tick)
@@ -246,13 +250,27 @@ class DrawSupervisor(LeafSystem):
         active = 1.0 if DRAW_PHASES[int(x[0])] == "reorient" else 0.0
         output.SetFromVector(np.concatenate([[active], x[self._W0:self._W0 + 6]]))
 
-    def set_targets(self, context, targets):
-        """targets: (n, 4) tip image references; row 0 above the first dot, then the dots."""
+    def set_targets(self, context, targets, dots_xy=None, marker_offset_B=None, tip_radius=0.0):
+        """targets: (n, 4) tip image references; row 0 above the first dot, then the dots.
+
+        With ``dots_xy`` (n - 1, 2: the dots' X, Y in the base frame), the marker offset (tip
+        centre -> tracked marker, base frame) and the calibration given at construction, the
+        references of the dots are recomputed every sample on the plane estimate: the reference
+        is the marker's image with the tip on the ESTIMATED plane above the dot's X, Y (thesis
+        2.21-2.23), so that the constrained servo's target lies on its constraint surface (a
+        target 1 mm off that surface would leave a depth residual the 2-DOF solve turns into an
+        error of ~2 mm along the board).
+        """
         targets = np.asarray(targets, float).reshape(-1, 4)
         if targets.shape[0] > self._max:
             raise ValueError(f"at most {self._max - 1} dots, got {targets.shape[0] - 1}")
         x = context.get_discrete_state(self._state).get_value().copy()
         x[self._T0:self._T0 + targets.size] = targets.ravel()
+        if dots_xy is not None and self._calibration is not None:
+            dots_xy = np.asarray(dots_xy, float).reshape(-1, 2)
+            x[self._G0:self._G0 + dots_xy.size] = dots_xy.ravel()
+            x[self._G0 + 2 * self._max:self._G0 + 2 * self._max + 3] = marker_offset_B
+            x[self._G0 + 2 * self._max + 3] = tip_radius
         x[5] = targets.shape[0]
         # Tare the F/T sensor first, with the arm at rest (a tare while the arm accelerates would
         # put the tool's inertial force into the offset), then transport.
@@ -282,7 +300,26 @@ class DrawSupervisor(LeafSystem):
         x = self._x(context)
         k = int(x[1])
         ref = x[self._T0 + 4 * k:self._T0 + 4 * k + 4]
+        phase = DRAW_PHASES[int(x[0])]
+        if phase == "draw" and k >= 1 and np.isfinite(x[self._G0 + 2 * (k - 1)]):
+            port = self.GetInputPort("plane_estimate")
+            if port.HasValue(context):
+                ref = self._reference_on_plane(x, k - 1, port.Eval(context))
         output.SetFromVector(np.where(np.isfinite(ref), ref, 0.0))
+
+    def _reference_on_plane(self, x, j, p_hat):
+        from ..camera import project_points
+        X, Y = x[self._G0 + 2 * j:self._G0 + 2 * j + 2]
+        offset = x[self._G0 + 2 * self._max:self._G0 + 2 * self._max + 3]
+        r = x[self._G0 + 2 * self._max + 3]
+        n = np.array([-p_hat[0], -p_hat[1], 1.0])
+        n /= np.linalg.norm(n)
+        p_contact = np.array([X, Y, p_hat[0] * X + p_hat[1] * Y + p_hat[2]])
+        p_marker = p_contact + r * n + offset
+        cal = self._calibration
+        uv1 = project_points(cal["K1"], cal["X_BC1"], p_marker[None, :])[0]
+        uv2 = project_points(cal["K2"], cal["X_BC2"], p_marker[None, :])[0]
+        return np.concatenate([uv1, uv2])
 
     def _calc_force_mode(self, context, output):
         phase = DRAW_PHASES[int(self._x(context)[0])]
