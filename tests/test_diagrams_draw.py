@@ -9,8 +9,8 @@ from vfdrake.scenario import load_scenario
 from vfdrake.systems.drawing import DrawSupervisor, ForceLoop
 
 
-def force_loop_output(mode, F, vision=(0.01, 0.0, 0.001, 0, 0, 0), F_r=2.0):
-    loop = ForceLoop(force_gain=0.01, approach_speed=0.01)
+def force_loop_output(mode, F, vision=(0.01, 0.0, 0.001, 0, 0, 0), F_r=2.0, feed_forward=True):
+    loop = ForceLoop(force_gain=0.01, approach_speed=0.01, feed_forward=feed_forward)
     context = loop.CreateDefaultContext()
     loop.GetInputPort("vision_screw").FixValue(context, np.array(vision, float))
     loop.GetInputPort("contact_force").FixValue(context, [F])
@@ -26,6 +26,8 @@ def test_force_loop_is_eq_2_49_with_the_vision_feed_forward():
     assert too_light[2] == pytest.approx(0.001 - 0.01 * 1.0), "F < F_r: press toward the board (down), K_F (F_r - F)"
     approach = force_loop_output(1, 0.0)
     assert approach[2] == pytest.approx(-0.01) and approach[0] == pytest.approx(0.01), "approach: vision X, Y; Z down"
+    ablated = force_loop_output(2, 2.0, feed_forward=False)
+    assert ablated[2] == 0.0 and ablated[0] == pytest.approx(0.01), "without feed-forward Z is the force loop's alone"
     retract = force_loop_output(3, 20.0)
     assert retract[2] > 0 and np.allclose(retract[[0, 1, 3, 4, 5]], 0), "retract: straight up only"
 

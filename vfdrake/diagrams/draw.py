@@ -107,7 +107,8 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     ibvs.set_name("ibvs")
     pipeline = builder.AddSystem(ForcePipeline(h, pen_axis_S=[1.0, 0.0, 0.0], cutoff_hz=options.force_filter_hz))
     pipeline.set_name("ft_pipeline")
-    loop = builder.AddSystem(ForceLoop(force_gain=options.force_gain, approach_speed=options.approach_speed))
+    loop = builder.AddSystem(ForceLoop(force_gain=options.force_gain, approach_speed=options.approach_speed,
+                                       feed_forward=options.feed_forward))
     loop.set_name("force_loop")
     k_z = scenario.pen.tip_stiffness_N_per_m
     estimator = builder.AddSystem(PlaneEstimator(
@@ -145,14 +146,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     C(trajectory.GetOutputPort("commanded_screw"), ibvs.GetInputPort("commanded_screw"))
     C(estimator.GetOutputPort("plane_estimate"), ibvs.GetInputPort("plane_estimate"))
     C(sd.GetOutputPort("ft_wrench"), pipeline.GetInputPort("ft_wrench"))
-    if options.feed_forward:
-        C(ibvs.GetOutputPort("velocity_screw"), loop.GetInputPort("vision_screw"))
-    else:
-        from pydrake.systems.primitives import MatrixGain
-        drop_z = builder.AddSystem(MatrixGain(np.diag([1.0, 1.0, 0.0, 1.0, 1.0, 1.0])))
-        drop_z.set_name("no_feed_forward")
-        C(ibvs.GetOutputPort("velocity_screw"), drop_z.get_input_port())
-        C(drop_z.get_output_port(), loop.GetInputPort("vision_screw"))
+    C(ibvs.GetOutputPort("velocity_screw"), loop.GetInputPort("vision_screw"))
     C(pipeline.GetOutputPort("contact_force"), loop.GetInputPort("contact_force"))
     C(supervisor.GetOutputPort("force_mode"), loop.GetInputPort("force_mode"))
     C(force_ref.get_output_port(), loop.GetInputPort("force_reference"))

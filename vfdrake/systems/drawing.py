@@ -74,6 +74,9 @@ class ForceLoop(LeafSystem):
     p1 Xdot + p2 Ydot of eq. 2.48), contact_force (1, N), force_mode (1, see ``FORCE_MODES``),
     force_reference (1, N). Output: velocity_screw (6).
 
+    ``feed_forward=False`` (an ablation) drops the vision Z (p1 Xdot + p2 Ydot, eq. 2.48) in
+    mode 2, leaving Z to the force loop alone.
+
     Mode 2 adds ``press_z * K_F (F_r - F)`` along the base z axis (eq. 2.49; the thesis's
     gripper z points down onto the board, press_z = -1); mode 1 (guarded approach) keeps the
     vision X and Y motion and replaces its Z by the approach speed toward the board; mode 3
@@ -81,8 +84,9 @@ class ForceLoop(LeafSystem):
     """
 
     def __init__(self, force_gain=0.01, approach_speed=0.01, retract_speed=0.03, max_press_speed=0.03,
-                 press_z=-1.0):
+                 press_z=-1.0, feed_forward=True):
         super().__init__()
+        self._feed_forward = bool(feed_forward)
         self._K_F, self._v_app, self._v_ret = float(force_gain), float(approach_speed), float(retract_speed)
         self._v_max, self._press = float(max_press_speed), float(press_z)
         self.DeclareVectorInputPort("vision_screw", 6)
@@ -100,6 +104,8 @@ class ForceLoop(LeafSystem):
         if mode == 1:
             screw[2] = self._press * self._v_app
         elif mode == 2:
+            if not self._feed_forward:
+                screw[2] = 0.0                                    # ablation: no eq. 2.48 term
             F = self.GetInputPort("contact_force").Eval(context)[0]
             F_r = self.GetInputPort("force_reference").Eval(context)[0]
             dz = force_rate(F_r, F, self._K_F)                     # eq. 2.47
