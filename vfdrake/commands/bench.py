@@ -82,6 +82,7 @@ def run_station(args):
     from ..station import identify_servo_time_constant
     with RunRecorder(args.out, "bench station") as rec:
         scenario = load_scenario(args.scenario)
+        simulate_scene(scenario, 0.5, cameras=False)       # warm-up: first-use initialization
         plain, _, _ = simulate_scene(scenario, args.sim_seconds, cameras=False)
         rec.metrics["realtime_factor_plant_servo"] = plain["realtime_factor"]
         cams, _, _ = simulate_scene(scenario, args.sim_seconds, cameras=True)
