@@ -15,6 +15,7 @@ COMMAND_MODULES = [
     "scene",
     "calibrate",
     "grasp",
+    "grasp_eval",
     "draw",
     "demo",
     "bench",

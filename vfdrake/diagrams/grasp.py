@@ -112,7 +112,7 @@ def _images(grasp, context):
             for i in (1, 2)]
 
 
-def detect_and_specify(grasp, context, threshold=100.0):
+def detect_and_specify(grasp, context, threshold=100.0, refine_camera_above_px=1.0):
     """Full-frame detection and the grasp end point (thesis 2.3), on the station's images.
 
     Gripper dots: blobs matched to their prediction from the measured joints, the kinematics
@@ -122,10 +122,23 @@ def detect_and_specify(grasp, context, threshold=100.0):
     direction), then the gripper dots in the aligned (and pre-grasp) pose projected into each
     camera with the calibration (thesis 2.32).
 
+    Coarse calibration: when the detected gripper dots lie more than ``refine_camera_above_px``
+    (RMS) from their prediction, that camera's orientation (about its calibrated centre) and its
+    fx, fy are re-estimated so that the gripper dots (forward kinematics of the measured joints,
+    the robot as its own target) project onto their detections (:func:`_refine_camera`, 5
+    parameters from 8 coordinates), and y_r is computed with the corrected cameras. Without this,
+    a camera turned by 2 degrees (~30 px) makes the stereo pen fit spread the broken epipolar
+    geometry (~25 px in camera 2's v, the rows the 4-DOF servo does not use) into the servoed
+    rows: grasp errors of 2-5 cm (``vfdrake grasp-eval --study coarse``, K off by 5 %, each X_BC
+    by 2 cm and 2 degrees). A good calibration (RMS below the threshold) is used as it is (the
+    re-estimate would only add the centroid noise). ``None`` disables it. The servo's Jacobian
+    keeps the calibration as given.
+
     Returns
     -------
     dict with ``gripper_uv`` (2, 4, 2), ``pen_uv`` (2, 5, 2), ``y_r_grasp``, ``y_r_pregrasp``
-    (2, 4, 2) and ``problems`` (list of str; empty when everything was found).
+    (2, 4, 2), ``gripper_prediction_rms_px`` (2,), ``camera_rotation_correction_deg`` (2,; 0 when not
+    refined) and ``problems`` (list of str; empty when everything was found).
     """
     from ..vision.grasp_spec import grasp_reference_stereo
     cal = grasp.calibration
@@ -143,8 +156,10 @@ def detect_and_specify(grasp, context, threshold=100.0):
     X_PG_pre = X_PG.copy()
     X_PG_pre[:3, 3] += PREGRASP_HEIGHT * np.array([0.0, 0.0, 1.0])
     out = {"gripper_uv": np.full((2, 4, 2), np.nan), "pen_uv": np.full((2, len(model_xy), 2), np.nan),
-           "y_r_grasp": np.full((2, 4, 2), np.nan), "y_r_pregrasp": np.full((2, 4, 2), np.nan), "problems": []}
+           "y_r_grasp": np.full((2, 4, 2), np.nan), "y_r_pregrasp": np.full((2, 4, 2), np.nan), "problems": [],
+           "gripper_prediction_rms_px": np.full(2, np.nan), "camera_rotation_correction_deg": np.zeros(2)}
     Ks, Xs = (cal["K1"], cal["K2"]), (cal["X_BC1"], cal["X_BC2"])
+    Ks_spec, Xs_spec = list(Ks), list(Xs)
     for k, (image, K, X_BC) in enumerate(zip(images, Ks, Xs)):
         blobs = detect_blobs(image, threshold=threshold)
         predicted = project_points(K, X_BC, p_B_dots)
@@ -152,6 +167,12 @@ def detect_and_specify(grasp, context, threshold=100.0):
         out["gripper_uv"][k] = match.uv
         if np.any(match.blob_index < 0):
             out["problems"].append(f"camera{k + 1}: gripper dots not all found ({match.reasons})")
+        found = np.isfinite(match.uv).all(axis=1)
+        if found.any():
+            out["gripper_prediction_rms_px"][k] = float(np.sqrt(np.mean((match.uv[found] - predicted[found]) ** 2)))
+        if refine_camera_above_px is not None and out["gripper_prediction_rms_px"][k] > refine_camera_above_px:
+            Ks_spec[k], Xs_spec[k], out["camera_rotation_correction_deg"][k] = _refine_camera(K, X_BC, p_B_dots,
+                                                                                              match.uv)
         others = np.setdiff1d(np.arange(len(blobs.uv)), match.blob_index[match.blob_index >= 0])
         pen_uv, reason = _find_pen_pattern(blobs.uv[others], model_xy)
         if pen_uv is None:
@@ -164,11 +185,37 @@ def detect_and_specify(grasp, context, threshold=100.0):
         # tilt, which the 13 cm lever arm to the gripper dots would magnify, poorly determined.
         gripper_O = np.vstack([transform_points(X_OP @ X_PG, gripper_dots_G()),
                                transform_points(X_OP @ X_PG_pre, gripper_dots_G())])
-        y_r, X_WO = grasp_reference_stereo(Ks, Xs, np.column_stack([model_xy, np.zeros(len(model_xy))]),
+        y_r, X_WO = grasp_reference_stereo(Ks_spec, Xs_spec, np.column_stack([model_xy, np.zeros(len(model_xy))]),
                                            out["pen_uv"], gripper_O, normal_prior_W=[0.0, 0.0, 1.0])
         out["y_r_grasp"], out["y_r_pregrasp"] = y_r[:, :4], y_r[:, 4:]
         out["X_BO"] = X_WO
     return out
+
+
+def _refine_camera(K, X_BC, p_B, uv):
+    """K and X_BC re-estimated so that the points p_B (n, 3) project onto uv (n, 2; NaN rows
+    skipped): R_BC' = dR R_BC (the centre kept) and fx, fy scaled (principal point and skew
+    kept), by least squares on the pixel error. With 2 points only dR; with fewer, unchanged.
+    Returns (K', X_BC', angle of dR in degrees)."""
+    from scipy.optimize import least_squares
+    from ..geometry import make_pose, rotation_from_rotvec
+    ok = np.isfinite(uv).all(axis=1)
+    if ok.sum() < 2:
+        return K, X_BC, 0.0
+    focal = ok.sum() >= 3
+
+    def camera(x):
+        K_new = np.array(K, dtype=float)
+        if focal:
+            K_new[0, 0] *= 1.0 + x[3]
+            K_new[1, 1] *= 1.0 + x[4]
+        return K_new, make_pose(rotation_from_rotvec(x[:3]) @ X_BC[:3, :3], X_BC[:3, 3])
+
+    def residual(x):
+        return (project_points(*camera(x), p_B[ok]) - uv[ok]).ravel()
+
+    x = least_squares(residual, np.zeros(5 if focal else 3)).x
+    return (*camera(x), float(np.degrees(np.linalg.norm(x[:3]))))
 
 
 def _find_pen_pattern(blob_uv, model_xy, link_px=30.0):
@@ -212,6 +259,9 @@ def run_grasp(scenario, calibration, sim_seconds=25.0, meshcat=None, out_dir=Non
     simulator.AdvanceTo(0.1)                # first frames of both cameras
     spec = detect_and_specify(grasp, context)
     metrics = {"grasp_detection_problems": "; ".join(spec["problems"])}
+    for k in range(2):
+        metrics[f"camera{k + 1}_gripper_prediction_rms_px"] = float(spec["gripper_prediction_rms_px"][k])
+        metrics[f"camera{k + 1}_rotation_correction_deg"] = float(spec["camera_rotation_correction_deg"][k])
     if spec["problems"]:
         progress("grasp: detection problems: " + "; ".join(spec["problems"]))
     tracker_context = grasp.tracker.GetMyMutableContextFromRoot(context)

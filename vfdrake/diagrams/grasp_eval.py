@@ -61,7 +61,9 @@ ERROR_KEYS = ("grasp_image_error_px", "grasp_position_error_x_mm", "grasp_positi
 CSV_COLUMNS = ("trial", "seed", "pen_x_m", "pen_y_m", "pen_yaw_deg", "grasp_success", "grasp_phase",
                "grasp_image_error_px", "grasp_position_error_x_mm", "grasp_position_error_y_mm",
                "grasp_position_error_z_mm", "grasp_rotation_error_deg", "grasp_converged_s", "pen_lift_m",
-               "pen_slip_in_gripper_mm", "wall_seconds", "perturbation", "problems")
+               "pen_slip_in_gripper_mm", "camera1_gripper_prediction_rms_px", "camera2_gripper_prediction_rms_px",
+               "camera1_rotation_correction_deg", "camera2_rotation_correction_deg", "wall_seconds", "perturbation",
+               "problems")
 
 
 # ------------------------------------------------------------------------------- perturbation
