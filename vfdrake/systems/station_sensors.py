@@ -13,37 +13,9 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 
 from ..sensor_models import ForceTorqueSensorModel
+from ..vision.image_noise import add_image_noise
 
-__all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "add_gray_noise"]
-
-
-_NOISE_BANK = {}
-
-
-def _noise_field(shape, rng, bank_size=32, bank_seed=12345):
-    """A unit-variance Gaussian noise field: one of a bank of precomputed fields, rolled by a
-    random offset (a fresh 320x240 field costs ~1 ms per frame; this ~0.1 ms)."""
-    key = tuple(shape)
-    if key not in _NOISE_BANK:
-        bank_rng = np.random.default_rng(bank_seed)
-        _NOISE_BANK[key] = bank_rng.standard_normal((bank_size,) + key, dtype=np.float32)
-    bank = _NOISE_BANK[key]
-    i, dy, dx = rng.integers(len(bank)), rng.integers(shape[0]), rng.integers(shape[1])
-    return np.roll(bank[i], (int(dy), int(dx)), axis=(0, 1))
-
-
-def add_gray_noise(gray, sigma, blur_sigma, rng):
-    """Gray-level Gaussian noise (and optional blur) on a uint8 image; returns uint8."""
-    if sigma <= 0 and blur_sigma <= 0:
-        return gray
-    image = gray.astype(np.float32)
-    if blur_sigma > 0:
-        image = cv2.GaussianBlur(image, (0, 0), blur_sigma)
-    if sigma > 0:
-        image += _noise_field(image.shape, rng) * np.float32(sigma)
-    np.rint(image, out=image)
-    np.clip(image, 0, 255, out=image)
-    return image.astype(np.uint8)
+__all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce"]
 
 
 class CameraCapture(LeafSystem):
@@ -88,7 +60,8 @@ class CameraCapture(LeafSystem):
         gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
         frame = int(context.get_discrete_state(self._time_index).get_value()[1]) + 1
         rng = np.random.default_rng([self._seed, self._camera_index, frame])
-        gray = add_gray_noise(gray, self._noise_sigma, self._blur_sigma, rng)
+        if self._noise_sigma > 0 or self._blur_sigma > 0:
+            gray = add_image_noise(gray, self._noise_sigma, rng, self._blur_sigma, fast=True)
         image = state.get_mutable_abstract_state(self._image_index).get_mutable_value()
         image.mutable_data[:, :, 0] = gray
         state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([context.get_time(), frame])

@@ -11,8 +11,21 @@ import numpy as np
 
 __all__ = ["add_image_noise"]
 
+_NOISE_BANK = {}
 
-def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0):
+
+def _noise_field(shape, rng, bank_size=32, bank_seed=12345):
+    """A unit-variance Gaussian noise field: one of a bank of precomputed fields, rolled by a
+    random 2-D offset (a fresh 320x240 field costs ~1 ms per frame; this ~0.1 ms)."""
+    key = tuple(shape)
+    if key not in _NOISE_BANK:
+        _NOISE_BANK[key] = np.random.default_rng(bank_seed).standard_normal((bank_size,) + key, dtype=np.float32)
+    bank = _NOISE_BANK[key]
+    i, dy, dx = rng.integers(len(bank)), rng.integers(shape[0]), rng.integers(shape[1])
+    return np.roll(bank[i], (int(dy), int(dx)), axis=(0, 1))
+
+
+def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False):
     """Return a noisy uint8 copy of ``image``.
 
     Parameters
@@ -25,6 +38,9 @@ def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0):
         Random generator (or a seed for a new one), so runs are reproducible.
     blur_sigma_px : float
         Standard deviation in pixels of a Gaussian blur applied before the noise (0: none).
+    fast : bool
+        Draw the noise field from a bank of 32 precomputed fields, each rolled by a random offset
+        (what the station's cameras use at 30 frames/s), instead of a fresh draw.
 
     Returns
     -------
@@ -51,7 +67,9 @@ def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0):
     if blur_sigma_px > 0:
         result = cv2.GaussianBlur(result, (0, 0), sigmaX=float(blur_sigma_px), sigmaY=float(blur_sigma_px),
                                   borderType=cv2.BORDER_REPLICATE)
-    if sigma_gray > 0:
+    if sigma_gray > 0 and fast:
+        result = result + _noise_field(result.shape, rng) * np.float32(sigma_gray)
+    elif sigma_gray > 0:
         result = result + rng.normal(0.0, float(sigma_gray), size=result.shape).astype(np.float32)
     noisy = np.clip(np.rint(result), 0, 255).astype(np.uint8)
     if color:

@@ -15,7 +15,7 @@ Figures (keys of :func:`run_rendered_vision_benchmarks`):
 * centroid accuracy - :func:`centroid_errors_rendered`: every visible gripper, pen and board dot
   in both cameras over varied arm (and pen) poses, noise-free and with gray-level noise
   sigma = 2 added the way the station's camera capture adds it
-  (:func:`vfdrake.systems.station_sensors.add_gray_noise`);
+  (:func:`vfdrake.vision.image_noise.add_image_noise` with ``fast=True``);
 * tracking - :func:`tracking_rendered`: the FeatureTracker (four gripper dots, both cameras,
   15 x 15 windows) during a scripted tool motion at 0.2 m/s, at 15 Hz and 30 Hz, Kalman
   prediction against "previous position", for the thesis's eq. 2.35 (``kalman_*``) and for
@@ -55,7 +55,7 @@ class RenderedScene:
     No simulation: :meth:`set_arm` / :meth:`set_pen` write the plant's positions and
     :meth:`gray` evaluates the camera's colour port (rendering on demand) and converts it to
     gray exactly as the station's ``CameraCapture`` does (``cv2.cvtColor`` RGBA -> gray, then
-    :func:`~vfdrake.systems.station_sensors.add_gray_noise` when ``noise_sigma`` > 0).
+    :func:`~vfdrake.vision.image_noise.add_image_noise` (``fast=True``) when ``noise_sigma`` > 0).
     """
 
     def __init__(self, scenario=None, station=None):
@@ -117,11 +117,11 @@ class RenderedScene:
 
     def gray(self, camera, noise_sigma=0.0, rng=None):
         """Rendered gray image (H, W) uint8 of ``camera`` (0-based), optionally with noise."""
-        from ..systems.station_sensors import add_gray_noise
+        from .image_noise import add_image_noise
         color = self.station.diagram.GetOutputPort(f"truth_camera{camera + 1}_color").Eval(self.context)
         gray = cv2.cvtColor(np.asarray(color.data), cv2.COLOR_RGBA2GRAY)
         if noise_sigma > 0:
-            gray = add_gray_noise(gray, float(noise_sigma), 0.0, np.random.default_rng(rng))
+            gray = add_image_noise(gray, float(noise_sigma), np.random.default_rng(rng), fast=True)
         return gray
 
     def depth(self, camera):
