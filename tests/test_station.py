@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Demultiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from vfdrake.camera import project_points
 from vfdrake.geometry import transform_points
 from vfdrake.scenario import ScenarioError, load_scenario
-from vfdrake.station import build_station, identify_servo_time_constant
+from vfdrake.station import add_joint_trajectory_source, build_station, identify_servo_time_constant, start_simulation
 from vfdrake.tool_geometry import R_WG_drawing, X_PG_grasp, features, pen_dots_P, tool_pose_for_tip
 
 
@@ -111,17 +110,8 @@ def run_press(s, press_depth):
     times = [0.0, 0.5, 1.5, 3.0]
     Q = np.column_stack([q["start"], q["start"], q["press"], q["press"]])
     traj = PiecewisePolynomial.CubicShapePreserving(times, Q, zero_end_point_derivatives=True)
-    src = builder.AddSystem(TrajectorySource(traj, output_derivative_order=1))
-    split = builder.AddSystem(Demultiplexer([6, 6]))
-    builder.Connect(src.get_output_port(), split.get_input_port())
-    builder.Connect(split.get_output_port(0), station.diagram.GetInputPort("joint_position_command"))
-    builder.Connect(split.get_output_port(1), station.diagram.GetInputPort("joint_velocity_command"))
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    station.initialize(context)
-    sc = station.diagram.GetMyMutableContextFromRoot(context)
-    station.diagram.GetInputPort("gripper_command").FixValue(sc, [1.0])
+    add_joint_trajectory_source(builder, station, traj)
+    simulator, context, sc = start_simulation(builder.Build(), station, gripper_command=1.0)
     simulator.AdvanceTo(0.45)
     before = station.diagram.GetOutputPort("ft_wrench").Eval(sc).copy()
     simulator.AdvanceTo(3.0)

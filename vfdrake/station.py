@@ -52,7 +52,7 @@ from .tool_geometry import X_PG_grasp, features as load_features
 from .systems.station_sensors import CameraCapture, ForceTorqueSensor, TipContactForce
 
 __all__ = ["Station", "build_station", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
-           "ARM_JOINTS"]
+           "add_joint_trajectory_source", "start_simulation", "used_frame_schedule", "ARM_JOINTS"]
 
 ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 
@@ -414,6 +414,34 @@ class _TrueWrench(_LeafSystem):
         forces = self.get_input_port(0).Eval(context)
         F = forces[self._ft._joint_index]
         output.SetFromVector(-np.concatenate([F.translational(), F.rotational()]))
+
+
+def add_joint_trajectory_source(builder, station, trajectory, name="joint_trajectory"):
+    """Drive the station's joint servo from a joint trajectory (positions and their derivative).
+
+    ``station.diagram`` must already be in ``builder``. Returns the TrajectorySource.
+    """
+    from pydrake.systems.primitives import TrajectorySource
+    source = builder.AddSystem(TrajectorySource(trajectory, output_derivative_order=1))
+    source.set_name(name)
+    split = builder.AddSystem(Demultiplexer([6, 6]))
+    split.set_name(f"{name}_split")
+    builder.Connect(source.get_output_port(), split.get_input_port())
+    builder.Connect(split.get_output_port(0), station.diagram.GetInputPort("joint_position_command"))
+    builder.Connect(split.get_output_port(1), station.diagram.GetInputPort("joint_velocity_command"))
+    return source
+
+
+def start_simulation(diagram, station, gripper_command=0.0):
+    """Simulator of ``diagram`` (containing ``station``) in the scenario's initial state, with the
+    gripper command fixed; returns (simulator, root context, station context)."""
+    from pydrake.systems.analysis import Simulator
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    station.initialize(context)
+    station_context = station.diagram.GetMyMutableContextFromRoot(context)
+    station.diagram.GetInputPort("gripper_command").FixValue(station_context, [gripper_command])
+    return simulator, context, station_context
 
 
 def identify_servo_time_constant(scenario, joint=0, step_rad_per_s=0.2, duration=1.0):

@@ -327,10 +327,11 @@ def simulate_views(station, joint_waypoints, hold_seconds=HOLD_SECONDS, progress
         the 1 kHz log), ``q_measured`` and ``qdot_measured`` (N, 6) at the end of each hold,
         ``times`` (N,) s, ``sim_seconds``, ``wall_seconds``.
     """
-    from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Demultiplexer, LogVectorOutput, TrajectorySource
+    from pydrake.systems.primitives import LogVectorOutput
     from pydrake.trajectories import PiecewisePolynomial
+
+    from ..station import add_joint_trajectory_source, start_simulation
 
     start = time.perf_counter()
     s = station.scenario
@@ -355,19 +356,9 @@ def simulate_views(station, joint_waypoints, hold_seconds=HOLD_SECONDS, progress
 
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
-    source = builder.AddSystem(TrajectorySource(trajectory, output_derivative_order=1))
-    source.set_name("calibration_joint_trajectory")
-    split = builder.AddSystem(Demultiplexer([6, 6]))
-    builder.Connect(source.get_output_port(), split.get_input_port())
-    builder.Connect(split.get_output_port(0), station.diagram.GetInputPort("joint_position_command"))
-    builder.Connect(split.get_output_port(1), station.diagram.GetInputPort("joint_velocity_command"))
+    add_joint_trajectory_source(builder, station, trajectory, "calibration_joint_trajectory")
     q_logger = LogVectorOutput(station.diagram.GetOutputPort("joint_position_measured"), builder, s.time_step)
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    station.initialize(context)
-    station_context = station.diagram.GetMyMutableContextFromRoot(context)
-    station.diagram.GetInputPort("gripper_command").FixValue(station_context, [0.0])
+    simulator, context, station_context = start_simulation(builder.Build(), station)
     simulator.Initialize()
     num_cameras = len(s.cameras)
     images = np.zeros((len(waypoints), num_cameras, s.cameras[0].height, s.cameras[0].width), dtype=np.uint8)

@@ -50,13 +50,11 @@ def scripted_waypoints(station):
 
 def simulate_scene(scenario, sim_seconds, cameras=True, meshcat=None, out=None):
     """Run the scripted motion; returns (metrics dict, station, simulator context)."""
-    from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
     import cv2
 
-    from ..station import build_station
+    from ..station import add_joint_trajectory_source, build_station, start_simulation
 
     station = build_station(scenario, cameras=cameras, meshcat=meshcat)
     builder = DiagramBuilder()
@@ -66,19 +64,8 @@ def simulate_scene(scenario, sim_seconds, cameras=True, meshcat=None, out=None):
     trajectory = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
         np.concatenate([[0.0], times]), np.column_stack([waypoints[0], waypoints.T]),
         np.zeros(6), np.zeros(6))
-    q_source = builder.AddSystem(TrajectorySource(trajectory, output_derivative_order=1))
-    q_source.set_name("scripted_joint_trajectory")
-    from pydrake.systems.primitives import Demultiplexer
-    split = builder.AddSystem(Demultiplexer([6, 6]))
-    builder.Connect(q_source.get_output_port(), split.get_input_port())
-    builder.Connect(split.get_output_port(0), station.diagram.GetInputPort("joint_position_command"))
-    builder.Connect(split.get_output_port(1), station.diagram.GetInputPort("joint_velocity_command"))
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    station.initialize(context)
-    station_context = station.diagram.GetMyMutableContextFromRoot(context)
-    station.diagram.GetInputPort("gripper_command").FixValue(station_context, [0.0])
+    add_joint_trajectory_source(builder, station, trajectory, "scripted_joint_trajectory")
+    simulator, context, station_context = start_simulation(builder.Build(), station)
     simulator.Initialize()
     if station.visualizer is not None:
         station.visualizer.StartRecording()

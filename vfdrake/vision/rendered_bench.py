@@ -233,7 +233,7 @@ def centroid_errors_rendered(scene, arm_poses, pen_poses=None, noise_sigma=0.0, 
     n_dots : int
         Visible dots tried (per noise draw).
     """
-    from ..systems.station_sensors import add_gray_noise
+    from .image_noise import add_image_noise
     weighting = DEFAULT_WEIGHTING if weighting is None else weighting
     rng = np.random.default_rng(seed)
     errors, labels, n_invalid, n_dots = [], [], 0, 0
@@ -247,7 +247,7 @@ def centroid_errors_rendered(scene, arm_poses, pen_poses=None, noise_sigma=0.0, 
             true_uv = np.concatenate([truth[g][0][truth[g][1]] for g in groups])
             names = np.concatenate([[g] * int(truth[g][1].sum()) for g in groups])
             for _ in range(noise_draws if noise_sigma > 0 else 1):
-                gray = (add_gray_noise(clean, float(noise_sigma), float(blur_sigma_px), rng) if noise_sigma > 0
+                gray = (add_image_noise(clean, float(noise_sigma), rng, float(blur_sigma_px), fast=True) if noise_sigma > 0
                         else clean)
                 predicted = true_uv + rng.uniform(-prediction_error_px, prediction_error_px, true_uv.shape)
                 result = extract_dots(gray, predicted, window, threshold, weighting,
@@ -358,13 +358,12 @@ def tracking_rendered(scenario=None, rates_hz=(15.0, 30.0), speed=0.2, legs=DEFA
         ``max_image_speed_px_s``; plus key ``"sim"`` with ``sim_seconds``, ``wall_seconds``,
         ``tool_speed_max_m_s``.
     """
-    from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import Demultiplexer, TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
 
     from ..scenario import load_scenario
-    from ..station import build_station
+    from ..station import build_station, start_simulation
     from ..systems.feature_tracker import FeatureTracker
     from ..tool_geometry import features
 
@@ -420,12 +419,7 @@ def tracking_rendered(scenario=None, rates_hz=(15.0, 30.0), speed=0.2, legs=DEFA
                             tracker.GetInputPort(f"camera{c + 1}_image"))
         builder.Connect(command.get_output_port(), tracker.GetInputPort("predicted_image_velocity"))
         trackers[key] = (tracker, rate)
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    station.initialize(context)
-    station_context = station.diagram.GetMyMutableContextFromRoot(context)
-    station.diagram.GetInputPort("gripper_command").FixValue(station_context, [0.0])
+    simulator, context, station_context = start_simulation(builder.Build(), station)
     plant = station.plant
     plant_context = plant.GetMyContextFromRoot(context)
     gripper_base = plant.GetBodyByName("gripper_base", station.gripper)
@@ -595,7 +589,7 @@ def grasp_reference_rendered(scene, pen_poses, noise_sigma=2.0, noise_draws=10, 
         Euclidean error of every gripper point in every camera (and noise draw); NaN where the
         pen dots were not all extracted or the method failed.
     """
-    from ..systems.station_sensors import add_gray_noise
+    from .image_noise import add_image_noise
     from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
 
     weighting = DEFAULT_WEIGHTING if weighting is None else weighting
@@ -613,7 +607,7 @@ def grasp_reference_rendered(scene, pen_poses, noise_sigma=2.0, noise_draws=10, 
             for _ in range(draws):
                 uv, ok = [], True
                 for c in range(C):
-                    gray = (add_gray_noise(clean[c], float(sigma), float(blur_sigma_px), rng) if sigma > 0
+                    gray = (add_image_noise(clean[c], float(sigma), rng, float(blur_sigma_px), fast=True) if sigma > 0
                             else clean[c])
                     result = extract_dots(gray, pen_uv[c] + rng.uniform(-prediction_error_px, prediction_error_px,
                                                                         pen_uv[c].shape),
@@ -662,7 +656,7 @@ def run_rendered_vision_benchmarks(scenario=None, n_poses=12, repeats=1000, seed
     """
     from . import bench
     from ..scenario import load_scenario
-    from ..systems.station_sensors import add_gray_noise
+    from .image_noise import add_image_noise
     from ..tool_geometry import X_PG_grasp
 
     say = progress or (lambda message: None)
@@ -680,7 +674,7 @@ def run_rendered_vision_benchmarks(scenario=None, n_poses=12, repeats=1000, seed
     say("speed: windowed extraction of the four gripper dots vs full-frame connected components")
     scene.set_arm(q_home)
     truth = scene.visible_dots(0)["gripper"][0]
-    frame = add_gray_noise(scene.gray(0), float(scenario.image.noise_sigma_gray), 0.0, rng)
+    frame = add_image_noise(scene.gray(0), float(scenario.image.noise_sigma_gray), rng, fast=True)
     windows = truth + rng.uniform(-2.0, 2.0, truth.shape)
     metrics["extract_4dots_median_ms"] = bench.extract_4dots_median_ms(frame, windows, repeats, weighting=weighting)
     metrics["fullframe_cc_median_ms"] = bench.fullframe_cc_median_ms(frame, repeats)
