@@ -370,7 +370,7 @@ class DrawSupervisor(LeafSystem):
         err_max = float(status[2]) if np.isfinite(status[2]) and status[0] != 3 else np.inf
         if phase == "tare":
             x[7] = 1.0                                           # request: tare in free space, at rest
-            if t - x[2] >= 3 * self._h:
+            if t - x[2] >= 0.5:                                    # ~15 sensor reads averaged
                 x[7] = 0.0
                 go("transport", "F/T sensor tared at rest")
         elif phase == "transport":

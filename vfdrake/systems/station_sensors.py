@@ -85,7 +85,8 @@ class ForceTorqueSensor(LeafSystem):
     Ports
     -----
     reaction_forces (input, abstract std::vector<SpatialForce>): the plant's reaction forces.
-    tare_request (input, optional 1-vector): a value > 0.5 at a sample tares the sensor.
+    tare_request (input, optional 1-vector): while > 0.5 the sensor tares: the offset becomes the
+        mean of the readings over the request (one noisy reading would leave its noise as a bias).
     wrench (output, 6-vector): [Fx, Fy, Fz, Mx, My, Mz] in the sensor frame S, N and N m,
         the environment's wrench on the tool (plus the tool's weight until tared).
     """
@@ -97,8 +98,9 @@ class ForceTorqueSensor(LeafSystem):
         self._tare_time = float(tare_time)
         self.DeclareAbstractInputPort("reaction_forces", model_value)
         self.DeclareVectorInputPort("tare_request", 1)
-        # state: filter state (6), tare offset (6), [sample index, tared flag], reading (6)
-        self._state_index = self.DeclareDiscreteState(np.zeros(20))
+        # state: filter state (6), tare offset (6), [sample index, tared flag], reading (6),
+        #        sum of readings during a tare request (6), their count
+        self._state_index = self.DeclareDiscreteState(np.zeros(27))
         self.DeclarePeriodicDiscreteUpdateEvent(model.sample_period, 0.0, self._update)
         self.DeclareVectorOutputPort("wrench", 6, self._output, prerequisites_of_calc={self.xd_ticket()})
 
@@ -115,10 +117,16 @@ class ForceTorqueSensor(LeafSystem):
         true = self.true_wrench(context)
         y_new, reading = self._model.advance_with_reading(y if k > 0 else true, true, t, k)
         request = self.get_input_port(1).HasValue(context) and self.get_input_port(1).Eval(context)[0] > 0.5
-        if request or (tared == 0 and 0 <= self._tare_time <= t):
-            tare, tared = reading.copy(), 1.0
+        total, count = x[20:26].copy(), x[26]
+        if request:
+            total, count = total + reading, count + 1
+            tare, tared = total / count, 1.0
+        else:
+            total, count = np.zeros(6), 0.0
+            if tared == 0 and 0 <= self._tare_time <= t:
+                tare, tared = reading.copy(), 1.0
         discrete_state.get_mutable_vector(self._state_index).set_value(
-            np.concatenate([y_new, tare, [k + 1, tared], reading]))
+            np.concatenate([y_new, tare, [k + 1, tared], reading, total, [count]]))
 
     def _output(self, context, output):
         x = context.get_discrete_state(self._state_index).get_value()
