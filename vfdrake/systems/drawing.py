@@ -131,13 +131,14 @@ class PlaneEstimator(LeafSystem):
     Contact rows are added only in contact (F above ``contact_force_min``). A look-ahead row
     v / |v| is added only when both cameras measured the pen this sample; its standard deviation
     grows as the remaining distance |v| shrinks (``depth_std_m / |v|``): its slope comes from the
-    stereo depth, which a 1 px disparity error changes by about 13 mm at 2 m.
+    stereo depth, which a 1 px disparity error changes by about 13 mm at 2 m (depth_std_m 2 cm:
+    trusted more, the rows disturbed the plane, and the force, right after the first contact).
     Output: plane_estimate (3: p1, p2, p4). The state holds p_hat (3) and P (9).
     """
 
     def __init__(self, period, kinematics, tip_G, k_z, p_hat0, P0=(4e-3, 4e-3, 4e-4), forgetting_factor=1.0,
                  use_contact_rows=True, use_lookahead_rows=True, contact_std_m=5e-4, lookahead_std=0.02,
-                 tip_radius=0.0, fixed=False, contact_force_min=0.5, depth_std_m=0.006, min_lookahead_m=0.02):
+                 tip_radius=0.0, fixed=False, contact_force_min=0.5, depth_std_m=0.02, min_lookahead_m=0.02):
         super().__init__()
         self._kin, self._tip_G, self._k = kinematics, np.asarray(tip_G, float), float(k_z)
         self._r = float(tip_radius)
