@@ -5,7 +5,21 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 
-__all__ = ["calibration_from_station", "calibration_from_file", "TruthRecorder"]
+__all__ = ["calibration_from_station", "calibration_from_file", "TruthRecorder", "servo_loggers"]
+
+
+def servo_loggers(builder, station, tracker, supervisor, trajectory, period):
+    """Controller-rate loggers shared by the task diagrams: features, validity, references,
+    phase, commanded screw and measured joints (a dict of VectorLogSink)."""
+    from pydrake.systems.primitives import LogVectorOutput
+    return {
+        "features": LogVectorOutput(tracker.GetOutputPort("feature_positions"), builder, period),
+        "valid": LogVectorOutput(tracker.GetOutputPort("feature_valid"), builder, period),
+        "reference": LogVectorOutput(supervisor.GetOutputPort("feature_reference"), builder, period),
+        "phase": LogVectorOutput(supervisor.GetOutputPort("phase"), builder, period),
+        "screw": LogVectorOutput(trajectory.GetOutputPort("commanded_screw"), builder, period),
+        "q": LogVectorOutput(station.diagram.GetOutputPort("joint_position_measured"), builder, period),
+    }
 
 
 def calibration_from_station(station):

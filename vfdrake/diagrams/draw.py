@@ -32,7 +32,7 @@ from ..tool_geometry import R_WG_drawing, X_PG_grasp, features, gripper_dots_G, 
     tip_in_tool_frame, tool_pose_for_tip
 from ..vision.detection import detect_blobs, match_to_predictions
 from ..vision.triangulation import triangulate_points
-from .common import TruthRecorder
+from .common import TruthRecorder, servo_loggers
 
 __all__ = ["DrawOptions", "DrawDiagram", "build_draw_diagram", "ready_configuration", "detect_board_dots",
            "run_draw"]
@@ -175,18 +175,13 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     recorder = builder.AddSystem(TruthRecorder(plant, bodies, min(h, 1 / 60), sd.GetOutputPort("truth_body_poses").Allocate()))
     recorder.set_name("truth_recorder (evaluation only)")
     C(sd.GetOutputPort("truth_body_poses"), recorder.get_input_port(0))
-    loggers = {
-        "features": LogVectorOutput(tracker.GetOutputPort("feature_positions"), builder, h),
-        "valid": LogVectorOutput(tracker.GetOutputPort("feature_valid"), builder, h),
-        "reference": LogVectorOutput(supervisor.GetOutputPort("feature_reference"), builder, h),
-        "phase": LogVectorOutput(supervisor.GetOutputPort("phase"), builder, h),
-        "screw": LogVectorOutput(trajectory.GetOutputPort("commanded_screw"), builder, h),
+    loggers = servo_loggers(builder, station, tracker, supervisor, trajectory, h)
+    loggers.update({
         "force": LogVectorOutput(pipeline.GetOutputPort("contact_force"), builder, h),
         "force_raw": LogVectorOutput(pipeline.GetOutputPort("raw_contact_force"), builder, h),
         "plane": LogVectorOutput(estimator.GetOutputPort("plane_estimate"), builder, h),
-        "q": LogVectorOutput(sd.GetOutputPort("joint_position_measured"), builder, h),
         "truth_force_W": LogVectorOutput(sd.GetOutputPort("truth_tip_contact_force_W"), builder, 0.01),
-    }
+    })
     diagram = builder.Build()
     diagram.set_name("vfdrake_draw")
     return DrawDiagram(diagram, station, tracker, ibvs, loop, pipeline, estimator, supervisor, trajectory,

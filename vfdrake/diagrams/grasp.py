@@ -27,7 +27,7 @@ from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..systems.supervisor import GraspSupervisor
 from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
 from ..vision.detection import detect_blobs, match_to_predictions, order_planar_pattern
-from .common import TruthRecorder
+from .common import TruthRecorder, servo_loggers
 
 __all__ = ["GraspDiagram", "build_grasp_diagram", "detect_and_specify", "run_grasp", "PREGRASP_HEIGHT"]
 
@@ -92,15 +92,8 @@ def build_grasp_diagram(scenario, calibration, meshcat=None, gain=1.5, max_speed
     recorder = builder.AddSystem(TruthRecorder(plant, bodies, h, sd.GetOutputPort("truth_body_poses").Allocate()))
     recorder.set_name("truth_recorder (evaluation only)")
     builder.Connect(sd.GetOutputPort("truth_body_poses"), recorder.get_input_port(0))
-    loggers = {
-        "features": LogVectorOutput(tracker.GetOutputPort("feature_positions"), builder, h),
-        "valid": LogVectorOutput(tracker.GetOutputPort("feature_valid"), builder, h),
-        "reference": LogVectorOutput(supervisor.GetOutputPort("feature_reference"), builder, h),
-        "phase": LogVectorOutput(supervisor.GetOutputPort("phase"), builder, h),
-        "screw": LogVectorOutput(trajectory.GetOutputPort("commanded_screw"), builder, h),
-        "q": LogVectorOutput(sd.GetOutputPort("joint_position_measured"), builder, h),
-        "q_command": LogVectorOutput(trajectory.GetOutputPort("joint_position_command"), builder, h),
-    }
+    loggers = servo_loggers(builder, station, tracker, supervisor, trajectory, h)
+    loggers["q_command"] = LogVectorOutput(trajectory.GetOutputPort("joint_position_command"), builder, h)
     diagram = builder.Build()
     diagram.set_name("vfdrake_grasp")
     return GraspDiagram(diagram, station, tracker, ibvs, supervisor, trajectory, recorder, loggers, calibration, h)
