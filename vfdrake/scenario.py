@@ -49,6 +49,9 @@ class RobotConfig:
     gripper_model: str = "gripper/gripper.sdf"
     #: Initial joint angles, degrees.
     q_initial_deg: List[float] = dc.field(default_factory=lambda: [0.0, 15.0, 10.0, 0.0, 65.0, 0.0])
+    #: Where the held pen's tip waits before drawing, m (base frame): a taught ready point beside
+    #: the board, clear of the cameras' view of its dots. The drawing finds the dots from there.
+    draw_ready_tip_xyz: List[float] = dc.field(default_factory=lambda: [1.05, 0.08, 0.82])
     #: Inner velocity loop time constant of the cascaded joint servo (thesis: T_rob ~ 100 ms).
     servo_velocity_time_constant_s: float = 0.1
     #: Outer position-loop gain of the cascaded servo, 1/s (corrects position references that
@@ -222,6 +225,7 @@ def validate_scenario(s: Scenario, path="<scenario>"):
     """Semantic checks; raises ScenarioError naming the file and the field."""
     _check(0 < s.time_step <= 0.005, path, "time_step", f"must be in (0, 0.005] s, got {s.time_step}")
     _check(len(s.robot.q_initial_deg) == 6, path, "robot.q_initial_deg", "needs 6 joint angles")
+    _check(len(s.robot.draw_ready_tip_xyz) == 3, path, "robot.draw_ready_tip_xyz", "needs [x, y, z] in metres")
     _check(all(math.isfinite(v) for v in s.robot.q_initial_deg), path, "robot.q_initial_deg",
            "contains NaN or inf")
     _check(0.01 <= s.robot.servo_velocity_time_constant_s <= 1.0, path,

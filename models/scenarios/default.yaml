@@ -7,6 +7,7 @@ scenario:
   time_step: 0.001
   robot:
     q_initial_deg: [0.0, 15.0, 10.0, 0.0, 65.0, 0.0]
+    draw_ready_tip_xyz: [1.05, 0.08, 0.82]
   # Two cameras 1.9 m from the workspace centre (1.03, 0, 0.78), 60 degrees above the table,
   # 0.7 m baseline, each toed in 11 degrees (optical axes cross 1.8 m out), like thesis 3.1.
   cameras:

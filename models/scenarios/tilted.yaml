@@ -19,3 +19,5 @@ scenario:
     x: 0.97
     y: 0.16
     yaw_deg: 200.0
+  robot:
+    draw_ready_tip_xyz: [1.06, 0.09, 0.84]

@@ -37,10 +37,6 @@ from .common import TruthRecorder, servo_loggers
 __all__ = ["DrawOptions", "DrawDiagram", "build_draw_diagram", "ready_configuration", "detect_board_dots",
            "run_draw"]
 
-#: Where the pen tip waits before drawing: beside the board, clear of the cameras' view of the dots.
-READY_TIP_OFFSET = np.array([0.0, 0.20, 0.12])
-
-
 @dc.dataclass
 class DrawOptions:
     """Controller settings of the drawing (defaults: the full method of the thesis)."""
@@ -79,10 +75,11 @@ class DrawDiagram:
 
 
 def ready_configuration(station, q_reference=None):
-    """Joint angles with the held pen pointing down, its tip beside the board (READY_TIP_OFFSET)."""
+    """Joint angles with the held pen pointing down, its tip at the taught ready point
+    (``scenario.robot.draw_ready_tip_xyz``)."""
     s = station.scenario
     q_ref = np.radians(s.robot.q_initial_deg) if q_reference is None else q_reference
-    p_tip = np.array([s.whiteboard.center_xy[0], s.whiteboard.center_xy[1], s.table.height]) + READY_TIP_OFFSET
+    p_tip = np.asarray(s.robot.draw_ready_tip_xyz, dtype=float)
     return station.kinematics.ik(tool_pose_for_tip(p_tip, R_WG_drawing()), q_ref)
 
 
