@@ -359,11 +359,11 @@ def tracking_rendered(scenario=None, rates_hz=(15.0, 30.0), speed=0.2, legs=DEFA
         ``tool_speed_max_m_s``.
     """
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Demultiplexer, TrajectorySource
+    from pydrake.systems.primitives import TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
 
     from ..scenario import load_scenario
-    from ..station import build_station, start_simulation
+    from ..station import add_joint_trajectory_source, build_station, start_simulation
     from ..systems.feature_tracker import FeatureTracker
     from ..tool_geometry import features
 
@@ -372,14 +372,9 @@ def tracking_rendered(scenario=None, rates_hz=(15.0, 30.0), speed=0.2, legs=DEFA
     dots_S = np.asarray(features("gripper")["dots_in_sensor_frame"], dtype=float)
     trajectory, times, p_WG = scripted_tool_motion(station, speed, legs)
     duration = float(times[-1])
-    velocity = trajectory.derivative(1)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
-    source = builder.AddSystem(TrajectorySource(trajectory, output_derivative_order=1))
-    split = builder.AddSystem(Demultiplexer([6, 6]))
-    builder.Connect(source.get_output_port(), split.get_input_port())
-    builder.Connect(split.get_output_port(0), station.diagram.GetInputPort("joint_position_command"))
-    builder.Connect(split.get_output_port(1), station.diagram.GetInputPort("joint_velocity_command"))
+    add_joint_trajectory_source(builder, station, trajectory, "scripted_tool_motion")
 
     # Commanded image velocity J'' rdot per camera, on the trajectory's grid.
     eps = 1e-3
