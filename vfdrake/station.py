@@ -306,10 +306,7 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     builder.Connect(plant.get_reaction_forces_output_port(), ft.get_input_port(0))
     builder.ExportInput(ft.get_input_port(1), "ft_tare_request")
     builder.ExportOutput(ft.get_output_port(0), "ft_wrench")
-    truth_ft = builder.AddSystem(_TrueWrench(ft))
-    truth_ft.set_name("truth_ft")
-    builder.Connect(plant.get_reaction_forces_output_port(), truth_ft.get_input_port(0))
-    builder.ExportOutput(truth_ft.get_output_port(0), "truth_ft_wrench")
+    builder.ExportOutput(ft.GetOutputPort("true_wrench"), "truth_ft_wrench")
 
     tip = TipContactForce(plant.get_contact_results_output_port().Allocate(),
                           plant.GetBodyByName("pen_tip", pen).index())
@@ -398,24 +395,6 @@ def _check_cameras_see_workspace(s, camera_poses, camera_K):
                                 f"look_at {c.look_at})")
 
 
-from pydrake.systems.framework import LeafSystem as _LeafSystem  # noqa: E402
-
-
-class _TrueWrench(_LeafSystem):
-    """Noise-free, untared sensor wrench (ground truth for evaluation)."""
-
-    def __init__(self, ft_sensor):
-        super().__init__()
-        self._ft = ft_sensor
-        self.DeclareAbstractInputPort("reaction_forces", ft_sensor.get_input_port(0).Allocate())
-        self.DeclareVectorOutputPort("wrench", 6, self._calc)
-
-    def _calc(self, context, output):
-        forces = self.get_input_port(0).Eval(context)
-        F = forces[self._ft._joint_index]
-        output.SetFromVector(-np.concatenate([F.translational(), F.rotational()]))
-
-
 def add_joint_trajectory_source(builder, station, trajectory, name="joint_trajectory"):
     """Drive the station's joint servo from a joint trajectory (positions and their derivative).
 
@@ -462,7 +441,7 @@ def identify_servo_time_constant(scenario, joint=0, step_rad_per_s=0.2, duration
     from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
 
-    s = dc.replace(scenario, cameras=scenario.cameras)
+    s = scenario
     station = build_station(s, cameras=False, check_visibility=False)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)

@@ -5,7 +5,27 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 
-__all__ = ["calibration_from_station", "calibration_from_file", "TruthRecorder", "servo_loggers"]
+__all__ = ["calibration_from_station", "calibration_from_file", "TruthRecorder", "servo_loggers", "camera_images",
+           "finish_run"]
+
+
+def camera_images(station, context):
+    """The station's current grayscale frames (uint8 (H, W) copies), camera 1 then 2."""
+    sc = station.diagram.GetMyContextFromRoot(context)
+    return [np.asarray(station.diagram.GetOutputPort(f"camera{i + 1}_image").Eval(sc).data)[:, :, 0].copy()
+            for i in range(len(station.captures))]
+
+
+def finish_run(metrics, context, wall_seconds, visualizer, supervisor_log, key):
+    """Close a task run: publish the replay and add time, real-time factor and the phase log."""
+    if visualizer is not None:
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+    metrics["sim_seconds"] = float(context.get_time())
+    metrics["wall_seconds_sim"] = wall_seconds
+    metrics["realtime_factor"] = float(context.get_time()) / wall_seconds
+    metrics[key] = [f"{t:.2f} s {phase}: {message}" for t, phase, message in supervisor_log]
+    return metrics
 
 
 def servo_loggers(builder, station, tracker, supervisor, trajectory, period):

@@ -32,7 +32,7 @@ from ..tool_geometry import R_WG_drawing, X_PG_grasp, features, gripper_dots_G, 
     tip_in_tool_frame, tool_pose_for_tip
 from ..vision.detection import detect_blobs, match_to_predictions
 from ..vision.triangulation import triangulate_points
-from .common import TruthRecorder, servo_loggers
+from .common import TruthRecorder, camera_images, finish_run, servo_loggers
 
 __all__ = ["DrawOptions", "DrawDiagram", "build_draw_diagram", "ready_configuration", "detect_board_dots",
            "run_draw"]
@@ -185,12 +185,6 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
                        recorder, loggers, calibration, options, h, masks)
 
 
-def _images(station, context):
-    sc = station.diagram.GetMyContextFromRoot(context)
-    return [np.asarray(station.diagram.GetOutputPort(f"camera{i}_image").Eval(sc).data)[:, :, 0].copy()
-            for i in (1, 2)]
-
-
 def detect_board_dots(station, calibration, context, threshold=70.0):
     """Board dots from the images: full-frame blobs minus the tool's own features, stereo-matched
     and triangulated with the calibration; ordered by nearest neighbour from the pen tip.
@@ -202,7 +196,7 @@ def detect_board_dots(station, calibration, context, threshold=70.0):
     """
     cal = calibration
     Ks, Xs = (cal["K1"], cal["K2"]), (cal["X_BC1"], cal["X_BC2"])
-    images = _images(station, context)
+    images = camera_images(station, context)
     q = station.diagram.GetOutputPort("joint_position_measured").Eval(station.diagram.GetMyContextFromRoot(context))
     X_BG = station.kinematics.fk_tool(q)
     tool_points = np.vstack([transform_points(X_BG, gripper_dots_G()),
@@ -210,21 +204,17 @@ def detect_board_dots(station, calibration, context, threshold=70.0):
     tip_B = transform_points(X_BG, tip_in_tool_frame()[None, :])
     marker_B = transform_points(X_BG, marker_in_tool_frame()[None, :])
     problems, tip_uv, candidates = [], np.full((2, 2), np.nan), []
-    for k, image in enumerate(images):
-        blobs = detect_blobs(image, threshold=threshold)
+    all_blobs = [detect_blobs(image, threshold=threshold) for image in images]
+    for k, blobs in enumerate(all_blobs):
         match = match_to_predictions(blobs.uv, project_points(Ks[k], Xs[k], marker_B), gate_px=6.0,
                                      search_radius_px=25.0)
         if match.blob_index[0] < 0:
             problems.append(f"camera{k + 1}: pen marker not found ({match.reasons[0]})")
         tip_uv[k] = match.uv[0]
-        tool_uv = project_points(Ks[k], Xs[k], tool_points)
-        keep = []
-        for i, uv in enumerate(blobs.uv):
-            if i == match.blob_index[0]:
-                continue
-            if np.min(np.linalg.norm(np.vstack([tool_uv, project_points(Ks[k], Xs[k], tip_B)]) - uv, axis=1)) < 8.0:
-                continue
-            keep.append(uv)
+        # Blobs of the tool itself (gripper dots, pen dots, tip) are not board dots.
+        tool_uv = project_points(Ks[k], Xs[k], np.vstack([tool_points, tip_B]))
+        keep = [uv for i, uv in enumerate(blobs.uv)
+                if i != match.blob_index[0] and np.min(np.linalg.norm(tool_uv - uv, axis=1)) >= 8.0]
         candidates.append(np.array(keep).reshape(-1, 2))
     dots = stereo_match_coplanar(Ks, Xs, candidates[0], candidates[1], problems,
                                  z_range=(station.scenario.table.height - 0.05, station.scenario.table.height + 0.6),
@@ -241,8 +231,7 @@ def detect_board_dots(station, calibration, context, threshold=70.0):
     dots = dots[order]
     dots_uv = [project_points(Ks[k], Xs[k], dots) for k in range(2)]
     dots_radius_px = [np.full(len(dots), 3.5) for _ in range(2)]
-    for k in range(2):
-        blobs = detect_blobs(images[k], threshold=threshold)
+    for k, blobs in enumerate(all_blobs):
         for j, uv in enumerate(dots_uv[k]):
             d = np.linalg.norm(blobs.uv - uv, axis=1) if len(blobs.uv) else np.array([np.inf])
             if d.min() < 2.0:
@@ -403,14 +392,8 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
             if phase != "safety_stop" or t > draw.supervisor.log[-1][0] + 1.5:
                 break
     wall = time.perf_counter() - start
-    if visualizer is not None:
-        visualizer.StopRecording()
-        visualizer.PublishRecording()
     metrics.update(draw_metrics(draw, context, spec))
-    metrics["sim_seconds"] = float(context.get_time())
-    metrics["wall_seconds_sim"] = wall
-    metrics["realtime_factor"] = float(context.get_time()) / wall
-    metrics["draw_log"] = [f"{t_:.2f} s {p}: {m}" for t_, p, m in draw.supervisor.log]
+    finish_run(metrics, context, wall, visualizer, draw.supervisor.log, "draw_log")
     return metrics, draw, context
 
 

@@ -27,7 +27,7 @@ from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..systems.supervisor import GraspSupervisor
 from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
 from ..vision.detection import detect_blobs, match_to_predictions, order_planar_pattern
-from .common import TruthRecorder, servo_loggers
+from .common import TruthRecorder, camera_images, finish_run, servo_loggers
 
 __all__ = ["GraspDiagram", "build_grasp_diagram", "detect_and_specify", "run_grasp", "PREGRASP_HEIGHT"]
 
@@ -99,12 +99,6 @@ def build_grasp_diagram(scenario, calibration, meshcat=None, gain=1.5, max_speed
     return GraspDiagram(diagram, station, tracker, ibvs, supervisor, trajectory, recorder, loggers, calibration, h)
 
 
-def _images(grasp, context):
-    sc = grasp.station.diagram.GetMyContextFromRoot(context)
-    return [np.asarray(grasp.station.diagram.GetOutputPort(f"camera{i}_image").Eval(sc).data)[:, :, 0].copy()
-            for i in (1, 2)]
-
-
 def detect_and_specify(grasp, context, threshold=100.0, refine_camera_above_px=1.0):
     """Full-frame detection and the grasp end point (thesis 2.3), on the station's images.
 
@@ -136,7 +130,7 @@ def detect_and_specify(grasp, context, threshold=100.0, refine_camera_above_px=1
     from ..vision.grasp_spec import grasp_reference_stereo
     cal = grasp.calibration
     station = grasp.station
-    images = _images(grasp, context)
+    images = camera_images(grasp.station, context)
     q = station.diagram.GetOutputPort("joint_position_measured").Eval(station.diagram.GetMyContextFromRoot(context))
     X_BG = station.kinematics.fk_tool(q)
     p_B_dots = transform_points(X_BG, gripper_dots_G())
@@ -275,14 +269,8 @@ def run_grasp(scenario, calibration, sim_seconds=25.0, meshcat=None, out_dir=Non
         if phase in ("done", "abort", "wait"):
             break
     wall = time.perf_counter() - start
-    if visualizer is not None:
-        visualizer.StopRecording()
-        visualizer.PublishRecording()
     metrics.update(grasp_metrics(grasp, context, spec))
-    metrics["sim_seconds"] = float(context.get_time())
-    metrics["wall_seconds_sim"] = wall
-    metrics["realtime_factor"] = float(context.get_time()) / wall
-    metrics["grasp_log"] = [f"{t_:.2f} s {p}: {m}" for t_, p, m in grasp.supervisor.log]
+    finish_run(metrics, context, wall, visualizer, grasp.supervisor.log, "grasp_log")
     metrics["trajectory_log"] = [f"{t_:.2f} s {s}: {m}" for t_, s, m in grasp.trajectory.log[:20]]
     return metrics, grasp, context
 

@@ -156,7 +156,6 @@ class PlaneEstimator(LeafSystem):
         self._state = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("plane_estimate", 3, self._calc, prerequisites_of_calc={self.xd_ticket()})
-        self.rows = []   # (t, kind, ...) of every row used, for inspection
 
     def reset(self, context, p_hat0, P0):
         context.get_mutable_discrete_state(self._state).set_value(
@@ -176,7 +175,6 @@ class PlaneEstimator(LeafSystem):
         p_tip = transform_points(self._kin.fk_tool(q), self._tip_G[None, :])[0] - np.array([0, 0, self._r])
         if F > self._F_min:
             rls.add_contact(p_tip, F, self._k, press_direction_z=-1.0, t=context.get_time())
-            self.rows.append((context.get_time(), "contact", p_tip[0], p_tip[1], p_tip[2] + F / self._k))
         valid_port = self.GetInputPort("feature_valid")
         measured = (not valid_port.HasValue(context)) or bool(np.all(valid_port.Eval(context) > 0.5))
         if enable >= 2 and measured:
@@ -185,7 +183,6 @@ class PlaneEstimator(LeafSystem):
             if speed > self._min_v:
                 rls.lookahead_std = max(self._options["lookahead_std"], self._depth_std / speed)
                 rls.add_lookahead(v, t=context.get_time())
-                self.rows.append((context.get_time(), "lookahead", *v))
         discrete_state.get_mutable_vector(self._state).set_value(np.concatenate([rls.theta, rls.P.ravel()]))
 
 

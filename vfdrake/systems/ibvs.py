@@ -226,6 +226,14 @@ class ScrewToJointTrajectory(LeafSystem):
             output.SetFromVector(context.get_discrete_state(self._state).get_value()[a:b])
         return calc
 
+    def _segment_start(self, context, q):
+        """Position reference at the start of this segment: the end of the previous one (the
+        integral of the velocity references), or q itself when that is far from the arm (after a
+        reset)."""
+        x = context.get_discrete_state(self._state).get_value()
+        q_reference = x[20:26] + self._h * x[6:12]
+        return q.copy() if np.max(np.abs(q_reference - q)) > 0.05 else q_reference
+
     def _joint_move(self, context, q):
         """Joint-space step toward the waypoint, or None when no waypoint is active."""
         port = self.GetInputPort("joint_waypoint")
@@ -242,10 +250,7 @@ class ScrewToJointTrajectory(LeafSystem):
         q = self.GetInputPort("joint_position_measured").Eval(context)
         qdot = self._joint_move(context, q)
         if qdot is not None:
-            x = context.get_discrete_state(self._state).get_value()
-            q_reference = x[20:26] + self._h * x[6:12]
-            if np.max(np.abs(q_reference - q)) > 0.05:
-                q_reference = q.copy()
+            q_reference = self._segment_start(context, q)
             discrete_state.get_mutable_vector(self._state).set_value(
                 np.concatenate([q_reference + 0.5 * self._h * qdot, qdot, np.zeros(6), [0.0, 1.0], q_reference]))
             return
@@ -255,10 +260,7 @@ class ScrewToJointTrajectory(LeafSystem):
         executed = screw * step.scale if step.status != "hold" else np.zeros(6)
         if step.status != "ok":
             self.log.append((context.get_time(), step.status, step.message))
-        x = context.get_discrete_state(self._state).get_value()
-        q_reference = x[20:26] + self._h * x[6:12]          # end of the previous segment
-        if np.max(np.abs(q_reference - q)) > 0.05:          # far from the arm (e.g. after a reset)
-            q_reference = q.copy()
+        q_reference = self._segment_start(context, q)
         q_mid = q_reference + 0.5 * self._h * step.qdot_reference
         discrete_state.get_mutable_vector(self._state).set_value(
             np.concatenate([q_mid, step.qdot_reference, executed, [code, step.scale], q_reference]))

@@ -89,6 +89,8 @@ class ForceTorqueSensor(LeafSystem):
         mean of the readings over the request (one noisy reading would leave its noise as a bias).
     wrench (output, 6-vector): [Fx, Fy, Fz, Mx, My, Mz] in the sensor frame S, N and N m,
         the environment's wrench on the tool (plus the tool's weight until tared).
+    true_wrench (output, 6-vector): ground truth for evaluation: the same wrench noise-free,
+        unfiltered and untared.
     """
 
     def __init__(self, model_value, joint_index, model: ForceTorqueSensorModel, tare_time=-1.0):
@@ -103,6 +105,8 @@ class ForceTorqueSensor(LeafSystem):
         self._state_index = self.DeclareDiscreteState(np.zeros(27))
         self.DeclarePeriodicDiscreteUpdateEvent(model.sample_period, 0.0, self._update)
         self.DeclareVectorOutputPort("wrench", 6, self._output, prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("true_wrench", 6, lambda context, output: output.SetFromVector(
+            self.true_wrench(context)))
 
     def true_wrench(self, context):
         """Noise-free, untared wrench [F; M] in S from the reaction input (6,)."""
