@@ -5,7 +5,7 @@ import pytest
 from vfdrake.camera import make_K, project_points
 from vfdrake.geometry import invert_pose, transform_points
 from vfdrake.vision.bench import look_at_pose
-from vfdrake.vision.triangulation import triangulate_points
+from vfdrake.vision.triangulation import triangulate_on_plane, triangulate_points
 
 K1 = make_K(850.0, 850.0, 159.5, 119.5)
 K2 = make_K(840.0, 845.0, 162.0, 118.0)
@@ -67,3 +67,24 @@ def test_configuration_errors_raise():
         triangulate_points(K1, X_WC1, uv, K2, 2.0 * X_WC2, uv)
     with pytest.raises(ValueError, match="shape"):
         triangulate_points(K1, X_WC1, uv, K2, X_WC2, np.zeros((3, 2)))
+
+
+def test_points_on_a_known_plane_are_exact_and_keep_noise_out_of_depth():
+    rng = np.random.default_rng(3)
+    plane = (-0.0478, 0.0155, 0.02)
+    XY = rng.uniform(-0.15, 0.15, (40, 2))
+    p_W = np.column_stack([XY, plane[0] * XY[:, 0] + plane[1] * XY[:, 1] + plane[2]])
+    uv1, uv2 = project_points(K1, X_WC1, p_W), project_points(K2, X_WC2, p_W)
+    exact = triangulate_on_plane(K1, X_WC1, uv1, K2, X_WC2, uv2, plane)
+    assert np.abs(exact - p_W).max() < 1e-9, "noise-free points on the plane not recovered"
+    # With 0.3 px noise the plane-constrained point is closer to the truth along the plane than
+    # the free stereo point (whose depth error leaks into X, Y through the oblique rays).
+    n1, n2 = uv1 + rng.normal(0, 0.3, uv1.shape), uv2 + rng.normal(0, 0.3, uv2.shape)
+    on_plane = triangulate_on_plane(K1, X_WC1, n1, K2, X_WC2, n2, plane)
+    free = triangulate_points(K1, X_WC1, n1, K2, X_WC2, n2).p_W
+    err_plane = np.linalg.norm(on_plane - p_W, axis=1)
+    err_free = np.linalg.norm(free - p_W, axis=1)
+    assert np.allclose(on_plane[:, 2], plane[0] * on_plane[:, 0] + plane[1] * on_plane[:, 1] + plane[2])
+    assert np.sqrt(np.mean(err_plane ** 2)) < 0.5 * np.sqrt(np.mean(err_free ** 2)), (err_plane, err_free)
+    nan_row = triangulate_on_plane(K1, X_WC1, [[np.nan, 1.0]], K2, X_WC2, uv2[:1], plane)
+    assert np.isnan(nan_row).all()

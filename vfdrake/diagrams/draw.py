@@ -231,16 +231,18 @@ def detect_board_dots(station, calibration, context, threshold=70.0):
     dots = dots[order]
     dots_uv = [project_points(Ks[k], Xs[k], dots) for k in range(2)]
     dots_radius_px = [np.full(len(dots), 3.5) for _ in range(2)]
+    dots_uv_measured = [uv.copy() for uv in dots_uv]        # the blob centroids (reprojection if unmatched)
     for k, blobs in enumerate(all_blobs):
         for j, uv in enumerate(dots_uv[k]):
             d = np.linalg.norm(blobs.uv - uv, axis=1) if len(blobs.uv) else np.array([np.inf])
             if d.min() < 2.0:
                 dots_radius_px[k][j] = float(np.sqrt(blobs.area[int(np.argmin(d))] / np.pi))
+                dots_uv_measured[k][j] = blobs.uv[int(np.argmin(d))]
     A = np.column_stack([dots[:, 0], dots[:, 1], np.ones(len(dots))])
     plane_fit = np.linalg.lstsq(A, dots[:, 2], rcond=None)[0] if len(dots) >= 3 else np.array(
         [0.0, 0.0, dots[:, 2].mean()])
     return {"tip_uv": tip_uv, "dots_B": dots, "plane_fit": plane_fit, "problems": problems, "dots_uv": dots_uv,
-            "dots_radius_px": dots_radius_px}
+            "dots_uv_measured": dots_uv_measured, "dots_radius_px": dots_radius_px}
 
 
 def stereo_match_coplanar(Ks, Xs, uv1, uv2, problems, z_range, exclude_B=None, max_reprojection_px=2.0,
@@ -373,7 +375,8 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
         targets = tip_targets(calibration, spec["dots_B"], normal, options.hover_height, features("pen")["tip_radius"],
                               marker_offset)
         draw.tracker.set_feature_positions(draw.tracker.GetMyMutableContextFromRoot(context), spec["tip_uv"])
-        draw.supervisor.set_targets(sup_context, targets, dots_xy=spec["dots_B"][:, :2], marker_offset_B=marker_offset,
+        draw.supervisor.set_targets(sup_context, targets, dots_uv=np.hstack(spec["dots_uv_measured"]),
+                                    marker_offset_B=marker_offset,
                                     tip_radius=features("pen")["tip_radius"])
         for k, mask in enumerate(draw.masks):
             uv = spec["dots_uv"][k]

@@ -223,13 +223,13 @@ class DrawSupervisor(LeafSystem):
         #        tare flag, targets (4 * max)
         self._T0 = 8
         self._W0 = self._T0 + 4 * self._max          # reorient waypoint q (6)
-        self._G0 = self._W0 + 6                      # dot XY (2 * max), marker offset (3), contact radius
+        self._G0 = self._W0 + 6                      # dot images (4 * max), marker offset (3), contact radius
         self._calibration = calibration
         self.DeclareVectorInputPort("joint_position_measured", 6)
         self.DeclareVectorInputPort("plane_estimate", 3)
         self._state = self.DeclareDiscreteState(np.concatenate([[0, 0, 0, 0, 0, 0, np.nan, 0],
                                                                 np.full(4 * self._max, np.nan), np.zeros(6),
-                                                                np.full(2 * self._max + 4, np.nan)]))
+                                                                np.full(4 * self._max + 4, np.nan)]))
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         tick = {self.xd_ticket()}
         self.DeclareVectorOutputPort("servo_mode", 1, self._calc_mode, prerequisites_of_calc=tick)
@@ -254,27 +254,30 @@ class DrawSupervisor(LeafSystem):
         active = 1.0 if DRAW_PHASES[int(x[0])] == "reorient" else 0.0
         output.SetFromVector(np.concatenate([[active], x[self._W0:self._W0 + 6]]))
 
-    def set_targets(self, context, targets, dots_xy=None, marker_offset_B=None, tip_radius=0.0):
+    def set_targets(self, context, targets, dots_uv=None, marker_offset_B=None, tip_radius=0.0):
         """targets: (n, 4) tip image references; row 0 above the first dot, then the dots.
 
-        With ``dots_xy`` (n - 1, 2: the dots' X, Y in the base frame), the marker offset (tip
-        centre -> tracked marker, base frame) and the calibration given at construction, the
-        references of the dots are recomputed every sample on the plane estimate: the reference
-        is the marker's image with the tip on the ESTIMATED plane above the dot's X, Y (thesis
-        2.21-2.23), so that the constrained servo's target lies on its constraint surface (a
-        target 1 mm off that surface would leave a depth residual the 2-DOF solve turns into an
-        error of ~2 mm along the board).
+        With ``dots_uv`` (n - 1, 4: each dot's measured image position [u1 v1 u2 v2]), the
+        marker offset (tip centre -> tracked marker, base frame) and the calibration given at
+        construction, the references of the dots are recomputed every sample on the plane
+        estimate: the dot is re-triangulated ON the estimated plane from its two images
+        (:func:`vfdrake.vision.triangulation.triangulate_on_plane`), and the reference is the
+        marker's image with the tip there (thesis 2.21-2.23). The constrained servo's target
+        then lies on its constraint surface (a target 1 mm off that surface would leave a depth
+        residual the 2-DOF solve turns into an error of ~2 mm along the board), and the dot's
+        stereo depth error, larger than its error across the rays, no longer shifts the dot
+        along the board.
         """
         targets = np.asarray(targets, float).reshape(-1, 4)
         if targets.shape[0] > self._max:
             raise ValueError(f"at most {self._max - 1} dots, got {targets.shape[0] - 1}")
         x = context.get_discrete_state(self._state).get_value().copy()
         x[self._T0:self._T0 + targets.size] = targets.ravel()
-        if dots_xy is not None and self._calibration is not None:
-            dots_xy = np.asarray(dots_xy, float).reshape(-1, 2)
-            x[self._G0:self._G0 + dots_xy.size] = dots_xy.ravel()
-            x[self._G0 + 2 * self._max:self._G0 + 2 * self._max + 3] = marker_offset_B
-            x[self._G0 + 2 * self._max + 3] = tip_radius
+        if dots_uv is not None and self._calibration is not None:
+            dots_uv = np.asarray(dots_uv, float).reshape(-1, 4)
+            x[self._G0:self._G0 + dots_uv.size] = dots_uv.ravel()
+            x[self._G0 + 4 * self._max:self._G0 + 4 * self._max + 3] = marker_offset_B
+            x[self._G0 + 4 * self._max + 3] = tip_radius
         x[5] = targets.shape[0]
         # Tare the F/T sensor first, with the arm at rest (a tare while the arm accelerates would
         # put the tool's inertial force into the offset), then transport.
@@ -305,7 +308,7 @@ class DrawSupervisor(LeafSystem):
         k = int(x[1])
         ref = x[self._T0 + 4 * k:self._T0 + 4 * k + 4]
         phase = DRAW_PHASES[int(x[0])]
-        if phase == "draw" and k >= 1 and np.isfinite(x[self._G0 + 2 * (k - 1)]):
+        if phase == "draw" and k >= 1 and np.isfinite(x[self._G0 + 4 * (k - 1)]):
             port = self.GetInputPort("plane_estimate")
             if port.HasValue(context):
                 ref = self._reference_on_plane(x, k - 1, port.Eval(context))
@@ -313,14 +316,16 @@ class DrawSupervisor(LeafSystem):
 
     def _reference_on_plane(self, x, j, p_hat):
         from ..camera import project_points
-        X, Y = x[self._G0 + 2 * j:self._G0 + 2 * j + 2]
-        offset = x[self._G0 + 2 * self._max:self._G0 + 2 * self._max + 3]
-        r = x[self._G0 + 2 * self._max + 3]
+        from ..vision.triangulation import triangulate_on_plane
+        uv = x[self._G0 + 4 * j:self._G0 + 4 * j + 4]
+        offset = x[self._G0 + 4 * self._max:self._G0 + 4 * self._max + 3]
+        r = x[self._G0 + 4 * self._max + 3]
         n = np.array([-p_hat[0], -p_hat[1], 1.0])
         n /= np.linalg.norm(n)
-        p_contact = np.array([X, Y, p_hat[0] * X + p_hat[1] * Y + p_hat[2]])
-        p_marker = p_contact + r * n + offset
         cal = self._calibration
+        p_contact = triangulate_on_plane(cal["K1"], cal["X_BC1"], uv[None, :2], cal["K2"], cal["X_BC2"],
+                                         uv[None, 2:], p_hat)[0]
+        p_marker = p_contact + r * n + offset
         uv1 = project_points(cal["K1"], cal["X_BC1"], p_marker[None, :])[0]
         uv2 = project_points(cal["K2"], cal["X_BC2"], p_marker[None, :])[0]
         return np.concatenate([uv1, uv2])

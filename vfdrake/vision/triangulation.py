@@ -17,7 +17,7 @@ import numpy as np
 from ..camera import normalize_pixels, project_points
 from ..geometry import check_pose, invert_pose
 
-__all__ = ["Triangulation", "triangulate_points"]
+__all__ = ["Triangulation", "triangulate_points", "triangulate_on_plane"]
 
 
 class Triangulation(NamedTuple):
@@ -126,3 +126,57 @@ def triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2, dist1=None, dist2=None, r
         error[valid, 0] = np.linalg.norm(project_points(K1, X_WC1, p_W[valid], dist1) - uv1[valid], axis=1)
         error[valid, 1] = np.linalg.norm(project_points(K2, X_WC2, p_W[valid], dist2) - uv2[valid], axis=1)
     return Triangulation(p_W, error, depth, valid)
+
+
+def triangulate_on_plane(K1, X_WC1, uv1, K2, X_WC2, uv2, plane, iterations=2):
+    """Points on a known plane seen in both cameras (least squares over both views).
+
+    The stereo point constrained to the plane ``Z = p1 X + p2 Y + p4`` (thesis 2.50): two
+    unknowns (X, Y) and four image equations. Each camera contributes the linear equations
+    ``(x_n r3 - r1) . (p - c) = 0`` and ``(y_n r3 - r2) . (p - c) = 0`` (normalised image
+    coordinates, rows r_i of R_CW, centre c), divided by the point's depth so that they are
+    normalised image errors; the depth weights are refreshed ``iterations`` times. Where the
+    plane is better known than the depth along the rays (a plane estimated from contact, dots
+    triangulated with a calibrated baseline), this removes the depth error from the point's
+    position along the plane.
+
+    Parameters
+    ----------
+    K1, K2 : array_like, shape (3, 3)
+    X_WC1, X_WC2 : array_like, shape (4, 4)
+    uv1, uv2 : array_like, shape (N, 2)
+        Image points, pixels (no distortion).
+    plane : array_like, shape (3,)
+        (p1, p2, p4) in the world frame, Z = p1 X + p2 Y + p4 (m).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 3)
+        Points on the plane, metres; NaN rows where a measurement is not finite.
+    """
+    p1, p2, p4 = (float(v) for v in plane)
+    uv1, uv2 = np.atleast_2d(np.asarray(uv1, float)), np.atleast_2d(np.asarray(uv2, float))
+    # p = M [X, Y, 1]: the plane's parametrisation.
+    M = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [p1, p2, p4]])
+    out = np.full((len(uv1), 3), np.nan)
+    views = []
+    for K, X_WC, uv in ((K1, X_WC1, uv1), (K2, X_WC2, uv2)):
+        X_CW = invert_pose(np.asarray(X_WC, float))
+        views.append((X_CW[:3, :3], X_CW[:3, 3], normalize_pixels(K, uv)))
+    for i in range(len(uv1)):
+        if not (np.all(np.isfinite(uv1[i])) and np.all(np.isfinite(uv2[i]))):
+            continue
+        weights = [1.0, 1.0]
+        for _ in range(iterations + 1):
+            rows, rhs = [], []
+            for (R, t, xn), w in zip(views, weights):
+                for a in (0, 1):
+                    g = (xn[i, a] * R[2] - R[a]) / w        # g . (R p + t) = 0, p = M [X Y 1]
+                    row = g @ M
+                    rows.append(row[:2])
+                    rhs.append(-(row[2] + (xn[i, a] * t[2] - t[a]) / w))
+            XY = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
+            p = M @ np.array([XY[0], XY[1], 1.0])
+            weights = [max(float(R[2] @ p + t[2]), 1e-6) for R, t, _ in views]
+        out[i] = p
+    return out
