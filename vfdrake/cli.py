@@ -19,6 +19,10 @@ COMMAND_MODULES = [
     "draw",
     "demo",
     "bench",
+    "force_loop",
+    "stereo_error",
+    "sweep",
+    "report",
 ]
 
 
