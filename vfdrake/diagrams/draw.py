@@ -53,6 +53,9 @@ class DrawOptions:
     hover_height: float = 0.03           # m above the first dot before the guarded approach
     dark_threshold: float = 70.0         # I_t of the dot extraction, gray levels
     targets_on_plane: bool = True        # dot references recomputed on the estimated plane
+    #: (frequencies Hz, amplitudes N) of a multisine added to the force reference once drawing
+    #: starts (frequency analysis, :mod:`vfdrake.analysis.force_loop`); None: constant F_r.
+    force_sweep: object = None
 
 
 @dc.dataclass
@@ -120,8 +123,15 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     trajectory = builder.AddSystem(ScrewToJointTrajectory(station.kinematics, h, q0,
                                                           max_joint_speed=np.radians([100, 100, 100, 250, 250, 300])))
     trajectory.set_name("screw_to_joint_trajectory")
-    force_ref = builder.AddSystem(ConstantVectorSource([options.force_reference_N]))
+    if options.force_sweep is None:
+        force_ref = builder.AddSystem(ConstantVectorSource([options.force_reference_N]))
+    else:
+        from ..systems.force_loop_model import ForceReferenceSweep
+        frequencies, amplitudes = options.force_sweep
+        force_ref = builder.AddSystem(ForceReferenceSweep(h, options.force_reference_N, frequencies, amplitudes,
+                                                          draw_phase_index=DRAW_PHASES.index("draw")))
     force_ref.set_name("force_reference")
+    force_ref_port = force_ref.get_output_port(0)
 
     C = builder.Connect
     masks = []
@@ -130,6 +140,8 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
         mask.set_name(f"camera{i}_board_dot_mask")
         C(sd.GetOutputPort(f"camera{i}_image"), mask.get_input_port(0))
         C(mask.get_output_port(0), tracker.GetInputPort(f"camera{i}_image"))
+        # A repeated frame (dropped by the grabber) is no new data: the tracker coasts on it.
+        C(sd.GetOutputPort(f"camera{i}_capture_time"), tracker.GetInputPort(f"camera{i}_capture_time"))
         masks.append(mask)
     C(tracker.GetOutputPort("feature_status"), ibvs.GetInputPort("feature_status"))
     C(ibvs.GetOutputPort("predicted_image_velocity"), tracker.GetInputPort("predicted_image_velocity"))
@@ -146,7 +158,9 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     C(ibvs.GetOutputPort("velocity_screw"), loop.GetInputPort("vision_screw"))
     C(pipeline.GetOutputPort("contact_force"), loop.GetInputPort("contact_force"))
     C(supervisor.GetOutputPort("force_mode"), loop.GetInputPort("force_mode"))
-    C(force_ref.get_output_port(), loop.GetInputPort("force_reference"))
+    C(force_ref_port, loop.GetInputPort("force_reference"))
+    if options.force_sweep is not None:
+        C(supervisor.GetOutputPort("phase"), force_ref.GetInputPort("phase"))
     C(loop.GetOutputPort("velocity_screw"), trajectory.GetInputPort("velocity_screw"))
     C(sd.GetOutputPort("joint_position_measured"), trajectory.GetInputPort("joint_position_measured"))
     C(trajectory.GetOutputPort("joint_position_command"), sd.GetInputPort("joint_position_command"))
@@ -178,7 +192,10 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
         "force_raw": LogVectorOutput(pipeline.GetOutputPort("raw_contact_force"), builder, h),
         "plane": LogVectorOutput(estimator.GetOutputPort("plane_estimate"), builder, h),
         "truth_force_W": LogVectorOutput(sd.GetOutputPort("truth_tip_contact_force_W"), builder, 0.01),
+        "force_reference": LogVectorOutput(force_ref_port, builder, h),
     })
+    if options.force_sweep is not None:
+        loggers["sweep_start"] = LogVectorOutput(force_ref.GetOutputPort("sweep_start_time"), builder, h)
     diagram = builder.Build()
     diagram.set_name("vfdrake_draw")
     return DrawDiagram(diagram, station, tracker, ibvs, loop, pipeline, estimator, supervisor, trajectory,

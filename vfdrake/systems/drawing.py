@@ -15,106 +15,142 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import LeafSystem, LeafSystem_
+from pydrake.autodiffutils import AutoDiffXd
+from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ..control.force_law import force_rate
 from ..control.plane_rls import PlaneRls
 from ..geometry import transform_points
 
-__all__ = ["ForcePipeline", "ForceLoop", "PlaneEstimator", "DrawSupervisor", "DRAW_PHASES", "FORCE_MODES"]
+__all__ = ["ForcePipeline", "ForcePipeline_", "ForceLoop", "ForceLoop_", "PlaneEstimator", "DrawSupervisor", "DRAW_PHASES", "FORCE_MODES"]
 
 #: ``force_mode`` codes of :class:`ForceLoop`.
 FORCE_MODES = {0: "vision only", 1: "guarded approach", 2: "force control (2.49)", 3: "retract", 4: "stop"}
 DRAW_PHASES = ("wait", "transport", "approach", "draw", "lift", "done", "safety_stop", "reorient", "ready", "tare")
 
 
-class ForcePipeline(LeafSystem):
-    """Contact force along the pen axis from the (tared) F/T wrench, with a first-order low-pass.
-
-    F = -(f_S . a_S), where a_S is the pen axis (toward the tip) in the sensor frame: positive
-    when the board pushes the pen back (thesis 2.46). The discrete low-pass
-    ``F[k+1] = b F[k] + (1 - b) F_raw`` with ``b = exp(-2 pi f_c h)`` trades noise for lag
-    (thesis 2.4: at 1-3 N the signal-to-noise ratio is low).
-
-    Input: ft_wrench (6, [F; M] in S). Output: contact_force (1, N), raw_contact_force (1, N).
-    """
-
-    def __init__(self, period, pen_axis_S, cutoff_hz=6.0):
-        super().__init__()
-        self._axis = np.asarray(pen_axis_S, dtype=float) / np.linalg.norm(pen_axis_S)
-        self._b = math.exp(-2.0 * math.pi * cutoff_hz * period) if cutoff_hz > 0 else 0.0
-        self.DeclareVectorInputPort("ft_wrench", 6)
-        self._state = self.DeclareDiscreteState(1)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("contact_force", 1, self._calc_filtered)
-        self.DeclareVectorOutputPort("raw_contact_force", 1, self._calc_raw)
-
-    def _raw(self, context):
-        return -float(self.get_input_port(0).Eval(context)[:3] @ self._axis)
-
-    def _filtered(self, context):
-        previous = context.get_discrete_state(self._state).get_value()[0]
-        return self._b * previous + (1.0 - self._b) * self._raw(context)
-
-    def _update(self, context, discrete_state):
-        discrete_state.get_mutable_vector(self._state).SetAtIndex(0, self._filtered(context))
-
-    def _calc_filtered(self, context, output):
-        # The estimate including this sample (direct feedthrough: no extra delay).
-        output.SetAtIndex(0, self._filtered(context))
-
-    def _calc_raw(self, context, output):
-        output.SetAtIndex(0, self._raw(context))
+def _scalar_value(x):
+    """Float value of a float or AutoDiffXd scalar (for branching on an input)."""
+    return float(x.value()) if hasattr(x, "value") else float(x)
 
 
-class ForceLoop(LeafSystem):
-    """Force control with vision feed-forward (thesis Fig. 2.4, eqs. 2.47-2.49).
+@TemplateSystem.define("ForcePipeline_", T_list=(float, AutoDiffXd))
+def ForcePipeline_(T):
 
-    Inputs: vision_screw (6: the plane-constrained IBVS screw, whose Z part is the feed-forward
-    p1 Xdot + p2 Ydot of eq. 2.48), contact_force (1, N), force_mode (1, see ``FORCE_MODES``),
-    force_reference (1, N). Output: velocity_screw (6).
+    class Impl(LeafSystem_[T]):
+        """Contact force along the pen axis from the (tared) F/T wrench, with a first-order low-pass.
 
-    ``feed_forward=False`` (an ablation) drops the vision Z (p1 Xdot + p2 Ydot, eq. 2.48) in
-    mode 2, leaving Z to the force loop alone.
+        F = -(f_S . a_S), where a_S is the pen axis (toward the tip) in the sensor frame: positive
+        when the board pushes the pen back (thesis 2.46). The discrete low-pass
+        ``F[k+1] = b F[k] + (1 - b) F_raw`` with ``b = exp(-2 pi f_c h)`` trades noise for lag
+        (thesis 2.4: at 1-3 N the signal-to-noise ratio is low).
 
-    Mode 2 adds ``press_z * K_F (F_r - F)`` along the base z axis (eq. 2.49; the thesis's
-    gripper z points down onto the board, press_z = -1); mode 1 (guarded approach) keeps the
-    vision X and Y motion and replaces its Z by the approach speed toward the board; mode 3
-    retracts straight up; mode 4 stops.
-    """
+        Templated on the scalar type (``ForcePipeline = ForcePipeline_[None]`` is the float
+        system) so that the force loop can be linearized (:mod:`vfdrake.analysis.force_loop`).
 
-    def __init__(self, force_gain=0.01, approach_speed=0.01, retract_speed=0.03, max_press_speed=0.03,
-                 press_z=-1.0, feed_forward=True):
-        super().__init__()
-        self._feed_forward = bool(feed_forward)
-        self._K_F, self._v_app, self._v_ret = float(force_gain), float(approach_speed), float(retract_speed)
-        self._v_max, self._press = float(max_press_speed), float(press_z)
-        self.DeclareVectorInputPort("vision_screw", 6)
-        self.DeclareVectorInputPort("contact_force", 1)
-        self.DeclareVectorInputPort("force_mode", 1)
-        self.DeclareVectorInputPort("force_reference", 1)
-        self.DeclareVectorOutputPort("velocity_screw", 6, self._calc)
+        Input: ft_wrench (6, [F; M] in S). Output: contact_force (1, N), raw_contact_force (1, N).
+        """
 
-    def _calc(self, context, output):
-        vision = np.array(self.GetInputPort("vision_screw").Eval(context))
-        mode = int(round(self.GetInputPort("force_mode").Eval(context)[0]))
-        screw = np.zeros(6)
-        if mode in (0, 1, 2):
-            screw[:] = vision
-        if mode == 1:
-            screw[2] = self._press * self._v_app
-        elif mode == 2:
-            if not self._feed_forward:
-                screw[2] = 0.0                                    # ablation: no eq. 2.48 term
-            F = self.GetInputPort("contact_force").Eval(context)[0]
-            F_r = self.GetInputPort("force_reference").Eval(context)[0]
-            dz = force_rate(F_r, F, self._K_F)                     # eq. 2.47
-            dz = min(max(dz, -self._v_max), self._v_max)
-            screw[2] += self._press * dz                          # eq. 2.49
-        elif mode == 3:
-            screw[:] = 0.0
-            screw[2] = -self._press * self._v_ret
-        output.SetFromVector(screw)
+        def _construct(self, period, pen_axis_S, cutoff_hz=6.0, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._period, self._cutoff = float(period), float(cutoff_hz)
+            self._axis = np.asarray(pen_axis_S, dtype=float) / np.linalg.norm(pen_axis_S)
+            self._b = math.exp(-2.0 * math.pi * cutoff_hz * period) if cutoff_hz > 0 else 0.0
+            self.DeclareVectorInputPort("ft_wrench", 6)
+            self._state = self.DeclareDiscreteState(1)
+            self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+            self.DeclareVectorOutputPort("contact_force", 1, self._calc_filtered)
+            self.DeclareVectorOutputPort("raw_contact_force", 1, self._calc_raw)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other._period, other._axis, other._cutoff, converter=converter)
+
+        def _raw(self, context):
+            f = self.get_input_port(0).Eval(context)
+            return -(f[0] * self._axis[0] + f[1] * self._axis[1] + f[2] * self._axis[2])
+
+        def _filtered(self, context):
+            previous = context.get_discrete_state(self._state).GetAtIndex(0)
+            return self._b * previous + (1.0 - self._b) * self._raw(context)
+
+        def _update(self, context, discrete_state):
+            discrete_state.get_mutable_vector(self._state).SetAtIndex(0, self._filtered(context))
+
+        def _calc_filtered(self, context, output):
+            # The estimate including this sample (direct feedthrough: no extra delay).
+            output.SetAtIndex(0, self._filtered(context))
+
+        def _calc_raw(self, context, output):
+            output.SetAtIndex(0, self._raw(context))
+
+    return Impl
+
+
+ForcePipeline = ForcePipeline_[None]
+
+
+@TemplateSystem.define("ForceLoop_", T_list=(float, AutoDiffXd))
+def ForceLoop_(T):
+
+    class Impl(LeafSystem_[T]):
+        """Force control with vision feed-forward (thesis Fig. 2.4, eqs. 2.47-2.49).
+
+        Inputs: vision_screw (6: the plane-constrained IBVS screw, whose Z part is the
+        feed-forward p1 Xdot + p2 Ydot of eq. 2.48), contact_force (1, N), force_mode (1, see
+        ``FORCE_MODES``), force_reference (1, N). Output: velocity_screw (6).
+
+        ``feed_forward=False`` (an ablation) drops the vision Z (p1 Xdot + p2 Ydot, eq. 2.48) in
+        mode 2, leaving Z to the force loop alone.
+
+        Mode 2 adds ``press_z * K_F (F_r - F)`` along the base z axis (eq. 2.49; the thesis's
+        gripper z points down onto the board, press_z = -1); mode 1 (guarded approach) keeps the
+        vision X and Y motion and replaces its Z by the approach speed toward the board; mode 3
+        retracts straight up; mode 4 stops. Stateless; templated on the scalar type for the
+        linearization of the force loop (the saturation at ``max_press_speed`` is inactive
+        around the operating point).
+        """
+
+        def _construct(self, force_gain=0.01, approach_speed=0.01, retract_speed=0.03, max_press_speed=0.03,
+                       press_z=-1.0, feed_forward=True, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._feed_forward = bool(feed_forward)
+            self._K_F, self._v_app, self._v_ret = float(force_gain), float(approach_speed), float(retract_speed)
+            self._v_max, self._press = float(max_press_speed), float(press_z)
+            self.DeclareVectorInputPort("vision_screw", 6)
+            self.DeclareVectorInputPort("contact_force", 1)
+            self.DeclareVectorInputPort("force_mode", 1)
+            self.DeclareVectorInputPort("force_reference", 1)
+            self.DeclareVectorOutputPort("velocity_screw", 6, self._calc)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other._K_F, other._v_app, other._v_ret, other._v_max, other._press,
+                            other._feed_forward, converter=converter)
+
+        def _calc(self, context, output):
+            vision = list(self.GetInputPort("vision_screw").Eval(context))
+            mode = int(round(_scalar_value(self.GetInputPort("force_mode").Eval(context)[0])))
+            zero = 0.0 * vision[0]
+            screw = list(vision) if mode in (0, 1, 2) else [zero] * 6
+            if mode == 1:
+                screw[2] = zero + self._press * self._v_app
+            elif mode == 2:
+                if not self._feed_forward:
+                    screw[2] = zero                                   # ablation: no eq. 2.48 term
+                F = self.GetInputPort("contact_force").Eval(context)[0]
+                F_r = self.GetInputPort("force_reference").Eval(context)[0]
+                dz = force_rate(F_r, F, self._K_F)                     # eq. 2.47
+                dz = min(max(dz, -self._v_max), self._v_max)
+                screw[2] = screw[2] + self._press * dz                # eq. 2.49
+            elif mode == 3:
+                screw = [zero] * 6
+                screw[2] = zero - self._press * self._v_ret
+            output.SetFromVector(np.array(screw))
+
+    return Impl
+
+
+ForceLoop = ForceLoop_[None]
 
 
 class PlaneEstimator(LeafSystem):
@@ -205,8 +241,15 @@ class DrawSupervisor(LeafSystem):
     def __init__(self, period, max_targets=16, contact_threshold=0.5, loss_threshold=0.1, force_limit=15.0,
                  segment_done_px=0.25, segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0,
                  lost_samples=8, lift_seconds=1.5, lookahead=True, settle_seconds=0.4, transport_speed=0.08,
-                 draw_speed=0.02, calibration=None):
+                 draw_speed=0.02, calibration=None, force_limit_samples=2):
         super().__init__()
+        # Safety stop on force only after force_limit_samples consecutive samples above the limit:
+        # a spike shorter than one F/T sample period (the controller reads every other 30 Hz
+        # sample) shows in at most one controller sample, so 2 never trips on a single spike
+        # whatever its size, at the cost of one sample (1/15 s) on a real overload.
+        self._limit_samples = max(1, int(force_limit_samples))
+        # [samples above the force limit, samples the visual servo has been holding] (faults)
+        self._counts = self.DeclareDiscreteState(2)
         self._h = float(period)
         self._max = int(max_targets)
         self._contact, self._loss, self._limit = float(contact_threshold), float(loss_threshold), float(force_limit)
@@ -360,10 +403,19 @@ class DrawSupervisor(LeafSystem):
 
         if phase in ("transport", "approach", "draw"):
             x[4] = x[4] + 1 if not valid.any() else 0
-            if F > self._limit:
-                go("safety_stop", f"force {F:.1f} N above the {self._limit:.0f} N limit: stop and retract")
+            counts = context.get_discrete_state(self._counts).get_value().copy()
+            counts[0] = counts[0] + 1 if F > self._limit else 0
+            # IBVS holding (status 3: too few feature rows, e.g. one camera lost in the 3-DOF phases).
+            counts[1] = counts[1] + 1 if self.GetInputPort("ibvs_status").Eval(context)[0] == 3 else 0
+            discrete_state.get_mutable_vector(self._counts).set_value(counts)
+            if counts[0] >= self._limit_samples:
+                go("safety_stop", f"force {F:.1f} N above the {self._limit:.0f} N limit for {int(counts[0])} "
+                                  "samples: stop and retract")
             elif x[4] >= self._lost_samples:
                 go("safety_stop", f"pen tip lost in both cameras for {int(x[4])} samples: stop and retract")
+            elif counts[1] >= self._lost_samples:
+                go("safety_stop", f"visual servo holding (too few valid feature rows) for {int(counts[1])} "
+                                  "samples: stop and retract")
             elif t - x[2] > self._timeout:
                 go("safety_stop", f"{phase} took longer than {self._timeout:.0f} s: stop and retract")
         phase = DRAW_PHASES[int(x[0])]
