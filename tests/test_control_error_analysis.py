@@ -53,3 +53,17 @@ def test_predicted_rms_matches_monte_carlo(baseline, distance):
         assert s == pytest.approx(p, rel=0.05), f"{name}: predicted {p * 1e3:.3f} mm, MC {s * 1e3:.3f} mm"
     with pytest.raises(ValueError, match="Z > 0"):
         project_simplified_rig((0, 0, -1.0), baseline, FOCAL)
+
+
+def test_vertical_focal_length_scales_only_dY():
+    # Our station's cameras have fx 816, fy 854: dY follows f_v, dX and dZ follow f.
+    point, (du1, dv1, du2) = (0.05, -0.03, 1.9), (0.4, -0.7, 0.2)
+    exact = exact_position_error(point, du1, dv1, du2, 0.7, 816.0, focal_length_v=854.0)
+    u1, v1, u2, _ = project_simplified_rig(np.add(point, exact), 0.7, 816.0, 854.0)
+    u1_0, v1_0, u2_0, _ = project_simplified_rig(point, 0.7, 816.0, 854.0)
+    np.testing.assert_allclose([u1 - u1_0, v1 - v1_0, u2 - u2_0], [du1, dv1, du2], atol=1e-9)
+    square = predicted_rms_position_error(0.5, 1.9, 0.7, 816.0)
+    rectangular = predicted_rms_position_error(0.5, 1.9, 0.7, 816.0, focal_length_v=854.0)
+    assert rectangular.dX == square.dX and rectangular.dZ == square.dZ
+    assert rectangular.dY == pytest.approx(square.dY * 816.0 / 854.0, rel=1e-12), \
+        f"dY {rectangular.dY * 1e3:.4f} mm should scale with 1/f_v"

@@ -25,16 +25,25 @@ __all__ = [
 ]
 
 
-def project_simplified_rig(point, baseline, focal_length):
-    """Image coordinates (u1, v1, u2, v2), px, of a point (X, Y, Z) in the simplified rig (2.40-2.41)."""
+def _vertical_focal_length(focal_length, focal_length_v):
+    return float(focal_length) if focal_length_v is None else float(focal_length_v)
+
+
+def project_simplified_rig(point, baseline, focal_length, focal_length_v=None):
+    """Image coordinates (u1, v1, u2, v2), px, of a point (X, Y, Z) in the simplified rig (2.40-2.41).
+
+    ``focal_length_v`` (px) is the vertical focal length for cameras with non-square pixels
+    (default: ``focal_length``, the thesis's single f).
+    """
     X, Y, Z = np.asarray(point, dtype=float).reshape(3)
     if not Z > 0.0:
         raise ValueError(f"point must be in front of the cameras (Z > 0), got Z = {Z}")
     f, b = float(focal_length), float(baseline)
-    return np.array([f * (X + b / 2) / Z, f * Y / Z, f * (X - b / 2) / Z, f * Y / Z])
+    fv = _vertical_focal_length(focal_length, focal_length_v)
+    return np.array([f * (X + b / 2) / Z, fv * Y / Z, f * (X - b / 2) / Z, fv * Y / Z])
 
 
-def exact_position_error(point, du1, dv1, du2, baseline, focal_length):
+def exact_position_error(point, du1, dv1, du2, baseline, focal_length, focal_length_v=None):
     """Exact Cartesian error (dX, dY, dZ), m, for image errors (du1, dv1, du2), px.
 
     Solves the thesis's 3x3 linear system (after eq. 2.43, rows from the u1, v1 and u2 equations
@@ -50,6 +59,8 @@ def exact_position_error(point, du1, dv1, du2, baseline, focal_length):
         b, m.
     focal_length : float
         f, px.
+    focal_length_v : float, optional
+        Vertical focal length, px (default ``focal_length``); the v row uses it.
 
     Returns
     -------
@@ -57,17 +68,19 @@ def exact_position_error(point, du1, dv1, du2, baseline, focal_length):
     """
     X, Y, Z = np.asarray(point, dtype=float).reshape(3)
     f, b = float(focal_length), float(baseline)
-    u1, v1, u2, _ = project_simplified_rig((X, Y, Z), b, f)
+    fv = _vertical_focal_length(focal_length, focal_length_v)
+    u1, v1, u2, _ = project_simplified_rig((X, Y, Z), b, f, fv)
     A = np.array([[-f, 0.0, u1 + du1],
-                  [0.0, -f, v1 + dv1],
+                  [0.0, -fv, v1 + dv1],
                   [-f, 0.0, u2 + du2]])
     rhs = np.array([(b / 2 + X) * f - (u1 + du1) * Z,
-                    Y * f - (v1 + dv1) * Z,
+                    Y * fv - (v1 + dv1) * Z,
                     (-b / 2 + X) * f - (u2 + du2) * Z])
     return np.linalg.solve(A, rhs)
 
 
-def first_order_position_error(du1, du2, distance, baseline, focal_length, dv1=0.0):
+def first_order_position_error(du1, du2, distance, baseline, focal_length, dv1=0.0,
+                               focal_length_v=None):
     """First-order errors (dX, dY, dZ), m, of eq. (2.44) (point on the axis, X = Y = 0).
 
     Parameters
@@ -80,16 +93,19 @@ def first_order_position_error(du1, du2, distance, baseline, focal_length, dv1=0
         b, m.
     focal_length : float
         f, px.
+    focal_length_v : float, optional
+        Vertical focal length, px, for dY (default ``focal_length``).
 
     Returns
     -------
     tuple of (dX, dY, dZ)
     """
     Z, f, b = float(distance), float(focal_length), float(baseline)
+    fv = _vertical_focal_length(focal_length, focal_length_v)
     du1 = np.asarray(du1, dtype=float)
     du2 = np.asarray(du2, dtype=float)
     dX = (du1 + du2) * Z / (2.0 * f)
-    dY = np.asarray(dv1, dtype=float) * Z / f
+    dY = np.asarray(dv1, dtype=float) * Z / fv
     dZ = (du2 - du1) * Z ** 2 / (f * b)
     return dX, dY, dZ
 
@@ -117,15 +133,16 @@ class PositionErrorRms(NamedTuple):
     dZ: float
 
 
-def predicted_rms_position_error(sigma_px, distance, baseline, focal_length):
+def predicted_rms_position_error(sigma_px, distance, baseline, focal_length, focal_length_v=None):
     """RMS dX, dY, dZ (m) predicted by eq. (2.44) for independent image errors of std ``sigma_px``.
 
     With du1, du2, dv1 independent, zero mean, std sigma:
-    ``rms dX = sigma Z / (sqrt(2) f)``, ``rms dY = sigma Z / f``,
-    ``rms dZ = sqrt(2) sigma Z^2 / (f b)``.
+    ``rms dX = sigma Z / (sqrt(2) f)``, ``rms dY = sigma Z / f_v``,
+    ``rms dZ = sqrt(2) sigma Z^2 / (f b)`` (``f_v = focal_length_v``, default f).
     """
     Z, f, b, s = float(distance), float(focal_length), float(baseline), float(sigma_px)
-    return PositionErrorRms(float(s * Z / (np.sqrt(2.0) * f)), float(s * Z / f),
+    fv = _vertical_focal_length(focal_length, focal_length_v)
+    return PositionErrorRms(float(s * Z / (np.sqrt(2.0) * f)), float(s * Z / fv),
                             float(np.sqrt(2.0) * s * Z ** 2 / (f * b)))
 
 
