@@ -33,7 +33,7 @@ from ..control.force_loop_dynamics import (closed_loop_bandwidth, estimate_frequ
                                            stability_margins)
 from ..runio import progress
 
-__all__ = ["SWEEP_FREQUENCIES_HZ", "sensor_delay_s", "build_linear_force_loop", "linearize_sampled_diagram",
+__all__ = ["SWEEP_FREQUENCIES_HZ", "sensor_delay_s", "build_linear_force_loop", "operating_context", "linearize_sampled_diagram",
            "linear_force_loop_analysis", "measure_force_frequency_response", "compare_responses",
            "plot_bode", "report_section"]
 
@@ -196,9 +196,13 @@ def linearize_sampled_diagram(diagram, context, input_port_index=0, output_port_
     return Gx[:, :n], Gx[:, n:], Gy[:, :n], Gy[:, n:], float(attribute.period_sec())
 
 
-def _operating_context(diagram, input_value):
+def operating_context(diagram, force_reference):
+    """Context of a :func:`build_linear_force_loop` diagram at its equilibrium: pressing at
+    F_r with the F/T pipeline's filter settled on F_r (the station model starts there)."""
     context = diagram.CreateDefaultContext()
-    diagram.get_input_port(0).FixValue(context, np.atleast_1d(np.asarray(input_value, float)))
+    pipeline = diagram.GetSubsystemByName("ft_pipeline")
+    pipeline.GetMyMutableContextFromRoot(context).SetDiscreteState([float(force_reference)])
+    diagram.get_input_port(0).FixValue(context, [float(force_reference)])
     return context
 
 
@@ -219,9 +223,9 @@ def linear_force_loop_analysis(scenario, rate_hz, options=None, servo_time_const
     nyquist = 0.5 / h
     f = np.geomspace(0.01, 0.999 * nyquist, 600) if frequencies_hz is None else np.asarray(frequencies_hz, float)
     closed = build_linear_force_loop(scenario, rate_hz, options, servo_time_constant, loop="closed")
-    A, B, C, D, period = linearize_sampled_diagram(closed, _operating_context(closed, options.force_reference_N))
+    A, B, C, D, period = linearize_sampled_diagram(closed, operating_context(closed, options.force_reference_N))
     opened = build_linear_force_loop(scenario, rate_hz, options, servo_time_constant, loop="open")
-    Ao, Bo, Co, Do, _ = linearize_sampled_diagram(opened, _operating_context(opened, options.force_reference_N))
+    Ao, Bo, Co, Do, _ = linearize_sampled_diagram(opened, operating_context(opened, options.force_reference_N))
     T = frequency_response(A, B, C, D, period, f)
     L = -frequency_response(Ao, Bo, Co, Do, period, f)
     poles = np.linalg.eigvals(A)
