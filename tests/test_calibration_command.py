@@ -28,11 +28,22 @@ def test_montecarlo_mode(tmp_path, capsys):
     assert "sigma 0.5 px" in capsys.readouterr().err, "progress lines expected on stderr"
 
 
-def test_failed_run_writes_metrics_with_error(tmp_path):
+def test_bad_input_exits_2_and_writes_metrics_with_error(tmp_path, capsys):
     out = tmp_path / "bad"
-    assert main(["calibrate", "--corners", str(tmp_path / "missing.npz"), "--out", str(out)]) == 1
+    assert main(["calibrate", "--corners", str(tmp_path / "missing.npz"), "--out", str(out)]) == 2
     metrics = json.loads((out / "metrics.json").read_text())
     assert "missing.npz" in metrics["error"] and "file not found" in metrics["error"]
-    assert main(["calibrate", "--images", str(tmp_path), "--out", str(out)]) == 1
+    assert "vfdrake calibrate: error: " in capsys.readouterr().err
+    assert main(["calibrate", "--images", str(tmp_path), "--out", str(out)]) == 2
     assert "--pattern" in json.loads((out / "metrics.json").read_text())["error"]
+
+
+def test_corners_file_with_a_non_rigid_robot_pose_is_named(tmp_path, capsys):
+    observations, _, _ = make_synthetic_dataset(5, 0.1, seed=0)
+    observations.X_BG[3, :3, :3] *= 1.001  # a scaled rotation: not a rigid pose
+    np.savez(tmp_path / "in.npz", object_points=observations.object_points, image_points=observations.image_points,
+             image_size=[320, 240], X_BG=observations.X_BG)
+    assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--out", str(tmp_path / "out")]) == 2
+    message = capsys.readouterr().err
+    assert "in.npz" in message and "X_BG[3]" in message and "non-rigid" in message, message
 

@@ -1,13 +1,18 @@
 """Tests of corners.npz, calibration.yaml, poses.txt and the image-folder loader (io.py)."""
+import copy
+
 import numpy as np
 import pytest
 import cv2
+import yaml
 
 from vfdrake.calibration.corners import render_chessboard_image
-from vfdrake.calibration.io import (load_corners_npz, load_image_folder, read_calibration_yaml, read_poses_txt,
-                                    save_corners_npz, write_calibration_yaml)
+from vfdrake.calibration.io import (CalibrationFileError, check_calibration_for_cameras, load_corners_npz,
+                                    load_image_folder, read_calibration_yaml, read_poses_txt, save_corners_npz,
+                                    write_calibration_yaml)
 from vfdrake.calibration.observations import NotEnoughViewsError, ObservationFormatError
 from vfdrake.calibration.pipeline import calibrate, make_synthetic_dataset, synthetic_target_poses
+from vfdrake.errors import BadInputError
 from vfdrake.geometry import invert_pose, pose_error
 
 
@@ -125,3 +130,92 @@ def test_image_folder_errors(image_folder, tmp_path):
     (tmp_path / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n")
     with pytest.raises(ObservationFormatError, match="1 poses but 3 images"):
         load_image_folder(tmp_path, (8, 6), 0.015)
+
+
+@pytest.fixture(scope="module")
+def calibration_document(tmp_path_factory):
+    observations, _, _ = make_synthetic_dataset(8, 0.1, seed=2)
+    path = write_calibration_yaml(tmp_path_factory.mktemp("cal") / "calibration.yaml", calibrate(observations))
+    return yaml.safe_load(path.read_text())
+
+
+def write_edited(tmp_path, document, edit):
+    document = copy.deepcopy(document)
+    edit(document)
+    path = tmp_path / "calibration.yaml"
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    return path
+
+
+def _scale_rotation(d, key):
+    d[key] = (np.array(d[key]) @ np.diag([1.02, 1.0, 1.0, 1.0])).tolist()
+
+
+@pytest.mark.parametrize("edit, pattern", [
+    (lambda d: d.pop("cameras"), r"missing field 'cameras'"),
+    (lambda d: d["cameras"][1].pop("K"), r"cameras\[1\]: missing field 'K'"),
+    (lambda d: _scale_rotation(d, "X_BC1"), r"X_BC1: rotation part is not orthonormal.*non-rigid"),
+    (lambda d: _scale_rotation(d["cameras"][1], "X_BC"), r"cameras\[1\]\.X_BC: .*non-rigid"),
+    (lambda d: _scale_rotation(d, "X_GT"), r"X_GT: .*non-rigid"),
+    (lambda d: d["cameras"][0]["K"][0].__setitem__(0, 0.0), r"cameras\[0\]\.K: focal lengths .* positive"),
+    (lambda d: d["cameras"][0]["K"][2].__setitem__(2, 0.0), r"cameras\[0\]\.K: expected \[\[alpha"),
+    (lambda d: d["cameras"][0]["K"][0].__setitem__(2, float("nan")), r"cameras\[0\]\.K: contains NaN"),
+    (lambda d: d["cameras"][0]["K"][0].__setitem__(2, 900.0), r"principal point .* outside the 320x240"),
+    (lambda d: d["cameras"][0].__setitem__("X_C1C", np.eye(3).tolist()), r"X_C1C: expected shape \(4, 4\)"),
+    (lambda d: d.__setitem__("image_size", [320, 0]), r"image_size: expected \[width, height\]"),
+    (lambda d: d["cameras"][1].__setitem__("dist", [0.1] * 7), r"cameras\[1\]\.dist: expected at most 5"),
+    (lambda d: d.__setitem__("setup", "hand-to-eye"), r"setup: unknown setup"),
+])
+def test_bad_calibration_yaml_names_file_and_field(tmp_path, calibration_document, edit, pattern):
+    path = write_edited(tmp_path, calibration_document, edit)
+    with pytest.raises(CalibrationFileError, match=pattern) as error:
+        read_calibration_yaml(path)
+    assert str(path) in str(error.value) and isinstance(error.value, BadInputError)
+
+
+def test_calibration_yaml_syntax_error_and_missing_file(tmp_path):
+    path = tmp_path / "calibration.yaml"
+    path.write_text("setup: eye-to-hand\ncameras:\n  - name: cam1\n    K: [[1, 0, 0], [0, 1, 0]\n")
+    with pytest.raises(CalibrationFileError, match=r"calibration\.yaml:\d+:\d+: YAML syntax error"):
+        read_calibration_yaml(path)
+    with pytest.raises(CalibrationFileError, match="calibration file not found"):
+        read_calibration_yaml(tmp_path / "nope.yaml")
+
+
+def test_calibration_checked_against_the_cameras(tmp_path, calibration_document):
+    path = write_edited(tmp_path, calibration_document, lambda d: None)
+    data = read_calibration_yaml(path)
+    assert check_calibration_for_cameras(path, data, [(320, 240), (320, 240)]) is data
+    with pytest.raises(CalibrationFileError, match="calibrated for 320x240 images but camera 1 .* 640x480"):
+        check_calibration_for_cameras(path, data, [(640, 480), (640, 480)])
+    with pytest.raises(CalibrationFileError, match="2 camera\\(s\\) calibrated but the scenario has 3"):
+        check_calibration_for_cameras(path, data, [(320, 240)] * 3)
+
+
+def test_poses_txt_unit_mistakes_are_detected(tmp_path):
+    path = tmp_path / "poses.txt"
+    path.write_text("1 0 0 1050  0 1 0 -120  0 0 1 900  0 0 0 1\n")
+    with pytest.raises(CalibrationFileError, match="looks like millimetres: pass --pose-units mm"):
+        read_poses_txt(path, "m")
+    assert read_poses_txt(path, "mm")[0, 0, 3] == pytest.approx(1.05)
+    path.write_text("1 0 0 1.05  0 1 0 -0.12  0 0 1 0.9  0 0 0 1\n")
+    with pytest.raises(CalibrationFileError, match="looks like metres"):
+        read_poses_txt(path, "mm")
+    path.write_text("1 0 0 nan  0 1 0 0  0 0 1 0  0 0 0 1\n")
+    with pytest.raises(CalibrationFileError, match="poses.txt:1: pose contains NaN"):
+        read_poses_txt(path)
+    with pytest.raises(CalibrationFileError, match="poses file not found"):
+        read_poses_txt(tmp_path / "missing.txt")
+
+
+def test_corners_npz_with_non_rigid_pose_is_a_file_error(tmp_path):
+    observations, _, _ = make_synthetic_dataset(4, 0.1, seed=0)
+    X_BG = observations.X_BG.copy()
+    X_BG[2, :3, :3] = X_BG[2, :3, :3].T * 0.5  # scaled
+    np.savez(tmp_path / "c.npz", object_points=observations.object_points, image_points=observations.image_points,
+             image_size=[320, 240], X_BG=X_BG)
+    with pytest.raises(CalibrationFileError, match=r"c\.npz: X_BG\[2\].*non-rigid"):
+        load_corners_npz(tmp_path / "c.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(CalibrationFileError, match="junk.npz: not a readable .npz file"):
+        load_corners_npz(tmp_path / "junk.npz")

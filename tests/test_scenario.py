@@ -121,3 +121,68 @@ def test_plane_pose_lies_on_the_plane():
         assert p[2] == pytest.approx(p1 * p[0] + p2 * p[1] + p4, abs=1e-12)
     n = X[:3, 2]
     assert np.allclose(n, np.array([-p1, -p2, 1]) / np.linalg.norm([-p1, -p2, 1]))
+
+
+def test_scenario_error_is_bad_input():
+    from vfdrake.errors import BadInputError
+    assert issubclass(ScenarioError, BadInputError) and issubclass(ScenarioError, ValueError)
+
+
+def test_yaml_syntax_error_gives_file_and_line(tmp_path):
+    path = write(tmp_path, """
+        scenario:
+          pen:
+            x: 1.0
+           y: 0.2
+        """)
+    with pytest.raises(ScenarioError) as error:
+        load_scenario(path)
+    message = str(error.value)
+    assert message.startswith(f"{path}:5:") and "YAML syntax error" in message, message
+    assert "\n" not in message, "one line"
+
+
+@pytest.mark.parametrize("body, field, expected", [
+    # NaN / inf anywhere a number is read
+    ("whiteboard: {p2: .nan}", r"whiteboard\.p2", "finite number"),
+    ("cameras: [{name: camera1, fx: .inf}]", r"cameras\[0\]\.fx", "finite number"),
+    ("robot: {q_initial_deg: [0, 15, .nan, 0, 65, 0]}", r"robot\.q_initial_deg\[2\]", "finite number"),
+    # millimetres where metres are expected
+    ("pen: {x: 1200}", r"pen\.x", "1200 mm is 1.2 m"),
+    ("table: {height: 700}", r"table\.height", "700 mm is 0.7 m"),
+    ("whiteboard: {dot_radius: 8}", r"whiteboard\.dot_radius", "8 mm is 0.008 m"),
+    ("robot: {draw_ready_tip_xyz: [1050, 80, 820]}", r"robot\.draw_ready_tip_xyz", "1050 mm is 1.05 m"),
+    ("whiteboard: {dots: [{x: -90, y: 60}, {x: 90, y: 60}]}", r"whiteboard\.dots\[0\]", "millimetres"),
+    ("calibration_target: {xyz_GT: [-99, -29, 23]}", r"calibration_target\.xyz_GT", "millimetres"),
+    # degrees where a slope is expected, metres where pixels are expected
+    ("whiteboard: {p1: -2.7}", r"whiteboard\.p1", r"tilt in degrees, the slope is -0\.0472"),
+    ("cameras: [{name: camera1, fx: 0.008}]", r"cameras\[0\] \(camera1\)\.fx", "focal lengths in pixels"),
+    # ranges, sizes and shapes
+    ("cameras: [{name: camera1, width: 0}]", r"cameras\[0\] \(camera1\)\.width/height", "16-4096 pixels"),
+    ("cameras: [{name: camera1, height: -240}]", r"cameras\[0\] \(camera1\)\.width/height", "320x-240"),
+    ("cameras: [{name: camera1, principal_point: [400, 120]}]", r"principal_point", "outside the 320x240"),
+    ("robot: {q_initial_deg: [0, 150, 10, 0, 65, 0]}", r"robot\.q_initial_deg\[1\]", r"limits \[-90, 110\] deg"),
+    ("robot: {q_initial_deg: [0, 15, 10]}", r"robot\.q_initial_deg", "needs 6 values"),
+    ("whiteboard: {center_xy: [1.0]}", r"whiteboard\.center_xy", "needs 2 values"),
+    ("whiteboard: {dots: [{x: 0.0, y: 0.0}, {x: 0.001, y: 0.0}]}", r"whiteboard\.dots\[1\]", "two radii"),
+    ("force_sensor: {noise_std_N: -1}", r"force_sensor\.noise_std_N", r"\[0, 100\] N"),
+    ("image: {noise_sigma_gray: 300}", r"image\.noise_sigma_gray", "gray levels"),
+    ("seed: -3", r"scenario\.seed", "numpy seed"),
+    ("control: {T_rob_s: 0}", r"control\.T_rob_s", r"\[0.001, 1\] s"),
+])
+def test_implausible_field_is_named_with_what_was_expected(tmp_path, body, field, expected):
+    path = write(tmp_path, f"scenario:\n  {body}\n")
+    with pytest.raises(ScenarioError) as error:
+        load_scenario(path)
+    message = str(error.value)
+    assert str(path) in message
+    import re
+    assert re.search(field, message), f"field {field!r} not named in {message!r}"
+    assert re.search(expected, message), f"{expected!r} not in {message!r}"
+
+
+def test_shipped_scenarios_are_plausible():
+    paths = sorted((models_dir() / "scenarios").glob("*.yaml"))
+    assert len(paths) >= 2, "default.yaml and tilted.yaml expected"
+    names = [load_scenario(path).name for path in paths]  # raises on any implausible field
+    assert "default" in names

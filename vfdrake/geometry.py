@@ -15,7 +15,8 @@ from scipy.spatial.transform import Rotation
 __all__ = [
     "skew", "make_pose", "invert_pose", "transform_points", "rotation_from_rotvec",
     "rotvec_from_rotation", "pose_from_rotvec_translation", "rotvec_translation_from_pose",
-    "rotation_angle_deg", "pose_error", "orthonormalize", "check_pose", "rpy_deg_from_rotation",
+    "rotation_angle_deg", "pose_error", "orthonormalize", "check_pose", "check_rotation",
+    "rpy_deg_from_rotation",
 ]
 
 
@@ -106,22 +107,56 @@ def orthonormalize(R):
     return U @ D @ Vt
 
 
-def check_pose(X, name="pose", tol=1e-6):
-    """Raise ValueError naming ``name`` unless X is a finite rigid 4x4 pose.
+def check_pose(X, name="pose", tol=1e-6, error=ValueError):
+    """Raise ``error`` naming ``name`` unless X is a finite rigid 4x4 pose.
 
-    Returns the pose as a float array of shape (4, 4).
+    Parameters
+    ----------
+    X : array_like, shape (4, 4)
+    name : str
+        What the pose is (file and field for user input), put at the start of the message.
+    tol : float
+        Largest accepted deviation of R^T R from I, of det R from 1 and of the last row.
+    error : type
+        Exception class to raise (e.g. :class:`vfdrake.errors.BadInputError` for a pose read
+        from a user's file); default ValueError.
+
+    Returns
+    -------
+    numpy.ndarray, shape (4, 4)
+        The pose as a float array.
     """
-    X = np.asarray(X, dtype=float)
+    try:
+        X = np.asarray(X, dtype=float)
+    except (TypeError, ValueError):
+        raise error(f"{name}: expected a 4x4 pose of numbers") from None
     if X.shape != (4, 4):
-        raise ValueError(f"{name}: expected a 4x4 pose, got shape {X.shape}")
+        raise error(f"{name}: expected a 4x4 pose, got shape {X.shape}")
     if not np.all(np.isfinite(X)):
-        raise ValueError(f"{name}: pose contains NaN or infinite values")
-    R = X[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > tol or abs(np.linalg.det(R) - 1.0) > tol:
-        raise ValueError(f"{name}: rotation part is not orthonormal with det +1 (non-rigid pose)")
+        raise error(f"{name}: pose contains NaN or infinite values")
+    check_rotation(X[:3, :3], name, tol=tol, error=error)
     if np.abs(X[3] - [0, 0, 0, 1]).max() > tol:
-        raise ValueError(f"{name}: last row must be [0, 0, 0, 1], got {X[3].tolist()}")
+        raise error(f"{name}: last row must be [0, 0, 0, 1], got {X[3].tolist()}")
     return X
+
+
+def check_rotation(R, name="rotation", tol=1e-6, error=ValueError):
+    """Raise ``error`` naming ``name`` unless R (3, 3) is a finite rotation matrix (R^T R = I, det +1).
+
+    The message gives the measured deviation, so that a scaled, sheared, mirrored or transposed-
+    with-translation matrix is told apart from print rounding. Returns R as a float array.
+    """
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3):
+        raise error(f"{name}: expected a 3x3 rotation, got shape {R.shape}")
+    if not np.all(np.isfinite(R)):
+        raise error(f"{name}: rotation contains NaN or infinite values")
+    deviation = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if deviation > tol or abs(det - 1.0) > tol:
+        raise error(f"{name}: rotation part is not orthonormal with det +1 (non-rigid pose: "
+                    f"max |R^T R - I| = {deviation:.3g}, det R = {det:.6g}, tolerance {tol:g})")
+    return R
 
 
 def rpy_deg_from_rotation(R):

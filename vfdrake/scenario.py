@@ -15,6 +15,8 @@ from typing import List
 
 import numpy as np
 
+from .errors import BadInputError, millimetre_hint
+
 __all__ = [
     "RobotConfig", "CameraConfig", "ImageConfig", "ForceSensorConfig", "WhiteboardConfig",
     "PenConfig", "TableConfig", "CalibrationTargetConfig", "ControlConfig", "FaultConfig", "Scenario",
@@ -23,7 +25,7 @@ __all__ = [
 ]
 
 
-class ScenarioError(ValueError):
+class ScenarioError(BadInputError):
     """A scenario file or value is invalid; the message names the file and the field."""
 
 
@@ -223,6 +225,11 @@ def _check(condition, path, field, message):
 
 def validate_scenario(s: Scenario, path="<scenario>"):
     """Semantic checks; raises ScenarioError naming the file and the field."""
+    _check(len(s.cameras) in (1, 2), path, "cameras", "one or two cameras")
+    for i, c in enumerate(s.cameras):
+        _check(16 <= c.width <= 4096 and 16 <= c.height <= 4096, path, f"cameras[{i}] ({c.name}).width/height",
+               f"image size {c.width}x{c.height} px: width and height must be 16-4096 pixels")
+    check_plausible(s, path)  # per-field ranges first: the relations below assume sane values
     _check(0 < s.time_step <= 0.005, path, "time_step", f"must be in (0, 0.005] s, got {s.time_step}")
     _check(len(s.robot.q_initial_deg) == 6, path, "robot.q_initial_deg", "needs 6 joint angles")
     _check(len(s.robot.draw_ready_tip_xyz) == 3, path, "robot.draw_ready_tip_xyz", "needs [x, y, z] in metres")
@@ -230,13 +237,10 @@ def validate_scenario(s: Scenario, path="<scenario>"):
            "contains NaN or inf")
     _check(0.01 <= s.robot.servo_velocity_time_constant_s <= 1.0, path,
            "robot.servo_velocity_time_constant_s", "must be in [0.01, 1] s")
-    _check(len(s.cameras) in (1, 2), path, "cameras", "one or two cameras")
     names = [c.name for c in s.cameras]
     _check(len(set(names)) == len(names), path, "cameras", f"camera names must differ: {names}")
     for i, c in enumerate(s.cameras):
         f = f"cameras[{i}] ({c.name})"
-        _check(16 <= c.width <= 4096 and 16 <= c.height <= 4096, path, f + ".width/height",
-               f"image size {c.width}x{c.height} out of range")
         _check(c.fx > 0 and c.fy > 0, path, f + ".fx/fy", "focal lengths must be positive (pixels)")
         _check(len(c.position) == 3 and len(c.look_at) == 3 and len(c.up) == 3, path,
                f + ".position/look_at/up", "need 3 coordinates each")
@@ -258,25 +262,137 @@ def validate_scenario(s: Scenario, path="<scenario>"):
     _check(s.time_step <= fs.sample_period_s <= 0.2, path, "force_sensor.sample_period_s",
            "must be between the plant step and 0.2 s")
     wb = s.whiteboard
-    _check(abs(wb.p1) < 0.5 and abs(wb.p2) < 0.5, path, "whiteboard.p1/p2",
-           "plane slopes above 0.5 (about 27 degrees) are not supported")
-    _check(abs(wb.p4) < 5.0, path, "whiteboard.p4", f"plane offset {wb.p4} m is implausible; "
-           "p4 is metres (did you give millimetres?)")
+    _check(abs(wb.p4) < 5.0, path, "whiteboard.p4", f"plane offset {wb.p4:g} m is implausible, expected "
+           f"|p4| < 5 m (p4 is metres){millimetre_hint(wb.p4, 5.0)}")
     z_centre = wb.p1 * wb.center_xy[0] + wb.p2 * wb.center_xy[1] + wb.p4
     _check(s.table.height + 0.03 <= z_centre <= s.table.height + 0.6, path, "whiteboard.p4",
            f"the board surface at its centre would be at Z = {z_centre:.3f} m; it must lie 0.03-0.6 m above "
            f"the table top (Z = {s.table.height} m)")
     _check(len(wb.dots) >= 2, path, "whiteboard.dots", "needs at least two dots to draw a line")
-    for j, d in enumerate(wb.dots):
-        _check(abs(d.x) + wb.dot_radius < wb.half_size[0] and abs(d.y) + wb.dot_radius < wb.half_size[1],
-               path, f"whiteboard.dots[{j}]", f"({d.x}, {d.y}) lies off the {2 * wb.half_size[0]} x "
-               f"{2 * wb.half_size[1]} m board (board coordinates are metres from its centre)")
     pen = s.pen
     _check(pen.start in ("table", "gripper"), path, "pen.start", f"'table' or 'gripper', got '{pen.start}'")
     _check(pen.tip_stiffness_N_per_m > 0, path, "pen.tip_stiffness_N_per_m", "must be > 0")
     _check(abs(s.faults.board_shift_m) <= 0.1, path, "faults.board_shift_m", "at most 0.1 m")
     _check(s.control.rate_hz in (15.0, 30.0) or 1 <= s.control.rate_hz <= 100, path, "control.rate_hz",
            "must be in [1, 100] Hz (the thesis: 15 or 30)")
+
+
+def yaml_error_message(path, error):
+    """One line for a YAML syntax error: ``FILE:LINE:COLUMN: YAML syntax error: <problem>``."""
+    mark = getattr(error, "problem_mark", None)
+    where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else f"{path}"
+    problem = getattr(error, "problem", None) or str(error)
+    context = getattr(error, "context", None)
+    context_mark = getattr(error, "context_mark", None)
+    if context and context_mark is not None:
+        context += f" started at line {context_mark.line + 1}"
+    text = f"{where}: YAML syntax error: {problem}" + (f" ({context})" if context else "")
+    return " ".join(text.split())
+
+
+#: Largest plausible distance of a workspace position from the robot base, m (the arm reaches
+#: about 1.8 m; the cameras stand about 3 m away). A larger value is named, with a millimetre hint.
+PLAUSIBLE_WORKSPACE_M = 6.0
+
+
+def _check_vector(values, size, path, field, unit, plausible_max=None):
+    """``values`` has ``size`` finite entries each at most ``plausible_max`` in magnitude."""
+    _check(len(values) == size, path, field, f"needs {size} values ({unit}), got {len(values)}")
+    _check(all(math.isfinite(v) for v in values), path, field, f"contains NaN or inf: {list(values)}")
+    if plausible_max is not None:
+        worst = max(values, key=abs)
+        hint = millimetre_hint(worst, plausible_max) if unit == "m" else ""
+        _check(abs(worst) <= plausible_max, path, field,
+               f"{worst:g} {unit} is implausible, expected magnitudes up to {plausible_max:g} {unit}{hint}")
+
+
+def _check_range(value, low, high, path, field, unit, hint=""):
+    """``low <= value <= high`` (finite); the message gives the expected range and unit."""
+    ok = math.isfinite(value) and low <= value <= high
+    _check(ok, path, field, f"must be in [{low:g}, {high:g}] {unit}, got {value:g}{hint}")
+
+
+def check_plausible(s: Scenario, path="<scenario>"):
+    """Plausible ranges per field: NaN/inf, wrong sizes and wrong units (mm for m, degrees for
+    slopes, metres for pixel focal lengths) are named with the field and what was expected."""
+    from .kinematics import ArmKinematics
+    _check(bool(s.name.strip()), path, "name", "must not be empty")
+    _check(0 <= s.seed < 2 ** 32, path, "seed", f"must be in [0, 2^32) (a numpy seed), got {s.seed}")
+    _check_vector(s.robot.q_initial_deg, 6, path, "robot.q_initial_deg", "deg")
+    arm = ArmKinematics()
+    lower, upper = np.degrees(arm.q_lower), np.degrees(arm.q_upper)
+    for j, q in enumerate(s.robot.q_initial_deg):
+        _check(lower[j] <= q <= upper[j], path, f"robot.q_initial_deg[{j}]",
+               f"joint {j + 1} at {q:g} deg is outside its limits [{lower[j]:g}, {upper[j]:g}] deg")
+    _check_vector(s.robot.draw_ready_tip_xyz, 3, path, "robot.draw_ready_tip_xyz", "m", PLAUSIBLE_WORKSPACE_M)
+    _check_range(s.robot.servo_position_gain, 0.0, 100.0, path, "robot.servo_position_gain", "1/s")
+    _check(s.robot.servo_position_gain > 0, path, "robot.servo_position_gain", "must be > 0 1/s")
+    for field in ("joint_pd_stiffness", "gripper_pd_stiffness", "gripper_pd_damping"):
+        value = getattr(s.robot, field)
+        _check(math.isfinite(value) and value > 0, path, f"robot.{field}", f"must be > 0, got {value:g}")
+    for i, c in enumerate(s.cameras):
+        f = f"cameras[{i}] ({c.name})"
+        _check(bool(c.name.strip()), path, f"cameras[{i}].name", "must not be empty")
+        for name in ("fx", "fy"):
+            value = getattr(c, name)
+            hint = (" (fx/fy are focal lengths in pixels, f / pixel pitch; the thesis's cameras have about 816 "
+                    "and 854; did you give the focal length in metres or millimetres?)" if 0 < value < 10 else "")
+            _check_range(value, 10.0, 100000.0, path, f"{f}.{name}", "px", hint)
+        if len(c.principal_point) == 2:
+            u0, v0 = c.principal_point
+            _check(math.isfinite(u0) and math.isfinite(v0) and 0 <= u0 <= c.width and 0 <= v0 <= c.height,
+                   path, f + ".principal_point", f"[{u0:g}, {v0:g}] px lies outside the {c.width}x{c.height} image")
+        _check_vector(c.position, 3, path, f + ".position", "m", PLAUSIBLE_WORKSPACE_M)
+        _check_vector(c.look_at, 3, path, f + ".look_at", "m", PLAUSIBLE_WORKSPACE_M)
+        _check_vector(c.up, 3, path, f + ".up", "(direction)")
+        _check(np.linalg.norm(c.up) > 1e-9, path, f + ".up", "must not be the zero vector")
+    _check_range(s.image.noise_sigma_gray, 0.0, 128.0, path, "image.noise_sigma_gray", "gray levels")
+    _check_range(s.image.blur_sigma_px, 0.0, 20.0, path, "image.blur_sigma_px", "px")
+    fs = s.force_sensor
+    _check_range(fs.noise_std_N, 0.0, 100.0, path, "force_sensor.noise_std_N", "N")
+    _check_range(fs.noise_std_Nm, 0.0, 10.0, path, "force_sensor.noise_std_Nm", "N m")
+    _check_vector(fs.bias, 6, path, "force_sensor.bias", "N and N m", 1000.0)
+    _check_range(fs.bias_drift_N_per_s, -10.0, 10.0, path, "force_sensor.bias_drift_N_per_s", "N/s")
+    _check(math.isfinite(fs.tare_time_s), path, "force_sensor.tare_time_s", "must be finite (negative: never)")
+    wb = s.whiteboard
+    for name in ("p1", "p2"):
+        value = getattr(wb, name)
+        hint = ""
+        if 0.5 <= abs(value) <= 27.0:
+            hint = (f"; {name} is the slope dZ/d{'X' if name == 'p1' else 'Y'} (dimensionless); if {value:g} is a "
+                    f"tilt in degrees, the slope is {math.tan(math.radians(value)):.4f}")
+        _check(abs(value) < 0.5, path, f"whiteboard.{name}",
+               f"slope {value:g} is above 0.5 (about 27 degrees), which is not supported{hint}")
+    _check_vector(wb.center_xy, 2, path, "whiteboard.center_xy", "m", PLAUSIBLE_WORKSPACE_M)
+    _check_range(wb.yaw_deg, -360.0, 360.0, path, "whiteboard.yaw_deg", "deg")
+    _check_range(wb.dot_radius, 0.001, 0.05, path, "whiteboard.dot_radius", "m", millimetre_hint(wb.dot_radius, 0.05))
+    _check_vector(wb.half_size, 2, path, "whiteboard.half_size", "m", 2.0)
+    _check(min(wb.half_size) > 0, path, "whiteboard.half_size", f"must be positive, got {wb.half_size}")
+    for j, d in enumerate(wb.dots):
+        _check(math.isfinite(d.x) and math.isfinite(d.y), path, f"whiteboard.dots[{j}]", "contains NaN or inf")
+        _check(abs(d.x) + wb.dot_radius < wb.half_size[0] and abs(d.y) + wb.dot_radius < wb.half_size[1],
+               path, f"whiteboard.dots[{j}]", f"({d.x:g}, {d.y:g}) lies off the {2 * wb.half_size[0]:g} x "
+               f"{2 * wb.half_size[1]:g} m board (board coordinates are metres from its centre)"
+               f"{millimetre_hint(max(abs(d.x), abs(d.y)), min(wb.half_size))}")
+        if j > 0:
+            gap = math.hypot(d.x - wb.dots[j - 1].x, d.y - wb.dots[j - 1].y)
+            _check(gap > 2 * wb.dot_radius, path, f"whiteboard.dots[{j}]",
+                   f"lies {gap:.4f} m from dots[{j - 1}]; a line needs dots more than two radii "
+                   f"({2 * wb.dot_radius:g} m) apart")
+    pen = s.pen
+    for name in ("x", "y"):
+        value = getattr(pen, name)
+        _check(abs(value) <= PLAUSIBLE_WORKSPACE_M, path, f"pen.{name}",
+               f"{value:g} m is implausible, expected up to {PLAUSIBLE_WORKSPACE_M:g} m from the robot base"
+               f"{millimetre_hint(value, PLAUSIBLE_WORKSPACE_M)}")
+    _check_range(pen.yaw_deg, -360.0, 360.0, path, "pen.yaw_deg", "deg")
+    _check_range(pen.tip_stiffness_N_per_m, 1.0, 1.0e6, path, "pen.tip_stiffness_N_per_m", "N/m")
+    _check_vector(s.table.center_xy, 2, path, "table.center_xy", "m", PLAUSIBLE_WORKSPACE_M)
+    _check_range(s.table.height, 0.2, 1.5, path, "table.height", "m", millimetre_hint(s.table.height, 1.5))
+    ct = s.calibration_target
+    _check_vector(ct.rpy_deg_GT, 3, path, "calibration_target.rpy_deg_GT", "deg", 360.0)
+    _check_vector(ct.xyz_GT, 3, path, "calibration_target.xyz_GT", "m", 0.5)
+    _check_range(s.control.T_rob_s, 0.001, 1.0, path, "control.T_rob_s", "s")
 
 
 def load_scenario(path=None) -> Scenario:
@@ -295,7 +411,9 @@ def load_scenario(path=None) -> Scenario:
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:
-        raise ScenarioError(f"{path}: not valid YAML: {error}") from None
+        raise ScenarioError(yaml_error_message(path, error)) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ScenarioError(f"{path}: cannot read the scenario file ({error})") from None
     if not isinstance(raw, dict) or "scenario" not in raw:
         raise ScenarioError(f"{path}: the file must have one top-level key 'scenario'")
     unknown = set(raw) - {"scenario"}
@@ -345,6 +463,8 @@ def _check_raw(value, schema, where, path):
     if schema is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(f"{path}: {where}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ScenarioError(f"{path}: {where}: expected a finite number, got {value!r}")
     elif schema is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(f"{path}: {where}: expected an integer, got {value!r}")

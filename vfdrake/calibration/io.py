@@ -11,6 +11,7 @@
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,7 @@ import numpy as np
 import yaml
 import cv2
 
+from ..errors import BadInputError
 from ..geometry import check_pose, orthonormalize
 from .corners import (detect_chessboard_corners, is_symmetric_pattern, resolve_corner_order,
                       resolve_orders_with_robot_poses)
@@ -27,9 +29,20 @@ from .observations import (SETUPS, CalibrationError, CalibrationEstimate, Calibr
 from .pipeline import chessboard_object_points
 
 __all__ = [
-    "IMAGE_SUFFIXES", "save_corners_npz", "load_corners_npz", "write_calibration_yaml",
-    "read_calibration_yaml", "read_poses_txt", "ImageFolderReport", "load_image_folder",
+    "CalibrationFileError", "IMAGE_SUFFIXES", "save_corners_npz", "load_corners_npz", "write_calibration_yaml",
+    "read_calibration_yaml", "check_calibration_for_cameras", "read_poses_txt", "ImageFolderReport",
+    "load_image_folder",
 ]
+
+class CalibrationFileError(ObservationFormatError, BadInputError):
+    """A calibration input file (corners.npz, calibration.yaml, poses.txt, image folder) is
+    malformed; the message names the file (and line), the field and what was expected."""
+
+
+#: Largest plausible gripper distance from the robot base in poses.txt, m (larger: mm given as m).
+MAX_POSE_DISTANCE_M = 5.0
+#: Poses read as mm whose grippers all lie within this of the base were written in metres, m.
+MIN_POSE_SPREAD_M = 0.01
 
 #: File suffixes read as images (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -60,15 +73,15 @@ def load_corners_npz(path, setup=None):
     """
     path = Path(path)
     if not path.is_file():
-        raise ObservationFormatError(f"{path}: file not found")
+        raise CalibrationFileError(f"{path}: file not found")
     try:
         data = np.load(path, allow_pickle=False)
     except Exception as error:  # noqa: BLE001 - any unreadable file
-        raise ObservationFormatError(f"{path}: not a readable .npz file ({error})") from None
+        raise CalibrationFileError(f"{path}: not a readable .npz file ({error})") from None
     with data:
         for key in ("object_points", "image_points", "image_size"):
             if key not in data.files:
-                raise ObservationFormatError(f"{path}: missing field '{key}' (has {sorted(data.files)})")
+                raise CalibrationFileError(f"{path}: missing field '{key}' (has {sorted(data.files)})")
         X_BG = data["X_BG"] if "X_BG" in data.files else None
         file_setup = str(data["setup"]) if "setup" in data.files else None
         setup = setup or file_setup or ("eye-to-hand" if X_BG is not None else "camera-only")
@@ -81,8 +94,8 @@ def load_corners_npz(path, setup=None):
             kwargs["camera_names"] = [str(s) for s in data["camera_names"]]
     try:
         return CalibrationObservations(**kwargs)
-    except ObservationFormatError as error:
-        raise ObservationFormatError(f"{path}: {error}") from None
+    except ValueError as error:  # ObservationFormatError, or a non-rigid X_BG (check_pose)
+        raise CalibrationFileError(f"{path}: {error}") from None
 
 
 # ------------------------------------------------------------------------------ calibration.yaml
@@ -175,12 +188,47 @@ def _read_matrix(value, shape, where):
     try:
         M = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ObservationFormatError(f"{where}: not a numeric matrix") from None
-    if M.shape != shape:
-        raise ObservationFormatError(f"{where}: expected shape {shape}, got {M.shape}")
+        raise CalibrationFileError(f"{where}: not a numeric matrix") from None
+    if shape is not None and M.shape != shape:
+        raise CalibrationFileError(f"{where}: expected shape {shape}, got {M.shape}")
     if not np.all(np.isfinite(M)):
-        raise ObservationFormatError(f"{where}: contains NaN or infinite values")
+        raise CalibrationFileError(f"{where}: contains NaN or infinite values")
     return M
+
+
+def _read_pose(value, where):
+    """A rigid 4x4 pose from a YAML field; errors name ``where``."""
+    M = _read_matrix(value, (4, 4), where)
+    return check_pose(M, where, tol=1e-5, error=CalibrationFileError)
+
+
+def _read_K(value, where, image_size):
+    """A camera matrix K (3, 3): positive focal lengths, [0 0 1] last row, zero below the diagonal."""
+    K = _read_matrix(value, (3, 3), where)
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise CalibrationFileError(f"{where}: focal lengths K[0][0] = {K[0, 0]:g}, K[1][1] = {K[1, 1]:g} px must be "
+                                   "positive")
+    if np.abs(K[2] - [0.0, 0.0, 1.0]).max() > 1e-9 or abs(K[1, 0]) > 1e-9:
+        raise CalibrationFileError(f"{where}: expected [[alpha, gamma, u0], [0, beta, v0], [0, 0, 1]] (pixels), "
+                                   f"got {K.tolist()}")
+    if image_size is not None:
+        w, h = image_size
+        if not (0 <= K[0, 2] <= w and 0 <= K[1, 2] <= h):
+            raise CalibrationFileError(f"{where}: principal point ({K[0, 2]:g}, {K[1, 2]:g}) px lies outside the "
+                                       f"{w}x{h} image")
+    return K
+
+
+def _read_image_size(value, where):
+    if value is None:
+        return None
+    try:
+        size = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise CalibrationFileError(f"{where}: expected [width, height] in pixels, got {value!r}") from None
+    if len(size) != 2 or not all(math.isfinite(v) and v == int(v) and v > 0 for v in size):
+        raise CalibrationFileError(f"{where}: expected [width, height] positive whole pixels, got {value!r}")
+    return [int(size[0]), int(size[1])]
 
 
 def read_calibration_yaml(path):
@@ -190,57 +238,115 @@ def read_calibration_yaml(path):
     -------
     dict
         ``setup``, ``image_size``, ``camera_names``, ``estimate`` (CalibrationEstimate), ``rms_px``,
-        ``std`` and the raw ``document``; matrices as numpy arrays. Errors name the file and field.
+        ``std`` and the raw ``document``; matrices as numpy arrays.
+
+    Raises
+    ------
+    CalibrationFileError
+        Missing file or field, YAML syntax (with the line), wrong shapes, NaN/inf, a K with a
+        non-positive focal length or a principal point outside the image, a non-rigid pose
+        (X_C1C, X_C1C2, X_BC1/X_GC1, X_GT/X_BT, cameras[k].X_BC/X_GC). The message names the
+        file and the field.
     """
     path = Path(path)
     if not path.is_file():
-        raise ObservationFormatError(f"{path}: file not found")
+        raise CalibrationFileError(f"{path}: calibration file not found")
     try:
         with open(path) as stream:
             document = yaml.safe_load(stream)
     except yaml.YAMLError as error:
-        raise ObservationFormatError(f"{path}: not valid YAML ({error})") from None
-    if not isinstance(document, dict) or "cameras" not in document:
-        raise ObservationFormatError(f"{path}: missing field 'cameras'")
+        mark = getattr(error, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
+        problem = getattr(error, "problem", None) or str(error)
+        raise CalibrationFileError(" ".join(f"{where}: YAML syntax error: {problem}".split())) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise CalibrationFileError(f"{path}: cannot read the calibration file ({error})") from None
+    if not isinstance(document, dict):
+        raise CalibrationFileError(f"{path}: expected a mapping with 'cameras' (calibration.yaml of vfdrake calibrate)")
+    if "cameras" not in document:
+        raise CalibrationFileError(f"{path}: missing field 'cameras' (has {sorted(map(str, document))})")
     setup = document.get("setup", "eye-to-hand")
     if setup not in SETUPS:
-        raise ObservationFormatError(f"{path}: setup: unknown setup {setup!r}")
+        raise CalibrationFileError(f"{path}: setup: unknown setup {setup!r}; expected one of {SETUPS}")
+    image_size = _read_image_size(document.get("image_size"), f"{path}: image_size")
     cameras = document["cameras"]
     if not isinstance(cameras, list) or not cameras:
-        raise ObservationFormatError(f"{path}: cameras: expected a non-empty list")
+        raise CalibrationFileError(f"{path}: cameras: expected a non-empty list")
+    pose_key = {"eye-to-hand": "X_BC", "eye-in-hand": "X_GC"}.get(setup)
     K, dist, X_C1C, names = [], [], [], []
     for k, camera in enumerate(cameras):
         where = f"{path}: cameras[{k}]"
         if not isinstance(camera, dict) or "K" not in camera:
-            raise ObservationFormatError(f"{where}: missing field 'K'")
-        K.append(_read_matrix(camera["K"], (3, 3), f"{where}.K"))
-        dist.append(np.asarray(camera.get("dist", [0.0, 0.0]), dtype=float))
+            raise CalibrationFileError(f"{where}: missing field 'K'")
+        K.append(_read_K(camera["K"], f"{where}.K", image_size))
+        d = np.asarray(_read_matrix([camera.get("dist", [0.0, 0.0])], None, f"{where}.dist")).ravel()
+        if d.size > 5:
+            raise CalibrationFileError(f"{where}.dist: expected at most 5 coefficients [k1, k2, p1, p2, k3], "
+                                       f"got {d.size}")
+        dist.append(d)
         names.append(str(camera.get("name", f"cam{k + 1}")))
         if "X_C1C" in camera:
-            X = check_pose(_read_matrix(camera["X_C1C"], (4, 4), f"{where}.X_C1C"), f"{where}.X_C1C", tol=1e-5)
+            X = _read_pose(camera["X_C1C"], f"{where}.X_C1C")
         elif k == 0:
             X = np.eye(4)
         elif k == 1 and "X_C1C2" in document:
-            X = check_pose(_read_matrix(document["X_C1C2"], (4, 4), f"{path}: X_C1C2"), f"{path}: X_C1C2", tol=1e-5)
+            X = _read_pose(document["X_C1C2"], f"{path}: X_C1C2")
         else:
-            raise ObservationFormatError(f"{where}: missing field 'X_C1C'")
+            raise CalibrationFileError(f"{where}: missing field 'X_C1C'")
         X_C1C.append(X)
+        if pose_key and pose_key in camera:
+            _read_pose(camera[pose_key], f"{where}.{pose_key}")
+    if np.abs(X_C1C[0] - np.eye(4)).max() > 1e-6:
+        raise CalibrationFileError(f"{path}: cameras[0].X_C1C: camera 1's pose in itself must be the identity")
     name_rc, name_st = setup_frame_names(setup)
     estimate = CalibrationEstimate(setup=setup, K=K, dist=dist, X_C1C=np.array(X_C1C))
     if name_rc:
-        pose_key = "X_BC" if setup == "eye-to-hand" else "X_GC"
         if name_rc in document:
-            estimate.X_RC1 = check_pose(_read_matrix(document[name_rc], (4, 4), f"{path}: {name_rc}"),
-                                        f"{path}: {name_rc}", tol=1e-5)
+            estimate.X_RC1 = _read_pose(document[name_rc], f"{path}: {name_rc}")
         elif pose_key in cameras[0]:
-            estimate.X_RC1 = check_pose(_read_matrix(cameras[0][pose_key], (4, 4), f"{path}: cameras[0].{pose_key}"),
-                                        f"{path}: cameras[0].{pose_key}", tol=1e-5)
+            estimate.X_RC1 = _read_pose(cameras[0][pose_key], f"{path}: cameras[0].{pose_key}")
         if name_st in document:
-            estimate.X_ST = check_pose(_read_matrix(document[name_st], (4, 4), f"{path}: {name_st}"),
-                                       f"{path}: {name_st}", tol=1e-5)
-    return {"setup": setup, "image_size": document.get("image_size"), "camera_names": names,
-            "estimate": estimate, "rms_px": document.get("rms_px"), "std": document.get("std"),
+            estimate.X_ST = _read_pose(document[name_st], f"{path}: {name_st}")
+    rms = document.get("rms_px")
+    if rms is not None and (isinstance(rms, bool) or not isinstance(rms, (int, float)) or not rms >= 0):
+        raise CalibrationFileError(f"{path}: rms_px: expected a number >= 0 (pixels), got {rms!r}")
+    return {"setup": setup, "image_size": image_size, "camera_names": names,
+            "estimate": estimate, "rms_px": rms, "std": document.get("std"),
             "document": document}
+
+
+def check_calibration_for_cameras(path, calibration, image_sizes):
+    """Check that a calibration read from ``path`` fits the station's cameras.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (for the message).
+    calibration : dict
+        :func:`read_calibration_yaml`'s result.
+    image_sizes : list of (int, int)
+        (width, height) of each camera of the scenario, pixels.
+
+    Raises
+    ------
+    CalibrationFileError
+        Not an eye-to-hand calibration with X_BC1, fewer cameras than the scenario, or an image
+        size that differs from the cameras' (a calibration of another rig or resolution).
+    """
+    estimate = calibration["estimate"]
+    if calibration["setup"] != "eye-to-hand" or estimate.X_RC1 is None:
+        raise CalibrationFileError(f"{path}: setup: the servo needs an eye-to-hand calibration with X_BC1 "
+                                   f"(got setup '{calibration['setup']}'"
+                                   f"{'' if estimate.X_RC1 is not None else ' without X_BC1'})")
+    if estimate.num_cameras < len(image_sizes):
+        raise CalibrationFileError(f"{path}: cameras: {estimate.num_cameras} camera(s) calibrated but the scenario "
+                                   f"has {len(image_sizes)}")
+    size = calibration["image_size"]
+    for k, expected in enumerate(image_sizes):
+        if size is not None and tuple(size) != tuple(expected):
+            raise CalibrationFileError(f"{path}: image_size: calibrated for {size[0]}x{size[1]} images but camera "
+                                       f"{k + 1} of the scenario captures {expected[0]}x{expected[1]}")
+    return calibration
 
 
 # ------------------------------------------------------------------------------ image folders
@@ -263,7 +369,9 @@ def read_poses_txt(path, units="m", expected=None):
     """
     path = Path(path)
     if units not in ("m", "mm"):
-        raise CalibrationError(f"pose units: expected 'm' or 'mm', got {units!r}")
+        raise CalibrationFileError(f"pose units: expected 'm' or 'mm', got {units!r}")
+    if not path.is_file():
+        raise CalibrationFileError(f"{path}: poses file not found")
     scale = 1e-3 if units == "mm" else 1.0
     poses = []
     with open(path) as stream:
@@ -274,25 +382,36 @@ def read_poses_txt(path, units="m", expected=None):
             try:
                 numbers = [float(v) for v in re.split(r"[\s,;]+", text) if v]
             except ValueError:
-                raise ObservationFormatError(f"{path}:{line_number}: not a list of numbers: {text[:60]!r}") from None
+                raise CalibrationFileError(f"{path}:{line_number}: not a list of numbers: {text[:60]!r}") from None
             if len(numbers) != 16:
-                raise ObservationFormatError(
+                raise CalibrationFileError(
                     f"{path}:{line_number}: expected 16 numbers (row-major 4x4 pose), got {len(numbers)}")
             X = np.array(numbers).reshape(4, 4)
             if not np.all(np.isfinite(X)):
-                raise ObservationFormatError(f"{path}:{line_number}: pose contains NaN or infinite values")
+                raise CalibrationFileError(f"{path}:{line_number}: pose contains NaN or infinite values")
             R = X[:3, :3]
             if np.abs(R.T @ R - np.eye(3)).max() > 1e-2 or np.linalg.det(R) < 0:
-                raise ObservationFormatError(
+                raise CalibrationFileError(
                     f"{path}:{line_number}: rotation part is not a rotation matrix (row-major 4x4 expected)")
             if np.abs(X[3] - [0, 0, 0, 1]).max() > 1e-6:
-                raise ObservationFormatError(f"{path}:{line_number}: last row must be 0 0 0 1, got {X[3].tolist()}")
+                raise CalibrationFileError(f"{path}:{line_number}: last row must be 0 0 0 1, got {X[3].tolist()}")
             X[:3, :3] = orthonormalize(R)
             X[:3, 3] *= scale
             poses.append(X)
     poses = np.array(poses).reshape(-1, 4, 4)
+    if len(poses):
+        reach = float(np.linalg.norm(poses[:, :3, 3], axis=1).max())
+        if reach > MAX_POSE_DISTANCE_M:
+            hint = " (the file looks like millimetres: pass --pose-units mm)" if units == "m" else ""
+            raise CalibrationFileError(
+                f"{path}: a gripper {reach:g} m from the robot base is implausible (expected within "
+                f"{MAX_POSE_DISTANCE_M:g} m; translations read as {units}){hint}")
+        if reach < MIN_POSE_SPREAD_M and units == "mm":
+            raise CalibrationFileError(
+                f"{path}: every gripper within {1000 * reach:.3g} mm of the robot base is implausible: the file "
+                "looks like metres (pass --pose-units m)")
     if expected is not None and len(poses) != expected:
-        raise ObservationFormatError(
+        raise CalibrationFileError(
             f"{path}: {len(poses)} poses but {expected} images: image and pose counts disagree")
     return poses
 
@@ -320,6 +439,8 @@ class ImageFolderReport:
     skipped: list = field(default_factory=list)
     used_views: list = field(default_factory=list)
     relabelled: list = field(default_factory=list)
+    #: Number of views in which the board was found, per camera folder name.
+    boards_found: dict = field(default_factory=dict)
 
     def summary(self):
         lines = [f"{self.directory}: {len(self.used_views)} usable views"]
@@ -355,21 +476,23 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
     Raises
     ------
     NotEnoughViewsError
-        Fewer than 3 usable views for a camera (the message lists the skipped files).
+        Fewer than 3 usable views for a camera (the message lists the skipped files). This and
+        every other CalibrationError raised after the images were read carries ``report`` (the
+        :class:`ImageFolderReport` so far) for the run's metrics.
     ObservationFormatError
         Missing folder, counts of images (cam1 vs cam2) or poses that disagree, bad poses file.
     """
     directory = Path(directory)
     cam_folders = [directory / "cam1"]
     if not cam_folders[0].is_dir():
-        raise ObservationFormatError(f"{cam_folders[0]}: folder not found (expected DIR/cam1/*.png|jpg)")
+        raise CalibrationFileError(f"{cam_folders[0]}: folder not found (expected DIR/cam1/*.png|jpg)")
     if (directory / "cam2").is_dir() and _image_files(directory / "cam2"):
         cam_folders.append(directory / "cam2")
     files = [_image_files(folder) for folder in cam_folders]
     if not files[0]:
         raise NotEnoughViewsError(f"{cam_folders[0]}: no images ({', '.join(IMAGE_SUFFIXES)})")
     if len(files) > 1 and len(files[1]) != len(files[0]):
-        raise ObservationFormatError(
+        raise CalibrationFileError(
             f"{directory}: cam1 has {len(files[0])} images but cam2 has {len(files[1])}: image counts "
             "disagree (views pair by sorted file name)")
     n_views = len(files[0])
@@ -378,9 +501,9 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
     if setup is None:
         setup = "eye-to-hand" if X_BG is not None else "camera-only"
     if setup not in SETUPS:
-        raise CalibrationError(f"setup: unknown setup {setup!r}; expected one of {SETUPS}")
+        raise CalibrationFileError(f"setup: unknown setup {setup!r}; expected one of {SETUPS}")
     if setup != "camera-only" and X_BG is None:
-        raise ObservationFormatError(f"{poses_path}: setup {setup!r} needs robot poses (file not found)")
+        raise CalibrationFileError(f"{poses_path}: setup {setup!r} needs robot poses (file not found)")
     cols, rows = (int(n) for n in pattern)
     object_points = chessboard_object_points((cols, rows), square)
     report = ImageFolderReport(directory=str(directory))
@@ -392,15 +515,21 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
             path = files[k][i]
             label = f"{cam_folders[k].name}/{path.name}"
             image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if image is None:
-                report.skipped.append((label, "unreadable image file"))
+            if image is None or image.size == 0:
+                reason = ("empty image file (0 bytes)" if path.stat().st_size == 0
+                          else "unreadable image file (not a valid image)")
+                report.skipped.append((label, reason))
+                if progress:
+                    progress(f"{label}: {reason}, skipped")
                 continue
             size = (image.shape[1], image.shape[0])
             if image_size is None:
                 image_size = size
             elif size != image_size:
                 report.skipped.append((label, f"image size {size[0]}x{size[1]} differs from "
-                                              f"{image_size[0]}x{image_size[1]}"))
+                                              f"{image_size[0]}x{image_size[1]} of the first image"))
+                if progress:
+                    progress(f"{label}: wrong image size {size[0]}x{size[1]}, skipped")
                 continue
             corners = detect_chessboard_corners(image, (cols, rows), upscale=upscale, name=label)
             if corners is None:
@@ -418,27 +547,32 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
                 progress(f"{label}: {cols * rows} corners")
     seen = ~np.isnan(image_points[..., 0, 0])  # (C, N)
     keep = np.flatnonzero(seen.any(axis=0))
-    for k in range(C):
-        n_seen = int(seen[k].sum())
-        if n_seen < 3:
-            skipped = "; ".join(f"{name} ({reason})" for name, reason in report.skipped) or "none"
-            raise NotEnoughViewsError(
-                f"{cam_folders[k]}: {n_seen} usable views, at least 3 are needed. Skipped: {skipped}")
     view_names = [files[0][i].stem if C == 1 else f"{files[0][i].stem}|{files[1][i].stem}" for i in range(n_views)]
-    image_points = image_points[:, keep]
-    X_BG = None if X_BG is None else X_BG[keep]
-    view_names = [view_names[i] for i in keep]
-    if X_BG is not None and setup != "camera-only":
-        X_robot = X_BG if setup == "eye-to-hand" else np.linalg.inv(X_BG)
-        image_points, choice = resolve_orders_with_robot_poses(
-            image_points, object_points, (cols, rows), X_robot, image_size=image_size,
-            camera_names=[f.name for f in cam_folders])
-        report.relabelled = [f"{cam_folders[k].name}:{view_names[i]}" for k in range(C) for i in range(len(keep))
-                             if choice[k, i] > 0]
     report.image_size = image_size
-    report.used_views = view_names
-    observations = CalibrationObservations(
-        object_points=object_points, image_points=image_points, image_size=image_size,
-        X_BG=X_BG, setup=setup, view_names=view_names,
-        camera_names=[f.name for f in cam_folders])
+    report.used_views = [view_names[i] for i in keep]
+    report.boards_found = {cam_folders[k].name: int(seen[k].sum()) for k in range(C)}
+    try:
+        for k in range(C):
+            n_seen = int(seen[k].sum())
+            if n_seen < 3:
+                skipped = "; ".join(f"{name} ({reason})" for name, reason in report.skipped) or "none"
+                raise NotEnoughViewsError(
+                    f"{cam_folders[k]}: {n_seen} usable views, at least 3 are needed. Skipped: {skipped}")
+        image_points = image_points[:, keep]
+        X_BG = None if X_BG is None else X_BG[keep]
+        view_names = [view_names[i] for i in keep]
+        if X_BG is not None and setup != "camera-only":
+            X_robot = X_BG if setup == "eye-to-hand" else np.linalg.inv(X_BG)
+            image_points, choice = resolve_orders_with_robot_poses(
+                image_points, object_points, (cols, rows), X_robot, image_size=image_size,
+                camera_names=[f.name for f in cam_folders])
+            report.relabelled = [f"{cam_folders[k].name}:{view_names[i]}" for k in range(C)
+                                 for i in range(len(keep)) if choice[k, i] > 0]
+        observations = CalibrationObservations(
+            object_points=object_points, image_points=image_points, image_size=image_size,
+            X_BG=X_BG, setup=setup, view_names=view_names,
+            camera_names=[f.name for f in cam_folders])
+    except CalibrationError as error:
+        error.report = report  # what was read before the failure, for the run's metrics
+        raise
     return observations, report

@@ -22,25 +22,57 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from ..errors import BadInputError, check_count, check_positive, millimetre_hint
 from ..runio import RunRecorder, progress
+
+#: Largest plausible chessboard square, m (a larger --square was given in millimetres).
+MAX_SQUARE_M = 0.5
 
 
 def _pattern(text):
     try:
         cols, rows = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise ValueError(f"--pattern: expected COLSxROWS inner corners like 8x6, got {text!r}") from None
+        raise BadInputError(f"--pattern: expected COLSxROWS inner corners like 8x6, got {text!r}") from None
+    if cols < 2 or rows < 2:
+        raise BadInputError(f"--pattern: needs at least 2x2 inner corners, got {text!r}")
     return cols, rows
+
+
+def _square(value):
+    check_positive(value, "--square", "m")
+    if value > MAX_SQUARE_M:
+        raise BadInputError(f"--square: {value:g} m is implausible for a chessboard square, expected up to "
+                            f"{MAX_SQUARE_M:g} m{millimetre_hint(value, MAX_SQUARE_M)}")
+    return float(value)
 
 
 def _sigmas(text):
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise ValueError(f"--sigmas: expected comma-separated pixel noise levels, got {text!r}") from None
+        raise BadInputError(f"--sigmas: expected comma-separated pixel noise levels, got {text!r}") from None
     if not values:
-        raise ValueError("--sigmas: no values")
+        raise BadInputError("--sigmas: no values")
+    for value in values:
+        check_positive(value, "--sigmas", "px")
     return values
+
+
+def check_arguments(args):
+    """Option checks of every mode (BadInputError naming the option)."""
+    if args.montecarlo or args.simulate:
+        check_count(args.poses, "--poses", 3)
+    if args.montecarlo:
+        check_count(args.trials, "--trials", 1)
+        _sigmas(args.sigmas)
+    if args.simulate:
+        check_positive(args.sigma, "--sigma", "px", inclusive=True)
+    if args.images is not None:
+        if args.pattern is None or args.square is None:
+            raise BadInputError("--images needs --pattern COLSxROWS and --square METRES")
+        _pattern(args.pattern)
+        _square(args.square)
 
 
 def register(subparsers):
@@ -59,7 +91,8 @@ def register(subparsers):
                    help="default: from the file / eye-to-hand with poses, camera-only without")
     p.add_argument("--distortion", choices=("none", "radial"), default="none", help="lens model of the final step")
     p.add_argument("--no-skew", action="store_true", help="force gamma = 0 (OpenCV's model)")
-    p.add_argument("--loss", default="linear", help="least-squares loss: linear, huber, soft_l1, cauchy")
+    p.add_argument("--loss", default="linear", choices=("linear", "huber", "soft_l1", "cauchy"),
+                   help="least-squares loss (default linear)")
     p.add_argument("--trials", type=int, default=10, help="Monte Carlo noise draws per sigma (default 10)")
     p.add_argument("--sigmas", type=str, default="0.05,0.1,0.2,0.5,1", help="Monte Carlo pixel noise levels")
     p.add_argument("--scenario", type=Path, default=None, help="scenario YAML (--simulate)")
@@ -102,14 +135,28 @@ def _run_images(args, run):
     from ..calibration.io import load_image_folder, save_corners_npz
     from ..calibration.pipeline import calibrate
 
-    if args.pattern is None or args.square is None:
-        raise ValueError("--images needs --pattern COLSxROWS and --square METRES")
-    observations, report = load_image_folder(args.images, _pattern(args.pattern), args.square,
-                                             pose_units=args.pose_units, setup=args.setup, progress=progress)
+    from ..calibration.observations import CalibrationError
+
+    def record(report):
+        run.metrics["skipped_images"] = [f"{name}: {reason}" for name, reason in report.skipped]
+        run.metrics["usable_views"] = list(report.used_views)
+        run.metrics["image_size"] = report.image_size
+        for name, count in report.boards_found.items():
+            run.metrics[f"{name}_views_with_board"] = count
+
+    try:
+        observations, report = load_image_folder(args.images, _pattern(args.pattern), _square(args.square),
+                                                 pose_units=args.pose_units, setup=args.setup, progress=progress)
+    except CalibrationError as error:
+        if getattr(error, "report", None) is not None:
+            record(error.report)  # the failed run still says what it read and why images were skipped
+        raise
     save_corners_npz(run.path("corners.npz"), observations)  # kept even if the calibration fails
     for name, reason in report.skipped:
         progress(f"skipped {name}: {reason}")
-    run.metrics["skipped_images"] = [f"{name}: {reason}" for name, reason in report.skipped]
+    record(report)
+    run.metrics["num_views"] = observations.num_views
+    run.metrics["num_cameras"] = observations.num_cameras
     result = calibrate(observations, distortion=args.distortion, skew=not args.no_skew, loss=args.loss)
     _write_result(run, observations, result)
     progress(f"calibrated {observations.num_cameras} camera(s) from {observations.num_views} views "
@@ -164,8 +211,11 @@ def run(args):
     mode = next(name for name in modes if getattr(args, name))
     try:
         with RunRecorder(args.out, command=f"calibrate --{mode}") as run_recorder:
+            check_arguments(args)
             modes[mode](args, run_recorder)
             run_recorder.metrics["run_wall_seconds"] = time.perf_counter() - start
+    except BadInputError:
+        raise  # vfdrake.cli prints it and exits 2; metrics.json has the error
     except (ValueError, RuntimeError) as error:  # CalibrationError is a ValueError
         progress(f"calibrate failed: {error} (see {args.out / 'metrics.json'})")
         return 1

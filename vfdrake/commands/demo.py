@@ -45,7 +45,10 @@ def run(args):
     from ..diagrams.grasp import run_grasp
     from ..scenario import load_scenario, save_scenario
 
+    from ..commands.draw import check_common_arguments
+
     with RunRecorder(args.out, "demo") as rec:
+        check_common_arguments(args)
         scenario = load_scenario(args.scenario)
         if args.seed is not None:
             scenario = dc.replace(scenario, seed=args.seed)

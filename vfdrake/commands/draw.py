@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import BadInputError, check_count
 from ..runio import RunRecorder, progress, to_jsonable
 
 
@@ -39,6 +40,32 @@ def add_common_arguments(p, default_out):
     p.add_argument("--no-replay", action="store_true")
 
 
+def calibration_for_scenario(path, scenario, option="--calibration"):
+    """The controller's calibration from ``calibration.yaml``, checked against the scenario's cameras.
+
+    Raises
+    ------
+    BadInputError
+        Missing or malformed file (named field), not an eye-to-hand stereo calibration, or
+        calibrated for another image size than the scenario's cameras capture.
+    """
+    from ..calibration.io import check_calibration_for_cameras, read_calibration_yaml
+    from ..diagrams.common import calibration_from_file
+    path = Path(path)
+    if not path.is_file():
+        raise BadInputError(f"{option} {path}: calibration file not found (run `vfdrake calibrate --simulate` "
+                            "first, pass --calibration FILE, or use --ideal)")
+    check_calibration_for_cameras(path, read_calibration_yaml(path),
+                                  [(c.width, c.height) for c in scenario.cameras])
+    return calibration_from_file(path)
+
+
+def check_common_arguments(args):
+    """--seed >= 0 (a numpy seed)."""
+    if getattr(args, "seed", None) is not None:
+        check_count(args.seed, "--seed", 0)
+
+
 def obtain_calibration(args, scenario, out_dir):
     """The calibration the controller uses: --ideal, --calibration FILE, or a fresh simulated one."""
     from ..diagrams.common import calibration_from_file, calibration_from_station
@@ -46,9 +73,7 @@ def obtain_calibration(args, scenario, out_dir):
     if args.ideal:
         return calibration_from_station(build_station(scenario, cameras=False))
     if args.calibration is not None:
-        if not args.calibration.is_file():
-            raise FileNotFoundError(f"calibration file not found: {args.calibration}")
-        return calibration_from_file(args.calibration)
+        return calibration_for_scenario(args.calibration, scenario)
     import argparse
     from ..calibration.simulate import run_simulated_calibration
     from ..calibration.io import save_corners_npz, write_calibration_yaml
@@ -108,6 +133,7 @@ def run(args):
     from ..diagrams.draw import DrawOptions
     from ..scenario import load_scenario, save_scenario
     with RunRecorder(args.out, "draw") as rec:
+        check_common_arguments(args)
         scenario = load_scenario(args.scenario)
         if args.seed is not None:
             scenario = dc.replace(scenario, seed=args.seed)

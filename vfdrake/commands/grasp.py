@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import check_positive
 from ..runio import RunRecorder, progress
 
 
@@ -51,12 +52,16 @@ def grasp_plots(grasp, context, out):
 
 
 def run(args):
-    from ..diagrams.common import calibration_from_file, calibration_from_station
+    from ..diagrams.common import calibration_from_station
     from ..diagrams.grasp import run_grasp
     from ..scenario import load_scenario, save_scenario
     from ..station import build_station
 
+    from .draw import calibration_for_scenario, check_common_arguments
+
     with RunRecorder(args.out, "grasp") as rec:
+        check_common_arguments(args)
+        check_positive(args.sim_seconds, "--sim-seconds", "s")
         scenario = load_scenario(args.scenario)
         if args.seed is not None:
             scenario = dc.replace(scenario, seed=args.seed)
@@ -66,10 +71,7 @@ def run(args):
         if args.ideal:
             calibration = calibration_from_station(build_station(scenario, cameras=False))
         else:
-            if not args.calibration.is_file():
-                raise FileNotFoundError(f"calibration file not found: {args.calibration} (run `vfdrake calibrate "
-                                        f"--simulate` first, pass --calibration FILE, or use --ideal)")
-            calibration = calibration_from_file(args.calibration)
+            calibration = calibration_for_scenario(args.calibration, scenario)
         rec.metrics["calibration_source"] = calibration["source"]
         meshcat = None
         if not args.no_replay:

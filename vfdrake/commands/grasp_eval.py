@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from ..errors import check_count, check_positive
 from ..runio import RunRecorder, progress
 
 
@@ -55,13 +56,18 @@ def write_csv(path, rows):
 
 
 def run(args):
-    from ..diagrams.common import calibration_from_file, calibration_from_station
+    from ..diagrams.common import calibration_from_station
     from ..diagrams.grasp_eval import control_sample_timing, run_study
     from ..scenario import load_scenario, save_scenario
     from ..station import build_station
 
     out = args.out or Path("out/grasp_eval") / args.study
+    from .draw import calibration_for_scenario
+
     with RunRecorder(out, f"grasp-eval --study {args.study}") as rec:
+        check_count(args.trials, "--trials", 1)
+        check_count(args.seed, "--seed", 0)
+        check_positive(args.sim_seconds, "--sim-seconds", "s")
         scenario = load_scenario(args.scenario)
         save_scenario(scenario, rec.path("scenario.yaml"))
         rec.metrics["study"] = args.study
@@ -70,7 +76,7 @@ def run(args):
                 calibration = calibration_from_station(build_station(scenario, cameras=False))
             else:
                 path = args.calibration or _simulated_calibration(rec.out)
-                calibration = calibration_from_file(path)
+                calibration = calibration_for_scenario(path, scenario)
             rec.metrics["calibration_source"] = calibration["source"]
             progress(f"grasp-eval {args.study}: {args.trials} trials, scenario '{scenario.name}', calibration "
                      f"{calibration['source']}")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import check_positive
 from ..runio import RunRecorder, progress
 
 
@@ -102,6 +103,7 @@ def run(args):
     from ..station import identify_servo_time_constant
 
     with RunRecorder(args.out, "scene") as rec:
+        check_positive(args.sim_seconds, "--sim-seconds", "s")
         scenario = load_scenario(args.scenario)
         save_scenario(scenario, rec.path("scenario.yaml"))
         meshcat = None

@@ -1,0 +1,227 @@
+"""The console command on bad input (vfdrake/cli.py): exit code 2, one line on stderr naming the
+file, field or option, no traceback, and metrics.json with the error and what was measured."""
+import json
+import subprocess
+import sys
+import textwrap
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from vfdrake.calibration.corners import render_chessboard_image
+from vfdrake.calibration.io import write_calibration_yaml
+from vfdrake.calibration.pipeline import calibrate, make_synthetic_dataset, synthetic_target_poses
+from vfdrake.cli import EXIT_BAD_INPUT, main
+from vfdrake.geometry import invert_pose
+
+
+def write_scenario(tmp_path, text, name="bad.yaml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def run_cli(argv, capsys):
+    """main(argv) in-process: (exit code, stderr lines that are not progress lines)."""
+    code = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    return code, [line for line in err.splitlines() if not line.startswith("[vfdrake]")]
+
+
+def metrics_of(out):
+    return json.loads((out / "metrics.json").read_text())
+
+
+def assert_one_error_line(lines, command, *fragments):
+    assert len(lines) == 1, f"expected one error line, got {lines}"
+    assert lines[0].startswith(f"vfdrake {command}: error: "), lines[0]
+    for fragment in fragments:
+        assert fragment in lines[0], f"{fragment!r} missing from {lines[0]!r}"
+
+
+@pytest.fixture(scope="module")
+def stereo_calibration_file(tmp_path_factory):
+    """A real eye-to-hand stereo calibration.yaml (synthetic 320x240 rig, 8 views)."""
+    observations, _, _ = make_synthetic_dataset(8, 0.1, seed=3)
+    path = tmp_path_factory.mktemp("cal") / "calibration.yaml"
+    write_calibration_yaml(path, calibrate(observations))
+    return path
+
+
+def edited_calibration(source, target, edit):
+    document = yaml.safe_load(source.read_text())
+    edit(document)
+    target.write_text(yaml.safe_dump(document, sort_keys=False))
+    return target
+
+
+@pytest.mark.parametrize("text, fragments", [
+    ("scenario:\n  pen:\n    x: 1200\n", ["scenario.pen.x", "did you give millimetres"]),
+    ("scenario:\n  whiteboard:\n    p4: 800\n", ["scenario.whiteboard.p4", "millimetres"]),
+    ("scenario:\n  pen:\n    yaw_degrees: 10\n", ["scenario.pen.yaw_degrees", "yaw_deg"]),
+    ("scenario:\n  pen: {x: [1\n", ["bad.yaml:", "YAML syntax error"]),
+])
+def test_bad_scenario_exits_2_with_one_line_and_metrics(tmp_path, capsys, text, fragments):
+    out = tmp_path / "out"
+    path = write_scenario(tmp_path, text)
+    code, lines = run_cli(["scene", "--scenario", path, "--out", out, "--no-replay"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "scene", str(path), *fragments)
+    metrics = metrics_of(out)
+    assert metrics["command"] == "scene" and metrics["error"].startswith("ScenarioError: ")
+    assert all(f in metrics["error"] for f in fragments)
+
+
+def test_missing_scenario_file(tmp_path, capsys):
+    code, lines = run_cli(["draw", "--scenario", tmp_path / "nope.yaml", "--out", tmp_path / "o"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "draw", "scenario file not found", "nope.yaml")
+
+
+def test_out_that_is_a_file_or_under_a_file_is_named(tmp_path, capsys):
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("x")
+    code, lines = run_cli(["scene", "--out", blocker], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "scene", "--out", "file.txt", "not a folder")
+    code, lines = run_cli(["grasp", "--ideal", "--out", blocker / "sub"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "grasp", "--out", "cannot create the output folder")
+
+
+def test_missing_calibration_file_is_named(tmp_path, capsys):
+    out = tmp_path / "out"
+    code, lines = run_cli(["grasp", "--calibration", tmp_path / "none.yaml", "--out", out, "--no-replay"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "grasp", "--calibration", "none.yaml", "calibration file not found")
+    assert "calibration file not found" in metrics_of(out)["error"]
+
+
+@pytest.mark.parametrize("edit, fragments", [
+    (lambda d: d["X_BC1"][0].__setitem__(0, 1.3), ["X_BC1", "non-rigid"]),
+    (lambda d: d["cameras"][1]["K"][1].__setitem__(1, -854.0), ["cameras[1].K", "focal lengths", "positive"]),
+    (lambda d: d.__setitem__("image_size", [640, 480]), ["image_size", "640x480", "320x240"]),
+    (lambda d: d.pop("cameras"), ["missing field 'cameras'"]),
+])
+def test_bad_calibration_file_for_the_servo(tmp_path, capsys, stereo_calibration_file, edit, fragments):
+    path = edited_calibration(stereo_calibration_file, tmp_path / "calibration.yaml", edit)
+    out = tmp_path / "out"
+    code, lines = run_cli(["draw", "--calibration", path, "--out", out, "--no-replay"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "draw", str(path), *fragments)
+    metrics = metrics_of(out)
+    assert metrics["error"].startswith("CalibrationFileError: ") and all(f in metrics["error"] for f in fragments)
+
+
+@pytest.mark.parametrize("argv, command, fragments", [
+    (["calibrate", "--corners", "{tmp}/missing.npz"], "calibrate", ["missing.npz", "file not found"]),
+    (["calibrate", "--images", "{tmp}"], "calibrate", ["--images needs --pattern"]),
+    (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "16.5"], "calibrate",
+     ["--square", "did you give millimetres"]),
+    (["calibrate", "--images", "{tmp}", "--pattern", "8by6", "--square", "0.0165"], "calibrate", ["--pattern"]),
+    (["calibrate", "--montecarlo", "--sigmas", "0.1,-1"], "calibrate", ["--sigmas", "> 0"]),
+    (["calibrate", "--simulate", "--poses", "2"], "calibrate", ["--poses", "at least 3"]),
+    (["grasp", "--ideal", "--sim-seconds", "0"], "grasp", ["--sim-seconds", "> 0"]),
+    (["draw", "--ideal", "--seed", "-1"], "draw", ["--seed", "at least 0"]),
+    (["bench", "vision", "--poses", "1"], "bench vision", ["--poses", "at least 2"]),
+])
+def test_bad_options_exit_2_and_record_the_error(tmp_path, capsys, argv, command, fragments):
+    out = tmp_path / "out"
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv] + ["--out", str(out)]
+    code, lines = run_cli(argv, capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, command, *fragments)
+    assert all(f in metrics_of(out)["error"] for f in fragments)
+
+
+@pytest.fixture(scope="module")
+def rig_folder(tmp_path_factory):
+    """Rendered stereo chessboard images of 5 views, poses.txt in metres."""
+    observations, truth, rig = make_synthetic_dataset(5, 0.0, seed=0)
+    folder = tmp_path_factory.mktemp("rig")
+    for k in range(2):
+        (folder / f"cam{k + 1}").mkdir()
+        for i, X_BT in enumerate(synthetic_target_poses(rig, 5)):
+            image = render_chessboard_image(truth.K[k], invert_pose(rig.X_BC[k]) @ X_BT, rig.pattern, rig.square,
+                                            rig.image_size, noise_std=0.01, rng=np.random.default_rng(i))
+            cv2.imwrite(str(folder / f"cam{k + 1}" / f"view_{i:02d}.png"), image)
+    return folder, observations, rig
+
+
+def write_poses(folder, X_BG):
+    (folder / "poses.txt").write_text("\n".join(" ".join(f"{v:.9f}" for v in X.ravel()) for X in X_BG) + "\n")
+
+
+def copy_rig(rig_folder, target):
+    folder, _, _ = rig_folder
+    for k in (1, 2):
+        (target / f"cam{k}").mkdir(parents=True)
+        for path in sorted((folder / f"cam{k}").iterdir()):
+            (target / f"cam{k}" / path.name).write_bytes(path.read_bytes())
+    return target
+
+
+def test_calibration_with_too_few_usable_views_records_what_it_read(tmp_path, capsys, rig_folder):
+    """Camera 1: two good views, one blank, one empty file, one of the wrong size -> a failed run
+    (exit 1) whose metrics.json lists each image and why it was skipped."""
+    _, observations, rig = rig_folder
+    folder = copy_rig(rig_folder, tmp_path / "rig")
+    cv2.imwrite(str(folder / "cam1" / "view_02.png"), np.full((240, 320), 200, np.uint8))
+    (folder / "cam1" / "view_03.png").write_bytes(b"")
+    cv2.imwrite(str(folder / "cam1" / "view_04.png"), np.full((480, 640), 200, np.uint8))
+    write_poses(folder, observations.X_BG)
+    out = tmp_path / "out"
+    code = main(["calibrate", "--images", str(folder), "--pattern", "8x6", "--square", str(rig.square),
+                 "--out", str(out)])
+    assert code == 1, "too few usable views is a failed run, not a rejected input"
+    metrics = metrics_of(out)
+    assert "NotEnoughViewsError" in metrics["error"] and "2 usable views" in metrics["error"]
+    skipped = "\n".join(metrics["skipped_images"])
+    assert "cam1/view_02.png: chessboard 8x6 not found" in skipped
+    assert "cam1/view_03.png: empty image file (0 bytes)" in skipped
+    assert "cam1/view_04.png: image size 640x480 differs from 320x240" in skipped
+    assert metrics["cam1_views_with_board"] == 2 and metrics["cam2_views_with_board"] == 5
+    assert metrics["image_size"] == [320, 240]
+
+
+def test_calibration_failing_after_detection_keeps_the_detection_metrics(tmp_path, rig_folder):
+    """Good images, but poses.txt without rotations (AX = XB rank deficient): the run fails after
+    detecting every board and metrics.json still says what was detected."""
+    _, observations, rig = rig_folder
+    folder = copy_rig(rig_folder, tmp_path / "rig")
+    translations_only = np.repeat(np.eye(4)[None], len(observations.X_BG), axis=0)
+    translations_only[:, :3, 3] = observations.X_BG[:, :3, 3]
+    write_poses(folder, translations_only)
+    out = tmp_path / "out"
+    code = main(["calibrate", "--images", str(folder), "--pattern", "8x6", "--square", str(rig.square),
+                 "--out", str(out)])
+    assert code == 1
+    metrics = metrics_of(out)
+    assert "RankDeficientPosesError" in metrics["error"]
+    assert metrics["cam1_views_with_board"] == 5 and metrics["cam2_views_with_board"] == 5
+    assert len(metrics["usable_views"]) == 5 and metrics["skipped_images"] == []
+
+
+def test_poses_in_millimetres_read_as_metres_is_bad_input(tmp_path, capsys, rig_folder):
+    _, observations, rig = rig_folder
+    folder = copy_rig(rig_folder, tmp_path / "rig")
+    in_mm = observations.X_BG.copy()
+    in_mm[:, :3, 3] *= 1000.0
+    write_poses(folder, in_mm)
+    code, lines = run_cli(["calibrate", "--images", folder, "--pattern", "8x6", "--square", rig.square,
+                           "--out", tmp_path / "out"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "calibrate", "poses.txt", "--pose-units mm")
+
+
+def test_console_command_prints_no_traceback(tmp_path):
+    path = write_scenario(tmp_path, "scenario:\n  cameras:\n    - {name: camera1, width: -320}\n")
+    done = subprocess.run([sys.executable, "-m", "vfdrake.cli", "scene", "--scenario", str(path),
+                           "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
+    assert done.returncode == EXIT_BAD_INPUT, done.stderr
+    assert "Traceback" not in done.stderr
+    assert done.stderr.strip().startswith("vfdrake scene: error: ") and "cameras[0]" in done.stderr
+    assert "width and height must be 16-4096 pixels" in done.stderr
+    assert "cameras[0]" in metrics_of(tmp_path / "out")["error"]

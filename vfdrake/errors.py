@@ -1,0 +1,86 @@
+"""Errors for bad user input (no Drake import).
+
+Everything a user hands to ``vfdrake`` -- command-line options, scenario YAML, calibration
+files, corner files, image folders, pose files, model files, the output folder -- is checked
+where it is read. A problem raises :class:`BadInputError` (a ``ValueError``) with a one-line
+message naming the file, the field (or option, or view) and what was expected. The console
+command (:func:`vfdrake.cli.main`) prints ``vfdrake <command>: error: <message>`` on stderr and
+exits with code 2, the code argparse uses for bad options; the command's
+:class:`vfdrake.runio.RunRecorder` has already written ``metrics.json`` with the ``error`` and
+whatever was measured before.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+__all__ = ["BadInputError", "one_line", "check_output_dir", "check_positive", "check_count",
+           "millimetre_hint"]
+
+
+class BadInputError(ValueError):
+    """A user-supplied file, field, option or image is invalid; the message names it."""
+
+
+def one_line(text):
+    """``text`` folded to one line (multi-line library messages joined with ``; ``)."""
+    return "; ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
+def millimetre_hint(value_m, plausible_max_m):
+    """`` (did you give millimetres? ...)`` when ``value_m / 1000`` would be plausible, else ``""``.
+
+    Parameters
+    ----------
+    value_m : float
+        The value as given, supposed to be metres.
+    plausible_max_m : float
+        Largest plausible magnitude of the field, m.
+    """
+    value_m = float(value_m)
+    if math.isfinite(value_m) and abs(value_m) > plausible_max_m and abs(value_m) / 1000.0 <= plausible_max_m:
+        return f" (did you give millimetres? {value_m:g} mm is {value_m / 1000.0:g} m)"
+    return ""
+
+
+def check_output_dir(path, option="--out"):
+    """Create the output folder ``path`` if needed and make sure a file can be written in it.
+
+    Raises
+    ------
+    BadInputError
+        ``path`` is an existing file, or the folder cannot be created or written to.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise BadInputError(f"{option} {path}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise BadInputError(f"{option} {path}: cannot create the output folder ({error.strerror or error})") from None
+    probe = path / f".vfdrake_write_test_{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise BadInputError(f"{option} {path}: the output folder is not writable ({error.strerror or error})") from None
+    return path
+
+
+def check_positive(value, option, unit="", minimum=0.0, inclusive=False):
+    """Raise BadInputError unless ``value`` is a finite number above ``minimum`` (or equal if inclusive)."""
+    ok = value is not None and math.isfinite(float(value)) and (
+        float(value) >= minimum if inclusive else float(value) > minimum)
+    if not ok:
+        relation = ">=" if inclusive else ">"
+        raise BadInputError(f"{option}: must be a finite number {relation} {minimum:g}{(' ' + unit) if unit else ''}, "
+                            f"got {value}")
+    return float(value)
+
+
+def check_count(value, option, minimum):
+    """Raise BadInputError unless the integer ``value`` is at least ``minimum``."""
+    if value is None or int(value) < minimum:
+        raise BadInputError(f"{option}: must be at least {minimum}, got {value}")
+    return int(value)
