@@ -163,6 +163,7 @@ def test_yaml_syntax_error_gives_file_and_line(tmp_path):
     ("cameras: [{name: camera1, principal_point: [400, 120]}]", r"principal_point", "outside the 320x240"),
     ("robot: {q_initial_deg: [0, 150, 10, 0, 65, 0]}", r"robot\.q_initial_deg\[1\]", r"limits \[-90, 110\] deg"),
     ("robot: {q_initial_deg: [0, 15, 10]}", r"robot\.q_initial_deg", "needs 6 values"),
+    ("robot: {q_initial_deg: [0, 0.26, 0.17, 0, 1.13, 0]}", r"robot\.q_initial_deg", r"radians.*64\.7"),
     ("whiteboard: {center_xy: [1.0]}", r"whiteboard\.center_xy", "needs 2 values"),
     ("whiteboard: {dots: [{x: 0.0, y: 0.0}, {x: 0.001, y: 0.0}]}", r"whiteboard\.dots\[1\]", "two radii"),
     ("force_sensor: {noise_std_N: -1}", r"force_sensor\.noise_std_N", r"\[0, 100\] N"),

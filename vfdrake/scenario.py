@@ -319,6 +319,10 @@ def check_plausible(s: Scenario, path="<scenario>"):
     _check(bool(s.name.strip()), path, "name", "must not be empty")
     _check(0 <= s.seed < 2 ** 32, path, "seed", f"must be in [0, 2^32) (a numpy seed), got {s.seed}")
     _check_vector(s.robot.q_initial_deg, 6, path, "robot.q_initial_deg", "deg")
+    largest = max(abs(q) for q in s.robot.q_initial_deg)
+    _check(not 0 < largest <= math.pi, path, "robot.q_initial_deg",
+           f"every joint within {largest:.3g} deg of zero looks like radians (this field is degrees: "
+           f"{[round(math.degrees(q), 1) for q in s.robot.q_initial_deg]} if they were radians)")
     arm = ArmKinematics()
     lower, upper = np.degrees(arm.q_lower), np.degrees(arm.q_upper)
     for j, q in enumerate(s.robot.q_initial_deg):
