@@ -1,0 +1,223 @@
+"""Tests of vfdrake.sweep and ``vfdrake sweep``: sampling, trial rows, engines, outputs."""
+import csv
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+
+from vfdrake import sweep
+from vfdrake.scenario import load_scenario, validate_scenario
+from vfdrake.sweep import (CSV_COLUMNS, NOMINAL_RANGES, QUICK_DOT_DISTANCE_M, ProgressBar, SweepWriter,
+                           apply_calibration_error, check_trial_geometry, make_spec, run_sweep, run_trial,
+                           sample_trial)
+
+SEEDS = range(40)
+
+
+@pytest.fixture(scope="module")
+def base():
+    return load_scenario()
+
+
+def _tilt_deg(wb):
+    return math.degrees(math.atan(math.hypot(wb.p1, wb.p2)))
+
+
+def test_sampling_is_seeded(base):
+    a = sample_trial(7, base)
+    b = sample_trial(7, base)
+    c = sample_trial(8, base)
+    assert a[2] == b[2] and a[1] == b[1], "the same seed must give the same trial"
+    assert a[0].whiteboard == b[0].whiteboard and a[0].pen == b[0].pen
+    assert a[2] != c[2], "different seeds gave the same parameters"
+    assert a[0].seed == 7, "the simulation noise must be seeded by the trial seed"
+
+
+def test_sampled_trials_lie_within_the_documented_ranges_and_are_valid(base):
+    r = NOMINAL_RANGES
+    tilts, counts = [], set()
+    for seed in SEEDS:
+        scenario, calibration_error, params = sample_trial(seed, base)
+        wb = scenario.whiteboard
+        tilt = _tilt_deg(wb)
+        tilts.append(tilt)
+        assert tilt <= r["board_tilt_deg"][1] + 1e-9, f"seed {seed}: board tilted {tilt:.2f} deg > 10 deg"
+        assert tilt == pytest.approx(params["board_tilt_deg"], abs=1e-9)
+        for axis, i in (("x", 0), ("y", 1)):
+            offset = wb.center_xy[i] - base.whiteboard.center_xy[i]
+            assert r["board_offset_xy_m"][0] <= offset <= r["board_offset_xy_m"][1], f"seed {seed}: {axis} offset {offset}"
+        assert r["pen_x_m"][0] <= scenario.pen.x <= r["pen_x_m"][1]
+        assert r["pen_y_m"][0] <= scenario.pen.y <= r["pen_y_m"][1]
+        assert r["pen_yaw_deg"][0] <= scenario.pen.yaw_deg <= r["pen_yaw_deg"][1]
+        dots = np.array([[d.x, d.y] for d in wb.dots])
+        counts.add(len(dots))
+        assert r["dot_count"][0] <= len(dots) <= r["dot_count"][1]
+        assert np.all(np.abs(dots) <= np.array(r["dot_region_half_size_m"]) + 1e-12), f"seed {seed}: dot off the region"
+        spacing = min(np.linalg.norm(p - q) for i, p in enumerate(dots) for q in dots[i + 1:])
+        assert spacing >= r["dot_min_spacing_m"], f"seed {seed}: dots only {spacing * 100:.1f} cm apart"
+        assert params["dot_path_m"] <= r["dot_path_max_m"]
+        assert r["image_noise_sigma_gray"][0] <= scenario.image.noise_sigma_gray <= r["image_noise_sigma_gray"][1]
+        assert r["force_noise_std_N"][0] <= scenario.force_sensor.noise_std_N <= r["force_noise_std_N"][1]
+        for camera in scenario.cameras:
+            assert 0.0 <= camera.capture_offset_s < 0.95 / camera.frame_rate_hz
+        assert calibration_error["focal_rel"] <= r["calibration_focal_error_pct"][1] / 100
+        assert calibration_error["translation_m"] <= r["calibration_translation_error_mm"][1] / 1000
+        assert calibration_error["rotation_deg"] <= r["calibration_rotation_error_deg"][1]
+        validate_scenario(scenario, f"seed {seed}")
+        assert check_trial_geometry(scenario) == [], f"seed {seed} passed sampling but fails its checks"
+        assert set(params) == set(sweep.PARAM_COLUMNS) - {"calibration_source"}
+    # The ranges are used, not just bounded.
+    assert max(tilts) > 7.0 and min(tilts) < 2.0, f"tilts span only {min(tilts):.1f}-{max(tilts):.1f} deg"
+    assert counts == {2, 3, 4, 5}
+
+
+def test_sampled_scenario_round_trips_through_the_loader(base, tmp_path):
+    from vfdrake.scenario import save_scenario
+    scenario, _, _ = sample_trial(3, base)
+    save_scenario(scenario, tmp_path / "scenario.yaml")
+    loaded = load_scenario(tmp_path / "scenario.yaml")
+    assert loaded.whiteboard == scenario.whiteboard and loaded.cameras == scenario.cameras
+
+
+def test_quick_trials_hold_the_pen_and_have_two_close_dots(base):
+    for seed in range(20):
+        scenario, _, params = sample_trial(seed, base, quick=True)
+        assert scenario.pen.start == "gripper"
+        a, b = [np.array([d.x, d.y]) for d in scenario.whiteboard.dots]
+        assert QUICK_DOT_DISTANCE_M[0] <= np.linalg.norm(a - b) <= QUICK_DOT_DISTANCE_M[1] + 1e-12
+        assert np.all(np.abs([a, b]) <= np.array(NOMINAL_RANGES["dot_region_half_size_m"]) + 1e-12)
+
+
+def test_unknown_range_is_rejected(base):
+    with pytest.raises(ValueError, match="board_tilt"):
+        sample_trial(0, base, ranges={"board_tilt": (0, 5)})
+
+
+def test_calibration_error_is_the_sampled_rigid_rig_error(base):
+    from vfdrake.geometry import invert_pose, rotation_angle_deg
+    scenario, error, _ = sample_trial(5, base)
+    cams = sweep._true_cameras(scenario)
+    truth = {"K1": cams[0][0], "K2": cams[1][0], "X_BC1": cams[0][1], "X_BC2": cams[1][1]}
+    perturbed, info = apply_calibration_error(truth, error)
+    for k in (1, 2):
+        scale = perturbed[f"K{k}"][0, 0] / truth[f"K{k}"][0, 0]
+        assert abs(scale - 1) == pytest.approx(error["focal_rel"], rel=1e-9)
+        angle = rotation_angle_deg(perturbed[f"X_BC{k}"][:3, :3], truth[f"X_BC{k}"][:3, :3])
+        assert angle == pytest.approx(error["rotation_deg"], abs=1e-6)
+    X_C1C2 = invert_pose(truth["X_BC1"]) @ truth["X_BC2"]
+    X_C1C2_perturbed = invert_pose(perturbed["X_BC1"]) @ perturbed["X_BC2"]
+    np.testing.assert_allclose(X_C1C2_perturbed, X_C1C2, atol=1e-9, err_msg="a rig error must keep X_C1C2")
+    again, _ = apply_calibration_error(truth, error)
+    np.testing.assert_array_equal(again["X_BC1"], perturbed["X_BC1"])
+
+
+def test_a_trial_that_raises_becomes_a_failed_row(tmp_path, monkeypatch):
+    def broken_task(scenario, calibration, quick, metrics):
+        raise RuntimeError("simulated failure inside the task")
+    monkeypatch.setattr(sweep, "_run_task", broken_task)
+    row = run_trial(make_spec(11, tmp_path, quick=True))
+    assert row["success"] is False
+    assert "RuntimeError: simulated failure inside the task" in row["error"]
+    assert row["rerun"] == "vfdrake sweep --trials 1 --seed 11 --quick --out out/sweep_rerun_11"
+    assert row["board_tilt_deg"] is not None, "the sampled parameters belong in a failed row too"
+    record = json.loads((tmp_path / "trials" / "11" / "metrics.json").read_text())
+    assert "simulated failure" in record["error"] and "Traceback" in record["traceback"]
+    assert (tmp_path / "trials" / "11" / "scenario.yaml").is_file()
+
+
+def test_worker_error_is_a_row_and_the_sweep_writes_its_outputs(tmp_path):
+    """Through the spawned process pool: a bad base scenario fails the trial, not the sweep."""
+    missing = tmp_path / "no_such_scenario.yaml"
+    specs = [make_spec(s, tmp_path, scenario_path=missing, quick=True) for s in (0, 1)]
+    writer = SweepWriter(tmp_path, info={"engine": "local", "workers": 2})
+    used = run_sweep(specs, writer.add, engine="local", workers=2)
+    summary = writer.close()
+    assert used == 2
+    rows = list(csv.DictReader(open(tmp_path / "trials.csv")))
+    assert [r["seed"] for r in rows] == ["0", "1"]
+    assert all(r["success"] == "False" and "no_such_scenario.yaml" in r["error"] for r in rows), rows
+    assert summary["success_rate"] == 0.0 and len(summary["failures"]) == 2
+    assert "no_such_scenario.yaml" in (tmp_path / "summary.md").read_text()
+
+
+def test_summary_percentiles_and_worst_trials(tmp_path):
+    writer = SweepWriter(tmp_path, info={"engine": "local"})
+    for seed in range(10):
+        writer.add({"seed": seed, "success": seed != 3, "force_max_N": 2.0 + 0.1 * seed, "error": "",
+                    "wall_seconds": 1.0, "rerun": f"vfdrake sweep --trials 1 --seed {seed}",
+                    "line_deviation_max_mm": 10.0 - seed})
+        # Written incrementally: the CSV grows with each trial.
+        assert len(list(csv.DictReader(open(tmp_path / "trials.csv")))) == seed + 1
+    summary = writer.close()
+    assert summary["success_rate"] == pytest.approx(0.9)
+    assert summary["metrics"]["force_max_N"]["max"] == pytest.approx(2.9)
+    assert summary["metrics"]["force_max_N"]["p50"] == pytest.approx(2.45)
+    assert [w["seed"] for w in summary["worst"]["force_max_N"]] == [9, 8, 7, 6, 5]
+    assert [w["seed"] for w in summary["worst"]["line_deviation_max_mm"]] == [0, 1, 2, 3, 4]
+    assert summary["failures"][0]["seed"] == 3
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["success_rate"] == pytest.approx(0.9) and metrics["force_max_N_max"] == pytest.approx(2.9)
+    assert "vfdrake sweep --trials 1 --seed 9" in (tmp_path / "summary.md").read_text()
+
+
+def test_progress_bar_updates_one_line_on_a_terminal():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+    tty, plain = Tty(), io.StringIO()
+    for stream in (tty, plain):
+        bar = ProgressBar(2, stream=stream)
+        bar.update(1, 1, {"seed": 0, "success": True})
+        bar.update(2, 1, {"seed": 1, "success": False, "error": "boom"})
+    assert tty.getvalue().count("\r") == 2 and tty.getvalue().count("\n") == 1
+    assert "2/2 done, 1 succeeded" in tty.getvalue()
+    assert plain.getvalue().count("\n") == 2 and "seed 1: FAILED, boom" in plain.getvalue()
+
+
+# ------------------------------------------------------------------------ closed loop (slow)
+@pytest.fixture(scope="module")
+def quick_local_sweep(tmp_path_factory):
+    from vfdrake.cli import main
+    out = tmp_path_factory.mktemp("sweep_local")
+    code = main(["sweep", "--trials", "2", "--workers", "2", "--seed", "0", "--quick", "--out", str(out)])
+    rows = list(csv.DictReader(open(out / "trials.csv")))
+    return out, code, rows
+
+
+@pytest.mark.slow
+def test_quick_sweep_with_two_local_workers(quick_local_sweep):
+    out, code, rows = quick_local_sweep
+    assert len(rows) == 2 and [r["seed"] for r in rows] == ["0", "1"]
+    assert list(rows[0].keys()) == CSV_COLUMNS
+    for row in rows:
+        assert row["success"] == "True", f"seed {row['seed']} failed: {row['error']} (draw phase {row['draw_phase']})"
+        assert 1.0 < float(row["force_max_N"]) < 10.0, f"seed {row['seed']}: true force max {row['force_max_N']} N"
+        assert row["blas_threads"] == "1", "spawned workers must run one BLAS thread"
+        assert (out / "trials" / row["seed"] / "metrics.json").is_file()
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success_rate"] == 1.0 and summary["trials"] == 2
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["workers"] == 2 and metrics["trials"] == 2
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_gives_the_same_rows(quick_local_sweep, tmp_path):
+    pytest.importorskip("dask.distributed")
+    out, _, local_rows = quick_local_sweep
+    specs = [make_spec(seed, tmp_path, quick=True) for seed in (0, 1)]
+    rows = []
+    used = run_sweep(specs, rows.append, engine="dask", workers=2)
+    assert used == 2
+    writer = SweepWriter(tmp_path)
+    for row in rows:
+        writer.add(row)
+    writer.close()
+    dask_rows = {r["seed"]: r for r in csv.DictReader(open(tmp_path / "trials.csv"))}
+    skip = {"wall_seconds", "grasp_realtime_factor", "draw_realtime_factor"}
+    for local in local_rows:
+        other = dask_rows[local["seed"]]
+        differing = {k: (local[k], other[k]) for k in CSV_COLUMNS if k not in skip and local[k] != other[k]}
+        assert not differing, f"seed {local['seed']}: dask and local rows differ: {differing}"

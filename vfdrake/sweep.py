@@ -1,0 +1,822 @@
+"""Randomized robustness sweep of the whole task (issue 8, "sweep").
+
+Each trial draws a randomized scenario from a seed (:func:`sample_trial`, plain numpy, no Drake),
+then a worker runs the whole task on it (:func:`run_trial`: grasp the pen by visual servoing,
+then draw between the board's dots from the state the grasp left, exactly as ``vfdrake demo``
+does, without Meshcat) and returns one flat row. :func:`run_sweep` runs the trials in parallel
+worker processes (``concurrent.futures.ProcessPoolExecutor``, "spawn" start method: Drake is not
+fork-safe) or on a Dask cluster, and :class:`SweepWriter` writes ``trials.csv``, ``summary.json``,
+``summary.md`` and ``metrics.json`` after every finished trial, so an interrupted sweep keeps what
+it measured.
+
+Seeds
+-----
+Trial ``i`` of a sweep started with ``--seed S`` has seed ``S + i``. The seed alone fixes the
+trial: the sampled parameters (``numpy.random.default_rng([seed, 0])``), the calibration error
+(``default_rng([seed, 1])``) and the simulation's image and force noise (``scenario.seed = seed``,
+which the station's cameras and F/T sensor seed their noise from). ``vfdrake sweep --trials 1
+--seed <seed>`` (with the same ``--scenario``/``--quick``/``--calibrate``) reruns that trial alone.
+
+Nominal randomization (:data:`NOMINAL_RANGES`; written to the summary)
+----------------------------------------------------------------------
+* board tilt: angle uniform in [0, 10] degrees from horizontal, about a horizontal axis of
+  uniform azimuth; the board plane ``Z = p1 X + p2 Y + p4`` follows from the tilted normal
+  (thesis eq. 2.21);
+* board offset: its centre moved by uniform [-3, 3] cm in X and Y and [-1, 3] cm in height
+  (the default board centre is only 4.8 cm above the table: a 10 degree tilt of the 50 x 40 cm
+  plate lowers a corner by up to 5.6 cm);
+* pen pose on the table: x in [0.93, 1.10] m, y in [0.10, 0.22] m, yaw in [150, 210] degrees
+  (the region :mod:`vfdrake.diagrams.grasp_eval` verified the grasp on);
+* dots: 2-5 dots (uniform count), uniform in |x| <= 0.12 m, |y| <= 0.08 m board coordinates, at
+  least 8 cm apart, the nearest-neighbour drawing path at most 0.5 m long;
+* image noise sigma uniform in [1, 4] gray levels; F/T raw force noise in [0.75, 3] N (the
+  torque noise scaled with it);
+* camera timing: each camera's capture offset uniform within 95 % of its frame period;
+* calibration error: fx and fy of each camera off by up to 0.5 % (uniform magnitude, random
+  signs per camera) and the rig's pose in the robot frame off by a rigid motion of up to 2 mm
+  and 0.2 degrees (both cameras moved together, ``mode="rig"`` of
+  :func:`vfdrake.diagrams.grasp_eval.perturb_calibration`: the joint calibration determines the
+  cameras' relative pose from the images themselves, so its error is mostly in X_BC, not in
+  X_C1C2). The magnitudes are about those of the simulated calibration (``vfdrake calibrate
+  --simulate``: 0.5 mm, 0.11 degrees, 0.5 %) and this error STANDS IN for the calibration step:
+  it is applied to the TRUE camera parameters. ``--calibrate`` runs the simulated calibration per
+  trial instead (slower, about 20 s a trial). Measured while choosing the model: independent
+  errors of 0.2 degrees per camera break the stereo consistency by up to 2 px, the gate of the
+  board-dot matching (:func:`vfdrake.diagrams.draw.stereo_match_coplanar`), and the drawing finds
+  no dots.
+
+A draw is kept only if it satisfies the geometric checks of :func:`check_trial_geometry`
+(nothing measured by the controller; the checks choose the experiment): the board's corners
+stay above the table; the taught ready point
+(``robot.draw_ready_tip_xyz``) stays beside the board (at most 5 mm inside its footprint) and 4 cm
+above it; the pen lies clear of the board's
+footprint and all its dots project into both images and are not hidden by the board; every
+board dot projects 10 px inside both images, is not behind the held pen or the gripper at the
+ready pose, and is 6 cm from the pen's dots. Otherwise the draw is repeated (the count is in
+the parameters, ``redraws``).
+
+Quick mode (tests): the pen starts held in the nominal grasp at the ready pose (no grasp), two
+dots 8-12 cm apart, and the drawing's time limit is 40 s.
+
+Row (one per trial; :data:`CSV_COLUMNS`, a failed trial is a row too): ``seed``, ``success``
+(grasped, and drawn to phase ``done``: no safety stop), ``force_max_N`` (the largest TRUE normal
+contact force of the pen tip on the board over the whole drawing run), ``error`` (text, empty
+when the trial ran), ``wall_seconds``, ``rerun`` (the command that reruns it), the sampled
+parameters and every scalar metric of the grasp and the draw. The trial's own
+``DIR/trials/<seed>/metrics.json`` holds the full metrics (lists and logs too) and its
+``scenario.yaml``.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses as dc
+import json
+import math
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from .geometry import invert_pose, transform_points
+from .scenario import BoardDot, ScenarioError, camera_pose, plane_pose, validate_scenario
+
+__all__ = ["NOMINAL_RANGES", "QUICK_DOT_DISTANCE_M", "sample_trial", "check_trial_geometry",
+           "apply_calibration_error", "trial_seeds", "make_spec", "run_trial", "failed_row", "run_sweep",
+           "SweepWriter", "summarize", "CSV_COLUMNS", "PARAM_COLUMNS", "METRIC_COLUMNS", "ProgressBar"]
+
+#: Nominal randomization ranges (see the module docstring); units in the names.
+NOMINAL_RANGES = {
+    "board_tilt_deg": (0.0, 10.0),
+    "board_offset_xy_m": (-0.03, 0.03),
+    "board_offset_z_m": (-0.01, 0.03),
+    "pen_x_m": (0.93, 1.10),
+    "pen_y_m": (0.10, 0.22),
+    "pen_yaw_deg": (150.0, 210.0),
+    "dot_count": (2, 5),
+    "dot_region_half_size_m": (0.12, 0.08),
+    "dot_min_spacing_m": 0.08,
+    "dot_path_max_m": 0.5,
+    "image_noise_sigma_gray": (1.0, 4.0),
+    "force_noise_std_N": (0.75, 3.0),
+    "capture_offset_fraction_of_frame": (0.0, 0.95),
+    "calibration_focal_error_pct": (0.0, 0.5),
+    "calibration_translation_error_mm": (0.0, 2.0),
+    "calibration_rotation_error_deg": (0.0, 0.2),
+}
+
+#: Distance range of the two dots in quick mode, m.
+QUICK_DOT_DISTANCE_M = (0.08, 0.12)
+
+#: Time limits of the simulated stages, s.
+GRASP_SIM_SECONDS = 40.0
+DRAW_SIM_SECONDS = 90.0
+QUICK_DRAW_SIM_SECONDS = 40.0
+
+MAX_DRAWS = 500
+
+PARAM_COLUMNS = [
+    "board_tilt_deg", "board_tilt_azimuth_deg", "board_offset_x_m", "board_offset_y_m", "board_offset_z_m",
+    "board_p1", "board_p2", "board_p4", "pen_x_m", "pen_y_m", "pen_yaw_deg", "dot_count", "dots_board_xy_m",
+    "dot_path_m", "image_noise_sigma_gray", "force_noise_std_N", "camera1_capture_offset_s",
+    "camera2_capture_offset_s", "calibration_focal_error_pct", "calibration_translation_error_mm",
+    "calibration_rotation_error_deg", "calibration_source", "redraws",
+]
+
+METRIC_COLUMNS = [
+    # grasp (vfdrake.diagrams.grasp.grasp_metrics)
+    "grasp_success", "grasp_phase", "grasp_image_error_px", "grasp_position_error_x_mm",
+    "grasp_position_error_y_mm", "grasp_position_error_z_mm", "grasp_rotation_error_deg", "grasp_converged_s",
+    "pen_lift_m", "pen_slip_in_gripper_mm", "camera1_gripper_prediction_rms_px",
+    "camera2_gripper_prediction_rms_px", "camera1_rotation_correction_deg", "camera2_rotation_correction_deg",
+    "grasp_sim_seconds", "grasp_realtime_factor",
+    # draw (vfdrake.diagrams.draw.draw_metrics)
+    "draw_phase", "dots_detected", "first_contact_s", "force_rms_error_N", "draw_force_max_N",
+    "force_max_norm_N", "force_overshoot_N", "contact_lost_s", "drawing_seconds", "line_deviation_max_mm",
+    "line_deviation_rms_mm", "dot_error_max_mm", "plane_slope_error_deg", "plane_offset_error_mm",
+    "plane_converged_s", "ink_points", "draw_sim_seconds", "draw_realtime_factor",
+    "grasp_detection_problems", "draw_detection_problems", "blas_threads",
+]
+
+CSV_COLUMNS = ["seed", "success", "force_max_N", "error", "wall_seconds", "rerun"] + PARAM_COLUMNS + METRIC_COLUMNS
+
+#: Metrics whose largest values the summary lists with their seeds.
+WORST_BY = ("force_max_N", "line_deviation_max_mm")
+
+
+# ----------------------------------------------------------------------------------- sampling
+def _true_cameras(scenario):
+    """Ground-truth (K (3, 3), X_WC (4, 4)) of each camera, as :func:`vfdrake.station.build_station`."""
+    cameras = []
+    for c in scenario.cameras:
+        u0, v0 = c.principal_point if c.principal_point else ((c.width - 1) / 2, (c.height - 1) / 2)
+        K = np.array([[c.fx, 0.0, u0], [0.0, c.fy, v0], [0.0, 0.0, 1.0]])
+        cameras.append((K, camera_pose(c.position, c.look_at, c.up), c))
+    return cameras
+
+
+def _inside_image(uv, camera, margin_px):
+    return bool(np.all(np.isfinite(uv)) and np.all(uv[:, 0] >= margin_px) and np.all(uv[:, 1] >= margin_px)
+                and np.all(uv[:, 0] <= camera.width - 1 - margin_px) and np.all(uv[:, 1] <= camera.height - 1 - margin_px))
+
+
+def _segment_distance(a0, a1, b0, b1):
+    """Smallest distance between the segments a0-a1 and b0-b1 (3,), by sampling one densely."""
+    s = np.linspace(0.0, 1.0, 60)[:, None]
+    points = a0 + s * (a1 - a0)
+    d = b1 - b0
+    t = np.clip((points - b0) @ d / max(d @ d, 1e-12), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(points - (b0 + t[:, None] * d), axis=1)))
+
+
+def _footprint_distance(p_xy, corners_xy):
+    """Signed XY distance of a point from a convex polygon (negative inside)."""
+    n = len(corners_xy)
+    inside = True
+    best = np.inf
+    area = 0.5 * sum(corners_xy[i, 0] * corners_xy[(i + 1) % n, 1] - corners_xy[(i + 1) % n, 0] * corners_xy[i, 1]
+                     for i in range(n))
+    for i in range(n):
+        a, b = corners_xy[i], corners_xy[(i + 1) % n]
+        cross = (b[0] - a[0]) * (p_xy[1] - a[1]) - (b[1] - a[1]) * (p_xy[0] - a[0])
+        if cross * area < 0:
+            inside = False
+        t = np.clip((p_xy - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        best = min(best, float(np.linalg.norm(p_xy - (a + t * (b - a)))))
+    return -best if inside else best
+
+
+def _pen_points_W(scenario):
+    """World points (5 dots, grasp point) of the pen lying on the table; same pose as the station."""
+    from .tool_geometry import features, pen_dots_P
+    pen = features("pen")
+    yaw = math.radians(scenario.pen.yaw_deg)
+    X = np.eye(4)
+    X[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
+    X[:3, 3] = [scenario.pen.x, scenario.pen.y, scenario.table.height + pen["rest_height_above_table"] + 1e-4]
+    return transform_points(X, pen_dots_P()), transform_points(X, np.array([pen["grasp_point"]]))[0]
+
+
+def _ready_tool_segments(scenario):
+    """Segments (pairs of (3,) points) of the held pen and the gripper at the drawing ready pose."""
+    from .tool_geometry import R_WG_drawing, tool_pose_for_tip
+    tip = np.asarray(scenario.robot.draw_ready_tip_xyz, dtype=float)
+    X_WG = tool_pose_for_tip(tip, R_WG_drawing())
+    centre = X_WG[:3, 3]
+    flange = centre - 0.30 * X_WG[:3, 2]          # gripper, F/T sensor and wrist along -z_G
+    top = tip + np.array([0.0, 0.0, 0.16])         # the held pen above its tip
+    return [(tip, top), (centre, flange)]
+
+
+def check_trial_geometry(scenario, quick=False):
+    """Geometric checks of a sampled scenario (see the module docstring); a list of problems.
+
+    Ground truth chooses the experiment here; the controller never sees it.
+    """
+    problems = []
+    wb = scenario.whiteboard
+    X_WBoard = plane_pose(wb.p1, wb.p2, wb.p4, wb.center_xy, wb.yaw_deg)
+    hx, hy = wb.half_size
+    corners = transform_points(X_WBoard, [[sx * hx, sy * hy, 0.0] for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    if corners[:, 2].min() < scenario.table.height + 0.005:
+        problems.append(f"a board corner at Z = {corners[:, 2].min():.3f} m, in the table")
+    tip = np.asarray(scenario.robot.draw_ready_tip_xyz, dtype=float)
+    tip_Board = transform_points(invert_pose(X_WBoard), tip[None, :])[0]
+    if abs(tip_Board[0]) < hx + 0.03 and abs(tip_Board[1]) < hy + 0.03 and tip_Board[2] < 0.04:
+        problems.append(f"ready tip only {tip_Board[2] * 100:.1f} cm above the board")
+    # The ready point is taught beside the board: with the board under it, the turn of the held
+    # pen toward it (reorient) hit the board (measured: 25 N, sweep seed 1 before this check).
+    if _footprint_distance(tip[:2], corners[:, :2]) < -0.005:
+        problems.append("the ready tip lies over the board (more than 5 mm inside its footprint)")
+    cameras = _true_cameras(scenario)
+    dots_W = transform_points(X_WBoard, [[d.x, d.y, 0.0] for d in wb.dots])
+    pen_dots, grasp_point = _pen_points_W(scenario)
+    segments = _ready_tool_segments(scenario)
+    for K, X_WC, camera in cameras:
+        from .camera import project_points
+        if not _inside_image(project_points(K, X_WC, dots_W), camera, 10.0):
+            problems.append(f"{camera.name}: a board dot lies outside the image (10 px margin)")
+        centre = X_WC[:3, 3]
+        for j, p in enumerate(dots_W):
+            if min(_segment_distance(p, centre, a, b) for a, b in segments) < 0.05:
+                problems.append(f"{camera.name}: board dot {j} behind the held pen or gripper at the ready pose")
+        if not quick:
+            if not _inside_image(project_points(K, X_WC, pen_dots), camera, 8.0):
+                problems.append(f"{camera.name}: a pen dot lies outside the image (8 px margin)")
+            for j, p in enumerate(pen_dots):
+                # Does the ray from the pen dot to the camera cross the board plate?
+                n, o = X_WBoard[:3, 2], X_WBoard[:3, 3]
+                d = centre - p
+                denom = d @ n
+                if abs(denom) > 1e-9:
+                    t = (o - p) @ n / denom
+                    if 0.0 < t < 1.0:
+                        q = transform_points(invert_pose(X_WBoard), (p + t * d)[None, :])[0]
+                        if abs(q[0]) < hx + 0.02 and abs(q[1]) < hy + 0.02:
+                            problems.append(f"{camera.name}: pen dot {j} hidden by the board")
+    if not quick:
+        corners_xy = corners[:, :2]
+        if _footprint_distance(grasp_point[:2], corners_xy) < 0.06:
+            problems.append("the pen's grasp point is within 6 cm of the board's footprint")
+        if min(_footprint_distance(p[:2], corners_xy) for p in pen_dots) < 0.03:
+            problems.append("a pen dot is within 3 cm of the board's footprint")
+        if np.min(np.linalg.norm(dots_W[:, None] - pen_dots[None], axis=2)) < 0.06:
+            problems.append("a board dot is within 6 cm of a pen dot")
+    return problems
+
+
+def _nearest_neighbour_path(points_xy, start_xy):
+    """Length of the nearest-neighbour path through the points from the one nearest start_xy."""
+    rest = list(range(len(points_xy)))
+    i = int(np.argmin(np.linalg.norm(points_xy - start_xy, axis=1)))
+    rest.remove(i)
+    length = 0.0
+    while rest:
+        j = rest[int(np.argmin(np.linalg.norm(points_xy[rest] - points_xy[i], axis=1)))]
+        length += float(np.linalg.norm(points_xy[j] - points_xy[i]))
+        rest.remove(j)
+        i = j
+    return length
+
+
+def _sample_dots(rng, quick, ranges):
+    if quick:
+        hx, hy = ranges["dot_region_half_size_m"]
+        for _ in range(200):
+            a = rng.uniform([-hx, -hy], [hx, hy])
+            distance = rng.uniform(*QUICK_DOT_DISTANCE_M)
+            angle = rng.uniform(0.0, 2.0 * math.pi)
+            b = a + distance * np.array([math.cos(angle), math.sin(angle)])
+            if abs(b[0]) <= hx and abs(b[1]) <= hy:
+                break
+        return np.array([a, b])
+    count = int(rng.integers(ranges["dot_count"][0], ranges["dot_count"][1] + 1))
+    hx, hy = ranges["dot_region_half_size_m"]
+    dots = []
+    for _ in range(200):
+        p = rng.uniform([-hx, -hy], [hx, hy])
+        if all(np.linalg.norm(p - q) >= ranges["dot_min_spacing_m"] for q in dots):
+            dots.append(p)
+            if len(dots) == count:
+                break
+    return np.array(dots)
+
+
+def sample_trial(seed, base_scenario, quick=False, ranges=None):
+    """The randomized scenario of one trial (see the module docstring for the ranges).
+
+    Parameters
+    ----------
+    seed : int
+        The trial's seed; it alone fixes the draw (``default_rng([seed, 0])``), the calibration
+        error and the simulation's noise (``scenario.seed = seed``).
+    base_scenario : vfdrake.scenario.Scenario
+        The scenario to randomize (cameras, robot, table and the rest are kept).
+    quick : bool
+        Quick mode: the pen starts in the gripper, two dots 8-12 cm apart.
+    ranges : dict, optional
+        Overrides of :data:`NOMINAL_RANGES`.
+
+    Returns
+    -------
+    (Scenario, dict, dict)
+        The trial's scenario (validated like :func:`vfdrake.scenario.load_scenario` does), the
+        calibration error (``focal_rel``, ``translation_m``, ``rotation_deg``, ``seed``; for
+        :func:`apply_calibration_error`) and the flat parameters (:data:`PARAM_COLUMNS`).
+
+    Raises
+    ------
+    ScenarioError
+        If no draw in :data:`MAX_DRAWS` passes :func:`check_trial_geometry` (ranges too wide for
+        the base scenario), or a sampled scenario fails validation.
+    """
+    ranges = {**NOMINAL_RANGES, **(ranges or {})}
+    unknown = set(ranges) - set(NOMINAL_RANGES)
+    if unknown:
+        raise ValueError(f"unknown randomization range(s) {sorted(unknown)}; known: {sorted(NOMINAL_RANGES)}")
+    seed = int(seed)
+    rng = np.random.default_rng([seed, 0])
+    base = base_scenario
+    wb0 = base.whiteboard
+    z0 = wb0.p1 * wb0.center_xy[0] + wb0.p2 * wb0.center_xy[1] + wb0.p4
+    problems = []
+    for draw in range(MAX_DRAWS):
+        tilt = rng.uniform(*ranges["board_tilt_deg"])
+        azimuth = rng.uniform(0.0, 360.0)
+        # The normal tilted by `tilt` toward the azimuth direction; plane slopes from it (eq. 2.21).
+        n = np.array([math.sin(math.radians(tilt)) * math.cos(math.radians(azimuth)),
+                      math.sin(math.radians(tilt)) * math.sin(math.radians(azimuth)), math.cos(math.radians(tilt))])
+        p1, p2 = -n[0] / n[2], -n[1] / n[2]
+        dx, dy = rng.uniform(*ranges["board_offset_xy_m"], size=2)
+        dz = rng.uniform(*ranges["board_offset_z_m"])
+        cx, cy = wb0.center_xy[0] + dx, wb0.center_xy[1] + dy
+        p4 = z0 + dz - p1 * cx - p2 * cy
+        pen_x = rng.uniform(*ranges["pen_x_m"])
+        pen_y = rng.uniform(*ranges["pen_y_m"])
+        pen_yaw = rng.uniform(*ranges["pen_yaw_deg"])
+        dots = _sample_dots(rng, quick, ranges)
+        sigma = rng.uniform(*ranges["image_noise_sigma_gray"])
+        force_noise = rng.uniform(*ranges["force_noise_std_N"])
+        fractions = rng.uniform(*ranges["capture_offset_fraction_of_frame"], size=len(base.cameras))
+        focal_pct = rng.uniform(*ranges["calibration_focal_error_pct"])
+        translation_mm = rng.uniform(*ranges["calibration_translation_error_mm"])
+        rotation_deg = rng.uniform(*ranges["calibration_rotation_error_deg"])
+        if not quick and len(dots) < ranges["dot_count"][0]:
+            problems = [f"only {len(dots)} dots fit at {ranges['dot_min_spacing_m']} m spacing"]
+            continue
+        tip_xy = np.asarray(base.robot.draw_ready_tip_xyz[:2])
+        path = _nearest_neighbour_path(dots, tip_xy - np.array([cx, cy])) if len(dots) > 1 else 0.0
+        if not quick and path > ranges["dot_path_max_m"]:
+            problems = [f"dot path {path:.2f} m longer than {ranges['dot_path_max_m']} m"]
+            continue
+        wb = dc.replace(wb0, p1=float(p1), p2=float(p2), p4=float(p4), center_xy=[float(cx), float(cy)],
+                        dots=[BoardDot(float(x), float(y)) for x, y in dots])
+        cameras = [dc.replace(c, capture_offset_s=float(f / c.frame_rate_hz)) for c, f in zip(base.cameras, fractions)]
+        fs = base.force_sensor
+        scale = force_noise / fs.noise_std_N if fs.noise_std_N > 0 else 1.0
+        scenario = dc.replace(
+            base, name=f"{base.name}_sweep_{seed}", seed=seed, whiteboard=wb, cameras=cameras,
+            image=dc.replace(base.image, noise_sigma_gray=float(sigma)),
+            force_sensor=dc.replace(fs, noise_std_N=float(force_noise), noise_std_Nm=float(fs.noise_std_Nm * scale)),
+            pen=dc.replace(base.pen, x=float(pen_x), y=float(pen_y), yaw_deg=float(pen_yaw),
+                           start="gripper" if quick else "table"))
+        problems = check_trial_geometry(scenario, quick=quick)
+        if problems:
+            continue
+        validate_scenario(scenario, f"sweep trial seed {seed}")
+        calibration_error = {"focal_rel": focal_pct / 100.0, "translation_m": translation_mm / 1000.0,
+                             "rotation_deg": float(rotation_deg), "seed": [seed, 1]}
+        params = {
+            "board_tilt_deg": float(tilt), "board_tilt_azimuth_deg": float(azimuth),
+            "board_offset_x_m": float(dx), "board_offset_y_m": float(dy), "board_offset_z_m": float(dz),
+            "board_p1": float(p1), "board_p2": float(p2), "board_p4": float(p4),
+            "pen_x_m": float(pen_x), "pen_y_m": float(pen_y), "pen_yaw_deg": float(pen_yaw),
+            "dot_count": int(len(dots)),
+            "dots_board_xy_m": " ".join(f"{x:.4f},{y:.4f}" for x, y in dots),
+            "dot_path_m": float(path), "image_noise_sigma_gray": float(sigma), "force_noise_std_N": float(force_noise),
+            "calibration_focal_error_pct": float(focal_pct), "calibration_translation_error_mm": float(translation_mm),
+            "calibration_rotation_error_deg": float(rotation_deg), "redraws": draw,
+        }
+        for i, c in enumerate(cameras):
+            params[f"camera{i + 1}_capture_offset_s"] = c.capture_offset_s
+        return scenario, calibration_error, params
+    raise ScenarioError(f"sweep trial seed {seed}: no randomized scenario passed the geometric checks in "
+                        f"{MAX_DRAWS} draws (last: {'; '.join(problems)}); narrow the ranges")
+
+
+def apply_calibration_error(calibration, calibration_error):
+    """The calibration the controller gets: ``calibration`` (K1, K2, X_BC1, X_BC2; the truth)
+    with the sampled error, by :func:`vfdrake.diagrams.grasp_eval.perturb_calibration`
+    (``mode="rig"``: one rigid motion of both cameras; focal signs per camera; the random signs,
+    axis and direction from ``calibration_error["seed"]``)."""
+    from .diagrams.grasp_eval import perturb_calibration
+    out, info = perturb_calibration(calibration, np.random.default_rng(calibration_error["seed"]),
+                                    focal_rel=calibration_error["focal_rel"],
+                                    translation_m=calibration_error["translation_m"],
+                                    rotation_deg=calibration_error["rotation_deg"], mode="rig")
+    out["source"] = (f"true camera parameters with a sampled calibration error (fx, fy {calibration_error['focal_rel']:.2%}, "
+                     f"rig X_BC {calibration_error['translation_m'] * 1000:.2f} mm, "
+                     f"{calibration_error['rotation_deg']:.3f} deg)")
+    return out, info
+
+
+# ----------------------------------------------------------------------------------- one trial
+def trial_seeds(first_seed, trials):
+    """Seeds of a sweep: trial i has seed first_seed + i."""
+    return [int(first_seed) + i for i in range(int(trials))]
+
+
+def rerun_command(seed, scenario_path=None, quick=False, calibrate=False):
+    """The command that reruns one trial alone (into ``out/sweep_rerun_<seed>``)."""
+    parts = ["vfdrake sweep --trials 1 --seed", str(seed)]
+    if scenario_path:
+        parts += ["--scenario", str(scenario_path)]
+    if quick:
+        parts.append("--quick")
+    if calibrate:
+        parts.append("--calibrate")
+    parts += ["--out", f"out/sweep_rerun_{seed}"]        # not over the sweep's own outputs
+    return " ".join(parts)
+
+
+def make_spec(seed, out_dir, scenario_path=None, quick=False, calibrate=False, ranges=None):
+    """What a worker needs for one trial (a plain, picklable dict)."""
+    return {"seed": int(seed), "out_dir": str(out_dir), "scenario_path": str(scenario_path) if scenario_path else None,
+            "quick": bool(quick), "calibrate": bool(calibrate), "ranges": dict(ranges or {}),
+            "rerun": rerun_command(seed, scenario_path, quick, calibrate)}
+
+
+def failed_row(spec, error, wall_seconds=float("nan")):
+    """The row of a trial that did not run to the end (``error`` text)."""
+    return {"seed": spec["seed"], "success": False, "force_max_N": None, "error": str(error)[:2000],
+            "wall_seconds": wall_seconds, "rerun": spec["rerun"]}
+
+
+@contextlib.contextmanager
+def _output_to(path):
+    """Send this process's stdout and stderr (Python and the C++ file descriptors) to ``path``."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with open(path, "a") as log:
+        saved = os.dup(1), os.dup(2)
+        os.dup2(log.fileno(), 1)
+        os.dup2(log.fileno(), 2)
+        try:
+            with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+                yield
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+
+
+def _scalars(metrics):
+    return {k: v for k, v in metrics.items() if isinstance(v, (bool, int, float, str, np.floating, np.integer,
+                                                                np.bool_)) or v is None}
+
+
+def _true_force_max(draw, context):
+    """Largest true normal contact force of the tip on the board, and largest |F|, over the whole run."""
+    log = draw.loggers["truth_force_W"].FindLog(context)
+    F = log.data()
+    if F.size == 0:
+        return 0.0, 0.0
+    normal = draw.station.X_WBoard[:3, 2]
+    return float(np.max(F.T @ normal)), float(np.max(np.linalg.norm(F, axis=0)))
+
+
+def _run_task(scenario, calibration, quick, metrics):
+    """The task on one scenario, like ``vfdrake demo`` (without Meshcat); fills ``metrics``."""
+    from .diagrams.draw import DrawOptions, run_draw
+    from .diagrams.grasp import run_grasp
+    initial_state = None
+    if not quick:
+        g_metrics, grasp, g_context = run_grasp(scenario, calibration, sim_seconds=GRASP_SIM_SECONDS)
+        metrics["grasp"] = g_metrics
+        if not g_metrics.get("grasp_success"):
+            return f"the grasp failed (phase {g_metrics.get('grasp_phase')})"
+        plant = grasp.station.plant
+        initial_state = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(g_context)).copy()
+        del grasp, g_context
+    d_metrics, draw, d_context = run_draw(scenario, calibration, DrawOptions(), initial_state=initial_state,
+                                          sim_seconds=QUICK_DRAW_SIM_SECONDS if quick else DRAW_SIM_SECONDS)
+    d_metrics["force_max_whole_run_N"], d_metrics["force_max_norm_N"] = _true_force_max(draw, d_context)
+    metrics["draw"] = d_metrics
+    return ""
+
+
+def _row_from_metrics(row, metrics, quick):
+    g = _scalars(metrics.get("grasp", {}))
+    d = _scalars(metrics.get("draw", {}))
+    for key in ("sim_seconds", "realtime_factor"):
+        if key in g:
+            row[f"grasp_{key}"] = g.pop(key)
+        if key in d:
+            row[f"draw_{key}"] = d.pop(key)
+    g.pop("wall_seconds_sim", None)
+    d.pop("wall_seconds_sim", None)
+    if "force_max_N" in d:
+        row["draw_force_max_N"] = d.pop("force_max_N")
+    row.update(g)
+    row.update(d)
+    row["force_max_N"] = d.get("force_max_whole_run_N")
+    grasped = True if quick else bool(g.get("grasp_success"))
+    row["success"] = bool(grasped and d.get("draw_phase") == "done")
+    return row
+
+
+def run_trial(spec):
+    """Run one trial in this process (a worker); returns its row (never raises).
+
+    Samples the trial (:func:`sample_trial`), writes and reloads its ``scenario.yaml`` (the
+    loader's checks), obtains the calibration (the TRUE camera parameters with the sampled
+    error, or with ``spec["calibrate"]`` the simulated calibration ``vfdrake calibrate
+    --simulate`` on the trial's scenario), runs the grasp and then the draw from the grasp's
+    final state (quick mode: only the draw, pen held), and writes the trial's
+    ``metrics.json`` under ``out_dir/trials/<seed>/`` (with an ``error`` on failure). The
+    worker's console output goes to ``log.txt`` there.
+    """
+    start = time.perf_counter()
+    seed = spec["seed"]
+    trial_dir = Path(spec["out_dir"]) / "trials" / str(seed)
+    trial_dir.mkdir(parents=True, exist_ok=True)
+    row = {"seed": seed, "success": False, "force_max_N": None, "error": "", "rerun": spec["rerun"],
+           "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "unset")}
+    metrics = {}
+    try:
+        with _output_to(trial_dir / "log.txt"):
+            from .scenario import load_scenario, save_scenario
+            base = load_scenario(spec.get("scenario_path"))
+            scenario, calibration_error, params = sample_trial(seed, base, quick=spec["quick"],
+                                                               ranges=spec.get("ranges"))
+            row.update(params)
+            save_scenario(scenario, trial_dir / "scenario.yaml")
+            scenario = load_scenario(trial_dir / "scenario.yaml")
+            if spec.get("calibrate"):
+                import argparse
+                from .commands.draw import obtain_calibration
+                args = argparse.Namespace(ideal=False, calibration=None, scenario=trial_dir / "scenario.yaml")
+                calibration = obtain_calibration(args, scenario, trial_dir)
+                row["calibration_source"] = "simulated calibration (vfdrake calibrate --simulate)"
+            else:
+                from .diagrams.common import calibration_from_station
+                from .station import build_station
+                truth = calibration_from_station(build_station(scenario, cameras=False))
+                calibration, _ = apply_calibration_error(truth, calibration_error)
+                row["calibration_source"] = "true parameters + sampled error"
+            row["error"] = _run_task(scenario, calibration, spec["quick"], metrics)
+            _row_from_metrics(row, metrics, spec["quick"])
+    except Exception as error:  # noqa: BLE001 - a failed trial is a row, never the end of the sweep
+        row["error"] = f"{type(error).__name__}: {error}"
+        row["success"] = False
+        metrics["traceback"] = traceback.format_exc()[-4000:]
+        if metrics.get("grasp") or metrics.get("draw"):
+            _row_from_metrics(row, metrics, spec["quick"])
+            row["success"] = False
+    row["wall_seconds"] = time.perf_counter() - start
+    from .runio import to_jsonable
+    record = {"command": "sweep trial", **row}
+    for stage in ("grasp", "draw"):
+        for key, value in metrics.get(stage, {}).items():
+            record.setdefault(key if key.startswith(stage) else f"{stage}_{key}", value)
+    if "traceback" in metrics:
+        record["traceback"] = metrics["traceback"]
+    (trial_dir / "metrics.json").write_text(json.dumps(to_jsonable(record), indent=2, sort_keys=True))
+    return to_jsonable(row)
+
+
+# ----------------------------------------------------------------------------------- engines
+class ProgressBar:
+    """One updating line on a terminal (done/total, successes, elapsed, ETA); plain lines otherwise."""
+
+    def __init__(self, total, stream=None, width=24):
+        self.total, self.stream, self.width = total, stream or sys.stderr, width
+        self.start = time.perf_counter()
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def update(self, done, successes, last_row=None):
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / done * (self.total - done) if done else float("nan")
+        filled = int(self.width * done / max(self.total, 1))
+        bar = "#" * filled + "-" * (self.width - filled)
+        eta_text = f"{eta:.0f} s" if math.isfinite(eta) else "?"
+        text = f"sweep [{bar}] {done}/{self.total} done, {successes} succeeded, {elapsed:.0f} s elapsed, ETA {eta_text}"
+        if self.tty:
+            print("\r" + text, end="\n" if done >= self.total else "", file=self.stream, flush=True)
+        else:
+            if last_row is not None:
+                text += (f" (seed {last_row['seed']}: {'ok' if last_row['success'] else 'FAILED'}"
+                         f"{', ' + str(last_row['error'])[:120] if last_row.get('error') else ''})")
+            print(f"[vfdrake] {text}", file=self.stream, flush=True)
+
+
+def run_sweep(specs, on_row, engine="local", workers=None, scheduler=None):
+    """Run the trials in parallel and call ``on_row(row)`` in this process as each finishes.
+
+    Parameters
+    ----------
+    specs : list of dict
+        From :func:`make_spec`.
+    on_row : callable
+        Called with each row (in completion order).
+    engine : {"local", "dask"}
+        ``local``: a ``ProcessPoolExecutor`` of ``workers`` processes ("spawn"). ``dask``:
+        ``dask.distributed`` on the cluster at ``scheduler`` (``Client(scheduler)``), or on a
+        ``LocalCluster(n_workers=workers, threads_per_worker=1, processes=True)`` without one.
+    workers : int, optional
+        Worker processes (default: the number of CPUs). Ignored with a scheduler address.
+
+    Returns
+    -------
+    int
+        The number of workers used (for a remote cluster, the workers it had).
+    """
+    workers = int(workers or os.cpu_count() or 1)
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {workers}")
+    if engine == "local":
+        return _run_local(specs, on_row, workers)
+    if engine == "dask":
+        return _run_dask(specs, on_row, workers, scheduler)
+    raise ValueError(f"--engine must be 'local' or 'dask', got {engine!r}")
+
+
+def _worker_environment():
+    return {name: os.environ.get(name, "1") for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+
+
+def _run_local(specs, on_row, workers):
+    import concurrent.futures as cf
+    import multiprocessing
+    # Spawned workers inherit this environment: set the one-BLAS-thread default before they start.
+    for name, value in _worker_environment().items():
+        os.environ.setdefault(name, value)
+    pool = cf.ProcessPoolExecutor(max_workers=min(workers, max(len(specs), 1)),
+                                  mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures = {pool.submit(run_trial, spec): spec for spec in specs}
+        for future in cf.as_completed(futures):
+            spec = futures[future]
+            try:
+                row = future.result()
+            except Exception as error:  # noqa: BLE001 - e.g. a worker process that died
+                row = failed_row(spec, f"worker failed: {type(error).__name__}: {error}")
+            on_row(row)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)     # interrupted: do not wait for the queue
+        raise
+    pool.shutdown()
+    return workers
+
+
+def _run_dask(specs, on_row, workers, scheduler):
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise RuntimeError("--engine dask needs dask.distributed: pip install 'vfdrake[dask]'") from None
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+        used = len(client.scheduler_info().get("workers", {})) or workers
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               env=_worker_environment())
+        client = Client(cluster)
+        used = workers
+    try:
+        futures = client.map(run_trial, specs, key=[f"vfdrake-trial-{s['seed']}-{time.time_ns()}" for s in specs],
+                             pure=False)
+        by_key = {f.key: spec for f, spec in zip(futures, specs)}
+        for future in as_completed(futures):
+            spec = by_key[future.key]
+            try:
+                row = future.result()
+            except Exception as error:  # noqa: BLE001 - a worker that died or lost the task
+                row = failed_row(spec, f"worker failed: {type(error).__name__}: {error}")
+            on_row(row)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return used
+
+
+# ----------------------------------------------------------------------------------- outputs
+def _finite(values):
+    out = []
+    for v in values:
+        if isinstance(v, bool) or v is None:
+            continue
+        if isinstance(v, (int, float)) and math.isfinite(v):
+            out.append(float(v))
+    return out
+
+
+def summarize(rows, ranges=None, info=None):
+    """Summary of the rows: success rate, p5/p50/p95/max of each numeric column, the 5 worst
+    trials by :data:`WORST_BY` with their seeds and rerun commands, the failures."""
+    rows = sorted(rows, key=lambda r: r["seed"])
+    n = len(rows)
+    successes = sum(bool(r.get("success")) for r in rows)
+    summary = {"trials": n, "successes": successes, "success_rate": successes / n if n else None,
+               "ranges": ranges or NOMINAL_RANGES, **(info or {})}
+    stats = {}
+    for key in ["force_max_N", "wall_seconds"] + METRIC_COLUMNS:
+        values = _finite(r.get(key) for r in rows)
+        if values and key not in ("blas_threads",):
+            a = np.asarray(values)
+            stats[key] = {"count": len(values), "p5": float(np.percentile(a, 5)), "p50": float(np.percentile(a, 50)),
+                          "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+    summary["metrics"] = stats
+    worst = {}
+    for key in WORST_BY:
+        ranked = sorted((r for r in rows if _finite([r.get(key)])), key=lambda r: -float(r[key]))[:5]
+        worst[key] = [{"seed": r["seed"], key: r[key], "success": r["success"], "rerun": r["rerun"]} for r in ranked]
+    summary["worst"] = worst
+    summary["failures"] = [{"seed": r["seed"], "error": r.get("error") or
+                            f"draw phase {r.get('draw_phase')}, grasp phase {r.get('grasp_phase')}",
+                            "rerun": r["rerun"]} for r in rows if not r.get("success")]
+    fmax = stats.get("force_max_N", {}).get("max")
+    summary["force_max_N_max"] = fmax
+    summary["trials_over_10_N"] = [r["seed"] for r in rows if _finite([r.get("force_max_N")]) and r["force_max_N"] > 10.0]
+    return summary
+
+
+def _summary_markdown(summary):
+    lines = [f"# vfdrake sweep: {summary['successes']}/{summary['trials']} trials succeeded "
+             f"({100 * (summary['success_rate'] or 0):.1f} %)", ""]
+    for key in ("engine", "workers", "wall_seconds", "first_seed", "quick", "calibrate", "scenario"):
+        if key in summary:
+            lines.append(f"- {key}: {summary[key]}")
+    lines.append(f"- largest true contact force: {summary['force_max_N_max']} N; trials above 10 N: "
+                 f"{summary['trials_over_10_N'] or 'none'}")
+    lines += ["", "## Randomization (nominal ranges)", ""]
+    lines += [f"- {k}: {v}" for k, v in summary["ranges"].items()]
+    lines += ["", "## Metrics", "", "| metric | count | p5 | p50 | p95 | max |", "|---|---|---|---|---|---|"]
+    for key, s in summary["metrics"].items():
+        lines.append(f"| {key} | {s['count']} | {s['p5']:.4g} | {s['p50']:.4g} | {s['p95']:.4g} | {s['max']:.4g} |")
+    for key, worst in summary["worst"].items():
+        lines += ["", f"## Worst 5 by {key}", "", f"| seed | {key} | success | rerun |", "|---|---|---|---|"]
+        lines += [f"| {w['seed']} | {w[key]:.4g} | {w['success']} | `{w['rerun']}` |" for w in worst]
+    lines += ["", "## Failures", ""]
+    lines += [f"- seed {f['seed']}: {f['error']} (`{f['rerun']}`)" for f in summary["failures"]] or ["- none"]
+    return "\n".join(lines) + "\n"
+
+
+class SweepWriter:
+    """Writes ``trials.csv``, ``summary.json``, ``summary.md`` and ``metrics.json`` in ``out``.
+
+    :meth:`add` appends the row to ``trials.csv`` and rewrites the summaries (an interrupted
+    sweep keeps every finished trial); :meth:`close` rewrites ``trials.csv`` sorted by seed.
+    """
+
+    def __init__(self, out, info=None, ranges=None):
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.info = dict(info or {})
+        self.ranges = ranges or NOMINAL_RANGES
+        self.rows = []
+        self.start = time.perf_counter()
+        self._write_csv([])
+
+    def _write_csv(self, rows, mode="w"):
+        with open(self.out / "trials.csv", mode, newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+            if mode == "w":
+                writer.writeheader()
+            for row in rows:
+                writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in CSV_COLUMNS})
+
+    def add(self, row):
+        self.rows.append(row)
+        self._write_csv([row], mode="a")
+        self.write_summary()
+
+    def write_summary(self):
+        from .runio import to_jsonable
+        info = {**self.info, "wall_seconds": time.perf_counter() - self.start}
+        summary = summarize(self.rows, self.ranges, info)
+        (self.out / "summary.json").write_text(json.dumps(to_jsonable(summary), indent=2))
+        (self.out / "summary.md").write_text(_summary_markdown(summary))
+        metrics = {"command": "sweep", "trials": summary["trials"], "successes": summary["successes"],
+                   "success_rate": summary["success_rate"], "force_max_N_max": summary["force_max_N_max"],
+                   "trials_over_10_N": len(summary["trials_over_10_N"]),
+                   "failures": len(summary["failures"]), **{k: v for k, v in info.items() if not isinstance(v, dict)}}
+        for key, s in summary["metrics"].items():
+            for stat in ("p50", "p95", "max"):
+                metrics[f"{key}_{stat}"] = s[stat]
+        if summary["trials"]:
+            metrics["wall_seconds_per_trial_mean"] = float(np.mean(_finite(r.get("wall_seconds") for r in self.rows)
+                                                                   or [float("nan")]))
+        (self.out / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2, sort_keys=True))
+        return summary
+
+    def close(self):
+        self._write_csv(sorted(self.rows, key=lambda r: r["seed"]))
+        return self.write_summary()
