@@ -1,0 +1,95 @@
+"""``vfdrake report`` builder (vfdrake.analysis.report): the report, its thesis table and figures."""
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from vfdrake.analysis import report
+
+
+def _table_rows(markdown):
+    """Rows of the side-by-side table (the one with the header ``| quantity | thesis | vfdrake | note |``)."""
+    lines = markdown.splitlines()
+    start = lines.index("| quantity | thesis | vfdrake | note |")
+    rows = []
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        rows.append([cell.strip() for cell in re.split(r"(?<!\\)\|", line)[1:-1]])
+    return rows
+
+
+def test_markdown_table_escapes_bars_and_keeps_four_columns():
+    text = report.markdown_table([("|error|", "1.7", "0.1", "a | b")])
+    rows = _table_rows(text)
+    assert rows == [["\\|error\\|", "1.7", "0.1", "a \\| b"]], f"table rows parsed as {rows}"
+
+
+def test_thesis_plane_slope_error_is_computed_from_the_quoted_vectors():
+    rows = {row[0]: row for row in report.draw_rows({"p_hat": [-0.0478, 0.0155, 0.8], "p_true": [-0.0478, 0.0155, 0.8],
+                                                     "plane_slope_error_deg": 0.0})}
+    slope = rows["plane slope error of p-hat (deg)"]
+    # p-hat (-0.0461, 0.0128) against p_r (-0.0478, 0.0155): normals 0.18 deg apart.
+    assert slope[1].startswith("0.18"), f"thesis slope error computed as {slope[1]}"
+    assert slope[2] == "0", f"a perfect estimate should read 0 deg, got {slope[2]}"
+
+
+def test_spread_of_the_thesis_table_3_1_matches_its_numbers():
+    spread = report.subset_spread(report.THESIS["table_3_1"])
+    assert spread[0] == pytest.approx(828.7196 - 810.3757), f"alpha spread {spread[0]}"
+
+
+def test_a_missing_or_failing_section_is_named_and_the_rest_is_written(tmp_path):
+    def good(out_dir, quick):
+        return {"title": "good", "markdown": "body", "thesis_rows": [("q", "1", "2", "n")], "metrics": {"x": 1.0}}
+
+    def bad(out_dir, quick):
+        raise ValueError("boom")
+
+    metrics = report.build_report(tmp_path, quick=True, sections=[
+        ("absent", "vfdrake.analysis.no_such_module:report_section"), ("bad", bad), ("good", good)])
+    text = (tmp_path / "report.md").read_text()
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["report_sections"] == ["good"], saved["report_sections"]
+    missing = saved["report_missing_sections"]
+    assert any(m.startswith("section absent: not available (ModuleNotFoundError") for m in missing), missing
+    assert any(m.startswith("section bad: failed (ValueError: boom)") for m in missing), missing
+    for line in missing:
+        assert line in text, f"report.md does not state '{line}'"
+    assert _table_rows(text) == [["q", "1", "2", "n"]]
+    assert saved["good_x"] == 1.0 and metrics["good_x"] == 1.0
+
+
+@pytest.mark.slow
+def test_quick_report_has_the_thesis_rows_and_every_figure(tmp_path):
+    metrics = report.build_report(tmp_path, quick=True)
+    text = (tmp_path / "report.md").read_text()
+    own = {"calibration", "grasp", "draw"}
+    assert own <= set(metrics["report_sections"]), \
+        f"sections {metrics['report_sections']}; missing: {metrics['report_missing_sections']}"
+    rows = {row[0]: row for row in _table_rows(text)}
+    expected = ["Table 3.1 camera 1 (alpha, beta, gamma, u0, v0), px, images 1-8",
+                "Table 3.2 camera 2 (alpha, beta, gamma, u0, v0), px, images 1-8",
+                "Table 3.3 T_b^c1 = X_C1B (t m; Euler deg), images 1-8",
+                "Table 3.4 T_c2^c1 = X_C1C2 (t m; Euler deg), images 1-8",
+                "grasp: position error in the pen frame dX, dY, dZ (mm)",
+                "final plane estimate p-hat = (p1, p2, -1, p4)", "true plane p_r",
+                "force overshoot at the first contact (N)"]
+    for quantity in expected:
+        assert quantity in rows, f"the thesis table has no row '{quantity}'"
+    assert rows["Table 3.1 camera 1 (alpha, beta, gamma, u0, v0), px, images 1-8"][1].startswith("(816.6, 854.3"), \
+        "Table 3.1 row does not quote the thesis's alpha, beta"
+    assert rows["final plane estimate p-hat = (p1, p2, -1, p4)"][1].startswith("(-0.0461, 0.0128, -1, 1.235)")
+    for quantity in expected:
+        assert rows[quantity][2] != "n/a", f"row '{quantity}' has no measured value"
+    # The rendered-image calibration is close to the station's cameras (alpha 816 px).
+    assert abs(metrics["calibration_montecarlo_sigma0.1_cam1_alpha_rel_error_pct"]) < 2.0
+    assert metrics["grasp_grasp_success"], "the report's grasp did not lift the pen"
+    figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert len(figures) >= 14, f"only {len(figures)} figures embedded"
+    absent = [f for f in figures if not (tmp_path / f).is_file()]
+    assert not absent, f"embedded figures missing on disk: {absent}"
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert "report_missing_sections" in saved and saved["report_thesis_rows"] == len(_table_rows(text))

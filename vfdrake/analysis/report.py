@@ -1,0 +1,570 @@
+"""The thesis's experiments in one report: every figure and the thesis's numbers beside ours.
+
+:func:`build_report` runs a list of *sections*. Each section is a callable
+``section(out_dir: pathlib.Path, quick: bool) -> dict`` returning
+
+* ``title``: the section heading;
+* ``markdown``: its text, with figures embedded by paths relative to ``out_dir``;
+* ``thesis_rows``: a list of ``(quantity, thesis, vfdrake, note)`` string tuples for the one
+  side-by-side table at the top of the report;
+* optionally ``metrics``: a flat dict merged into ``metrics.json`` (prefixed by the section key).
+
+The sections here are the calibration (thesis 3.1: Tables 3.1-3.4 on rendered images, Figures
+3.1-3.5 by Monte Carlo), the grasp (3.2: eq. 3.3, Figures 3.6-3.9) and the drawing (3.3-3.4: the
+final plane estimate p-hat, the force plot, Figures 3.10-3.15). The force-loop section (the
+frequency analysis) and the stereo-error section (the stationary error estimates of 3.3, eq.
+2.44) come from
+:mod:`vfdrake.analysis.force_loop` and :mod:`vfdrake.analysis.stereo_error`, imported when the
+report runs; a section that cannot be imported or that raises is named in the report and in
+``metrics.json`` (``report_missing_sections``) and the rest of the report is still written.
+
+The thesis text has no page numbers, so its numbers are cited by table, equation and section.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from ..runio import RunRecorder, progress, to_jsonable
+
+__all__ = [
+    "THESIS", "build_report", "default_sections", "markdown_table", "calibration_rows", "grasp_rows",
+    "draw_rows", "subset_tables_markdown", "tables_truth", "station_truth", "calibration_section", "grasp_section", "draw_section", "ensure_calibration",
+    "subset_spread",
+]
+
+# ---------------------------------------------------------------------------------------------
+# The thesis's numbers (Olsson 2001, chapter 3 and 4), quoted with where they are.
+# ---------------------------------------------------------------------------------------------
+THESIS = {
+    # Table 3.1 / 3.2: alpha, beta, gamma, u0, v0 (px) per calibration subset.
+    "table_3_1": {"images 1-8": (816.5573, 854.2631, -1.2822, 78.2626, 96.6541),
+                  "odd images": (810.3757, 851.1468, -1.2700, 66.3426, 99.1179),
+                  "even images": (828.7196, 865.8866, -2.7935, 88.5513, 88.9727)},
+    "table_3_2": {"images 1-8": (814.9845, 846.9191, 2.2944, 175.0039, 139.9104),
+                  "odd images": (816.6615, 848.8810, 4.9501, 150.6089, 112.3556),
+                  "even images": (811.9553, 843.3814, -1.0145, 171.2718, 154.0182)},
+    # Table 3.3 T_b^c1 (= X_C1B), Table 3.4 T_c2^c1 (= X_C1C2): t (m), Euler angles (deg).
+    "table_3_3": {"images 1-8": (1.2825, 1.2439, 1.6403, -96.3400, 0.6883, -178.4269),
+                  "odd images": (1.3130, 1.2375, 1.6167, -96.2044, -0.0548, -178.6448),
+                  "even images": (1.2577, 1.2616, 1.6617, -95.9078, 1.4203, -178.2152)},
+    "table_3_4": {"images 1-8": (0.7192, 0.0128, 0.1944, -4.2973, -23.7007, 0.3522),
+                  "odd images": (0.7212, 0.0117, 0.1828, -2.2894, -24.5660, 0.3090),
+                  "even images": (0.7159, 0.0162, 0.2207, -5.8154, -24.7093, 0.7018)},
+    # Chapter 4 on Figures 3.1-3.5 at sigma = 0.1 px.
+    "alpha_beta_rel_error_pct": 0.7,
+    "principal_point_rel_error_pct": 5.0,
+    "pose_translation_error_below_mm": 10.0,
+    "pose_rotation_error_below_deg": 1.0,
+    "montecarlo_sigma_px": 0.1,
+    "montecarlo_trials": 10,
+    # Section 3.2: image error at convergence and eq. 3.3.
+    "grasp_image_error_px": 1.7,
+    "grasp_error_mm": (3.0, 1.0, 2.0),
+    "grasp_rotation_error_deg": 5.0,
+    # Section 3.3: worst-case stationary error from eq. 2.44 with b, Z, f, du.
+    "stationary_inputs": {"baseline_m": 0.7, "distance_m": 2.0, "focal_px": 850.0, "du_px": 1.0},
+    "stationary_error_mm": (3.0, 14.0),
+    # Section 3.4: final p-hat and the measured plane (p1, p2, -1, p4).
+    "p_hat": (-0.0461, 0.0128, -1.0, 1.235),
+    "p_true": (-0.0478, 0.0155, -1.0, 1.237),
+    "plane_estimation_start_s": 6.7,
+    "plane_converged_s": 13.3,
+    # Section 3.3 / chapter 4: F_r, combined stiffness, and the overshoot as a 1.5 mm reference error.
+    "force_reference_N": 2.0,
+    "combined_stiffness_N_per_m": 400.0,
+    "overshoot_reference_error_mm": 1.5,
+}
+
+_SUBSETS = ("images 1-8", "odd images", "even images")
+
+
+# ---------------------------------------------------------------------------------------------
+# Formatting
+# ---------------------------------------------------------------------------------------------
+def _fmt(value, digits=3):
+    """A number, a sequence of numbers, or None as short text."""
+    if value is None:
+        return "n/a"
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "(" + ", ".join(_fmt(v, digits) for v in value) + ")"
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    value = float(value)
+    if not math.isfinite(value):
+        return "n/a"
+    return f"{value:.{digits}g}" if abs(value) < 10 ** digits else f"{value:.0f}"
+
+
+def _cell(text):
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def markdown_table(rows, header=("quantity", "thesis", "vfdrake", "note")):
+    """A Markdown table of string rows (the ``|`` in cells escaped)."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def _figure(out_dir, path, caption):
+    rel = Path(path).resolve().relative_to(Path(out_dir).resolve()).as_posix()
+    return f"![{caption}]({rel})\n\n*{caption}*\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# Calibration (thesis 3.1)
+# ---------------------------------------------------------------------------------------------
+def ensure_calibration(out_dir, scenario=None):
+    """The rig calibrated from rendered images, shared by the sections through ``out_dir/calibrate``.
+
+    Runs the ``vfdrake calibrate --simulate`` pipeline (8 poses of the chessboard carried by the
+    gripper, rendered by the station's cameras) into ``out_dir/calibrate`` unless its
+    ``calibration.yaml`` is already there.
+
+    Returns
+    -------
+    dict
+        The controller calibration (``K1``, ``K2``, ``X_BC1``, ``X_BC2``, ``source``).
+    """
+    from ..commands.draw import obtain_calibration
+    from ..diagrams.common import calibration_from_file
+    from ..scenario import load_scenario
+
+    path = Path(out_dir) / "calibrate" / "calibration.yaml"
+    if path.is_file():
+        return calibration_from_file(path)
+    scenario = scenario or load_scenario(None)
+    args = argparse.Namespace(ideal=False, calibration=None, scenario=None)
+    return obtain_calibration(args, scenario, out_dir)
+
+
+def tables_truth(K1, K2, X_BC1, X_BC2):
+    """True values in the terms of Tables 3.1-3.4 (evaluation only).
+
+    Parameters
+    ----------
+    K1, K2 : array_like, shape (3, 3)
+        Intrinsic matrices (OpenCV convention).
+    X_BC1, X_BC2 : array_like, shape (4, 4)
+        Camera poses in the robot base frame.
+
+    Returns
+    -------
+    dict
+        ``cam1`` / ``cam2``: (alpha, beta, gamma, u0, v0) px; ``T_b^c1`` (= X_C1B) and ``T_c2^c1``
+        (= X_C1C2): (tx, ty, tz) m + roll-pitch-yaw deg.
+    """
+    from ..camera import K_parameters
+    from ..geometry import invert_pose, rpy_deg_from_rotation
+
+    X_C1B = invert_pose(np.asarray(X_BC1, float))
+    X_C1C2 = X_C1B @ np.asarray(X_BC2, float)
+    return {"cam1": K_parameters(K1), "cam2": K_parameters(K2),
+            "T_b^c1": tuple(X_C1B[:3, 3]) + tuple(rpy_deg_from_rotation(X_C1B[:3, :3])),
+            "T_c2^c1": tuple(X_C1C2[:3, 3]) + tuple(rpy_deg_from_rotation(X_C1C2[:3, :3]))}
+
+
+def station_truth(scenario=None):
+    """:func:`tables_truth` of the station's true cameras (default scenario unless given)."""
+    from ..scenario import load_scenario
+    from ..station import build_station
+
+    station = build_station(scenario or load_scenario(None), cameras=False)
+    return tables_truth(station.camera_K[0], station.camera_K[1], station.camera_poses[0], station.camera_poses[1])
+
+
+def _subset_values(entry, key):
+    """(alpha, beta, gamma, u0, v0) or (tx, ty, tz, rx, ry, rz) of one subset of subset_comparison."""
+    if "error" in entry or key not in entry:
+        return None
+    value = entry[key]
+    if key.startswith("cam"):
+        return tuple(value[name] for name in ("alpha", "beta", "gamma", "u0", "v0"))
+    return tuple(value["t_m"]) + tuple(value["rpy_deg"])
+
+
+def subset_spread(values_by_subset):
+    """Largest minus smallest value over the calibration subsets, per component (None if any failed)."""
+    values = [v for v in values_by_subset.values()]
+    if not values or any(v is None for v in values):
+        return None
+    array = np.asarray(values, float)
+    spread = array.max(axis=0) - array.min(axis=0)
+    if array.shape[1] == 6:  # angles may wrap at +-180 deg
+        angles = array[:, 3:]
+        wrapped = (angles - angles[:1] + 180.0) % 360.0 - 180.0
+        spread[3:] = wrapped.max(axis=0) - wrapped.min(axis=0)
+    return tuple(spread)
+
+
+def calibration_rows(subsets, truth, montecarlo_metrics, sigma_px):
+    """Side-by-side rows for Tables 3.1-3.4 and the chapter-4 Monte Carlo figures.
+
+    Parameters
+    ----------
+    subsets : dict
+        :func:`vfdrake.calibration.montecarlo.subset_comparison` of the rendered-image calibration.
+    truth : dict
+        The station's true values (``cam1``, ``cam2``, ``T_b^c1``, ``T_c2^c1``).
+    montecarlo_metrics : dict
+        {metric key: mean value} of the Monte Carlo at ``sigma_px``.
+    """
+    rows = []
+    tables = (("table_3_1", "cam1", "Table 3.1 camera 1 (alpha, beta, gamma, u0, v0), px", 2),
+              ("table_3_2", "cam2", "Table 3.2 camera 2 (alpha, beta, gamma, u0, v0), px", 2),
+              ("table_3_3", "T_b^c1", "Table 3.3 T_b^c1 = X_C1B (t m; Euler deg)", 4),
+              ("table_3_4", "T_c2^c1", "Table 3.4 T_c2^c1 = X_C1C2 (t m; Euler deg)", 4))
+    for table, key, label, digits in tables:
+        ours = {name: _subset_values(subsets.get(name, {"error": "missing"}), key) for name in _SUBSETS}
+        thesis = THESIS[table]
+        note = f"ours: rendered images, 8 poses; station truth {_fmt(truth[key], digits + 2)}"
+        if key.startswith("T_"):
+            note += " (lab layouts differ: compare with the truth and the subset spread)"
+        else:
+            note += " (thesis u0, v0 from its lab cameras)"
+        rows.append((f"{label}, images 1-8", _fmt(thesis["images 1-8"], digits + 2),
+                     _fmt(ours["images 1-8"], digits + 2), note))
+        spread_thesis = subset_spread(thesis)
+        spread_ours = subset_spread(ours)
+        rows.append((f"{label}: spread over images 1-8 / odd / even (max - min)", _fmt(spread_thesis, 2),
+                     _fmt(spread_ours, 2), f"{label.split(' ')[0]} {label.split(' ')[1]}: odd = views 1, 3, 5, 7; "
+                                           f"even = 2, 4, 6, 8"))
+    m = montecarlo_metrics
+    alpha_beta = [m.get(f"cam{k}_{p}_rel_error_pct") for k in (1, 2) for p in ("alpha", "beta")]
+    alpha_beta = [v for v in alpha_beta if v is not None and np.isfinite(v)]
+    rows.append((f"relative error of alpha, beta at sigma = {sigma_px:g} px (%)",
+                 f"~{THESIS['alpha_beta_rel_error_pct']:g} (ch. 4 on Figs. 3.1-3.2)",
+                 _fmt(max(alpha_beta) if alpha_beta else None),
+                 f"ours: Monte Carlo mean abs error, largest of the 4, after the final step"))
+    u0v0 = [np.hypot(*truth[f"cam{k}"][3:5]) for k in (1, 2)]
+    pp = [m.get(f"cam{k}_principal_point_error_px") for k in (1, 2)]
+    pp_rel = [100.0 * e / n for e, n in zip(pp, u0v0) if e is not None and np.isfinite(e)]
+    rows.append((f"relative error of the principal point at sigma = {sigma_px:g} px (%)",
+                 f"~{THESIS['principal_point_rel_error_pct']:g} (ch. 4 on Figs. 3.1-3.2)",
+                 _fmt(max(pp_rel) if pp_rel else None),
+                 "ours: |error (u0, v0)| / |(u0, v0)|, the larger camera"))
+    for name, figure in (("X_C1C2", "3.3"), ("X_BC1", "3.4")):
+        t = m.get(f"{name}_translation_error_mm")
+        r = m.get(f"{name}_rotation_error_deg")
+        rows.append((f"{name} error at sigma = {sigma_px:g} px (mm; deg)",
+                     f"< {THESIS['pose_translation_error_below_mm']:g} mm; < {THESIS['pose_rotation_error_below_deg']:g}"
+                     f" deg (ch. 4 on Fig. {figure})", f"{_fmt(t)} mm; {_fmt(r)} deg",
+                     "ours: Monte Carlo mean of the error norms"))
+    return rows
+
+
+def subset_tables_markdown(subsets, truth):
+    """The four subset tables (Tables 3.1-3.4 analogues) with a truth row, as Markdown."""
+    lines = []
+    for key, title, names in (("cam1", "camera 1 (Table 3.1 analogue), px", ("alpha", "beta", "gamma", "u0", "v0")),
+                              ("cam2", "camera 2 (Table 3.2 analogue), px", ("alpha", "beta", "gamma", "u0", "v0")),
+                              ("T_b^c1", "T_b^c1 = X_C1B (Table 3.3 analogue)",
+                               ("t_x m", "t_y m", "t_z m", "theta_x deg", "theta_y deg", "theta_z deg")),
+                              ("T_c2^c1", "T_c2^c1 = X_C1C2 (Table 3.4 analogue)",
+                               ("t_x m", "t_y m", "t_z m", "theta_x deg", "theta_y deg", "theta_z deg"))):
+        digits = 6 if key.startswith("cam") else 5
+        rows = []
+        for name in _SUBSETS:
+            entry = subsets.get(name, {"error": "missing"})
+            values = _subset_values(entry, key)
+            views = ", ".join(str(v) for v in entry.get("views", []))
+            label = f"{name} ({views})"
+            rows.append([label] + ([_fmt(v, digits) for v in values] if values else [entry.get("error", "n/a")] +
+                                   [""] * (len(names) - 1)))
+        rows.append(["station truth"] + [_fmt(v, digits) for v in truth[key]])
+        lines.append(f"**{title}**\n\n" + markdown_table(rows, header=("calibration",) + names))
+    return "\n".join(lines)
+
+
+def calibration_section(out_dir, quick):
+    """Thesis 3.1: Tables 3.1-3.4 on rendered images; Figures 3.1-3.5 by Monte Carlo (eqs. 3.1-3.2)."""
+    from ..calibration.io import load_corners_npz
+    from ..calibration.montecarlo import run_monte_carlo, subset_comparison, write_monte_carlo_outputs
+
+    out_dir = Path(out_dir)
+    progress("report: calibration from rendered images (Tables 3.1-3.4 analogues)")
+    ensure_calibration(out_dir)
+    cal_dir = out_dir / "calibrate"
+    observations = load_corners_npz(cal_dir / "corners.npz")
+    subsets = subset_comparison(observations)
+    truth = station_truth()
+    cal_metrics = json.loads((cal_dir / "metrics.json").read_text())
+
+    sigmas = (0.05, 0.1, 0.5, 1.0) if quick else (0.05, 0.1, 0.2, 0.5, 1.0)
+    trials = 2 if quick else THESIS["montecarlo_trials"]
+    progress(f"report: calibration Monte Carlo, sigmas {sigmas} px, {trials} trials each (Figures 3.1-3.5)")
+    results = run_monte_carlo(sigmas=sigmas, trials=trials, progress=progress)
+    mc_dir = out_dir / "calibration_montecarlo"
+    paths = write_monte_carlo_outputs(results, mc_dir, subsets=subsets)
+    index = sigmas.index(THESIS["montecarlo_sigma_px"])
+    mc_at = {key: values[index] for key, values in results["metrics"].items()}
+    rows = calibration_rows(subsets, truth, mc_at, THESIS["montecarlo_sigma_px"])
+
+    md = [f"Calibration of the stereo rig and the robot (Zhang, Tsai-Lenz, joint least squares, eqs. 2.1-2.8) "
+          f"from {observations.num_views} views of the chessboard carried by the gripper, rendered by the "
+          f"station's two cameras (`vfdrake calibrate --simulate`): final reprojection RMS "
+          f"{_fmt(cal_metrics.get('rms_px'))} px; X_BC1 error {_fmt(cal_metrics.get('X_BC1_translation_error_mm'))} mm / "
+          f"{_fmt(cal_metrics.get('X_BC1_rotation_error_deg'))} deg against the station's truth.\n",
+          "As in the thesis, the rig is also calibrated from the odd and from the even views only; the "
+          "spread between the three results shows how well 4 views determine each parameter.\n",
+          subset_tables_markdown(subsets, truth)]
+    for name in ("camera1_pose0_corners.png", "camera2_pose0_corners.png"):
+        if (cal_dir / name).is_file():
+            md.append(_figure(out_dir, cal_dir / name, f"First calibration view with the detected corners ({name})"))
+    md.append(f"**Error analysis (Figures 3.1-3.5).** Virtual images of the thesis-like rig (eqs. 3.1-3.2) with "
+              f"white pixel noise sigma, {trials} calibrations per level (the thesis used 10); mean absolute "
+              f"errors before (dashed, steps 1-2) and after (solid, step 3) the final optimization, with the "
+              f"Cramer-Rao bound dotted. Failures per level: {results['failures']}.\n")
+    captions = {"fig3_1": "Figure 3.1 analogue: intrinsic errors, camera 1",
+                "fig3_2": "Figure 3.2 analogue: intrinsic errors, camera 2",
+                "fig3_3": "Figure 3.3 analogue: errors in T_c2^c1 (X_C1C2)",
+                "fig3_4": "Figure 3.4 analogue: errors in T_b^c1 (X_BC1)",
+                "fig3_5": "Figure 3.5 analogue: errors in T_g^t (X_GT)"}
+    for path in paths:
+        if path.suffix == ".png":
+            md.append(_figure(out_dir, path, captions.get(path.stem[:6], path.stem)))
+    metrics = {"rendered_rms_px": cal_metrics.get("rms_px"),
+               "rendered_X_BC1_translation_error_mm": cal_metrics.get("X_BC1_translation_error_mm"),
+               "rendered_X_BC1_rotation_error_deg": cal_metrics.get("X_BC1_rotation_error_deg"),
+               "montecarlo_trials": trials, "montecarlo_sigmas_px": list(sigmas),
+               "montecarlo_failures": results["failures"]}
+    metrics.update({f"montecarlo_sigma0.1_{k}": v for k, v in mc_at.items()})
+    for name in _SUBSETS:
+        entry = subsets.get(name, {})
+        metrics[f"subset_{name.replace(' ', '_')}_rms_px"] = entry.get("rms_px")
+    return {"title": "Calibration (thesis 3.1, Tables 3.1-3.4, Figures 3.1-3.5)", "markdown": "\n".join(md),
+            "thesis_rows": rows, "metrics": metrics}
+
+
+# ---------------------------------------------------------------------------------------------
+# Grasp (thesis 3.2)
+# ---------------------------------------------------------------------------------------------
+def grasp_rows(metrics):
+    """Rows for the grasp errors of section 3.2 and eq. 3.3 from :func:`run_grasp` metrics."""
+    dx, dy, dz = (metrics.get(f"grasp_position_error_{a}_mm") for a in "xyz")
+    tx, ty, tz = THESIS["grasp_error_mm"]
+    return [
+        ("grasp: mean |y - y_r| at convergence (px)", f"{THESIS['grasp_image_error_px']:g} (sec. 3.2)",
+         _fmt(metrics.get("grasp_image_error_px")), "thesis: mostly the end-point specification error"),
+        ("grasp: position error in the pen frame dX, dY, dZ (mm)", f"~({tx:g}, {ty:g}, {tz:g}) (eq. 3.3)",
+         _fmt((dx, dy, dz)), "ours: true gripper vs the nominal grasp pose at convergence (evaluation only)"),
+        ("grasp: orientation error (deg)", f"~{THESIS['grasp_rotation_error_deg']:g} (eq. 3.3)",
+         _fmt(metrics.get("grasp_rotation_error_deg")), ""),
+        ("grasp: pen lifted and held", "yes (sec. 3.2)", _fmt(metrics.get("grasp_success")),
+         f"converged at t = {_fmt(metrics.get('grasp_converged_s'))} s"),
+    ]
+
+
+def grasp_section(out_dir, quick):
+    """Thesis 3.2: pick up the pen by 4-DOF IBVS with the rendered-image calibration; Figs. 3.6-3.9."""
+    from ..commands.grasp import grasp_plots
+    from ..diagrams.grasp import run_grasp
+    from ..scenario import load_scenario
+
+    out_dir = Path(out_dir)
+    calibration = ensure_calibration(out_dir)
+    scenario = load_scenario(None)
+    progress("report: grasp (thesis 3.2)")
+    metrics, grasp, context = run_grasp(scenario, calibration, sim_seconds=25.0 if quick else 40.0)
+    grasp_dir = out_dir / "grasp"
+    grasp_dir.mkdir(parents=True, exist_ok=True)
+    grasp_plots(grasp, context, grasp_dir)
+    (grasp_dir / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2, sort_keys=True))
+    md = [f"4-DOF image-based visual servoing of the gripper's four dots (eqs. 2.20-2.32) to the grasp end point "
+          f"specified from the pen's image (eq. 2.32), with the calibration above; phase "
+          f"`{metrics.get('grasp_phase')}`, realtime factor {_fmt(metrics.get('realtime_factor'))}.\n"]
+    for name, caption in (("image_trajectories.png", "Figure 3.6 analogue: image space trajectories, camera 1 and 2"),
+                          ("features.png", "Figure 3.7 analogue: image feature positions and references"),
+                          ("joints.png", "Figure 3.8 analogue: joint space trajectories"),
+                          ("cartesian.png", "Figure 3.9 analogue: Cartesian position / orientation of the gripper")):
+        md.append(_figure(out_dir, grasp_dir / name, caption))
+    keys = ("grasp_success", "grasp_image_error_px", "grasp_position_error_x_mm", "grasp_position_error_y_mm",
+            "grasp_position_error_z_mm", "grasp_rotation_error_deg", "grasp_converged_s", "realtime_factor")
+    return {"title": "Picking up the pen (thesis 3.2, eq. 3.3, Figures 3.6-3.9)", "markdown": "\n".join(md),
+            "thesis_rows": grasp_rows(metrics), "metrics": {k: metrics.get(k) for k in keys}}
+
+
+# ---------------------------------------------------------------------------------------------
+# Drawing and the plane estimate (thesis 3.3-3.4)
+# ---------------------------------------------------------------------------------------------
+def draw_rows(metrics):
+    """Rows for the final plane p-hat (3.4) and the force (3.3, Fig. 3.14) from :func:`run_draw` metrics."""
+    from ..control.plane_rls import plane_slope_error_deg
+
+    p_hat, p_true = metrics.get("p_hat"), metrics.get("p_true")
+    as4 = (lambda p: None if p is None else (p[0], p[1], -1.0, p[2]))
+    tp_hat, tp_true = THESIS["p_hat"], THESIS["p_true"]
+    thesis_slope = plane_slope_error_deg([tp_hat[0], tp_hat[1], tp_hat[3]], [tp_true[0], tp_true[1], tp_true[3]])
+    F_r = THESIS["force_reference_N"]
+    overshoot = THESIS["overshoot_reference_error_mm"] * 1e-3 * THESIS["combined_stiffness_N_per_m"]
+    t_contact, t_conv = metrics.get("first_contact_s"), metrics.get("plane_converged_s")
+    conv_after = (t_conv - t_contact) if (t_conv is not None and t_contact is not None) else None
+    return [
+        ("final plane estimate p-hat = (p1, p2, -1, p4)", f"{_fmt(tp_hat, 4)} (sec. 3.4)", _fmt(as4(p_hat), 4),
+         "p4 depends on the lab layout (our board is lower)"),
+        ("true plane p_r", f"{_fmt(tp_true, 4)} (sec. 3.4, measured with the robot)", _fmt(as4(p_true), 4),
+         "our board uses the thesis's slope p1, p2"),
+        ("plane slope error of p-hat (deg)", f"{_fmt(thesis_slope)} (computed here from the two vectors of 3.4)",
+         _fmt(metrics.get("plane_slope_error_deg")), "angle between the planes' normals"),
+        ("plane p4 error (mm)", f"{_fmt(abs(tp_hat[3] - tp_true[3]) * 1000)} (sec. 3.4)",
+         _fmt(metrics.get("plane_offset_error_mm")), "ours: Z offset at the board centre"),
+        ("plane estimate converged after first contact (s)",
+         f"~{THESIS['plane_converged_s'] - THESIS['plane_estimation_start_s']:.1f} "
+         f"(started 6.7 s, converged 13.3 s; ch. 4)", _fmt(conv_after),
+         "ours: slope within 0.2 deg from then on"),
+        ("contact force reference F_r (N)", f"{F_r:g} (Fig. 3.14)", _fmt(metrics.get("force_reference_N", F_r)), ""),
+        ("force overshoot at the first contact (N)",
+         f"~{overshoot:.1f} (ch. 4: 1.5 mm reference error at 400 N/m)", _fmt(metrics.get("force_overshoot_N")),
+         "ours: true contact force"),
+        ("force RMS error while drawing (N)", "not given (Fig. 3.14 plot only)", _fmt(metrics.get("force_rms_error_N")),
+         f"ours: true contact force; max {_fmt(metrics.get('force_max_N'))} N; contact lost "
+         f"{_fmt(metrics.get('contact_lost_s'))} s"),
+        ("lines: largest deviation of the ink from the dot-to-dot lines (mm)", "not given (Fig. 3.12 plot only)",
+         _fmt(metrics.get("line_deviation_max_mm")), f"dots reached within {_fmt(metrics.get('dot_error_max_mm'))} mm"),
+    ]
+
+
+def draw_section(out_dir, quick):
+    """Thesis 3.3-3.4: draw at 2 N with the plane RLS, pen held at the start; Figs. 3.10-3.15."""
+    from ..commands.draw import draw_plots
+    from ..diagrams.draw import DrawOptions, run_draw
+    from ..scenario import load_scenario
+
+    out_dir = Path(out_dir)
+    calibration = ensure_calibration(out_dir)
+    scenario = load_scenario(None)
+    sim_seconds = 16.0 if quick else 90.0
+    progress(f"report: drawing (thesis 3.3-3.4), up to {sim_seconds:g} s simulated")
+    options = DrawOptions()
+    metrics, draw, context = run_draw(scenario, calibration, options, sim_seconds=sim_seconds)
+    metrics["force_reference_N"] = options.force_reference_N
+    draw_dir = out_dir / "draw"
+    draw_dir.mkdir(parents=True, exist_ok=True)
+    draw_plots(draw, context, draw_dir, metrics)
+    (draw_dir / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2, sort_keys=True))
+    md = [f"The pen held in the gripper draws straight lines between the board's dots at F_r = "
+          f"{options.force_reference_N:g} N (force P loop with the vision feed-forward, eq. 2.49) while the "
+          f"plane is estimated online by RLS (eqs. 2.50-2.51); phase `{metrics.get('draw_phase')}` after "
+          f"{_fmt(metrics.get('sim_seconds'))} s simulated"
+          + (" (quick mode: the run is cut short)" if quick else "") + ".\n"]
+    for name, caption in (("pen_image_trajectories.png", "Figures 3.10-3.11 analogue: pen marker in camera 1 and 2"),
+                          ("pen_cartesian.png", "Figure 3.12 analogue: pen trajectory in Cartesian space (ink)"),
+                          ("velocity_screw.png", "Figure 3.13 analogue: 3-DOF velocity screw"),
+                          ("force.png", "Figure 3.14 analogue: measured force F and reference F_r = 2 N"),
+                          ("plane.png", "Figure 3.15 analogue: plane parameters p1, p2 and p4")):
+        md.append(_figure(out_dir, draw_dir / name, caption))
+    keys = ("draw_phase", "force_rms_error_N", "force_max_N", "force_overshoot_N", "contact_lost_s", "p_hat",
+            "p_true", "plane_slope_error_deg", "plane_offset_error_mm", "plane_converged_s", "first_contact_s",
+            "line_deviation_max_mm", "dot_error_max_mm", "sim_seconds", "realtime_factor")
+    return {"title": "Drawing on the board and the plane estimate (thesis 3.3-3.4, Figures 3.10-3.15)",
+            "markdown": "\n".join(md), "thesis_rows": draw_rows(metrics), "metrics": {k: metrics.get(k) for k in keys}}
+
+
+# ---------------------------------------------------------------------------------------------
+# The report
+# ---------------------------------------------------------------------------------------------
+def default_sections():
+    """(key, section callable or "module:function") in report order."""
+    return [("calibration", calibration_section), ("grasp", grasp_section), ("draw", draw_section),
+            ("force_loop", "vfdrake.analysis.force_loop:report_section"),
+            ("stereo_error", "vfdrake.analysis.stereo_error:report_section")]
+
+
+def _resolve(section):
+    if callable(section):
+        return section
+    module_name, function_name = section.split(":")
+    return getattr(importlib.import_module(module_name), function_name)
+
+
+def _check_result(result):
+    if not isinstance(result, dict):
+        raise TypeError(f"a section must return a dict, got {type(result).__name__}")
+    missing = [k for k in ("title", "markdown", "thesis_rows") if k not in result]
+    if missing:
+        raise KeyError(f"section result lacks {missing}")
+    rows = []
+    for row in result["thesis_rows"]:
+        row = tuple(row)
+        if len(row) != 4:
+            raise ValueError(f"thesis_rows entries must be (quantity, thesis, vfdrake, note), got {row!r}")
+        rows.append(tuple(str(c) for c in row))
+    return rows
+
+
+def build_report(out_dir, quick=False, sections=None):
+    """Run the sections and write ``report.md``, the figures and ``metrics.json`` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Output folder (created).
+    quick : bool
+        Short settings (few Monte Carlo trials, a shortened drawing) for tests.
+    sections : list of (key, callable or "module:function"), optional
+        Default :func:`default_sections`.
+
+    Returns
+    -------
+    dict
+        The metrics written to ``metrics.json`` (``report_sections``, ``report_missing_sections``,
+        ``report_thesis_rows``, each section's metrics under ``<key>_...``).
+    """
+    out_dir = Path(out_dir)
+    sections = default_sections() if sections is None else sections
+    with RunRecorder(out_dir, "report") as run:
+        run.metrics["quick"] = bool(quick)
+        done, missing, all_rows, bodies = [], [], [], []
+        for key, section in sections:
+            started = time.perf_counter()
+            try:
+                function = _resolve(section)
+            except Exception as error:  # noqa: BLE001 - an unavailable module is reported, never silent
+                missing.append(f"section {key}: not available ({type(error).__name__}: {error})")
+                progress(missing[-1])
+                continue
+            try:
+                result = function(out_dir, quick)
+                rows = _check_result(result)
+            except Exception as error:  # noqa: BLE001 - a failed section is reported and the rest still runs
+                missing.append(f"section {key}: failed ({type(error).__name__}: {error})")
+                run.metrics[f"{key}_traceback"] = traceback.format_exc()[-3000:]
+                progress(missing[-1])
+                continue
+            seconds = time.perf_counter() - started
+            done.append(key)
+            all_rows.extend(rows)
+            bodies.append((result["title"], result["markdown"]))
+            for name, value in (result.get("metrics") or {}).items():
+                run.metrics[f"{key}_{name}"] = value
+            run.metrics[f"{key}_wall_seconds"] = seconds
+            progress(f"report: section {key} done in {seconds:.1f} s")
+        run.metrics["report_sections"] = done
+        run.metrics["report_missing_sections"] = missing
+        run.metrics["report_thesis_rows"] = len(all_rows)
+        text = [f"# vfdrake report: the thesis's experiments beside the simulation\n",
+                f"Olsson, *Vision Guided Force Control in Robotics* (Lund 2001), chapter 3, reproduced in the "
+                f"Drake station by `vfdrake report`{' --quick' if quick else ''} on "
+                f"{time.strftime('%Y-%m-%d %H:%M')}. The thesis's numbers are quoted with their table, "
+                f"equation or section (the thesis text has no page numbers); ours are measured in this run.\n"]
+        if missing:
+            text.append("## Sections not in this report\n\n" + "\n".join(f"- {m}" for m in missing) + "\n")
+        text.append("## The thesis's numbers beside ours\n\n" + markdown_table(all_rows))
+        for title, body in bodies:
+            text.append(f"## {title}\n\n{body}\n")
+        (out_dir / "report.md").write_text("\n".join(text))
+        run.metrics["report_md"] = str(out_dir / "report.md")
+        run.metrics["wall_seconds"] = time.perf_counter() - run._start
+        progress(f"report: wrote {out_dir / 'report.md'} ({len(done)} sections, {len(all_rows)} thesis rows"
+                 f"{', missing: ' + '; '.join(missing) if missing else ''})")
+        return dict(run.metrics)
