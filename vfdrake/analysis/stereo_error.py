@@ -615,6 +615,8 @@ def report_section(out_dir: Path, quick: bool) -> dict:
     formula_dX, formula_dZ = worst_case_position_error(1.0, 2.0, 0.7, THESIS_FOCAL_LENGTH_PX)
     exact_dZ = abs(exact_position_error((0.0, 0.0, 2.0), -1.0, 0.0, 1.0, 0.7, THESIS_FOCAL_LENGTH_PX)[2])
     s = station
+    s_X = float(station_geometry.p_OGoal[0])
+    depth_tilt_deg = float(np.degrees(np.arccos(abs(station_geometry.X_BO[2, 2]))))
     rows = [
         ("worst-case dX, b 0.7 m, Z 2 m, f 850, |du| 1 px (3.3)", "3 mm",
          f"{_fmt_mm(worst_dX)} (servo, parallel rig); {_fmt_mm(toed_dX)} toed-in; {_fmt_mm(station_dX)} station",
@@ -631,9 +633,11 @@ def report_section(out_dir: Path, quick: bool) -> dict:
          f"dZ (depth) {_fmt_mm(s.mc_rms_m['dZ'])}",
          "thesis: measured after a 4-DOF grasp with a 1.7 px mean image error from the end-point "
          "specification; ours: the 3-DOF point servo's rest point for a random constant error"),
-        ("dZ depends on du2 - du1, dX on du1 + du2 (2.3)", "stated",
-         f"servo MC/(2.44) ratios within {summary['max_ratio_deviation_parallel_first_order'] * 100:.1f} % "
-         "on the parallel rig", "paired with each trial's injected errors"),
+        ("dZ ~ (du2 - du1) Z^2 / (f b), dX ~ (du1 + du2) Z / (2 f) (eq. 2.44)", "first-order formula",
+         f"servo MC within {summary['max_ratio_deviation_parallel_first_order'] * 100:.1f} % of it on the "
+         f"parallel rig, up to {summary['max_ratio_deviation_toed_in_first_order'] * 100:.0f} % above it toed-in",
+         f"{len(cells)} cells, b {min(baselines)}-{max(baselines)} m, D {min(distances)}-{max(distances)} m, "
+         f"{sigma} px; (2.44) evaluated on each trial's injected errors"),
     ]
     cell_rows = "\n".join(
         f"| {c.rig} | {c.baseline_m:.2f} | {c.distance_m:.2f} | {c.mc_rms_m['dX'] * 1e3:.3f} | "
@@ -662,7 +666,14 @@ each trial's own errors.
 * Station (default scenario, goal at the board centre, b = {s.baseline_m:.3f} m, D = {s.distance_m:.3f} m):
   RMS dX {_fmt_mm(s.mc_rms_m['dX'])}, dY {_fmt_mm(s.mc_rms_m['dY'])}, dZ {_fmt_mm(s.mc_rms_m['dZ'])}
   at {sigma} px; MC/(2.44) dX {s.ratio['first_order']['dX']:.3f}, dZ {s.ratio['first_order']['dZ']:.3f},
-  MC/rig linearization dZ {s.ratio['rig_linear']['dZ']:.3f}.
+  MC/rig linearization dZ {s.ratio['rig_linear']['dZ']:.3f} (the goal is {abs(s_X):.2f} m off the rig's axis and
+  the cameras are toed in; MC/(exact 2.43 solve at the goal's X, Y, Z) dX {s.ratio['exact']['dX']:.3f}). In the robot
+  base frame: RMS dx {_fmt_mm(s.mc_rms_base_m['dx_B'])}, dy {_fmt_mm(s.mc_rms_base_m['dy_B'])},
+  dz {_fmt_mm(s.mc_rms_base_m['dz_B'])} (the rig's depth axis is {depth_tilt_deg:.0f} deg from the base z axis, so the
+  depth error shows mostly in dz and dx).
+* Against the closed-form RMS of (2.44) for sigma (no pairing) the ratios also carry the sampling of
+  {trials} trials (std about {100 / math.sqrt(2 * trials):.0f} %): largest deviation
+  {summary['max_ratio_deviation_parallel_sigma_formula'] * 100:.0f} % on the parallel rig.
 
 | rig | b [m] | D [m] | MC dX [mm] | (2.44) dX [mm] | MC dZ [mm] | (2.44) dZ [mm] |\
  MC/(2.44) dX | MC/(2.44) dZ | MC/rig lin. dZ |
