@@ -17,12 +17,15 @@ from pathlib import Path
 from ..runio import RunRecorder, progress
 
 
-def _parse_list(text):
+def _parse_list(text, option):
+    from ..errors import BadInputError, check_positive
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise ValueError(f"expected comma-separated numbers, got {text!r}") from None
-    return tuple(values)
+        raise BadInputError(f"{option}: expected comma-separated numbers (m), got {text!r}") from None
+    if not values:
+        raise BadInputError(f"{option}: give at least one value")
+    return tuple(check_positive(v, option, "m") for v in values)
 
 
 def register(subparsers):
@@ -45,21 +48,20 @@ def run(args):
         THESIS_FOCAL_LENGTH_PX, plot_grid, run_cell, run_grid, station_rig, summarize_grid,
         worst_case_servo_errors, parallel_rig,
     )
+    from ..errors import check_count, check_output_dir, check_positive
     from ..scenario import load_scenario, save_scenario
 
+    check_output_dir(args.out)
     with RunRecorder(args.out, "stereo_error") as rec:
         m = rec.metrics
-        if not (math.isfinite(args.sigma) and args.sigma > 0.0):
-            raise ValueError(f"--sigma must be a positive number of pixels, got {args.sigma}")
-        if args.trials < 2:
-            raise ValueError(f"--trials must be at least 2, got {args.trials}")
-        baselines = _parse_list(args.baselines)
-        distances = _parse_list(args.distances)
+        check_positive(args.sigma, "--sigma", "px")
+        check_count(args.trials, "--trials", 2)
+        check_positive(args.gain, "--gain", "1/s")
+        baselines = _parse_list(args.baselines, "--baselines")
+        distances = _parse_list(args.distances, "--distances")
         scenario = load_scenario(args.scenario)
         save_scenario(scenario, rec.path("scenario.yaml"))
-        rate = args.rate if args.rate is not None else scenario.control.rate_hz
-        if not (math.isfinite(rate) and rate > 0.0):
-            raise ValueError(f"--rate must be positive (Hz), got {rate}")
+        rate = check_positive(args.rate if args.rate is not None else scenario.control.rate_hz, "--rate", "Hz")
         servo = {"gain": args.gain, "time_step": 1.0 / rate}
         m.update({"sigma_px": args.sigma, "trials_per_cell": args.trials, "seed": args.seed,
                   "baselines_m": list(baselines), "distances_m": list(distances),
