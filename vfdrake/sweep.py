@@ -135,7 +135,7 @@ METRIC_COLUMNS = [
     "grasp_sim_seconds", "grasp_realtime_factor",
     # draw (vfdrake.diagrams.draw.draw_metrics)
     "draw_phase", "dots_detected", "first_contact_s", "force_rms_error_N", "draw_force_max_N",
-    "force_max_norm_N", "force_overshoot_N", "contact_lost_s", "drawing_seconds", "line_deviation_max_mm",
+    "force_max_norm_N", "force_max_time_s", "force_overshoot_N", "contact_lost_s", "drawing_seconds", "line_deviation_max_mm",
     "line_deviation_rms_mm", "dot_error_max_mm", "plane_slope_error_deg", "plane_offset_error_mm",
     "plane_converged_s", "ink_points", "draw_sim_seconds", "draw_realtime_factor",
     "grasp_detection_problems", "draw_detection_problems", "blas_threads",
@@ -482,13 +482,16 @@ def _scalars(metrics):
 
 
 def _true_force_max(draw, context):
-    """Largest true normal contact force of the tip on the board, and largest |F|, over the whole run."""
+    """Largest true normal contact force of the tip on the board (N), largest |F| (N) and the
+    time of the first (s, drawing run clock), over the whole drawing run."""
     log = draw.loggers["truth_force_W"].FindLog(context)
     F = log.data()
     if F.size == 0:
-        return 0.0, 0.0
+        return 0.0, 0.0, None
     normal = draw.station.X_WBoard[:3, 2]
-    return float(np.max(F.T @ normal)), float(np.max(np.linalg.norm(F, axis=0)))
+    F_normal = F.T @ normal
+    i = int(np.argmax(F_normal))
+    return float(F_normal[i]), float(np.max(np.linalg.norm(F, axis=0))), float(log.sample_times()[i])
 
 
 def _run_task(scenario, calibration, quick, metrics):
@@ -506,7 +509,8 @@ def _run_task(scenario, calibration, quick, metrics):
         del grasp, g_context
     d_metrics, draw, d_context = run_draw(scenario, calibration, DrawOptions(), initial_state=initial_state,
                                           sim_seconds=QUICK_DRAW_SIM_SECONDS if quick else DRAW_SIM_SECONDS)
-    d_metrics["force_max_whole_run_N"], d_metrics["force_max_norm_N"] = _true_force_max(draw, d_context)
+    (d_metrics["force_max_whole_run_N"], d_metrics["force_max_norm_N"],
+     d_metrics["force_max_time_s"]) = _true_force_max(draw, d_context)
     metrics["draw"] = d_metrics
     return ""
 
