@@ -98,3 +98,146 @@ def test_a_board_shift_past_the_force_limit_stops_and_retracts():
     t, F = log.sample_times(), log.data().T @ draw.station.X_WBoard[:3, 2]
     assert F[(t > 12.0) & (t < stop[0][0] + 0.3)].max() > 15.0, "the shift drove the force past the limit"
     assert np.all(F[t > stop[0][0] + 1.5] < 0.05), "retracted: the pen has left the board"
+
+
+def supervisor_in_draw(force_limit_samples=2):
+    """A supervisor past its tare, in transport, with steady valid features."""
+    sup = DrawSupervisor(1 / 15, force_limit=15.0, force_limit_samples=force_limit_samples)
+    simulator = Simulator(sup)
+    context = simulator.get_mutable_context()
+    sup.set_targets(context, np.tile([100.0, 100.0, 120.0, 100.0], (3, 1)))
+    sup.GetInputPort("feature_positions").FixValue(context, [100.0, 100.0, 120.0, 100.0])
+    sup.GetInputPort("feature_valid").FixValue(context, [1.0, 1.0])
+    sup.GetInputPort("ibvs_status").FixValue(context, [0.0, 10.0, 5.0, 3.0])
+    sup.GetInputPort("joint_position_measured").FixValue(context, np.zeros(6))
+    sup.GetInputPort("contact_force").FixValue(context, [2.0])
+    simulator.AdvanceTo(1.0 + 0.5 / 15)                              # between two samples
+    return sup, simulator, context
+
+
+def test_a_single_force_spike_above_the_limit_does_not_stop_two_samples_do():
+    """15 N limit: one sample at 25 N (a spike) is tolerated, two at 16 N or one above 30 N stop."""
+    sup, simulator, context = supervisor_in_draw()
+    sup.GetInputPort("contact_force").FixValue(context, [25.0])     # one controller sample
+    simulator.AdvanceTo(context.get_time() + 1 / 15)
+    sup.GetInputPort("contact_force").FixValue(context, [2.0])
+    simulator.AdvanceTo(1.5)
+    assert sup.phase_name(context) == "transport", f"a single-sample spike stopped the task: {sup.log[-1]}"
+    sup.GetInputPort("contact_force").FixValue(context, [16.0])
+    simulator.AdvanceTo(context.get_time() + 2 / 15)
+    assert sup.phase_name(context) == "safety_stop" and "for 2 samples" in sup.log[-1][2], sup.log[-1]
+    sup, simulator, context = supervisor_in_draw()
+    sup.GetInputPort("contact_force").FixValue(context, [31.0])
+    simulator.AdvanceTo(context.get_time() + 1 / 15)
+    assert sup.phase_name(context) == "safety_stop" and "hard 30 N limit" in sup.log[-1][2], sup.log
+
+
+def test_a_visual_servo_holding_for_lost_samples_stops_safely():
+    """One camera lost in a 3-DOF phase: the IBVS holds (too few rows); the supervisor stops."""
+    sup, simulator, context = supervisor_in_draw()
+    sup.GetInputPort("feature_valid").FixValue(context, [1.0, 0.0])
+    sup.GetInputPort("ibvs_status").FixValue(context, [3.0, np.nan, np.nan, 2.0])
+    simulator.AdvanceTo(context.get_time() + 7 / 15)
+    assert sup.phase_name(context) == "transport", "7 samples of holding are tolerated"
+    simulator.AdvanceTo(context.get_time() + 2 / 15)
+    assert sup.phase_name(context) == "safety_stop" and "visual servo holding" in sup.log[-1][2], sup.log
+    assert sup.GetOutputPort("force_mode").Eval(context)[0] == 3.0, "the force loop retracts"
+
+
+def short_drawing_scenario(**faults):
+    """The default scenario with two dots 5 cm apart (about 12 s of simulation) and the given faults."""
+    from vfdrake.scenario import BoardDot
+    s = load_scenario()
+    s = dc.replace(s, whiteboard=dc.replace(s.whiteboard, dots=[BoardDot(-0.09, 0.06), BoardDot(-0.04, 0.06)]))
+    return dc.replace(s, faults=dc.replace(s.faults, **faults))
+
+
+def true_normal_force(draw, context):
+    log = draw.loggers["truth_force_W"].FindLog(context)
+    return log.sample_times(), log.data().T @ draw.station.X_WBoard[:3, 2]
+
+
+def drawing_window(draw, context):
+    from vfdrake.systems.drawing import DRAW_PHASES
+    log = draw.loggers["phase"].FindLog(context)
+    t = log.sample_times()[log.data()[0] == DRAW_PHASES.index("draw")]
+    return t[0], t[-1]
+
+
+@pytest.mark.slow
+def test_dropped_frames_a_delayed_camera_and_force_spikes_carry_on():
+    """Carry on: 20 % dropped frames in both cameras (the Kalman coasts), camera 2 two frame
+    periods late, and 100 N x 1 ms F/T spikes twice a second along the pen axis."""
+    from vfdrake.diagrams.draw import run_draw
+    s = short_drawing_scenario(frame_drop_probability=[0.2, 0.2], camera_delay_s=2 / 30, ft_spike_rate_per_s=2.0,
+                               ft_spike_magnitude_N=100.0, ft_fault_axis_S=[1.0, 0.0, 0.0])
+    metrics, draw, context = run_draw(s, ideal_calibration(s), sim_seconds=13.0)
+    assert metrics["draw_phase"] == "done", metrics["draw_log"]
+    t0, t1 = drawing_window(draw, context)
+    valid = draw.loggers["valid"].FindLog(context)
+    during = (valid.sample_times() > t0) & (valid.sample_times() < t1)
+    missed = 1.0 - valid.data()[:, during].mean(axis=1)
+    assert np.all((missed > 0.08) & (missed < 0.35)), f"the drops happened ({missed}) and only they were missed"
+    force = draw.loggers["force"].FindLog(context)
+    t, F = true_normal_force(draw, context)
+    F_true_at = np.interp(force.sample_times(), t, F)
+    measured_excess = force.data()[0] - F_true_at
+    spikes = (force.sample_times() > t0) & (force.sample_times() < t1) & (np.abs(measured_excess) > 1.0)
+    assert spikes.sum() >= 1, "the spikes reached the force loop"
+    assert metrics["force_rms_error_N"] < 0.35 and metrics["contact_lost_s"] == 0.0, metrics
+    assert metrics["force_max_N"] < 4.0, metrics
+    assert metrics["dot_error_max_mm"] < 2.0 and metrics["line_deviation_max_mm"] < 2.0, metrics
+
+
+@pytest.mark.slow
+def test_a_blinded_camera_and_a_drifting_force_sensor_degrade_without_acting_on_garbage():
+    """Degrade: camera 2 saturated white for 1 s while drawing (camera 1 alone keeps the
+    plane-constrained servo going; camera 2's track is not re-acquired), and a 0.5 N/s F/T drift
+    along the pen axis from t = 7 s (the true force grows by drift x time; stays below the limit)."""
+    from vfdrake.diagrams.draw import run_draw
+    drift, t_drift = 0.5, 7.0
+    s = short_drawing_scenario(blinded_camera="camera2", blind_start_s=7.0, blind_duration_s=1.0,
+                               ft_drift_N_per_s=drift, ft_drift_start_s=t_drift, ft_fault_axis_S=[1.0, 0.0, 0.0])
+    metrics, draw, context = run_draw(s, ideal_calibration(s), sim_seconds=13.0)
+    assert metrics["draw_phase"] == "done", metrics["draw_log"]
+    t0, t1 = drawing_window(draw, context)
+    assert t0 < 7.0 and t1 > 8.5, f"the blinding fell inside the drawing ({t0:.2f}-{t1:.2f} s)"
+    valid = draw.loggers["valid"].FindLog(context)
+    tv, v = valid.sample_times(), valid.data()
+    # (the logger samples the tracker before its update at the same time: one sample later)
+    blind = (tv > 7.0 + 1 / 15 + 1e-3) & (tv < 8.0)
+    assert np.all(v[1, blind] == 0.0), "no feature is measured in a saturated image"
+    assert np.all(v[0, (tv > t0) & (tv < t1)] == 1.0), "camera 1 keeps tracking"
+    assert np.all(v[1, (tv > 8.2) & (tv < t1)] == 0.0), "camera 2's lost track is not re-acquired: camera 1 alone"
+    t, F = true_normal_force(draw, context)
+    for a in (7.5, 8.5, t1 - 0.5):
+        window = (t >= a) & (t < a + 0.4)
+        expected = 2.0 + drift * (a + 0.2 - t_drift)
+        assert F[window].mean() == pytest.approx(expected, abs=0.35), \
+            f"true force at {a:.1f} s: F_r + drift x time since the drift began"
+    assert metrics["force_max_N"] < 15.0 and metrics["contact_lost_s"] == 0.0, metrics
+    assert metrics["dot_error_max_mm"] < 2.0 and metrics["line_deviation_max_mm"] < 5.0, metrics
+
+
+@pytest.mark.slow
+def test_a_pen_slipping_in_the_gripper_while_drawing_carries_on():
+    """Carry on: a 52 N x 20 ms pull on the pen slips it ~2 mm toward its tip in the gripper;
+    the force loop re-finds 2 N and the camera, tracking the pen's own marker, still ends on the dot."""
+    from vfdrake.diagrams.draw import run_draw
+    s = short_drawing_scenario(pen_slip_force_N=52.0, pen_slip_time_s=8.0, pen_slip_duration_s=0.02)
+    metrics, draw, context = run_draw(s, ideal_calibration(s), sim_seconds=13.0)
+    assert metrics["draw_phase"] == "done", metrics["draw_log"]
+
+    def pen_in_gripper(time):
+        _, poses = min(draw.recorder.samples, key=lambda sample: abs(sample[0] - time))
+        return np.linalg.inv(poses["gripper_base"]) @ poses["pen_body"]
+
+    before, after = pen_in_gripper(7.9), pen_in_gripper(9.0)
+    slip = (after[:3, 3] - before[:3, 3]) @ before[:3, 0]
+    assert 0.001 < slip < 0.01, f"the pen slipped {slip * 1000:.2f} mm along its axis (measured: 2.2 mm)"
+    t, F = true_normal_force(draw, context)
+    _, t1 = drawing_window(draw, context)
+    settled = (t > 9.0) & (t < t1)
+    assert abs(F[settled].mean() - 2.0) < 0.3, f"2 N re-found after the slip: {F[settled].mean():.2f} N"
+    assert metrics["force_max_N"] < 15.0 and metrics["contact_lost_s"] == 0.0, metrics
+    assert metrics["dot_error_max_mm"] < 2.0, metrics

@@ -187,3 +187,48 @@ def test_shipped_scenarios_are_plausible():
     assert len(paths) >= 2, "default.yaml and tilted.yaml expected"
     names = [load_scenario(path).name for path in paths]  # raises on any implausible field
     assert "default" in names
+
+
+def test_fault_section_loads_with_typed_fields(tmp_path):
+    path = write(tmp_path, """
+        scenario:
+          faults:
+            frame_drop_probability: [0.1, 0.2]
+            blinded_camera: camera2
+            blind_start_s: 3.0
+            blind_duration_s: 1.0
+            ft_drift_N_per_s: 0.2
+            ft_spike_rate_per_s: 2.0
+            ft_spike_magnitude_N: 50.0
+            pen_slip_force_N: 52.0
+            pen_slip_time_s: 8.0
+            camera_delay_s: 0.0667
+        """)
+    f = load_scenario(path).faults
+    assert f.frame_drop_probability == [0.1, 0.2] and f.blinded_camera == "camera2"
+    assert f.camera_delay_s == pytest.approx(0.0667) and f.delayed_camera == "camera2"
+    assert f.ft_fault_axis_S == [0.0, 0.0, 1.0], "drift and spikes default to the sensor z"
+
+
+@pytest.mark.parametrize("faults, message", [
+    ("blind_duration_s: -1.0\n            blinded_camera: camera2", r"faults\.blind_duration_s: must be >= 0"),
+    ("blinded_camera: camera3\n            blind_duration_s: 1.0", r"faults\.blinded_camera: no camera named 'camera3'"),
+    ("blind_duration_s: 1.0", r"faults\.blinded_camera: blind_duration_s > 0 needs the name"),
+    ("frame_drop_probability: [0.1]", r"faults\.frame_drop_probability: needs one probability per camera"),
+    ("frame_drop_probability: [0.1, 1.0]", r"faults\.frame_drop_probability\[1\]: must be in \[0, 1\)"),
+    ("ft_spike_rate_per_s: -2.0", r"faults\.ft_spike_rate_per_s: must be >= 0"),
+    ("ft_spike_duration_s: 0.0", r"faults\.ft_spike_duration_s"),
+    ("ft_fault_axis_S: [0.0, 0.0, 0.0]", r"faults\.ft_fault_axis_S: needs a nonzero"),
+    ("pen_slip_duration_s: -0.02", r"faults\.pen_slip_duration_s"),
+    ("camera_delay_s: 0.05\n            delayed_camera: cam2", r"faults\.delayed_camera: no camera named 'cam2'"),
+    ("camera_delay_s: -0.01", r"faults\.camera_delay_s: must be >= 0"),
+    ("blind_gray_level: 300", r"faults\.blind_gray_level"),
+])
+def test_bad_fault_values_are_named(tmp_path, faults, message):
+    path = write(tmp_path, f"""
+        scenario:
+          faults:
+            {faults}
+        """)
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(path)

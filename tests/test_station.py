@@ -165,3 +165,127 @@ def test_station_ports_are_the_hardware_set_plus_named_truth():
     assert inputs == {"joint_position_command", "joint_velocity_command", "gripper_command", "ft_tare_request"}
     hardware = {o for o in outputs if not o.startswith("truth_")}
     assert hardware == {"joint_position_measured", "joint_velocity_measured", "gripper_width_measured", "ft_wrench"}
+
+
+def capture_log(capture, times, color=None):
+    """(capture_time, image) of a CameraCapture fed a fixed mid-gray image, at the given times."""
+    from pydrake.systems.sensors import ImageRgba8U
+    simulator = Simulator(capture)
+    context = simulator.get_mutable_context()
+    image = ImageRgba8U(32, 24)
+    image.mutable_data[:] = 128 if color is None else color
+    capture.get_input_port(0).FixValue(context, image)
+    log = []
+    for t in times:
+        simulator.AdvanceTo(t)
+        log.append((capture.GetOutputPort("capture_time").Eval(context)[0],
+                    np.asarray(capture.GetOutputPort("image").Eval(context).data)[:, :, 0].copy()))
+    return log
+
+
+def test_a_dropped_frame_repeats_the_previous_image_and_its_capture_time():
+    from vfdrake.sensor_models import CameraFaultModel
+    from vfdrake.systems.station_sensors import CameraCapture
+    faults = CameraFaultModel(drop_probability=0.3, seed=1)
+    capture = CameraCapture(32, 24, 0.1, 0.0, noise_sigma=2.0, faults=faults)
+    log = capture_log(capture, np.arange(40) * 0.1 + 0.05)
+    dropped = [faults.dropped(k) for k in range(40)]
+    assert 5 <= sum(dropped) <= 20, "the seeded drops happen"
+    for k in range(1, 40):
+        if dropped[k]:
+            assert log[k][0] == log[k - 1][0] and np.array_equal(log[k][1], log[k - 1][1]), \
+                f"frame {k} dropped: the grabber must report the previous frame and its capture time"
+        else:
+            assert log[k][0] == pytest.approx(0.1 * k) and not np.array_equal(log[k][1], log[k - 1][1]), \
+                f"frame {k}: a new frame (new noise) at its own capture time"
+
+
+def test_a_blinded_camera_delivers_new_saturated_frames_only_during_the_interval():
+    from vfdrake.sensor_models import CameraFaultModel
+    from vfdrake.systems.station_sensors import CameraCapture
+    capture = CameraCapture(32, 24, 0.1, 0.0, noise_sigma=2.0,
+                            faults=CameraFaultModel(blind_start=1.0, blind_duration=1.0))
+    log = capture_log(capture, np.arange(30) * 0.1 + 0.05)
+    for k, (time, image) in enumerate(log):
+        assert time == pytest.approx(0.1 * k), "blinded frames are new frames"
+        if 10 <= k < 20:
+            assert np.all(image == 255), f"frame {k} inside the blinding must be saturated white"
+        else:
+            assert abs(image.mean() - 128) < 3, f"frame {k} outside the blinding must be the scene"
+
+
+def test_a_delayed_camera_delivers_each_frame_its_latency_after_capture():
+    from vfdrake.systems.station_sensors import CameraCapture
+    capture = CameraCapture(32, 24, 1 / 30, 0.011, latency=0.0667)
+    times = np.arange(1, 40) * (1 / 15)
+    log = capture_log(capture, times)
+    for t, (capture_time, _) in zip(times, log):
+        expected = 0.011 + np.floor((t - 0.0667 - 0.011) / (1 / 30) + 1e-9) * (1 / 30)
+        if expected < 0.011:
+            assert np.isnan(capture_time), "nothing delivered yet"
+        else:
+            assert capture_time == pytest.approx(expected), f"at t = {t:.3f} s"
+            assert 0.0667 <= t - capture_time < 0.0667 + 1 / 30 + 1e-9
+
+
+def slip_of_a_held_pen(peak_force_N, duration_s=0.02):
+    """Axial slip (m, + toward the tip) of the held pen in the gripper after a force pulse, the arm held still."""
+    from pydrake.systems.primitives import ConstantVectorSource
+    s = load_scenario()
+    s = dc.replace(s, pen=dc.replace(s.pen, start="gripper"),
+                   faults=dc.replace(s.faults, pen_slip_force_N=peak_force_N, pen_slip_time_s=0.3,
+                                     pen_slip_duration_s=duration_s))
+    station = build_station(s, cameras=False, check_visibility=False)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    q0 = np.radians(s.robot.q_initial_deg)
+    for name, value in (("joint_position_command", q0), ("joint_velocity_command", np.zeros(6))):
+        builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(),
+                        station.diagram.GetInputPort(name))
+    simulator, context, _ = start_simulation(builder.Build(), station, gripper_command=1.0)
+    plant = station.plant
+    pc = plant.GetMyContextFromRoot(context)
+    pen, gripper = plant.GetBodyByName("pen_body", station.pen), plant.GetBodyByName("gripper_base", station.gripper)
+
+    def pen_in_gripper():
+        return (plant.EvalBodyPoseInWorld(pc, gripper).inverse() @ plant.EvalBodyPoseInWorld(pc, pen)).GetAsMatrix4()
+
+    simulator.AdvanceTo(0.29)
+    before = pen_in_gripper()
+    simulator.AdvanceTo(0.8)
+    after = pen_in_gripper()
+    return float((after[:3, 3] - before[:3, 3]) @ before[:3, 0])
+
+
+def test_the_pen_slips_in_the_gripper_only_when_the_force_beats_the_pads_friction():
+    held = slip_of_a_held_pen(35.0)
+    slipped = slip_of_a_held_pen(52.0)
+    assert abs(held) < 5e-5, f"35 N is below the grip's friction: the pen moved {held * 1000:.3f} mm"
+    assert 0.002 < slipped < 0.01, f"52 N for 20 ms slips the pen a few mm toward its tip, got {slipped * 1000:.2f} mm"
+
+
+def test_station_delays_camera2_by_the_fault_while_rendering_only_the_frames_a_15_Hz_reader_uses():
+    s = load_scenario()
+    delay = 2 / 30
+    s = dc.replace(s, faults=dc.replace(s.faults, camera_delay_s=delay))
+    h = 1 / 15
+    station = build_station(s, reader_period=h)
+    simulator = Simulator(station.diagram)
+    context = simulator.get_mutable_context()
+    station.initialize(context)
+    q0 = np.radians(s.robot.q_initial_deg)
+    station.diagram.GetInputPort("joint_position_command").FixValue(context, q0)
+    station.diagram.GetInputPort("joint_velocity_command").FixValue(context, np.zeros(6))
+    station.diagram.GetInputPort("gripper_command").FixValue(context, [0.0])
+    ages = []
+    for k in range(3, 10):
+        simulator.AdvanceTo(k * h - 1e-6)           # just before the reader's sample
+        t = context.get_time()
+        ages.append([t - station.diagram.GetOutputPort(f"camera{i}_capture_time").Eval(context)[0] for i in (1, 2)])
+    ages = np.array(ages)
+    # Without the fault a 15 Hz reader sees the frame completed last before its sample: at most one
+    # 30 Hz period old; the delayed camera's frames are `delay` older.
+    assert np.all((ages[:, 0] > 0) & (ages[:, 0] <= 1 / 30 + 1e-5)), ages[:, 0]
+    assert np.all((ages[:, 1] >= delay - 1e-5) & (ages[:, 1] <= delay + 1 / 30 + 1e-5)), ages[:, 1]
+    image = np.asarray(station.diagram.GetOutputPort("camera2_image").Eval(context).data)
+    assert image.std() > 5, "camera 2 delivers rendered frames, not the blank start image"

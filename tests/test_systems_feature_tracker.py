@@ -51,7 +51,8 @@ def outputs(system, context):
 def test_port_names_and_sizes():
     system, _ = make()
     assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
-        "camera1_image", "camera2_image", "predicted_image_velocity"]
+        "camera1_image", "camera2_image", "predicted_image_velocity", "camera1_capture_time",
+        "camera2_capture_time"]
     assert system.GetInputPort("predicted_image_velocity").size() == 16
     sizes = {system.get_output_port(i).get_name(): system.get_output_port(i).size()
              for i in range(system.num_output_ports())}
@@ -122,6 +123,47 @@ def test_hidden_three_frames_coasts_and_reacquires_longer_is_lost():
     status = np.array([out["feature_status"][:4] for out, _ in log])
     assert np.all(status[9:] == TRACK_REASONS.index(TRACK_LOST)), status[:, 0]
     assert "lost" in system.feature_reasons(context)[0]
+
+
+def test_a_repeated_frame_with_the_same_capture_time_coasts_instead_of_measuring_old_data():
+    """A dropped frame (the grabber repeats the last image and its capture time) is no new data."""
+    system, context = make()
+    simulator = Simulator(system, context)
+    speed = 85.0
+    system.GetInputPort("predicted_image_velocity").FixValue(context, np.tile([speed, 0.0], 8))
+    repeated = (6, 7)
+    image1, time1 = None, None
+    for k in range(10):
+        shift = np.array([speed * H * k, 0.0])
+        if k not in repeated:
+            image1, time1 = rgba(draw(BASE + shift)), k * H
+        system.GetInputPort("camera1_image").FixValue(context, image1)
+        system.GetInputPort("camera1_capture_time").FixValue(context, [time1])
+        system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2 + shift)))
+        system.GetInputPort("camera2_capture_time").FixValue(context, [k * H])
+        simulator.AdvanceTo((k + 0.5) * H)
+        out = outputs(system, context)
+        if k in repeated:
+            assert np.all(out["feature_status"][:4] == TRACK_REASONS.index(TRACK_MISSED)), out["feature_status"]
+            assert np.all(out["feature_valid"][:4] == 0.0) and np.all(out["feature_valid"][4:] == 1.0)
+            assert "no new frame" in system.feature_reasons(context)[0]
+            error = np.abs(out["feature_positions"][:8].reshape(-1, 2) - (BASE + shift)).max()
+            assert error < 1.0, f"coasted {error:.2f} px from the dots (the old frame is {speed * H:.1f} px behind)"
+        else:
+            assert np.all(out["feature_valid"] == 1.0), f"frame {k}: {system.feature_reasons(context)}"
+
+
+@pytest.mark.parametrize("level", [0, 255])
+def test_a_blinded_camera_black_or_white_measures_nothing(level):
+    """A black frame is one dark region filling every window: without the uniform-image check the
+    extraction would report a 'dot' at each prediction and the tracker would believe its own guess."""
+    system, context = make()
+    system.GetInputPort("camera1_image").FixValue(context, rgba(np.full((240, 320), level, np.uint8)))
+    system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2)))
+    Simulator(system, context).AdvanceTo(1.5 * H)
+    out = outputs(system, context)
+    assert np.all(out["feature_valid"][:4] == 0.0) and np.all(out["feature_valid"][4:] == 1.0), out["feature_valid"]
+    assert "uniform image" in system.feature_reasons(context)[0]
 
 
 def test_bad_images_give_invalid_features_with_reasons_not_exceptions():

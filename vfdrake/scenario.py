@@ -193,10 +193,110 @@ class ControlConfig:
 
 @dc.dataclass
 class FaultConfig:
-    """Faults injected by the station (robustness tests); all off by default."""
+    """Faults injected by the station (robustness tests); all off by default.
+
+    YAML (``scenario: faults:``), with the defaults::
+
+        faults:
+          board_shift_m: 0.0                 # board jump along its normal, + toward the pen
+          board_shift_time_s: -1.0           # negative: never
+          frame_drop_probability: []         # per camera in the order of `cameras`, each in [0, 1)
+          blinded_camera: ""                 # a camera name, or "" (none)
+          blind_start_s: 0.0
+          blind_duration_s: 0.0
+          blind_gray_level: 255              # 255 saturated white, 0 black
+          ft_drift_N_per_s: 0.0              # F/T bias drift along the sensor z
+          ft_drift_start_s: 0.0
+          ft_spike_rate_per_s: 0.0           # Poisson spikes along the sensor z, random sign
+          ft_spike_magnitude_N: 0.0
+          ft_spike_duration_s: 0.001
+          ft_fault_axis_S: [0.0, 0.0, 1.0]   # drift/spike direction in the sensor frame
+          pen_slip_force_N: 0.0              # half-sine force on the pen along its axis, + toward the tip
+          pen_slip_time_s: 0.0
+          pen_slip_duration_s: 0.02
+          delayed_camera: camera2
+          camera_delay_s: 0.0                # extra delivery delay of that camera's frames
+
+    Documented behaviour of the drawing (``vfdrake draw``) under each fault, with its test
+    (closed loop: ``tests/test_diagrams_draw.py``, a 2-dot, 5 cm drawing; figures measured there;
+    without faults that drawing holds 2 N with 0.11 N RMS error, lines within 0.9 mm):
+
+    ================  ===========  =========================================================
+    fault             behaviour    what happens (measured)
+    ================  ===========  =========================================================
+    dropped frames    carry on     the grabber repeats the last image and its capture time;
+                                   the tracker sees the same capture time and coasts on the
+                                   Kalman prediction (8 in a row would lose the track). 20 %
+                                   in both cameras (with the delay and spikes below): done,
+                                   0.21 N RMS, lines within 0.8 mm, dot 0.2 mm.
+    blinded camera    degrade      a uniform frame (white or black) is never measured (the
+                                   tracker rejects it); the track coasts 8 samples, is lost
+                                   and not re-acquired. While drawing (2-DOF servo on the
+                                   plane) the other camera alone keeps the servo going (no
+                                   look-ahead rows): camera 2 white for 1 s: done, lines
+                                   within 2.8 mm. In the 3-DOF phases (transport, approach)
+                                   one camera is too few rows: the servo holds and the
+                                   supervisor stops safely after 8 samples (0.53 s).
+    F/T drift         degrade      not detectable by the F/T alone (tared once, before the
+                                   transport): along the pen axis (sensor x) the true force
+                                   is F_r + drift x (time since the drift began), within
+                                   0.1 N (0.5 N/s: 3.4 N after 2.9 s); bounded by the 40 s
+                                   phase timeout. Along the default sensor z it does not
+                                   enter the contact force at all.
+    F/T spikes        carry on     the 125 Hz low-pass and the averaging over each 33 ms read
+                                   leave magnitude x duration / 33 ms of a short spike (100 N
+                                   x 1 ms -> 3 N) in one controller sample; the supervisor
+                                   stops on force only after 2 samples above the limit
+                                   (15 N) or 1 above the hard limit (30 N). 2 spikes/s of
+                                   100 N: done, true force at most 2.5 N.
+    board shift       stop safely  45 mm toward the pen: the true force peaks at ~45 N for
+                                   ~70 ms and reads 43 N, above the hard limit: safety stop
+                                   and retract (a shift reading 15-30 N for one sample only
+                                   carries on: the force loop recovers 2 N).
+    pen slip          carry on     52 N x 20 ms along the pen slips it 2.2 mm toward its tip
+                                   through the pads' friction (35 N: no slip); force peak
+                                   3.1 N, 2 N re-found, dot 0.4 mm (the camera tracks the
+                                   pen's own marker); the plane estimate is biased by the
+                                   slip (its contact rows assume the nominal grasp).
+    camera delay      carry on     camera 2's frames 2 frame periods (67 ms) late, tested
+                                   with the dropped frames and spikes above; larger delays
+                                   are untested (validation allows up to 0.2 s).
+    ================  ===========  =========================================================
+    """
     #: The board jumps along its normal by this much (m, + = toward the pen) at board_shift_time_s.
     board_shift_m: float = 0.0
     board_shift_time_s: float = -1.0
+    #: Probability that a camera frame is dropped, per camera in the order of ``cameras``
+    #: ([] = none). Seeded by (scenario.seed, camera, frame index).
+    frame_drop_probability: List[float] = dc.field(default_factory=list)
+    #: Name of the camera blinded during [blind_start_s, blind_start_s + blind_duration_s) ("" = none).
+    blinded_camera: str = ""
+    blind_start_s: float = 0.0
+    blind_duration_s: float = 0.0
+    #: Gray level of the blinded camera's frames (255: saturated white, 0: black).
+    blind_gray_level: int = 255
+    #: F/T bias drift along the sensor z axis, N/s, from ft_drift_start_s on.
+    ft_drift_N_per_s: float = 0.0
+    ft_drift_start_s: float = 0.0
+    #: F/T spikes in the raw signal along the sensor z: mean rate (1/s, Poisson, seeded),
+    #: amplitude (N, random sign) and duration (s) of one rectangular spike.
+    ft_spike_rate_per_s: float = 0.0
+    ft_spike_magnitude_N: float = 0.0
+    ft_spike_duration_s: float = 0.001
+    #: Direction of the F/T drift and spikes in the sensor frame S (normalized). Default the
+    #: sensor z (the gripper's approach axis); the held pen's axis, along which the drawing
+    #: measures its contact force, is the sensor x: [1, 0, 0].
+    ft_fault_axis_S: List[float] = dc.field(default_factory=lambda: [0.0, 0.0, 1.0])
+    #: Peak of a half-sine force on the pen body along its axis (N, + toward the tip) from
+    #: pen_slip_time_s for pen_slip_duration_s: the pen slips in the gripper if it beats the
+    #: pads' friction (the slip is Drake's contact).
+    pen_slip_force_N: float = 0.0
+    pen_slip_time_s: float = 0.0
+    pen_slip_duration_s: float = 0.02
+    #: The frames of ``delayed_camera`` reach the controller camera_delay_s later (s, a delay
+    #: between the two cameras on top of their capture offsets).
+    delayed_camera: str = "camera2"
+    camera_delay_s: float = 0.0
 
 
 @dc.dataclass
@@ -221,6 +321,40 @@ class Scenario:
 def _check(condition, path, field, message):
     if not condition:
         raise ScenarioError(f"{path}: scenario.{field}: {message}")
+
+
+def _validate_faults(s: Scenario, path):
+    """Checks of ``scenario.faults``; each error names its field."""
+    f = s.faults
+    names = [c.name for c in s.cameras]
+    _check(abs(f.board_shift_m) <= 0.1, path, "faults.board_shift_m", "at most 0.1 m")
+    _check(len(f.frame_drop_probability) in (0, len(s.cameras)), path, "faults.frame_drop_probability",
+           f"needs one probability per camera ({len(s.cameras)}: {names}) or [], got {f.frame_drop_probability}")
+    for i, p in enumerate(f.frame_drop_probability):
+        _check(0.0 <= p < 1.0, path, f"faults.frame_drop_probability[{i}]", f"must be in [0, 1), got {p}")
+    for field in ("blind_start_s", "blind_duration_s", "ft_drift_start_s", "ft_spike_rate_per_s",
+                  "ft_spike_magnitude_N", "pen_slip_time_s", "camera_delay_s"):
+        value = getattr(f, field)
+        _check(math.isfinite(value) and value >= 0.0, path, f"faults.{field}", f"must be >= 0, got {value}")
+    _check(f.blinded_camera == "" or f.blinded_camera in names, path, "faults.blinded_camera",
+           f"no camera named '{f.blinded_camera}' (cameras: {names}; \"\" for none)")
+    _check(not (f.blind_duration_s > 0 and f.blinded_camera == ""), path, "faults.blinded_camera",
+           "blind_duration_s > 0 needs the name of the camera to blind")
+    _check(0 <= f.blind_gray_level <= 255, path, "faults.blind_gray_level", f"a gray level 0-255, got "
+           f"{f.blind_gray_level}")
+    _check(math.isfinite(f.ft_drift_N_per_s) and abs(f.ft_drift_N_per_s) <= 10.0, path, "faults.ft_drift_N_per_s",
+           f"at most 10 N/s in magnitude, got {f.ft_drift_N_per_s}")
+    _check(len(f.ft_fault_axis_S) == 3 and np.linalg.norm(f.ft_fault_axis_S) > 0, path, "faults.ft_fault_axis_S",
+           f"needs a nonzero [x, y, z] direction, got {f.ft_fault_axis_S}")
+    _check(0.0 < f.ft_spike_duration_s <= 0.1, path, "faults.ft_spike_duration_s",
+           f"must be in (0, 0.1] s, got {f.ft_spike_duration_s}")
+    _check(0.0 < f.pen_slip_duration_s <= 1.0, path, "faults.pen_slip_duration_s",
+           f"must be in (0, 1] s, got {f.pen_slip_duration_s}")
+    _check(math.isfinite(f.pen_slip_force_N) and abs(f.pen_slip_force_N) <= 500.0, path, "faults.pen_slip_force_N",
+           f"at most 500 N in magnitude, got {f.pen_slip_force_N}")
+    _check(f.camera_delay_s == 0.0 or f.delayed_camera in names, path, "faults.delayed_camera",
+           f"no camera named '{f.delayed_camera}' (cameras: {names})")
+    _check(f.camera_delay_s <= 0.2, path, "faults.camera_delay_s", f"at most 0.2 s, got {f.camera_delay_s}")
 
 
 def validate_scenario(s: Scenario, path="<scenario>"):
@@ -272,7 +406,7 @@ def validate_scenario(s: Scenario, path="<scenario>"):
     pen = s.pen
     _check(pen.start in ("table", "gripper"), path, "pen.start", f"'table' or 'gripper', got '{pen.start}'")
     _check(pen.tip_stiffness_N_per_m > 0, path, "pen.tip_stiffness_N_per_m", "must be > 0")
-    _check(abs(s.faults.board_shift_m) <= 0.1, path, "faults.board_shift_m", "at most 0.1 m")
+    _validate_faults(s, path)
     _check(s.control.rate_hz in (15.0, 30.0) or 1 <= s.control.rate_hz <= 100, path, "control.rate_hz",
            "must be in [1, 100] Hz (the thesis: 15 or 30)")
 

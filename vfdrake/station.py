@@ -20,6 +20,11 @@ Ground truth (evaluation only, never for control)
     ``truth_tip_contact_force_W`` (3, N, the force on the pen tip), ``truth_ft_wrench``
     (6, the noise-free untared sensor wrench), ``truth_camera1_color`` / ``truth_camera2_color``.
 
+Faults (``scenario.faults``, :class:`vfdrake.scenario.FaultConfig`) are injected here: dropped
+and blinded camera frames and a delayed camera (in ``CameraCapture``), F/T drift and spikes (in
+the sensor model), a board shift (the board's stiff prismatic mount) and a pen slip (a force on
+the pen body, the slip through the gripper's contact).
+
 The joint servo is a C++ ``LinearSystem`` at the plant rate modelling the IRB's cascade
 (thesis Fig. 1.2): an outer position loop around an inner velocity loop with a first-order
 lag T_v (see :func:`_servo_system`); the plant's stiff implicit joint PD then tracks the
@@ -47,9 +52,9 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from .camera import project_points
 from .kinematics import ArmKinematics
 from .scenario import Scenario, ScenarioError, camera_pose, plane_pose, resolve_model_path
-from .sensor_models import ForceTorqueSensorModel
+from .sensor_models import CameraFaultModel, ForceTorqueSensorModel
 from .tool_geometry import X_PG_grasp, features as load_features
-from .systems.station_sensors import CameraCapture, ForceTorqueSensor, TipContactForce
+from .systems.station_sensors import CameraCapture, ForceTorqueSensor, PenSlipForce, TipContactForce
 
 __all__ = ["Station", "build_station", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
            "add_joint_trajectory_source", "start_simulation", "used_frame_schedule", "ARM_JOINTS"]
@@ -299,7 +304,8 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     model = ForceTorqueSensorModel(
         dt=1.0 / fs.raw_rate_hz, sample_period=fs.sample_period_s, cutoff_hz=fs.lowpass_cutoff_hz,
         noise_std=[fs.noise_std_N] * 3 + [fs.noise_std_Nm] * 3, bias=fs.bias,
-        drift_per_s=[fs.bias_drift_N_per_s] * 3 + [0.0] * 3, seed=s.seed, average=fs.average_samples)
+        drift_per_s=[fs.bias_drift_N_per_s] * 3 + [0.0] * 3, seed=s.seed, average=fs.average_samples,
+        **_ft_fault_arguments(s.faults))
     ft = builder.AddSystem(ForceTorqueSensor(plant.get_reaction_forces_output_port().Allocate(),
                                              weld.index(), model, tare_time=fs.tare_time_s))
     ft.set_name("ft_sensor")
@@ -307,6 +313,14 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     builder.ExportInput(ft.get_input_port(1), "ft_tare_request")
     builder.ExportOutput(ft.get_output_port(0), "ft_wrench")
     builder.ExportOutput(ft.GetOutputPort("true_wrench"), "truth_ft_wrench")
+
+    f = s.faults
+    if f.pen_slip_force_N != 0.0:
+        slip = builder.AddSystem(PenSlipForce(plant, plant.GetBodyByName("pen_body", pen), f.pen_slip_force_N,
+                                              f.pen_slip_time_s, f.pen_slip_duration_s))
+        slip.set_name("pen_slip_force (fault injection)")
+        builder.Connect(plant.get_body_poses_output_port(), slip.get_input_port(0))
+        builder.Connect(slip.get_output_port(0), plant.get_applied_spatial_force_input_port())
 
     tip = TipContactForce(plant.get_contact_results_output_port().Allocate(),
                           plant.GetBodyByName("pen_tip", pen).index())
@@ -338,11 +352,15 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
         sensor.set_name(f"{c.name}_sensor")
         builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
         period, offset = 1.0 / c.frame_rate_hz, c.capture_offset_s
+        latency = s.faults.camera_delay_s if c.name == s.faults.delayed_camera else 0.0
         if reader_period is not None:
-            period, offset = used_frame_schedule(period, offset, reader_period)
+            # Render only the frames the reader uses: those delivered (captured + latency) last
+            # before each of its samples.
+            period, offset = used_frame_schedule(period, offset + latency, reader_period)
+            offset = (offset - latency) % period
         capture = builder.AddSystem(CameraCapture(
             c.width, c.height, period, offset, s.image.noise_sigma_gray,
-            s.image.blur_sigma_px, seed=s.seed, camera_index=i))
+            s.image.blur_sigma_px, seed=s.seed, camera_index=i, faults=_camera_faults(s, i), latency=latency))
         capture.set_name(f"{c.name}_capture")
         builder.Connect(sensor.color_image_output_port(), capture.get_input_port(0))
         builder.ExportOutput(capture.GetOutputPort("image"), f"camera{i + 1}_image")
@@ -368,6 +386,27 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
                       ft_sensor=ft, captures=captures, names=[c.name for c in s.cameras])
     station.visualizer = visualizer
     return station
+
+
+def _ft_fault_arguments(faults):
+    """The F/T fault arguments of :class:`ForceTorqueSensorModel` from ``scenario.faults``."""
+    axis = np.asarray(faults.ft_fault_axis_S, dtype=float)
+    axis = axis / np.linalg.norm(axis)
+    return dict(fault_drift_per_s=np.concatenate([faults.ft_drift_N_per_s * axis, np.zeros(3)]),
+                fault_drift_start=faults.ft_drift_start_s, spike_rate_per_s=faults.ft_spike_rate_per_s,
+                spike_magnitude=np.concatenate([faults.ft_spike_magnitude_N * axis, np.zeros(3)]),
+                spike_duration=faults.ft_spike_duration_s)
+
+
+def _camera_faults(s, index):
+    """The :class:`CameraFaultModel` of camera ``index``, or None without camera faults."""
+    f = s.faults
+    drop = f.frame_drop_probability[index] if f.frame_drop_probability else 0.0
+    blinded = f.blinded_camera == s.cameras[index].name
+    model = CameraFaultModel(drop_probability=drop, blind_start=f.blind_start_s if blinded else 0.0,
+                             blind_duration=f.blind_duration_s if blinded else 0.0,
+                             blind_level=f.blind_gray_level, seed=s.seed, camera_index=index)
+    return model if model.active else None
 
 
 def render_params():

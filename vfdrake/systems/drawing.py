@@ -241,13 +241,15 @@ class DrawSupervisor(LeafSystem):
     def __init__(self, period, max_targets=16, contact_threshold=0.5, loss_threshold=0.1, force_limit=15.0,
                  segment_done_px=0.25, segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0,
                  lost_samples=8, lift_seconds=1.5, lookahead=True, settle_seconds=0.4, transport_speed=0.08,
-                 draw_speed=0.02, calibration=None, force_limit_samples=2):
+                 draw_speed=0.02, calibration=None, force_limit_samples=2, hard_force_limit=None):
         super().__init__()
-        # Safety stop on force only after force_limit_samples consecutive samples above the limit:
-        # a spike shorter than one F/T sample period (the controller reads every other 30 Hz
-        # sample) shows in at most one controller sample, so 2 never trips on a single spike
-        # whatever its size, at the cost of one sample (1/15 s) on a real overload.
+        # Force safety stop: above force_limit for force_limit_samples consecutive samples, or
+        # above hard_force_limit (default 2 x force_limit) once. A spike shorter than one F/T
+        # sample period (the controller reads every other 30 Hz sample) shows in one controller
+        # sample only, so a glitch below the hard limit never stops the task; an impact (a board
+        # shift reads ~43 N) still stops at once.
         self._limit_samples = max(1, int(force_limit_samples))
+        self._hard_limit = 2.0 * float(force_limit) if hard_force_limit is None else float(hard_force_limit)
         # [samples above the force limit, samples the visual servo has been holding] (faults)
         self._counts = self.DeclareDiscreteState(2)
         self._h = float(period)
@@ -408,7 +410,9 @@ class DrawSupervisor(LeafSystem):
             # IBVS holding (status 3: too few feature rows, e.g. one camera lost in the 3-DOF phases).
             counts[1] = counts[1] + 1 if self.GetInputPort("ibvs_status").Eval(context)[0] == 3 else 0
             discrete_state.get_mutable_vector(self._counts).set_value(counts)
-            if counts[0] >= self._limit_samples:
+            if F > self._hard_limit:
+                go("safety_stop", f"force {F:.1f} N above the hard {self._hard_limit:.0f} N limit: stop and retract")
+            elif counts[0] >= self._limit_samples:
                 go("safety_stop", f"force {F:.1f} N above the {self._limit:.0f} N limit for {int(counts[0])} "
                                   "samples: stop and retract")
             elif x[4] >= self._lost_samples:

@@ -27,7 +27,12 @@ from ..vision.kalman import (KalmanParameters, TRACK_LOST, TRACK_MEASURED, TRACK
 __all__ = ["FeatureTracker"]
 
 _REASON_NOT_CONNECTED = "image input is not connected"
-_EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED,)
+_REASON_NO_NEW_FRAME = "no new frame (same capture time as the last one used)"
+_REASON_UNIFORM = "uniform image (blinded, saturated or covered camera)"
+_EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED, _REASON_NO_NEW_FRAME, _REASON_UNIFORM)
+#: A gray-level standard deviation below this (on a 4x subsampled image) is no scene: a saturated
+#: white or black frame, whose dark "dot" would otherwise fill the window at the prediction.
+_UNIFORM_STD = 4.0
 _ALL_DOT_REASONS = DOT_REASONS + _EXTRA_DOT_REASONS
 
 
@@ -41,6 +46,11 @@ class FeatureTracker(LeafSystem):
     predicted_image_velocity : vector, size 2 * num_features * num_cameras, px/s
         ``J'' rdot(k)``: the image velocity the commanded velocity screw would give (thesis eq.
         2.35 input). Optional: unconnected or NaN entries count as 0.
+    camera1_capture_time, camera2_capture_time, ... : vector, size 1, s
+        Optional: the capture time of the image on the camera's port. When connected, an image
+        whose capture time equals the one used at the previous update (a dropped frame the
+        grabber reports again) is not new data: that camera's features coast on the Kalman
+        prediction (a miss) instead of measuring the old image as if it were current.
 
     Output ports
     ------------
@@ -105,15 +115,17 @@ class FeatureTracker(LeafSystem):
                      weighting, border_retry_window=self._retry)  # validates the settings
         P = self._P
         # Discrete state layout (one group): x (4P), cov (8P), misses (P), status (P),
-        # reported positions (2P), valid (P), dot reason code (P).
+        # reported positions (2P), valid (P), dot reason code (P), last capture time used (C).
         self._slices = {}
         start = 0
         for name, size in (("x", 4 * P), ("cov", 8 * P), ("misses", P), ("status", P),
-                           ("positions", 2 * P), ("valid", P), ("dot_reason", P)):
+                           ("positions", 2 * P), ("valid", P), ("dot_reason", P),
+                           ("last_capture", self._C)):
             self._slices[name] = slice(start, start + size)
             start += size
         initial = np.zeros(start)
         initial[self._slices["status"]] = TRACK_REASONS.index(TRACK_UNINITIALIZED)
+        initial[self._slices["last_capture"]] = np.nan
         if initial_positions is not None:
             self._write_initial(initial, np.asarray(initial_positions, dtype=float).reshape(P, 2),
                                 np.arange(P))
@@ -123,6 +135,8 @@ class FeatureTracker(LeafSystem):
         self._image_ports = [self.DeclareAbstractInputPort(f"camera{c + 1}_image", AbstractValue.Make(model))
                              for c in range(self._C)]
         self._velocity_port = self.DeclareVectorInputPort("predicted_image_velocity", 2 * P)
+        self._capture_ports = [self.DeclareVectorInputPort(f"camera{c + 1}_capture_time", 1)
+                               for c in range(self._C)]
         self.DeclarePeriodicDiscreteUpdateEvent(float(period), float(offset), self._update)
         ticket = {self.xd_ticket()}
         for name, size, part in (("feature_positions", 2 * P, "positions"), ("feature_valid", P, "valid"),
@@ -213,8 +227,12 @@ class FeatureTracker(LeafSystem):
             if (image.width(), image.height()) != self._image_size:
                 return None, REASON_WRONG_SIZE
             if self._image_type == "rgba":
-                return cv2.cvtColor(data, cv2.COLOR_RGBA2GRAY), REASON_OK
-            return np.ascontiguousarray(data[:, :, 0]), REASON_OK
+                gray = cv2.cvtColor(data, cv2.COLOR_RGBA2GRAY)
+            else:
+                gray = np.ascontiguousarray(data[:, :, 0])
+            if gray[::4, ::4].std() < _UNIFORM_STD:
+                return None, _REASON_UNIFORM
+            return gray, REASON_OK
         except Exception:  # noqa: BLE001 - any malformed image is reported, not raised
             return None, REASON_BAD_IMAGE
 
@@ -228,8 +246,16 @@ class FeatureTracker(LeafSystem):
         measured = np.full((P, 2), np.nan)
         measured_valid = np.zeros(P, dtype=bool)
         dot_reason = np.full(P, DOT_REASONS.index(REASON_OK))
+        last_capture = vector[s["last_capture"]].copy()
         for camera in range(self._C):
             rows = slice(camera * F, (camera + 1) * F)
+            capture_port = self._capture_ports[camera]
+            if capture_port.HasValue(context):
+                capture_time = float(capture_port.Eval(context)[0])
+                if capture_time == last_capture[camera]:
+                    dot_reason[rows] = _ALL_DOT_REASONS.index(_REASON_NO_NEW_FRAME)
+                    continue
+                last_capture[camera] = capture_time
             gray, problem = self._gray(context, camera)
             if gray is None:
                 dot_reason[rows] = _ALL_DOT_REASONS.index(problem)
@@ -258,4 +284,5 @@ class FeatureTracker(LeafSystem):
         new[s["positions"]] = positions.ravel()
         new[s["valid"]] = accepted.astype(float)
         new[s["dot_reason"]] = dot_reason
+        new[s["last_capture"]] = last_capture
         discrete_state.set_value(self._state_index, new)

@@ -1,4 +1,5 @@
-"""Sensor LeafSystems of the station: camera capture, force/torque sensor, contact truth.
+"""Sensor LeafSystems of the station: camera capture, force/torque sensor, contact truth; and
+the pen-slip fault force.
 
 Each is a thin wrapper: the math is in :mod:`vfdrake.sensor_models` and
 :mod:`vfdrake.vision.image_noise`. They run at sensor rates (30 Hz cameras, the F/T sample
@@ -15,7 +16,7 @@ from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 from ..sensor_models import ForceTorqueSensorModel
 from ..vision.image_noise import add_image_noise
 
-__all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce"]
+__all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
 
 
 class CameraCapture(LeafSystem):
@@ -25,53 +26,82 @@ class CameraCapture(LeafSystem):
     noise of ``noise_sigma`` (and optional blur) makes the image realistic; frame k's noise is
     seeded by (seed, camera_index, k), so runs are reproducible.
 
+    Faults (``faults``, a :class:`vfdrake.sensor_models.CameraFaultModel`): a dropped frame is
+    not rendered and the outputs keep the previous image AND its capture time (a frame grabber
+    reporting "no new frame"; a consumer tells it from a new frame by the capture time); a
+    blinded frame is a new frame of uniform gray. ``latency`` (s) delays delivery: a frame
+    captured at t_c is output from t_c + latency on (a camera whose images reach the controller
+    later than the other's).
+
     Ports
     -----
     color_image (input, ImageRgba8U): the RgbdSensor's color output.
-    image (output, ImageGrey8U): the last captured grayscale frame (uint8).
+    image (output, ImageGrey8U): the last delivered grayscale frame (uint8; white before the first).
     capture_time (output, 1-vector, s): capture time of that frame (NaN before the first).
     """
 
     def __init__(self, width, height, period, offset, noise_sigma=0.0, blur_sigma=0.0, seed=0,
-                 camera_index=0):
+                 camera_index=0, faults=None, latency=0.0):
         super().__init__()
+        if latency < 0:
+            raise ValueError(f"CameraCapture: latency must be >= 0 s, got {latency}")
         self._width, self._height = int(width), int(height)
         self._noise_sigma, self._blur_sigma = float(noise_sigma), float(blur_sigma)
         self._seed, self._camera_index = int(seed), int(camera_index)
         self._period, self._offset = float(period), float(offset)
+        self._faults, self._latency = faults, float(latency)
+        # Frames captured but possibly not yet delivered: enough for the latency plus one.
+        self._depth = int(np.ceil(self._latency / self._period)) + 2
         self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(self._width, self._height)))
-        blank = ImageGrey8U(self._width, self._height)
-        blank.mutable_data[:] = 255
-        self._image_index = self.DeclareAbstractState(AbstractValue.Make(blank))
-        self._time_index = self.DeclareDiscreteState(np.array([np.nan, -1.0]))  # [time, frame index]
+        # Captured frames, oldest first: tuples (capture time, gray image (H, W) uint8).
+        self._queue_index = self.DeclareAbstractState(AbstractValue.Make(()))
+        self._time_index = self.DeclareDiscreteState(np.array([-1.0]))  # index of the last capture event
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, self._offset, self._capture)
+        tickets = {self.abstract_state_ticket(self._queue_index), self.time_ticket()}
         self.DeclareAbstractOutputPort(
             "image", lambda: AbstractValue.Make(ImageGrey8U(self._width, self._height)), self._output_image,
-            prerequisites_of_calc={self.abstract_state_ticket(self._image_index)})
-        self.DeclareVectorOutputPort("capture_time", 1, self._output_time,
-                                     prerequisites_of_calc={self.xd_ticket()})
+            prerequisites_of_calc=tickets)
+        self.DeclareVectorOutputPort("capture_time", 1, self._output_time, prerequisites_of_calc=tickets)
 
     def _capture(self, context, state):
-        color = self.get_input_port(0).Eval(context)
-        rgba = np.asarray(color.data)
-        if rgba.shape[0] != self._height or rgba.shape[1] != self._width:
-            raise RuntimeError(f"CameraCapture: rendered image is {rgba.shape[1]}x{rgba.shape[0]}, "
-                               f"expected {self._width}x{self._height}")
-        gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
-        frame = int(context.get_discrete_state(self._time_index).get_value()[1]) + 1
-        rng = np.random.default_rng([self._seed, self._camera_index, frame])
-        if self._noise_sigma > 0 or self._blur_sigma > 0:
-            gray = add_image_noise(gray, self._noise_sigma, rng, self._blur_sigma, fast=True)
-        image = state.get_mutable_abstract_state(self._image_index).get_mutable_value()
-        image.mutable_data[:, :, 0] = gray
-        state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([context.get_time(), frame])
+        frame = int(context.get_discrete_state(self._time_index).get_value()[0]) + 1
+        state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([frame])
+        t = context.get_time()
+        if self._faults is not None and self._faults.dropped(frame):
+            return EventStatus.Succeeded()                    # no new frame: nothing rendered
+        if self._faults is not None and self._faults.blinded(t):
+            gray = np.full((self._height, self._width), self._faults.blind_level, np.uint8)
+        else:
+            color = self.get_input_port(0).Eval(context)
+            rgba = np.asarray(color.data)
+            if rgba.shape[0] != self._height or rgba.shape[1] != self._width:
+                raise RuntimeError(f"CameraCapture: rendered image is {rgba.shape[1]}x{rgba.shape[0]}, "
+                                   f"expected {self._width}x{self._height}")
+            gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
+            rng = np.random.default_rng([self._seed, self._camera_index, frame])
+            if self._noise_sigma > 0 or self._blur_sigma > 0:
+                gray = add_image_noise(gray, self._noise_sigma, rng, self._blur_sigma, fast=True)
+        gray.setflags(write=False)
+        queue = context.get_abstract_state(self._queue_index).get_value()
+        state.get_mutable_abstract_state(self._queue_index).set_value((queue + ((t, gray),))[-self._depth:])
         return EventStatus.Succeeded()
 
+    def _delivered(self, context):
+        """(capture time, gray image) of the newest frame delivered by now, or None."""
+        t = context.get_time()
+        for capture_time, gray in reversed(context.get_abstract_state(self._queue_index).get_value()):
+            if capture_time + self._latency <= t + 1e-9:
+                return capture_time, gray
+        return None
+
     def _output_image(self, context, output):
-        output.set_value(context.get_abstract_state(self._image_index).get_value())
+        image = output.get_mutable_value()
+        frame = self._delivered(context)
+        image.mutable_data[:, :, 0] = 255 if frame is None else frame[1]
 
     def _output_time(self, context, output):
-        output.SetAtIndex(0, context.get_discrete_state(self._time_index).get_value()[0])
+        frame = self._delivered(context)
+        output.SetAtIndex(0, np.nan if frame is None else frame[0])
 
 
 class ForceTorqueSensor(LeafSystem):
@@ -164,3 +194,47 @@ class TipContactForce(LeafSystem):
             elif info.bodyB_index() == self._tip:
                 f += info.contact_force()
         output.SetFromVector(f)
+
+
+class PenSlipForce(LeafSystem):
+    """Fault: a force on the pen body along its own axis for a short time (the pen slips in the
+    gripper when it exceeds the pads' friction; the slip itself happens in Drake's contact).
+
+    The force is a half-sine pulse ``F(t) = F_peak sin(pi (t - t0) / T)`` for t in [t0, t0 + T],
+    applied at the pen body's origin along its +x axis (toward the tip; a negative peak pushes
+    the pen back into the gripper, as an excessive drawing force would).
+
+    Ports
+    -----
+    body_poses (input, abstract std::vector<RigidTransform>): the plant's body poses.
+    applied_force (output, abstract std::vector<ExternallyAppliedSpatialForce>): for the plant's
+        applied_spatial_force input.
+    """
+
+    def __init__(self, plant, pen_body, peak_force, start_time, duration):
+        super().__init__()
+        from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+        self._body = pen_body
+        self._peak, self._t0, self._T = float(peak_force), float(start_time), float(duration)
+        self._make = ExternallyAppliedSpatialForce
+        self.DeclareAbstractInputPort("body_poses", plant.get_body_poses_output_port().Allocate())
+        self.DeclareAbstractOutputPort("applied_force", lambda: AbstractValue.Make([self._make()]), self._calc)
+
+    def force_at(self, t):
+        """Axial force on the pen at time t, N."""
+        if not self._t0 <= t <= self._t0 + self._T:
+            return 0.0
+        return self._peak * np.sin(np.pi * (t - self._t0) / self._T)
+
+    def _calc(self, context, output):
+        from pydrake.multibody.math import SpatialForce
+        applied = self._make()
+        applied.body_index = self._body.index()
+        applied.p_BoBq_B = np.zeros(3)
+        F = self.force_at(context.get_time())
+        if F != 0.0:
+            X_WP = self.get_input_port(0).Eval(context)[int(self._body.index())]
+            applied.F_Bq_W = SpatialForce(np.zeros(3), F * X_WP.rotation().col(0))
+        else:
+            applied.F_Bq_W = SpatialForce(np.zeros(3), np.zeros(3))
+        output.set_value([applied])
