@@ -8,13 +8,11 @@ user's ``notebooks/out``).
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
+import nbclient  # the test extra: pip install -e '.[test]'
+import nbformat
 import pytest
-
-nbformat = pytest.importorskip("nbformat")
-nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))

@@ -124,12 +124,13 @@ def _figure(out_dir, path, caption):
 # ---------------------------------------------------------------------------------------------
 # Calibration (thesis 3.1)
 # ---------------------------------------------------------------------------------------------
-def ensure_calibration(out_dir, scenario=None):
+def ensure_calibration(out_dir, scenario=None, fresh=False):
     """The rig calibrated from rendered images, shared by the sections through ``out_dir/calibrate``.
 
     Runs the ``vfdrake calibrate --simulate`` pipeline (8 poses of the chessboard carried by the
     gripper, rendered by the station's cameras) into ``out_dir/calibrate`` unless its
-    ``calibration.yaml`` is already there.
+    ``calibration.yaml`` is already there (``fresh=True``: always, after removing the old file, so
+    a failed calibration never leaves a stale one for the later sections).
 
     Returns
     -------
@@ -141,7 +142,9 @@ def ensure_calibration(out_dir, scenario=None):
     from ..scenario import load_scenario
 
     path = Path(out_dir) / "calibrate" / "calibration.yaml"
-    if path.is_file():
+    if fresh:
+        path.unlink(missing_ok=True)
+    elif path.is_file():
         return calibration_from_file(path)
     scenario = scenario or load_scenario(None)
     args = argparse.Namespace(ideal=False, calibration=None, scenario=None)
@@ -245,7 +248,7 @@ def calibration_rows(subsets, truth, montecarlo_metrics, sigma_px):
     rows.append((f"relative error of alpha, beta at sigma = {sigma_px:g} px (%)",
                  f"~{THESIS['alpha_beta_rel_error_pct']:g} (ch. 4 on Figs. 3.1-3.2)",
                  _fmt(max(alpha_beta) if alpha_beta else None),
-                 f"ours: Monte Carlo mean abs error, largest of the 4, after the final step"))
+                 "ours: Monte Carlo mean abs error, largest of the 4, after the final step"))
     u0v0 = [np.hypot(*truth[f"cam{k}"][3:5]) for k in (1, 2)]
     pp = [m.get(f"cam{k}_principal_point_error_px") for k in (1, 2)]
     pp_rel = [100.0 * e / n for e, n in zip(pp, u0v0) if e is not None and np.isfinite(e)]
@@ -293,7 +296,7 @@ def calibration_section(out_dir, quick):
 
     out_dir = Path(out_dir)
     progress("report: calibration from rendered images (Tables 3.1-3.4 analogues)")
-    ensure_calibration(out_dir)
+    ensure_calibration(out_dir, fresh=True)
     cal_dir = out_dir / "calibrate"
     observations = load_corners_npz(cal_dir / "corners.npz")
     subsets = subset_comparison(observations)
@@ -409,6 +412,11 @@ def draw_rows(metrics):
     overshoot = THESIS["overshoot_reference_error_mm"] * 1e-3 * THESIS["combined_stiffness_N_per_m"]
     t_contact, t_conv = metrics.get("first_contact_s"), metrics.get("plane_converged_s")
     conv_after = (t_conv - t_contact) if (t_conv is not None and t_contact is not None) else None
+    if metrics.get("draw_phase") == "done":
+        lines_note = f"dots reached within {_fmt(metrics.get('dot_error_max_mm'))} mm"
+    else:
+        lines_note = (f"run cut short in phase {metrics.get('draw_phase')}: lines drawn so far only (the dots "
+                      f"not yet reached are {_fmt(metrics.get('dot_error_max_mm'))} mm away)")
     return [
         ("final plane estimate p-hat = (p1, p2, -1, p4)", f"{_fmt(tp_hat, 4)} (sec. 3.4)", _fmt(as4(p_hat), 4),
          "p4 depends on the lab layout (our board is lower)"),
@@ -430,7 +438,7 @@ def draw_rows(metrics):
          f"ours: true contact force; max {_fmt(metrics.get('force_max_N'))} N; contact lost "
          f"{_fmt(metrics.get('contact_lost_s'))} s"),
         ("lines: largest deviation of the ink from the dot-to-dot lines (mm)", "not given (Fig. 3.12 plot only)",
-         _fmt(metrics.get("line_deviation_max_mm")), f"dots reached within {_fmt(metrics.get('dot_error_max_mm'))} mm"),
+         _fmt(metrics.get("line_deviation_max_mm")), lines_note),
     ]
 
 
@@ -552,7 +560,7 @@ def build_report(out_dir, quick=False, sections=None):
         run.metrics["report_sections"] = done
         run.metrics["report_missing_sections"] = missing
         run.metrics["report_thesis_rows"] = len(all_rows)
-        text = [f"# vfdrake report: the thesis's experiments beside the simulation\n",
+        text = ["# vfdrake report: the thesis's experiments beside the simulation\n",
                 f"Olsson, *Vision Guided Force Control in Robotics* (Lund 2001), chapter 3, reproduced in the "
                 f"Drake station by `vfdrake report`{' --quick' if quick else ''} on "
                 f"{time.strftime('%Y-%m-%d %H:%M')}. The thesis's numbers are quoted with their table, "
