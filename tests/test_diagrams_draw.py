@@ -241,3 +241,42 @@ def test_a_pen_slipping_in_the_gripper_while_drawing_carries_on():
     assert abs(F[settled].mean() - 2.0) < 0.3, f"2 N re-found after the slip: {F[settled].mean():.2f} N"
     assert metrics["force_max_N"] < 15.0 and metrics["contact_lost_s"] == 0.0, metrics
     assert metrics["dot_error_max_mm"] < 2.0, metrics
+
+
+def test_reorient_goes_up_turns_the_pen_high_and_comes_down_to_the_ready_pose():
+    from vfdrake.diagrams.draw import ready_configuration, reorient_waypoints
+    from vfdrake.station import build_station
+    s = load_scenario()
+    station = build_station(dc.replace(s, pen=dc.replace(s.pen, start="gripper")), cameras=False)
+    kin = station.kinematics
+    # The end of a grasp: gripper pointing down 0.2 m above the table, wrist far from the drawing pose.
+    q_grasp = np.radians([7.8, 15.5, 7.5, 0.0, 67.0, 3.1])
+    q_ready = ready_configuration(station, q_reference=q_grasp)
+    W = reorient_waypoints(station, q_grasp, q_ready, clearance_m=0.15)
+    assert W.shape == (3, 6) and np.allclose(W[-1], q_ready)
+    z_grasp, z_ready = kin.fk_tool(q_grasp)[2, 3], kin.fk_tool(q_ready)[2, 3]
+    for q in W[:2]:
+        assert kin.fk_tool(q)[2, 3] == pytest.approx(max(z_grasp, z_ready) + 0.15, abs=1e-6)
+    assert np.allclose(kin.fk_tool(W[0])[:3, :3], kin.fk_tool(q_grasp)[:3, :3]), "the lift keeps the grasp orientation"
+    assert np.allclose(kin.fk_tool(W[1])[:3, :3], kin.fk_tool(q_ready)[:3, :3]), "the pen is turned high up"
+
+
+def test_supervisor_walks_the_reorient_waypoints_in_order():
+    sup = DrawSupervisor(1 / 15)
+    context = sup.CreateDefaultContext()
+    W = np.array([[0.1] * 6, [0.2] * 6, [0.3] * 6])
+    sup.set_reorient(context, W)
+    for port, value in (("contact_force", [0.0]), ("feature_positions", [0.0] * 4), ("feature_valid", [1, 1]),
+                        ("ibvs_status", [0, 0, 0, 0])):
+        sup.GetInputPort(port).FixValue(context, value)
+    reached = []
+    for q in W:
+        sup.GetInputPort("joint_position_measured").FixValue(context, q)
+        reached.append(sup.GetOutputPort("joint_waypoint").Eval(context)[1:].copy())
+        state = sup.EvalUniquePeriodicDiscreteUpdate(context)
+        for i in range(state.num_groups()):
+            context.SetDiscreteState(i, state.get_vector(i).CopyToVector())
+    assert np.allclose(reached, W), "waypoints must be commanded one after another"
+    assert sup.phase_name(context) == "ready"
+    with pytest.raises(ValueError, match="waypoints"):
+        sup.set_reorient(context, np.zeros((5, 6)))

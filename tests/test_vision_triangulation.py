@@ -88,3 +88,27 @@ def test_points_on_a_known_plane_are_exact_and_keep_noise_out_of_depth():
     assert np.sqrt(np.mean(err_plane ** 2)) < 0.5 * np.sqrt(np.mean(err_free ** 2)), (err_plane, err_free)
     nan_row = triangulate_on_plane(K1, X_WC1, [[np.nan, 1.0]], K2, X_WC2, uv2[:1], plane)
     assert np.isnan(nan_row).all()
+
+
+def test_plane_prior_interpolates_between_the_free_and_the_constrained_point():
+    from vfdrake.vision.triangulation import triangulate_with_plane_prior
+    rng = np.random.default_rng(4)
+    plane = (0.05, -0.03, 0.01)
+    XY = rng.uniform(-0.15, 0.15, (20, 2))
+    p_W = np.column_stack([XY, plane[0] * XY[:, 0] + plane[1] * XY[:, 1] + plane[2]])
+    n1 = project_points(K1, X_WC1, p_W) + rng.normal(0, 0.3, (20, 2))
+    n2 = project_points(K2, X_WC2, p_W) + rng.normal(0, 0.3, (20, 2))
+    hard = triangulate_on_plane(K1, X_WC1, n1, K2, X_WC2, n2, plane)
+    free = triangulate_points(K1, X_WC1, n1, K2, X_WC2, n2).p_W
+    tight = triangulate_with_plane_prior(K1, X_WC1, n1, K2, X_WC2, n2, plane, 1e-7)
+    loose = triangulate_with_plane_prior(K1, X_WC1, n1, K2, X_WC2, n2, plane, 10.0)
+    assert np.abs(tight - hard).max() < 1e-4, "a certain plane gives the constrained point (to the camera weighting)"
+    assert np.abs(loose - free).max() < 1e-4, "an unknown plane gives the free stereo point (to the weighting)"
+    # A plane 10 mm off: with its honest 10 mm uncertainty the point moves much less than with a hard constraint.
+    wrong = (plane[0], plane[1], plane[2] + 0.01)
+    hard_wrong = triangulate_on_plane(K1, X_WC1, n1, K2, X_WC2, n2, wrong)
+    soft_wrong = triangulate_with_plane_prior(K1, X_WC1, n1, K2, X_WC2, n2, wrong, 0.01)
+    lateral = lambda q: np.linalg.norm((q - p_W)[:, :2], axis=1).max()
+    assert lateral(soft_wrong) < 0.5 * lateral(hard_wrong), (lateral(soft_wrong), lateral(hard_wrong))
+    with pytest.raises(ValueError, match="plane_std_m"):
+        triangulate_with_plane_prior(K1, X_WC1, n1, K2, X_WC2, n2, plane, 0.0)

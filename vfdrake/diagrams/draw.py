@@ -34,8 +34,8 @@ from ..vision.detection import detect_blobs, match_to_predictions
 from ..vision.triangulation import triangulate_points
 from .common import TruthRecorder, camera_images, finish_run, servo_loggers
 
-__all__ = ["DrawOptions", "DrawDiagram", "build_draw_diagram", "ready_configuration", "detect_board_dots",
-           "run_draw"]
+__all__ = ["DrawOptions", "DrawDiagram", "build_draw_diagram", "ready_configuration", "reorient_waypoints",
+           "detect_board_dots", "run_draw"]
 
 @dc.dataclass
 class DrawOptions:
@@ -176,6 +176,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     C(supervisor.GetOutputPort("joint_waypoint"), trajectory.GetInputPort("joint_waypoint"))
     C(sd.GetOutputPort("joint_position_measured"), supervisor.GetInputPort("joint_position_measured"))
     C(estimator.GetOutputPort("plane_estimate"), supervisor.GetInputPort("plane_estimate"))
+    C(estimator.GetOutputPort("plane_covariance"), supervisor.GetInputPort("plane_covariance"))
     gripper_closed = builder.AddSystem(ConstantVectorSource([1.0]))
     C(gripper_closed.get_output_port(), sd.GetInputPort("gripper_command"))
 
@@ -332,6 +333,38 @@ def tip_targets(calibration, dots_B, normal_B, hover_height, tip_radius, marker_
     return np.array(rows)
 
 
+def reorient_waypoints(station, q_now, q_ready, clearance_m=0.15):
+    """Joint waypoints from the end of the grasp to the ready pose that keep the pen clear.
+
+    A straight joint-space move from the grasp (pen lying across the gripper, low over the
+    table) to the drawing orientation swings the pen through a large wrist rotation: on a
+    randomized table layout its tip can strike the table or the board on the way (the sweep
+    measured 11 N). The move goes instead: straight up from where the grasp ended, to
+    ``clearance_m`` above the higher of that pose and the ready pose; across at that height
+    turning the pen (the big wrist motion, far from anything); straight down to the ready pose.
+    Waypoints that IK cannot reach are dropped (the move then degrades to the direct one).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 6), the last row ``q_ready``.
+    """
+    from ..kinematics import UnreachableError
+    kin = station.kinematics
+    X_now, X_ready = kin.fk_tool(q_now), kin.fk_tool(q_ready)
+    z_safe = max(X_now[2, 3], X_ready[2, 3]) + float(clearance_m)
+    waypoints, q_ref = [], np.asarray(q_now, float)
+    for X in (X_now, X_ready):
+        X_up = X.copy()
+        X_up[2, 3] = z_safe
+        try:
+            q_ref = kin.ik(X_up, q_ref)
+            waypoints.append(q_ref)
+        except UnreachableError:
+            continue
+    waypoints.append(np.asarray(q_ready, float))
+    return np.array(waypoints)
+
+
 def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0, initial_state=None):
     """Simulate the drawing; returns (metrics, draw, context).
 
@@ -358,17 +391,17 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
     if initial_state is not None:
         plant = draw.station.plant
         plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context), np.asarray(initial_state))
-        draw.supervisor.set_reorient(sup_context, q_ready)
+        draw.supervisor.set_reorient(sup_context, reorient_waypoints(draw.station, q_now, q_ready))
     simulator.Initialize()
     visualizer = draw.station.visualizer
     if visualizer is not None:
         visualizer.StartRecording()
     start = time.perf_counter()
     simulator.AdvanceTo(0.3)
-    while draw.supervisor.phase_name(sup_context) == "reorient" and context.get_time() < 20.0:
+    while draw.supervisor.phase_name(sup_context) == "reorient" and context.get_time() < 30.0:
         simulator.AdvanceTo(context.get_time() + 0.5)
     if draw.supervisor.phase_name(sup_context) == "reorient":
-        raise RuntimeError("the arm did not reach the ready pose within 20 s")
+        raise RuntimeError("the arm did not reach the ready pose within 30 s")
     if initial_state is not None:
         progress(f"draw: ready pose reached at t = {context.get_time():.1f} s")
         simulator.AdvanceTo(context.get_time() + 0.3)     # settle, fresh frames

@@ -169,7 +169,8 @@ class PlaneEstimator(LeafSystem):
     grows as the remaining distance |v| shrinks (``depth_std_m / |v|``): its slope comes from the
     stereo depth, which a 1 px disparity error changes by about 13 mm at 2 m (depth_std_m 2 cm:
     trusted more, the rows disturbed the plane, and the force, right after the first contact).
-    Output: plane_estimate (3: p1, p2, p4). The state holds p_hat (3) and P (9).
+    Outputs: plane_estimate (3: p1, p2, p4), plane_covariance (9: P row-major, the RLS's
+    covariance of p_hat). The state holds p_hat (3) and P (9).
     """
 
     def __init__(self, period, kinematics, tip_G, k_z, p_hat0, P0=(4e-3, 4e-3, 4e-4), forgetting_factor=1.0,
@@ -192,6 +193,8 @@ class PlaneEstimator(LeafSystem):
         self._state = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("plane_estimate", 3, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("plane_covariance", 9, lambda context, output: output.SetFromVector(
+            context.get_discrete_state(self._state).get_value()[3:12]), prerequisites_of_calc={self.xd_ticket()})
 
     def reset(self, context, p_hat0, P0):
         context.get_mutable_discrete_state(self._state).set_value(
@@ -267,13 +270,16 @@ class DrawSupervisor(LeafSystem):
         # state: phase, segment, phase start, count, lost count, n_targets, first contact time,
         #        tare flag, targets (4 * max)
         self._T0 = 8
-        self._W0 = self._T0 + 4 * self._max          # reorient waypoint q (6)
-        self._G0 = self._W0 + 6                      # dot images (4 * max), marker offset (3), contact radius
+        self._W0 = self._T0 + 4 * self._max          # reorient waypoints q (6 * MAX_WAYPOINTS), count, index
+        self._G0 = self._W0 + 6 * self.MAX_WAYPOINTS + 2   # dot images (4 * max), marker offset (3), radius
         self._calibration = calibration
+        self._plane_std_floor = 5e-4      # m: the contact rows' own scatter (kinematics, spring)
         self.DeclareVectorInputPort("joint_position_measured", 6)
         self.DeclareVectorInputPort("plane_estimate", 3)
+        self.DeclareVectorInputPort("plane_covariance", 9)
         self._state = self.DeclareDiscreteState(np.concatenate([[0, 0, 0, 0, 0, 0, np.nan, 0],
-                                                                np.full(4 * self._max, np.nan), np.zeros(6),
+                                                                np.full(4 * self._max, np.nan),
+                                                                np.zeros(6 * self.MAX_WAYPOINTS + 2),
                                                                 np.full(4 * self._max + 4, np.nan)]))
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         tick = {self.xd_ticket()}
@@ -287,17 +293,32 @@ class DrawSupervisor(LeafSystem):
         self.DeclareVectorOutputPort("phase", 2, self._calc_phase, prerequisites_of_calc=tick)
         self.log = []
 
-    def set_reorient(self, context, q_ready):
-        """Start with a joint-space move to q_ready (phase ``reorient``), then wait in ``ready``."""
+    #: Joint-space waypoints of the ``reorient`` phase at most.
+    MAX_WAYPOINTS = 4
+
+    def set_reorient(self, context, q_waypoints):
+        """Start with joint-space moves through ``q_waypoints`` ((n, 6) or (6,), the last one the
+        ready pose; phase ``reorient``), then wait in ``ready``."""
+        q_waypoints = np.atleast_2d(np.asarray(q_waypoints, float))
+        if q_waypoints.shape[1] != 6 or not 1 <= len(q_waypoints) <= self.MAX_WAYPOINTS:
+            raise ValueError(f"set_reorient: need 1 to {self.MAX_WAYPOINTS} waypoints of 6 joints, got shape "
+                             f"{q_waypoints.shape}")
+        if not np.all(np.isfinite(q_waypoints)):
+            raise ValueError("set_reorient: waypoints must be finite")
         x = context.get_discrete_state(self._state).get_value().copy()
-        x[self._W0:self._W0 + 6] = q_ready
+        x[self._W0:self._W0 + q_waypoints.size] = q_waypoints.ravel()
+        x[self._W0 + 6 * self.MAX_WAYPOINTS:self._W0 + 6 * self.MAX_WAYPOINTS + 2] = [len(q_waypoints), 0]
         x[0], x[2] = DRAW_PHASES.index("reorient"), context.get_time()
         context.get_mutable_discrete_state(self._state).set_value(x)
+
+    def _current_waypoint(self, x):
+        k = int(x[self._W0 + 6 * self.MAX_WAYPOINTS + 1])
+        return x[self._W0 + 6 * k:self._W0 + 6 * k + 6]
 
     def _calc_waypoint(self, context, output):
         x = self._x(context)
         active = 1.0 if DRAW_PHASES[int(x[0])] == "reorient" else 0.0
-        output.SetFromVector(np.concatenate([[active], x[self._W0:self._W0 + 6]]))
+        output.SetFromVector(np.concatenate([[active], self._current_waypoint(x)]))
 
     def set_targets(self, context, targets, dots_uv=None, marker_offset_B=None, tip_radius=0.0):
         """targets: (n, 4) tip image references; row 0 above the first dot, then the dots.
@@ -305,9 +326,11 @@ class DrawSupervisor(LeafSystem):
         With ``dots_uv`` (n - 1, 4: each dot's measured image position [u1 v1 u2 v2]), the
         marker offset (tip centre -> tracked marker, base frame) and the calibration given at
         construction, the references of the dots are recomputed every sample on the plane
-        estimate: the dot is re-triangulated ON the estimated plane from its two images
-        (:func:`vfdrake.vision.triangulation.triangulate_on_plane`), and the reference is the
-        marker's image with the tip there (thesis 2.21-2.23). The constrained servo's target
+        estimate: the dot is re-triangulated from its two images with the estimated plane as a
+        prior weighted by the plane's height uncertainty there (the RLS covariance, input
+        ``plane_covariance``; :func:`vfdrake.vision.triangulation.triangulate_with_plane_prior`;
+        without that input, on the plane), and the reference is the marker's image with the tip
+        there (thesis 2.21-2.23). The constrained servo's target
         then lies on its constraint surface (a target 1 mm off that surface would leave a depth
         residual the 2-DOF solve turns into an error of ~2 mm along the board), and the dot's
         stereo depth error, larger than its error across the rays, no longer shifts the dot
@@ -356,20 +379,30 @@ class DrawSupervisor(LeafSystem):
         if phase == "draw" and k >= 1 and np.isfinite(x[self._G0 + 4 * (k - 1)]):
             port = self.GetInputPort("plane_estimate")
             if port.HasValue(context):
-                ref = self._reference_on_plane(x, k - 1, port.Eval(context))
+                cov = self.GetInputPort("plane_covariance")
+                P = np.asarray(cov.Eval(context)).reshape(3, 3) if cov.HasValue(context) else None
+                ref = self._reference_on_plane(x, k - 1, port.Eval(context), P)
         output.SetFromVector(np.where(np.isfinite(ref), ref, 0.0))
 
-    def _reference_on_plane(self, x, j, p_hat):
+    def _reference_on_plane(self, x, j, p_hat, P=None):
         from ..camera import project_points
-        from ..vision.triangulation import triangulate_on_plane
+        from ..vision.triangulation import triangulate_on_plane, triangulate_points, triangulate_with_plane_prior
         uv = x[self._G0 + 4 * j:self._G0 + 4 * j + 4]
         offset = x[self._G0 + 4 * self._max:self._G0 + 4 * self._max + 3]
         r = x[self._G0 + 4 * self._max + 3]
         n = np.array([-p_hat[0], -p_hat[1], 1.0])
         n /= np.linalg.norm(n)
         cal = self._calibration
-        p_contact = triangulate_on_plane(cal["K1"], cal["X_BC1"], uv[None, :2], cal["K2"], cal["X_BC2"],
-                                         uv[None, 2:], p_hat)[0]
+        args = (cal["K1"], cal["X_BC1"], uv[None, :2], cal["K2"], cal["X_BC2"], uv[None, 2:])
+        if P is None:
+            p_contact = triangulate_on_plane(*args, p_hat)[0]
+        else:
+            # The plane's height uncertainty at the dot (RLS covariance): far from any contact
+            # the estimate is an extrapolation and must not drag the dot along the rays.
+            free = triangulate_points(*args).p_W[0]
+            phi = np.array([free[0], free[1], 1.0])
+            sigma = math.sqrt(max(float(phi @ P @ phi), 0.0)) + self._plane_std_floor
+            p_contact = triangulate_with_plane_prior(*args, p_hat, sigma)[0]
         p_marker = p_contact + r * n + offset
         uv1 = project_points(cal["K1"], cal["X_BC1"], p_marker[None, :])[0]
         uv2 = project_points(cal["K2"], cal["X_BC2"], p_marker[None, :])[0]
@@ -455,6 +488,10 @@ class DrawSupervisor(LeafSystem):
             go("done")
         elif phase == "reorient":
             q = self.GetInputPort("joint_position_measured").Eval(context)
-            if np.max(np.abs(q - x[self._W0:self._W0 + 6])) < 2e-3:
-                go("ready", "ready pose reached: detecting the board dots")
+            count_at = self._W0 + 6 * self.MAX_WAYPOINTS
+            if np.max(np.abs(q - self._current_waypoint(x))) < 2e-3:
+                if x[count_at + 1] + 1 < x[count_at]:
+                    x[count_at + 1] += 1                                # on to the next waypoint
+                else:
+                    go("ready", "ready pose reached: detecting the board dots")
         discrete_state.get_mutable_vector(self._state).set_value(x)

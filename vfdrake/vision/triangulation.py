@@ -17,7 +17,7 @@ import numpy as np
 from ..camera import normalize_pixels, project_points
 from ..geometry import check_pose, invert_pose
 
-__all__ = ["Triangulation", "triangulate_points", "triangulate_on_plane"]
+__all__ = ["Triangulation", "triangulate_points", "triangulate_on_plane", "triangulate_with_plane_prior"]
 
 
 class Triangulation(NamedTuple):
@@ -178,5 +178,63 @@ def triangulate_on_plane(K1, X_WC1, uv1, K2, X_WC2, uv2, plane, iterations=2):
             XY = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
             p = M @ np.array([XY[0], XY[1], 1.0])
             weights = [max(float(R[2] @ p + t[2]), 1e-6) for R, t, _ in views]
+        out[i] = p
+    return out
+
+
+def triangulate_with_plane_prior(K1, X_WC1, uv1, K2, X_WC2, uv2, plane, plane_std_m, pixel_std_px=0.3,
+                                 iterations=2):
+    """Stereo points with a soft plane constraint weighted by the plane's uncertainty.
+
+    Weighted linear least squares over (X, Y, Z): the four image equations of
+    :func:`triangulate_on_plane` (normalised image errors, weight ``f / pixel_std_px``) and the
+    plane equation ``p1 X + p2 Y + p4 - Z = 0`` with weight ``1 / plane_std_m``, where
+    ``plane_std_m`` is the standard deviation of the plane's height at the point (e.g.
+    sqrt(phi' P phi) of the plane RLS, phi = [X, Y, 1]). A well-known plane pulls the point onto
+    it (removing the stereo depth error, which leaks into X, Y through oblique rays); an
+    uncertain one leaves the free stereo point (a plane extrapolated from one contact must not
+    drag a distant dot along the rays).
+
+    Parameters
+    ----------
+    K1, X_WC1, uv1, K2, X_WC2, uv2 : as :func:`triangulate_on_plane`
+    plane : array_like, shape (3,)
+        (p1, p2, p4), m.
+    plane_std_m : float or array_like, shape (N,)
+        Height standard deviation of the plane at each point, m (> 0).
+    pixel_std_px : float
+        Image point standard deviation, px.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 3)
+    """
+    p1, p2, p4 = (float(v) for v in plane)
+    uv1, uv2 = np.atleast_2d(np.asarray(uv1, float)), np.atleast_2d(np.asarray(uv2, float))
+    sigma_plane = np.broadcast_to(np.asarray(plane_std_m, float), (len(uv1),))
+    if np.any(~(sigma_plane > 0)):
+        raise ValueError(f"plane_std_m must be > 0, got {plane_std_m}")
+    views = []
+    for K, X_WC, uv in ((K1, X_WC1, uv1), (K2, X_WC2, uv2)):
+        X_CW = invert_pose(np.asarray(X_WC, float))
+        views.append((X_CW[:3, :3], X_CW[:3, 3], normalize_pixels(K, uv), float(np.asarray(K)[0, 0])))
+    out = np.full((len(uv1), 3), np.nan)
+    plane_row = np.array([p1, p2, -1.0])
+    for i in range(len(uv1)):
+        if not (np.all(np.isfinite(uv1[i])) and np.all(np.isfinite(uv2[i]))):
+            continue
+        depths = [1.0, 1.0]
+        for _ in range(iterations + 1):
+            rows, rhs = [], []
+            for (R, t, xn, f), w in zip(views, depths):
+                scale = f / (pixel_std_px * w)
+                for a in (0, 1):
+                    g = xn[i, a] * R[2] - R[a]
+                    rows.append(g * scale)
+                    rhs.append(-(xn[i, a] * t[2] - t[a]) * scale)
+            rows.append(plane_row / sigma_plane[i])
+            rhs.append(-p4 / sigma_plane[i])
+            p = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
+            depths = [max(float(R[2] @ p + t[2]), 1e-6) for R, t, _, _ in views]
         out[i] = p
     return out
