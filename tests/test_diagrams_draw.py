@@ -33,16 +33,7 @@ def test_force_loop_is_eq_2_49_with_the_vision_feed_forward():
 
 
 def test_supervisor_stops_and_retracts_above_the_force_limit():
-    sup = DrawSupervisor(1 / 15, force_limit=15.0)
-    simulator = Simulator(sup)
-    context = simulator.get_mutable_context()
-    sup.set_targets(context, np.tile([100.0, 100.0, 120.0, 100.0], (3, 1)))
-    sup.GetInputPort("feature_positions").FixValue(context, [100.0, 100.0, 120.0, 100.0])
-    sup.GetInputPort("feature_valid").FixValue(context, [1.0, 1.0])
-    sup.GetInputPort("ibvs_status").FixValue(context, [0.0, 10.0, 5.0, 3.0])
-    sup.GetInputPort("joint_position_measured").FixValue(context, np.zeros(6))
-    sup.GetInputPort("contact_force").FixValue(context, [2.0])
-    simulator.AdvanceTo(1.0)
+    sup, simulator, context = supervisor_in_draw()
     assert sup.phase_name(context) != "safety_stop"
     sup.GetInputPort("contact_force").FixValue(context, [16.0])
     simulator.AdvanceTo(1.2)

@@ -32,9 +32,9 @@ def rendered():
     return render_default()
 
 
-def render_default():
-    s = load_scenario()
-    station = build_station(s)
+def station_at_rest(s, **build_kwargs):
+    """(station, simulator, context) of the station holding the scenario's initial pose."""
+    station = build_station(s, **build_kwargs)
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
     station.initialize(context)
@@ -42,6 +42,12 @@ def render_default():
     station.diagram.GetInputPort("joint_position_command").FixValue(context, q0)
     station.diagram.GetInputPort("joint_velocity_command").FixValue(context, np.zeros(6))
     station.diagram.GetInputPort("gripper_command").FixValue(context, [0.0])
+    return station, simulator, context
+
+
+def render_default():
+    s = load_scenario()
+    station, simulator, context = station_at_rest(s)
     simulator.AdvanceTo(0.05)           # both cameras have captured a frame
     images = [np.asarray(station.diagram.GetOutputPort(f"camera{i}_image").Eval(context).data)[:, :, 0].copy()
               for i in (1, 2)]
@@ -269,14 +275,7 @@ def test_station_delays_camera2_by_the_fault_while_rendering_only_the_frames_a_1
     delay = 2 / 30
     s = dc.replace(s, faults=dc.replace(s.faults, camera_delay_s=delay))
     h = 1 / 15
-    station = build_station(s, reader_period=h)
-    simulator = Simulator(station.diagram)
-    context = simulator.get_mutable_context()
-    station.initialize(context)
-    q0 = np.radians(s.robot.q_initial_deg)
-    station.diagram.GetInputPort("joint_position_command").FixValue(context, q0)
-    station.diagram.GetInputPort("joint_velocity_command").FixValue(context, np.zeros(6))
-    station.diagram.GetInputPort("gripper_command").FixValue(context, [0.0])
+    station, simulator, context = station_at_rest(s, reader_period=h)
     ages = []
     for k in range(3, 10):
         simulator.AdvanceTo(k * h - 1e-6)           # just before the reader's sample
