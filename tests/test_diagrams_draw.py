@@ -271,3 +271,28 @@ def test_supervisor_walks_the_reorient_waypoints_in_order():
     assert sup.phase_name(context) == "ready"
     with pytest.raises(ValueError, match="waypoints"):
         sup.set_reorient(context, np.zeros((5, 6)))
+
+
+def test_a_segment_that_stalls_close_to_its_dot_is_accepted_and_logged():
+    sup, simulator, context = supervisor_in_draw()
+    # Jump to drawing segment 1 (approach done), with an image error stuck at 0.5 px (a residual
+    # the plane-constrained servo cannot remove).
+    x = context.get_discrete_state(sup._state).get_value().copy()
+    from vfdrake.systems.drawing import DRAW_PHASES
+    x[0], x[1], x[2] = DRAW_PHASES.index("draw"), 1, context.get_time()
+    context.SetDiscreteState(sup._state, x)
+    sup.GetInputPort("ibvs_status").FixValue(context, [0.0, 10.0, 0.5, 3.0])
+    t0 = context.get_time()
+    simulator.AdvanceTo(t0 + 1.5)
+    assert sup.phase_name(context) == "draw", "no stall before stall_seconds"
+    simulator.AdvanceTo(t0 + 3.0)
+    assert context.get_discrete_state(sup._state).get_value()[1] == 2, f"next segment expected: {sup.log[-3:]}"
+    assert "as close as the plane-constrained servo gets" in sup.log[-1][2]
+    # A large stuck error is not accepted (it would be a real failure: the timeout stops it).
+    sup2, sim2, ctx2 = supervisor_in_draw()
+    x = ctx2.get_discrete_state(sup2._state).get_value().copy()
+    x[0], x[1], x[2] = DRAW_PHASES.index("draw"), 1, ctx2.get_time()
+    ctx2.SetDiscreteState(sup2._state, x)
+    sup2.GetInputPort("ibvs_status").FixValue(ctx2, [0.0, 10.0, 3.0, 3.0])
+    sim2.AdvanceTo(ctx2.get_time() + 5.0)
+    assert sup2.phase_name(ctx2) == "draw"

@@ -673,7 +673,13 @@ def _run_local(specs, on_row, workers):
                 row = failed_row(spec, f"worker failed: {type(error).__name__}: {error}")
             on_row(row)
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)     # interrupted: do not wait for the queue
+        # Interrupted (Ctrl-C, or SIGTERM turned into KeyboardInterrupt by the command): drop the
+        # queue and stop the running trials too, so that no orphaned worker keeps simulating.
+        processes = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
         raise
     pool.shutdown()
     return workers

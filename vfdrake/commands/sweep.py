@@ -87,6 +87,11 @@ def run(args):
         writer.add(row)
         bar.update(len(writer.rows), successes, row)
 
+    import signal
+
+    def terminate(signum, frame):                # `kill` stops the sweep like Ctrl-C: workers too
+        raise KeyboardInterrupt
+    previous = signal.signal(signal.SIGTERM, terminate)
     try:
         used = run_sweep(specs, on_row, engine=args.engine, workers=workers, scheduler=args.scheduler)
         writer.info["workers"] = used
@@ -97,6 +102,7 @@ def run(args):
         writer.info["error"] = f"{type(error).__name__}: {error}"
         raise
     finally:
+        signal.signal(signal.SIGTERM, previous)
         writer.info["wall_seconds_sweep"] = time.perf_counter() - started
         summary = writer.close()
     rate = summary["success_rate"]

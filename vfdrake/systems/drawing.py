@@ -244,7 +244,8 @@ class DrawSupervisor(LeafSystem):
     def __init__(self, period, max_targets=16, contact_threshold=0.5, loss_threshold=0.1, force_limit=15.0,
                  segment_done_px=0.25, segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0,
                  lost_samples=8, lift_seconds=1.5, lookahead=True, settle_seconds=0.4, transport_speed=0.08,
-                 draw_speed=0.02, calibration=None, force_limit_samples=2, hard_force_limit=None):
+                 draw_speed=0.02, calibration=None, force_limit_samples=2, hard_force_limit=None,
+                 stall_seconds=2.0, stall_px=1.0):
         super().__init__()
         # Force safety stop: above force_limit for force_limit_samples consecutive samples, or
         # above hard_force_limit (default 2 x force_limit) once. A spike shorter than one F/T
@@ -253,8 +254,13 @@ class DrawSupervisor(LeafSystem):
         # shift reads ~43 N) still stops at once.
         self._limit_samples = max(1, int(force_limit_samples))
         self._hard_limit = 2.0 * float(force_limit) if hard_force_limit is None else float(hard_force_limit)
-        # [samples above the force limit, samples the visual servo has been holding] (faults)
-        self._counts = self.DeclareDiscreteState(2)
+        # [samples above the force limit, samples the visual servo has been holding] (faults),
+        # [smallest image error of the segment, time it was reached] (stall detection)
+        self._counts = self.DeclareDiscreteState([0.0, 0.0, np.inf, 0.0])
+        # A segment also ends when its image error is below stall_px and has not improved for
+        # stall_seconds: the plane-constrained servo has come as close as its constraint allows
+        # (a residual disparity from the plane estimate's error at the dot is not reachable).
+        self._stall_s, self._stall_px = float(stall_seconds), float(stall_px)
         self._h = float(period)
         self._max = int(max_targets)
         self._contact, self._loss, self._limit = float(contact_threshold), float(loss_threshold), float(force_limit)
@@ -334,7 +340,8 @@ class DrawSupervisor(LeafSystem):
         then lies on its constraint surface (a target 1 mm off that surface would leave a depth
         residual the 2-DOF solve turns into an error of ~2 mm along the board), and the dot's
         stereo depth error, larger than its error across the rays, no longer shifts the dot
-        along the board.
+        along the board. The point's X, Y come from that fit and its Z from the estimated plane,
+        so that the reference is reachable by the plane-constrained servo.
         """
         targets = np.asarray(targets, float).reshape(-1, 4)
         if targets.shape[0] > self._max:
@@ -403,6 +410,8 @@ class DrawSupervisor(LeafSystem):
             phi = np.array([free[0], free[1], 1.0])
             sigma = math.sqrt(max(float(phi @ P @ phi), 0.0)) + self._plane_std_floor
             p_contact = triangulate_with_plane_prior(*args, p_hat, sigma)[0]
+            # On the estimated plane at that X, Y: the plane-constrained servo can reach it.
+            p_contact[2] = p_hat[0] * p_contact[0] + p_hat[1] * p_contact[1] + p_hat[2]
         p_marker = p_contact + r * n + offset
         uv1 = project_points(cal["K1"], cal["X_BC1"], p_marker[None, :])[0]
         uv2 = project_points(cal["K2"], cal["X_BC2"], p_marker[None, :])[0]
@@ -476,14 +485,23 @@ class DrawSupervisor(LeafSystem):
                 go("draw", f"contact at {F:.2f} N: drawing segment 1")
         elif phase == "draw":
             x[3] = x[3] + 1 if err_max < self._seg_px else 0
-            if x[3] >= self._seg_n:
+            counts = discrete_state.get_mutable_vector(self._counts).get_value().copy()
+            if err_max < 0.95 * counts[2]:                          # progress (inf at a segment's start)
+                counts[2], counts[3] = err_max, t
+            stalled = err_max < self._stall_px and t - counts[3] > self._stall_s
+            if x[3] >= self._seg_n or stalled:
+                how = (f"|e| {err_max:.2f} px" if not stalled or x[3] >= self._seg_n else
+                       f"|e| {err_max:.2f} px, no progress for {t - counts[3]:.1f} s: as close as the "
+                       "plane-constrained servo gets")
                 if k + 1 < int(x[5]):
                     x[1] = k + 1
-                    self.log.append((t, "draw", f"dot {k} reached (|e| {err_max:.2f} px): segment {k}"))
+                    self.log.append((t, "draw", f"dot {k} reached ({how}): segment {k}"))
                     x[3] = 0
                     x[2] = t
+                    counts[2], counts[3] = np.inf, t
                 else:
-                    go("lift", f"last dot reached (|e| {err_max:.2f} px): lift")
+                    go("lift", f"last dot reached ({how}): lift")
+            discrete_state.get_mutable_vector(self._counts).set_value(counts)
         elif phase == "lift" and t - x[2] > self._lift:
             go("done")
         elif phase == "reorient":
