@@ -162,7 +162,8 @@ def test_invalid_features_are_dropped_not_used():
     nan_result = controller.step(uv1_nan, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3])
     garbage_masked = controller.step(garbage, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3],
                                      valid_cam1=[True, True, False, True])
-    assert masked.status == "ok" and masked.kept_rows.size == 3 * 4 - 2
+    # 3 rows per point; the lost cam1 point loses 2 and gains camera 2's v row.
+    assert masked.status == "ok" and masked.kept_rows.size == 3 * 4 - 2 + 1
     np.testing.assert_allclose(nan_result.screw, masked.screw, atol=1e-12)
     np.testing.assert_allclose(garbage_masked.screw, masked.screw, atol=1e-12,
                                err_msg="a feature marked invalid must not influence the screw")
@@ -182,3 +183,16 @@ def test_plane_mode_returns_lookahead_velocity_toward_target():
     assert cosine > 0.99, f"look-ahead velocity should point at the target, cos = {cosine:.4f}"
     normal = np.array([P_TRUE[0], P_TRUE[1], -1.0])
     assert abs(result.screw[:3] @ normal) < 1e-12, "plane-mode screw must lie in the plane"
+
+
+def test_plane_mode_keeps_servoing_on_camera_2_alone_when_camera_1_loses_the_point():
+    rng = np.random.default_rng(14)
+    X_start, X_goal = start_goal("plane", rng)
+    controller = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN)
+    ref1, ref2, _, _ = observe(X_goal, np.zeros((1, 3)))
+    uv1, uv2, Z1, Z2 = observe(X_start, np.zeros((1, 3)))
+    both = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE)
+    alone = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE, valid_cam1=[False])
+    assert alone.status == "ok" and alone.kept_rows.tolist() == [2, 3], alone
+    cosine = alone.screw[:3] @ both.screw[:3] / np.linalg.norm(alone.screw[:3]) / np.linalg.norm(both.screw[:3])
+    assert cosine > 0.95, f"camera 2 alone should move the point the same way (cos = {cosine:.3f})"

@@ -183,10 +183,13 @@ def test_stereo_jacobian_drops_invalid_features_and_maps_rows():
     uv1_lost[1] = np.nan                        # feature 2 lost in camera 1
     J, rows = stereo_jacobian(uv1_lost, uv2, Z1, Z2, K1, K2, X_BC1, X_BC2, X_BG[:3, 3],
                               valid_cam2=[True, True, True, False])
-    assert J.shape[0] == full.shape[0] - 2 - 1, "lost cam1 point drops 2 rows, invalid cam2 point 1"
+    # The lost cam1 point drops its 2 rows but keeps camera 2's v row (no longer redundant); the
+    # invalid cam2 point drops its u row.
+    assert J.shape[0] == full.shape[0] - 2 + 1 - 1
     assert not np.any(np.isin([2, 3, 8 + 6], rows))
-    keep = np.isin(full_rows, rows)
-    np.testing.assert_allclose(J, full[keep], atol=1e-12)
+    assert 8 + 3 in rows, "camera 2's v row of a point camera 1 lost must be kept"
+    all_rows, all_ids = stereo_jacobian(uv1, uv2, Z1, Z2, K1, K2, X_BC1, X_BC2, X_BG[:3, 3], remove_epipolar=False)
+    np.testing.assert_allclose(J, all_rows[np.isin(all_ids, rows)], atol=1e-12)
     assert np.all(np.isfinite(J))
 
 

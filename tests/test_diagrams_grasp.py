@@ -230,3 +230,20 @@ def test_ideal_grasp_converges_and_lifts_the_pen():
     for axis in "xyz":
         assert metrics[f"grasp_position_error_{axis}_mm"] < 2.0, (axis, metrics[f"grasp_position_error_{axis}_mm"])
     assert metrics["grasp_rotation_error_deg"] < 1.0
+
+
+def test_tied_pen_orderings_in_one_camera_are_resolved_by_the_other_camera():
+    from vfdrake.camera import project_points
+    from vfdrake.diagrams.grasp import _resolve_with_other_camera
+    from vfdrake.geometry import make_pose, transform_points
+    from vfdrake.station import build_station
+    from vfdrake.tool_geometry import pen_dots_P
+    station = build_station(load_scenario(), cameras=False)
+    K1, K2 = station.camera_K
+    X1, X2 = station.camera_poses
+    p_B = transform_points(make_pose(p=[1.0, 0.15, 0.75]), pen_dots_P())
+    uv1, uv2 = project_points(K1, X1, p_B), project_points(K2, X2, p_B)
+    wrong = uv1[[1, 0, 2, 3, 4]]                     # two dots swapped: fits no stereo pair
+    assert np.allclose(_resolve_with_other_camera(K1, X1, [wrong, uv1], K2, X2, uv2), uv1)
+    # Two candidates that both fit the other camera (the same one twice): undecided, never a guess.
+    assert _resolve_with_other_camera(K1, X1, [uv1, uv1.copy()], K2, X2, uv2) is None

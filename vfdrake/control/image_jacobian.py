@@ -253,7 +253,9 @@ def stereo_jacobian(points_uv_cam1, points_uv_cam2, depths1, depths2, K1, K2, X_
     Rows are ordered ``[cam1 u1 v1 ... un vn, cam2 u1 v1 ... un vn]``. With ``remove_epipolar`` the
     v-row of camera 2 of every point is deleted ("every fourth row", thesis after eq. 2.19): for the
     thesis's side-by-side rig the epipolar constraint is approximately ``v1 = v2``, so that row is
-    redundant. Rows of invalid features (mask False, or non-finite pixel or depth) are dropped too.
+    redundant -- as long as camera 1 sees the point: a point camera 1 lost keeps camera 2's v row
+    (the servo then runs on camera 2 alone). Rows of invalid features (mask False, or non-finite
+    pixel or depth) are dropped too.
 
     Parameters
     ----------
@@ -276,7 +278,7 @@ def stereo_jacobian(points_uv_cam1, points_uv_cam2, depths1, depths2, K1, K2, X_
     StereoJacobian
         ``J`` (k, 6) and ``kept_rows`` (k,), indices into the full feature vector.
     """
-    blocks, kept = [], []
+    blocks, kept, masks = [], [], []
     offset = 0
     for camera_index, (uv, Z, K, X_BC, valid) in enumerate(
             ((points_uv_cam1, depths1, K1, X_BC1, valid_cam1),
@@ -291,7 +293,10 @@ def stereo_jacobian(points_uv_cam1, points_uv_cam2, depths1, depths2, K1, K2, X_
             J_cam[np.repeat(mask, 2)] = camera_jacobian(uv[mask], Z[mask], K, X_BC, p_BR)
         keep = np.repeat(mask, 2)
         if remove_epipolar and camera_index == 1:
-            keep[1::2] = False
+            # v2 is redundant only given v1: a point camera 1 lost keeps its camera-2 v row.
+            seen_by_cam1 = masks[0] if len(masks[0]) == n else np.ones(n, dtype=bool)
+            keep[1::2] &= ~seen_by_cam1
+        masks.append(mask)
         blocks.append(J_cam[keep])
         kept.append(offset + np.flatnonzero(keep))
         offset += 2 * n

@@ -29,7 +29,8 @@ from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
 from ..vision.detection import detect_blobs, match_to_predictions, order_planar_pattern
 from .common import TruthRecorder, camera_images, finish_run, servo_loggers
 
-__all__ = ["GraspDiagram", "build_grasp_diagram", "detect_and_specify", "run_grasp", "PREGRASP_HEIGHT"]
+__all__ = ["GraspDiagram", "build_grasp_diagram", "detect_and_specify", "clear_view_configuration", "run_grasp",
+           "PREGRASP_HEIGHT"]
 
 #: Height of the pre-grasp pose above the grasp pose, m (along -z_G, i.e. up).
 PREGRASP_HEIGHT = 0.06
@@ -147,6 +148,7 @@ def detect_and_specify(grasp, context, threshold=100.0, refine_camera_above_px=1
            "gripper_prediction_rms_px": np.full(2, np.nan), "camera_rotation_correction_deg": np.zeros(2)}
     Ks, Xs = (cal["K1"], cal["K2"]), (cal["X_BC1"], cal["X_BC2"])
     Ks_spec, Xs_spec = list(Ks), list(Xs)
+    reasons, ties = [None, None], [[], []]
     for k, (image, K, X_BC) in enumerate(zip(images, Ks, Xs)):
         blobs = detect_blobs(image, threshold=threshold)
         predicted = project_points(K, X_BC, p_B_dots)
@@ -161,11 +163,23 @@ def detect_and_specify(grasp, context, threshold=100.0, refine_camera_above_px=1
             Ks_spec[k], Xs_spec[k], out["camera_rotation_correction_deg"][k] = _refine_camera(K, X_BC, p_B_dots,
                                                                                               match.uv)
         others = np.setdiff1d(np.arange(len(blobs.uv)), match.blob_index[match.blob_index >= 0])
-        pen_uv, reason = _find_pen_pattern(blobs.uv[others], model_xy)
+        pen_uv, reason, ties[k] = _find_pen_pattern(blobs.uv[others], model_xy)
         if pen_uv is None:
-            out["problems"].append(f"camera{k + 1}: pen dots not identified ({reason})")
+            reasons[k] = reason
             continue
         out["pen_uv"][k] = pen_uv
+    for k in range(2):
+        other = 1 - k
+        if reasons[k] is not None and ties[k] and np.all(np.isfinite(out["pen_uv"][other])):
+            # Tied orderings in one camera (a nearby blob that fits the pattern too): the other
+            # camera's identified dots decide, by stereo consistency.
+            resolved = _resolve_with_other_camera(Ks[k], Xs[k], ties[k], Ks[other], Xs[other], out["pen_uv"][other])
+            if resolved is not None:
+                out["pen_uv"][k] = resolved
+                reasons[k] = None
+                out["pen_ambiguity_resolved_by_stereo"] = f"camera{k + 1}"
+        if reasons[k] is not None:
+            out["problems"].append(f"camera{k + 1}: pen dots not identified ({reasons[k]})")
     if np.all(np.isfinite(out["pen_uv"])):
         # y_r from the pen pose fitted in both calibrated cameras, its normal fixed to the table's
         # up direction (the pen lies on the table): the 12 x 2 cm dot pattern alone leaves the
@@ -208,15 +222,19 @@ def _refine_camera(K, X_BC, p_B, uv):
 def _find_pen_pattern(blob_uv, model_xy, link_px=30.0):
     """The pen's dot pattern among the blobs: clusters of nearby blobs (the pen is compact, the
     board's dots are far apart), each ordered by homography consistency (eq. 2.33); the valid
-    ordering with the lowest reprojection error wins."""
+    ordering with the lowest reprojection error wins.
+
+    Returns (uv (N, 2) or None, reason, tied candidates: list of (N, 2) arrays when the
+    orderings of a cluster tie, e.g. the pen's nib blob next to its dots, for
+    :func:`_resolve_with_other_camera`)."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
     n = len(model_xy)
     if len(blob_uv) < n:
-        return None, f"only {len(blob_uv)} candidate blobs for {n} pen dots"
+        return None, f"only {len(blob_uv)} candidate blobs for {n} pen dots", []
     d = np.linalg.norm(blob_uv[:, None] - blob_uv[None], axis=2)
     _, labels = connected_components(csr_matrix(d < link_px), directed=False)
-    best, best_rms, reasons = None, np.inf, []
+    best, best_rms, reasons, ties = None, np.inf, [], []
     for label in np.unique(labels):
         members = np.where(labels == label)[0]
         if len(members) < n:
@@ -227,9 +245,63 @@ def _find_pen_pattern(blob_uv, model_xy, link_px=30.0):
             best, best_rms = blob_uv[members][order.blob_index], order.rms_px
         elif not order.valid:
             reasons.append(order.reason)
+            ties += [blob_uv[members][c] for c in order.candidates]
     if best is None:
-        return None, "; ".join(reasons) or "no cluster of blobs large enough for the pen pattern"
-    return best, ""
+        return None, "; ".join(reasons) or "no cluster of blobs large enough for the pen pattern", ties
+    return best, "", []
+
+
+def _resolve_with_other_camera(K, X_BC, candidates, K_other, X_BC_other, uv_other, ratio=3.0):
+    """Among tied orderings of the pen dots in one camera, the one consistent with the other
+    camera's identified dots (stereo reprojection of the triangulated dots); None unless it is
+    clearly best (``ratio`` times below the runner-up)."""
+    from ..vision.triangulation import triangulate_points
+    errors = []
+    for uv in candidates:
+        tri = triangulate_points(K, X_BC, uv, K_other, X_BC_other, uv_other)
+        errors.append(float(np.nanmax(tri.reprojection_error_px)) if tri.valid.all() else np.inf)
+    order = np.argsort(errors)
+    if not len(order) or not np.isfinite(errors[order[0]]):
+        return None
+    if len(order) > 1 and errors[order[1]] < ratio * errors[order[0]]:
+        return None
+    return candidates[order[0]]
+
+
+#: Tool displacements (base frame, m) tried, in order, when the arm hides the pen from a camera.
+CLEAR_VIEW_MOVES = ((0.0, 0.0, 0.10), (0.0, 0.10, 0.05), (0.0, -0.10, 0.05))
+
+
+def clear_view_configuration(station, context, move_B):
+    """Joint angles with the tool moved by ``move_B`` (m, base frame), same orientation; None if
+    unreachable."""
+    from ..kinematics import UnreachableError
+    sd = station.diagram
+    q = sd.GetOutputPort("joint_position_measured").Eval(sd.GetMyContextFromRoot(context))
+    X = station.kinematics.fk_tool(q)
+    X_clear = X.copy()
+    X_clear[:3, 3] += np.asarray(move_B, float)
+    try:
+        return station.kinematics.ik(X_clear, q)
+    except UnreachableError:
+        return None
+
+
+def _joint_move(grasp, simulator, context, q_target, timeout_s=6.0):
+    """Drive the arm to ``q_target`` in joint space through the trajectory block's waypoint
+    input, then hold, and wait for fresh camera frames."""
+    trajectory_context = grasp.trajectory.GetMyMutableContextFromRoot(context)
+    port = grasp.trajectory.GetInputPort("joint_waypoint")
+    port.FixValue(trajectory_context, np.concatenate([[1.0], q_target]))
+    sd = grasp.station.diagram
+    t_end = context.get_time() + timeout_s
+    while context.get_time() < t_end:
+        simulator.AdvanceTo(context.get_time() + 0.1)
+        q = sd.GetOutputPort("joint_position_measured").Eval(sd.GetMyContextFromRoot(context))
+        if np.max(np.abs(q - q_target)) < 2e-3:
+            break
+    port.FixValue(trajectory_context, np.concatenate([[0.0], q_target]))
+    simulator.AdvanceTo(context.get_time() + 0.3)
 
 
 def run_grasp(scenario, calibration, sim_seconds=25.0, meshcat=None, out_dir=None):
@@ -245,7 +317,23 @@ def run_grasp(scenario, calibration, sim_seconds=25.0, meshcat=None, out_dir=Non
     start = time.perf_counter()
     simulator.AdvanceTo(0.1)                # first frames of both cameras
     spec = detect_and_specify(grasp, context)
-    metrics = {"grasp_detection_problems": "; ".join(spec["problems"])}
+    retried = False
+    sd = grasp.station.diagram
+    q_start = sd.GetOutputPort("joint_position_measured").Eval(sd.GetMyContextFromRoot(context)).copy()
+    for move in CLEAR_VIEW_MOVES:
+        if not spec["problems"]:
+            break
+        # The arm itself can hide a pen dot from a camera (the gripper's dot plate over the pen):
+        # look again from a pose moved aside, as an operator would.
+        progress("grasp: " + "; ".join(spec["problems"]) + f": moving the tool by {list(move)} m and looking again")
+        _joint_move(grasp, simulator, context, q_start)
+        q_clear = clear_view_configuration(grasp.station, context, move)
+        if q_clear is None:
+            continue
+        _joint_move(grasp, simulator, context, q_clear)
+        spec = detect_and_specify(grasp, context)
+        retried = True
+    metrics = {"grasp_detection_problems": "; ".join(spec["problems"]), "grasp_view_retry": retried}
     for k in range(2):
         metrics[f"camera{k + 1}_gripper_prediction_rms_px"] = float(spec["gripper_prediction_rms_px"][k])
         metrics[f"camera{k + 1}_rotation_correction_deg"] = float(spec["camera_rotation_correction_deg"][k])
@@ -257,7 +345,7 @@ def run_grasp(scenario, calibration, sim_seconds=25.0, meshcat=None, out_dir=Non
         grasp.supervisor.set_references(grasp.supervisor.GetMyMutableContextFromRoot(context),
                                         spec["y_r_pregrasp"].ravel(), spec["y_r_grasp"].ravel())
     supervisor_context = grasp.supervisor.GetMyContextFromRoot(context)
-    t = 0.1
+    t = context.get_time()
     last_phase = None
     while t < sim_seconds:
         t = min(sim_seconds, t + 1.0)
