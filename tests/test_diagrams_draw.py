@@ -296,3 +296,12 @@ def test_a_segment_that_stalls_close_to_its_dot_is_accepted_and_logged():
     sup2.GetInputPort("ibvs_status").FixValue(ctx2, [0.0, 10.0, 3.0, 3.0])
     sim2.AdvanceTo(ctx2.get_time() + 5.0)
     assert sup2.phase_name(ctx2) == "draw"
+
+
+def test_first_target_outside_the_images_is_found_with_the_tracking_margin():
+    from vfdrake.diagrams.draw import first_target_outside_images
+    inside = [[100, 100, 120, 100], [150, 120, 170, 118]]
+    assert first_target_outside_images(inside, 320, 240) is None
+    assert first_target_outside_images(inside + [[174.6, -8.4, 216.8, -10.6]], 320, 240) == 2
+    assert first_target_outside_images([[5.0, 100, 120, 100]] + inside, 320, 240) == 0, "within the margin"
+    assert first_target_outside_images([[np.nan, 100, 120, 100]], 320, 240) == 0

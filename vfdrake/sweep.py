@@ -211,6 +211,16 @@ def _ready_tool_segments(scenario):
     return [(tip, top), (centre, flange)]
 
 
+def _marker_targets_W(scenario, X_WBoard, dots_W, force_reference_N=2.0, hover_height_m=0.03):
+    """Where the drawing will servo the pen's marker: at each dot while pressing, and at the
+    hover point above each (any dot can be the first one)."""
+    from .tool_geometry import R_WG_drawing, features, marker_offset_while_pressing
+    offset = marker_offset_while_pressing(R_WG_drawing(), force_reference_N / scenario.pen.tip_stiffness_N_per_m)
+    n = X_WBoard[:3, 2]
+    r = features("pen")["tip_radius"]
+    return np.vstack([dots_W + r * n + offset, dots_W + (r + hover_height_m) * n + offset])
+
+
 def check_trial_geometry(scenario, quick=False):
     """Geometric checks of a sampled scenario (see the module docstring); a list of problems.
 
@@ -239,6 +249,10 @@ def check_trial_geometry(scenario, quick=False):
         from .camera import project_points
         if not _inside_image(project_points(K, X_WC, dots_W), camera, 10.0):
             problems.append(f"{camera.name}: a board dot lies outside the image (10 px margin)")
+        if not _inside_image(project_points(K, X_WC, _marker_targets_W(scenario, X_WBoard, dots_W)), camera, 12.0):
+            # The drawing tracks the pen's marker, ~6 cm up the pen from the tip: at a dot near
+            # the image's top edge it leaves the image (sweep seed 18: lost in both cameras).
+            problems.append(f"{camera.name}: the pen's marker would leave the image at a dot (12 px margin)")
         centre = X_WC[:3, 3]
         for j, p in enumerate(dots_W):
             if min(_segment_distance(p, centre, a, b) for a, b in segments) < 0.05:

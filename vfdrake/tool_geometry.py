@@ -12,7 +12,7 @@ import yaml
 
 from .scenario import resolve_model_path
 
-__all__ = ["features", "gripper_dots_G", "pen_dots_P", "pen_tip_rest_P", "pen_marker_P", "marker_in_tool_frame",
+__all__ = ["marker_offset_while_pressing", "features", "gripper_dots_G", "pen_dots_P", "pen_tip_rest_P", "pen_marker_P", "marker_in_tool_frame",
            "X_PG_grasp", "tip_in_tool_frame",
            "R_WG_pointing_down", "R_WG_drawing", "tool_pose_for_tip"]
 
@@ -88,3 +88,13 @@ def tool_pose_for_tip(p_W_tip, R_WG):
     X[:3, :3] = R_WG
     X[:3, 3] = np.asarray(p_W_tip, dtype=float) - R_WG @ tip_in_tool_frame()
     return X
+
+
+def marker_offset_while_pressing(R_BG, compression_m):
+    """Vector from the pen tip's centre to the tracked marker (base frame, m) while the tip
+    spring is compressed by ``compression_m`` (F_r / k_z): the pen body, and its marker, sit
+    that much closer to the board along the pen axis. ``R_BG`` (3, 3): the tool orientation."""
+    R_BG = np.asarray(R_BG, dtype=float)
+    axis_B = R_BG @ (tip_in_tool_frame() - marker_in_tool_frame())
+    axis_B /= np.linalg.norm(axis_B)
+    return R_BG @ (marker_in_tool_frame() - tip_in_tool_frame()) + float(compression_m) * axis_B

@@ -28,14 +28,14 @@ from ..systems.drawing import DRAW_PHASES, DrawSupervisor, ForceLoop, ForcePipel
 from ..systems.feature_tracker import FeatureTracker
 from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..systems.image_mask import StaticDotMask
-from ..tool_geometry import R_WG_drawing, X_PG_grasp, features, gripper_dots_G, marker_in_tool_frame, pen_dots_P, \
-    tip_in_tool_frame, tool_pose_for_tip
+from ..tool_geometry import R_WG_drawing, X_PG_grasp, features, gripper_dots_G, marker_in_tool_frame, \
+    marker_offset_while_pressing, pen_dots_P, tip_in_tool_frame, tool_pose_for_tip
 from ..vision.detection import detect_blobs, match_to_predictions
 from ..vision.triangulation import triangulate_points
 from .common import TruthRecorder, camera_images, finish_run, servo_loggers
 
 __all__ = ["DrawOptions", "DrawDiagram", "build_draw_diagram", "ready_configuration", "reorient_waypoints",
-           "detect_board_dots", "run_draw"]
+           "detect_board_dots", "first_target_outside_images", "run_draw"]
 
 @dc.dataclass
 class DrawOptions:
@@ -229,10 +229,16 @@ def detect_board_dots(station, calibration, context, threshold=70.0):
         if match.blob_index[0] < 0:
             problems.append(f"camera{k + 1}: pen marker not found ({match.reasons[0]})")
         tip_uv[k] = match.uv[0]
-        # Blobs of the tool itself (gripper dots, pen dots, tip) are not board dots.
+        # Blobs of the tool itself (gripper dots, pen dots, tip) are not board dots, nor are blobs
+        # cut by the image border (a dark part of the arm at the edge; a board dot is whole).
         tool_uv = project_points(Ks[k], Xs[k], np.vstack([tool_points, tip_B]))
+        height, width = np.asarray(images[k]).shape[:2]
+        radius = np.sqrt(np.asarray(blobs.area, float) / np.pi)
+        border = np.minimum.reduce([blobs.uv[:, 0], blobs.uv[:, 1], width - 1 - blobs.uv[:, 0],
+                                    height - 1 - blobs.uv[:, 1]]) if len(blobs.uv) else np.zeros(0)
         keep = [uv for i, uv in enumerate(blobs.uv)
-                if i != match.blob_index[0] and np.min(np.linalg.norm(tool_uv - uv, axis=1)) >= 8.0]
+                if i != match.blob_index[0] and np.min(np.linalg.norm(tool_uv - uv, axis=1)) >= 8.0
+                and border[i] > radius[i] + 2.0]
         candidates.append(np.array(keep).reshape(-1, 2))
     dots = stereo_match_coplanar(Ks, Xs, candidates[0], candidates[1], problems,
                                  z_range=(station.scenario.table.height - 0.05, station.scenario.table.height + 0.6),
@@ -365,6 +371,16 @@ def reorient_waypoints(station, q_now, q_ready, clearance_m=0.15):
     return np.array(waypoints)
 
 
+def first_target_outside_images(targets, width, height, margin_px=10.0):
+    """Index of the first target row ([u1 v1 u2 v2], px) outside either image with
+    ``margin_px`` of room (the tracking window), or None when all are inside."""
+    targets = np.atleast_2d(np.asarray(targets, dtype=float))
+    u, v = targets[:, 0::2], targets[:, 1::2]
+    inside = np.all(np.isfinite(targets), axis=1) & np.all((u >= margin_px) & (u <= width - 1 - margin_px) &
+                                                            (v >= margin_px) & (v <= height - 1 - margin_px), axis=1)
+    return None if inside.all() else int(np.argmin(inside))
+
+
 def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0, initial_state=None):
     """Simulate the drawing; returns (metrics, draw, context).
 
@@ -410,20 +426,31 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
                "dots_detected_B": np.asarray(spec["dots_B"]).tolist()}
     if spec["problems"]:
         progress("draw: detection problems: " + "; ".join(spec["problems"]))
+    R_BG = draw.station.kinematics.fk_tool(q_ready)[:3, :3]
+    marker_offset = marker_offset_while_pressing(R_BG, options.force_reference_N / scenario.pen.tip_stiffness_N_per_m)
+    normal = np.array([0.0, 0.0, 1.0])
+    if len(spec["dots_B"]) >= 2 and np.all(np.isfinite(spec["tip_uv"])):
+        targets = tip_targets(calibration, spec["dots_B"], normal, options.hover_height, features("pen")["tip_radius"],
+                              marker_offset)
+        # The pen's marker must stay in both images (with room for the tracking window) at every
+        # dot: the drawing stops before the first dot where it would not, and says so.
+        first = first_target_outside_images(targets, scenario.cameras[0].width, scenario.cameras[0].height)
+        if first is not None:
+            where = "the hover point above dot 1" if first == 0 else f"dot {first}"
+            message = (f"{where}: the pen's marker would leave a camera image there (reference "
+                       f"{np.round(targets[first], 1).tolist()} px); drawing only the dots before it")
+            spec["problems"].append(message)
+            metrics["draw_detection_problems"] = "; ".join(spec["problems"])
+            metrics["dots_unreachable"] = int(len(targets) - max(first, 1))
+            progress(f"draw: {message}")
+            keep = max(first - 1, 0)
+            spec["dots_B"] = spec["dots_B"][:keep]
+            spec["dots_uv_measured"] = [uv[:keep] for uv in spec["dots_uv_measured"]]
+            targets = targets[:keep + 1]
     if len(spec["dots_B"]) >= 2 and np.all(np.isfinite(spec["tip_uv"])):
         fit = spec["plane_fit"]
         p_hat0 = np.array([0.0, 0.0, float(np.mean(spec["dots_B"][:, 2]))])
-        normal = np.array([0.0, 0.0, 1.0])
         draw.estimator.reset(draw.estimator.GetMyMutableContextFromRoot(context), p_hat0, (4e-3, 4e-3, 4e-4))
-        R_BG = draw.station.kinematics.fk_tool(q_ready)[:3, :3]
-        # Tip centre -> marker in the base frame while pressing at F_r: the spring is compressed by
-        # F_r / k_z, so the pen body (and its marker) sits that much closer to the board.
-        axis_B = R_BG @ (tip_in_tool_frame() - marker_in_tool_frame())
-        axis_B /= np.linalg.norm(axis_B)
-        compression = options.force_reference_N / scenario.pen.tip_stiffness_N_per_m
-        marker_offset = R_BG @ (marker_in_tool_frame() - tip_in_tool_frame()) + compression * axis_B
-        targets = tip_targets(calibration, spec["dots_B"], normal, options.hover_height, features("pen")["tip_radius"],
-                              marker_offset)
         draw.tracker.set_feature_positions(draw.tracker.GetMyMutableContextFromRoot(context), spec["tip_uv"])
         draw.supervisor.set_targets(sup_context, targets, dots_uv=np.hstack(spec["dots_uv_measured"]),
                                     marker_offset_B=marker_offset,
