@@ -170,12 +170,17 @@ def test_invalid_features_are_dropped_not_used():
     assert np.all(nan_result.screw[3:5] == 0.0), "4-DOF screw must have omega_x = omega_y = 0"
 
 
-def test_plane_mode_returns_lookahead_velocity_toward_target():
-    rng = np.random.default_rng(13)
-    X_start, X_goal = start_goal("plane", rng)
+def plane_servo_setup(seed):
+    """A plane-mode controller, a start and goal pose, and the point's images at both."""
+    X_start, X_goal = start_goal("plane", np.random.default_rng(seed))
     controller = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN)
     ref1, ref2, _, _ = observe(X_goal, np.zeros((1, 3)))
     uv1, uv2, Z1, Z2 = observe(X_start, np.zeros((1, 3)))
+    return controller, X_start, X_goal, ref1, ref2, uv1, uv2, Z1, Z2
+
+
+def test_plane_mode_returns_lookahead_velocity_toward_target():
+    controller, X_start, X_goal, ref1, ref2, uv1, uv2, Z1, Z2 = plane_servo_setup(13)
     result = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE)
     direction = X_goal[:3, 3] - X_start[:3, 3]
     v = result.unconstrained_translation
@@ -186,11 +191,7 @@ def test_plane_mode_returns_lookahead_velocity_toward_target():
 
 
 def test_plane_mode_keeps_servoing_on_camera_2_alone_when_camera_1_loses_the_point():
-    rng = np.random.default_rng(14)
-    X_start, X_goal = start_goal("plane", rng)
-    controller = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN)
-    ref1, ref2, _, _ = observe(X_goal, np.zeros((1, 3)))
-    uv1, uv2, Z1, Z2 = observe(X_start, np.zeros((1, 3)))
+    controller, X_start, _, ref1, ref2, uv1, uv2, Z1, Z2 = plane_servo_setup(14)
     both = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE)
     alone = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE, valid_cam1=[False])
     assert alone.status == "ok" and alone.kept_rows.tolist() == [2, 3], alone

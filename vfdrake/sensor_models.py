@@ -79,6 +79,10 @@ class ForceTorqueSensorModel:
         # Weight of the noise entering at internal step k on the output after n_sub steps.
         self._noise_weights = (1.0 - self.a) * self.a ** (self.n_sub - 1 - k)
         self._an = self.a ** self.n_sub
+        # Mean of the filtered samples over one period (the averaging read), as weights of the
+        # start value and of each raw sample: y_j = a y_(j-1) + (1 - a) x_j, j = 0..n-1.
+        self._mean_weights = (1.0 - self.a ** (self.n_sub - k)) / self.n_sub
+        self._mean_start = self.a * (1.0 - self._an) / ((1.0 - self.a) * self.n_sub) if self.a < 1.0 else 1.0
         self.average = bool(average)
         self.fault_drift = np.zeros(6) if fault_drift_per_s is None else \
             np.asarray(fault_drift_per_s, dtype=float).reshape(6)
@@ -138,14 +142,11 @@ class ForceTorqueSensorModel:
         if not self.average:
             y_new = self._an * y + (1.0 - self._an) * x_mean + self._noise_weights @ noise
             return y_new, y_new
-        # The first-order filter y_j = a y_(j-1) + (1 - a) x_j over the period's n raw samples x,
-        # in closed form: the last value and the mean of y_0..y_(n-1) are fixed weightings of the
-        # start value and of x (scipy.signal.lfilter gives the same; this avoids its per-call cost).
-        n, a = self.n_sub, self.a
-        mean_weights = (1.0 - a ** (n - np.arange(n))) / n
-        mean_start = a * (1.0 - a ** n) / ((1.0 - a) * n) if a < 1.0 else 1.0
+        # The first-order filter over the period's raw samples in closed form: the last value and
+        # the mean are fixed weightings of the start value and of the samples (scipy's lfilter
+        # gives the same, at a per-call cost).
         y_new = self._an * y + (1.0 - self._an) * x_mean + self._noise_weights @ noise
-        reading = mean_start * y + (1.0 - mean_start) * x_mean + mean_weights @ noise
+        reading = self._mean_start * y + (1.0 - self._mean_start) * x_mean + self._mean_weights @ noise
         return y_new, reading
 
     def filtered_noise_std(self):

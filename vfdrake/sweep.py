@@ -214,11 +214,11 @@ def _ready_tool_segments(scenario):
 def _marker_targets_W(scenario, X_WBoard, dots_W, force_reference_N=2.0, hover_height_m=0.03):
     """Where the drawing will servo the pen's marker: at each dot while pressing, and at the
     hover point above each (any dot can be the first one)."""
-    from .tool_geometry import R_WG_drawing, features, marker_offset_while_pressing
+    from .tool_geometry import R_WG_drawing, features, marker_offset_while_pressing, marker_points_at_dots
     offset = marker_offset_while_pressing(R_WG_drawing(), force_reference_N / scenario.pen.tip_stiffness_N_per_m)
-    n = X_WBoard[:3, 2]
-    r = features("pen")["tip_radius"]
-    return np.vstack([dots_W + r * n + offset, dots_W + (r + hover_height_m) * n + offset])
+    n, r = X_WBoard[:3, 2], features("pen")["tip_radius"]
+    return np.vstack([marker_points_at_dots(dots_W, n, r, offset), marker_points_at_dots(dots_W, n, r, offset,
+                                                                                          hover_height_m)])
 
 
 def check_trial_geometry(scenario, quick=False):

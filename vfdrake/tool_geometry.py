@@ -12,7 +12,7 @@ import yaml
 
 from .scenario import resolve_model_path
 
-__all__ = ["marker_offset_while_pressing", "features", "gripper_dots_G", "pen_dots_P", "pen_tip_rest_P", "pen_marker_P", "marker_in_tool_frame",
+__all__ = ["marker_offset_while_pressing", "marker_points_at_dots", "features", "gripper_dots_G", "pen_dots_P", "pen_tip_rest_P", "pen_marker_P", "marker_in_tool_frame",
            "X_PG_grasp", "tip_in_tool_frame",
            "R_WG_pointing_down", "R_WG_drawing", "tool_pose_for_tip"]
 
@@ -98,3 +98,12 @@ def marker_offset_while_pressing(R_BG, compression_m):
     axis_B = R_BG @ (tip_in_tool_frame() - marker_in_tool_frame())
     axis_B /= np.linalg.norm(axis_B)
     return R_BG @ (marker_in_tool_frame() - tip_in_tool_frame()) + float(compression_m) * axis_B
+
+
+def marker_points_at_dots(dots_B, normal_B, tip_radius, marker_offset_B, lift_m=0.0):
+    """Where the tracked marker is (N, 3, base frame) with the tip touching each dot (N, 3) of a
+    board of unit normal ``normal_B``, or ``lift_m`` above it: dot + (r + lift) n + offset, with
+    the offset from :func:`marker_offset_while_pressing`."""
+    dots_B = np.atleast_2d(np.asarray(dots_B, dtype=float))
+    return dots_B + (float(tip_radius) + float(lift_m)) * np.asarray(normal_B, float) + \
+        np.asarray(marker_offset_B, float)

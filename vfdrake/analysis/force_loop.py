@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses as dc
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +34,7 @@ from ..runio import progress
 
 __all__ = ["SWEEP_FREQUENCIES_HZ", "sensor_delay_s", "build_linear_force_loop", "operating_context", "linearize_sampled_diagram",
            "linear_force_loop_analysis", "measure_force_frequency_response", "compare_responses",
+           "analyse_force_loop",
            "plot_bode", "report_section"]
 
 #: Excited lines of the measured response (multiples of 0.1 Hz: the multisine repeats every 10 s).
@@ -153,7 +153,7 @@ def linearize_sampled_diagram(diagram, context, input_port_index=0, output_port_
     A, B, C, D : numpy.ndarray, shapes (n, n), (n, m), (p, n), (p, m)
     period : float, s
     """
-    from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+    from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
     attribute = diagram.GetUniquePeriodicDiscreteUpdateAttribute()
     if attribute is None:
@@ -192,7 +192,6 @@ def linearize_sampled_diagram(diagram, context, input_port_index=0, output_port_
         Gx = np.pad(Gx, ((0, 0), (0, n + m - Gx.shape[1])))
     if Gy.shape[1] < n + m:
         Gy = np.pad(Gy, ((0, 0), (0, n + m - Gy.shape[1])))
-    _ = ExtractValue(y)
     return Gx[:, :n], Gx[:, n:], Gy[:, :n], Gy[:, n:], float(attribute.period_sec())
 
 
@@ -353,26 +352,58 @@ def plot_bode(analyses, measurements, path):
     plt.close(fig)
 
 
+def analyse_force_loop(scenario, rates_hz, calibration=None, on_progress=progress):
+    """T_rob from a step, the linear analysis at each rate, and with ``calibration`` the
+    measured response of the full drawing diagram at each rate compared with it.
+
+    Returns
+    -------
+    dict with ``step`` (:func:`vfdrake.station.identify_servo_time_constant`), ``analyses``
+    (list of :func:`linear_force_loop_analysis` results), ``measurements`` and ``comparisons``
+    (lists, empty without ``calibration``; each measurement has ``rate_hz``).
+    """
+    from ..station import identify_servo_time_constant
+
+    on_progress("force-loop: identifying T_rob from a joint velocity step (eq. 2.45)")
+    step = identify_servo_time_constant(scenario)
+    T_rob = step["servo_time_constant_s"]
+    on_progress(f"force-loop: T_rob = {T_rob * 1000:.1f} ms")
+    analyses, measurements, comparisons = [], [], []
+    for r in rates_hz:
+        a = linear_force_loop_analysis(scenario, r, servo_time_constant=T_rob)
+        m = a["margins"]
+        on_progress(f"force-loop: {r:g} Hz linear model: crossover {m.gain_crossover_hz:.2f} Hz, phase margin "
+                    f"{m.phase_margin_deg:.1f} deg, gain margin {m.gain_margin_db:.1f} dB, bandwidth "
+                    f"{a['bandwidth_hz']:.2f} Hz")
+        analyses.append(a)
+    if calibration is not None:
+        for r, a in zip(rates_hz, analyses):
+            on_progress(f"force-loop: {r:g} Hz: drawing with a multisine on the force reference "
+                        "(the full diagram, cameras rendering)")
+            meas = measure_force_frequency_response(scenario, calibration, r)
+            meas["rate_hz"] = r
+            cmp = compare_responses(a, meas, a["margins"].gain_crossover_hz)
+            on_progress(f"force-loop: {r:g} Hz measured vs linear up to the crossover: "
+                        f"{cmp['max_abs_magnitude_diff_db_to_crossover']:.2f} dB, "
+                        f"{cmp['max_abs_phase_diff_deg_to_crossover']:.1f} deg ({cmp['lines_compared']} lines)")
+            measurements.append(meas)
+            comparisons.append(cmp)
+    return {"step": step, "analyses": analyses, "measurements": measurements, "comparisons": comparisons}
+
+
 def report_section(out_dir, quick):
     """Section of ``vfdrake report``: margins at 15 and 30 Hz, T_rob, and (unless quick) the
     measured response overlaid on the linear model."""
     from ..diagrams.common import calibration_from_station
     from ..scenario import load_scenario
-    from ..station import build_station, identify_servo_time_constant
+    from ..station import build_station
 
     out_dir = Path(out_dir)
     scenario = load_scenario()
-    step = identify_servo_time_constant(scenario)
-    analyses = [linear_force_loop_analysis(scenario, r, servo_time_constant=step["servo_time_constant_s"])
-                for r in (15.0, 30.0)]
-    measurements = []
-    if not quick:
-        calibration = calibration_from_station(build_station(scenario, cameras=False))
-        for r in (15.0, 30.0):
-            m = measure_force_frequency_response(scenario, calibration, r)
-            m["rate_hz"] = r
-            measurements.append(m)
-    plot_bode(analyses, measurements, out_dir / "force_loop_bode.png")
+    calibration = None if quick else calibration_from_station(build_station(scenario, cameras=False))
+    result = analyse_force_loop(scenario, (15.0, 30.0), calibration)
+    step, analyses = result["step"], result["analyses"]
+    plot_bode(analyses, result["measurements"], out_dir / "force_loop_bode.png")
     rows = [("T_rob from a velocity step (2.45)", "about 0.1 s", f"{step['servo_time_constant_s']:.3f} s",
              "first-order fit of the plant's joint velocity")]
     lines = ["| rate | gain crossover | phase margin | gain margin | closed-loop bandwidth |",
@@ -381,8 +412,7 @@ def report_section(out_dir, quick):
         m = a["margins"]
         lines.append(f"| {a['rate_hz']:g} Hz | {m.gain_crossover_hz:.2f} Hz | {m.phase_margin_deg:.1f} deg | "
                      f"{m.gain_margin_db:.1f} dB | {a['bandwidth_hz']:.2f} Hz |")
-    for meas, a in zip(measurements, analyses):
-        cmp = compare_responses(a, meas, a["margins"].gain_crossover_hz)
+    for cmp, a in zip(result["comparisons"], analyses):
         lines.append(f"\nMeasured at {a['rate_hz']:g} Hz: within {cmp['max_abs_magnitude_diff_db_to_crossover']:.2f} dB "
                      f"and {cmp['max_abs_phase_diff_deg_to_crossover']:.1f} deg of the linear model up to the "
                      f"crossover ({cmp['lines_compared']} lines).")
@@ -391,14 +421,3 @@ def report_section(out_dir, quick):
                 "nonlinear diagram's response to a multisine on the force reference while drawing.\n\n"
                 + "\n".join(lines) + "\n\n![Bode plot](force_loop_bode.png)\n")
     return {"title": "Force-loop dynamics", "markdown": markdown, "thesis_rows": rows}
-
-
-def timed(fn, *args, **kwargs):
-    """(result, wall seconds) of fn(*args, **kwargs)."""
-    start = time.perf_counter()
-    result = fn(*args, **kwargs)
-    return result, time.perf_counter() - start
-
-
-def log_progress(message):
-    progress(f"force-loop: {message}")

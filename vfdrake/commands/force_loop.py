@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runio import RunRecorder, progress
+from ..runio import RunRecorder
 
 
 def register(subparsers):
@@ -63,73 +63,55 @@ def plot_sweep(measured, rate_hz, path):
 
 
 def run(args):
-    from ..analysis.force_loop import (compare_responses, linear_force_loop_analysis,
-                                       measure_force_frequency_response, plot_bode)
+    from ..analysis.force_loop import analyse_force_loop, plot_bode
     from ..scenario import load_scenario, save_scenario
-    from ..station import build_station, identify_servo_time_constant
+    from ..station import build_station
 
     rates = _parse_rates(args.rates)
     with RunRecorder(args.out, "force-loop") as rec:
         started = time.perf_counter()
         scenario = load_scenario(args.scenario)
         save_scenario(scenario, rec.path("scenario.yaml"))
-        progress("force-loop: identifying T_rob from a joint velocity step (eq. 2.45)")
-        step = identify_servo_time_constant(scenario)
-        T_rob = step["servo_time_constant_s"]
-        rec.metrics.update({"servo_time_constant_s": T_rob, "servo_step_fit_rms_rad_per_s": step["fit_rms_rad_per_s"]})
-        progress(f"force-loop: T_rob = {T_rob * 1000:.1f} ms")
-        analyses, measurements = [], []
-        for r in rates:
-            a = linear_force_loop_analysis(scenario, r, servo_time_constant=T_rob)
-            m = a["margins"]
-            key = f"rate{r:g}"
-            rec.metrics.update({f"{key}_gain_crossover_hz": m.gain_crossover_hz,
-                                f"{key}_phase_margin_deg": m.phase_margin_deg,
-                                f"{key}_phase_crossover_hz": m.phase_crossover_hz,
-                                f"{key}_gain_margin_db": m.gain_margin_db,
-                                f"{key}_bandwidth_hz": a["bandwidth_hz"],
-                                f"{key}_sensor_delay_s": a["sensor_delay_s"]})
-            progress(f"force-loop: {r:g} Hz linear model: crossover {m.gain_crossover_hz:.2f} Hz, phase margin "
-                     f"{m.phase_margin_deg:.1f} deg, gain margin {m.gain_margin_db:.1f} dB, bandwidth "
-                     f"{a['bandwidth_hz']:.2f} Hz")
-            analyses.append(a)
-        plot_bode(analyses, [], rec.path("force_loop_bode.png"))
+        calibration = None
         if not args.no_measure:
-            from ..commands.draw import obtain_calibration
             if args.calibration is not None:
                 import argparse
+                from ..commands.draw import obtain_calibration
                 calibration = obtain_calibration(argparse.Namespace(ideal=False, calibration=args.calibration,
                                                                     scenario=args.scenario), scenario, rec.out)
             else:
                 from ..diagrams.common import calibration_from_station
                 calibration = calibration_from_station(build_station(scenario, cameras=False))
             rec.metrics["calibration_source"] = calibration.get("source", str(args.calibration))
-            for r, a in zip(rates, analyses):
-                progress(f"force-loop: {r:g} Hz: drawing with a multisine on the force reference "
-                         "(the full diagram, cameras rendering)")
-                meas = measure_force_frequency_response(scenario, calibration, r)
-                meas["rate_hz"] = r
-                measurements.append(meas)
-                cmp = compare_responses(a, meas, a["margins"].gain_crossover_hz)
-                key = f"rate{r:g}"
-                rec.metrics.update({
-                    f"{key}_max_magnitude_diff_db_to_crossover": cmp["max_abs_magnitude_diff_db_to_crossover"],
-                    f"{key}_max_phase_diff_deg_to_crossover": cmp["max_abs_phase_diff_deg_to_crossover"],
-                    f"{key}_lines_to_crossover": cmp["lines_compared"],
-                    f"{key}_sweep_frequencies_hz": cmp["frequencies_hz"].tolist(),
-                    f"{key}_measured_magnitude_db": (20 * np.log10(np.abs(cmp["measured"]))).tolist(),
-                    f"{key}_measured_phase_deg": np.degrees(np.angle(cmp["measured"])).tolist(),
-                    f"{key}_linear_magnitude_db": (20 * np.log10(np.abs(cmp["linear"]))).tolist(),
-                    f"{key}_linear_phase_deg": np.degrees(np.angle(cmp["linear"])).tolist(),
-                    f"{key}_sweep_fit_residual_rms_N": meas["fit_residual_rms_N"],
-                    f"{key}_sweep_window_s": list(meas["window_s"]),
-                    f"{key}_sweep_force_max_N": meas["draw_metrics"].get("force_max_N"),
-                    f"{key}_sweep_contact_lost_s": meas["draw_metrics"].get("contact_lost_s"),
-                })
-                progress(f"force-loop: {r:g} Hz measured vs linear up to the crossover: "
-                         f"{cmp['max_abs_magnitude_diff_db_to_crossover']:.2f} dB, "
-                         f"{cmp['max_abs_phase_diff_deg_to_crossover']:.1f} deg ({cmp['lines_compared']} lines)")
-                plot_sweep(meas, r, rec.path(f"force_sweep_{r:g}Hz.png"))
-            plot_bode(analyses, measurements, rec.path("force_loop_bode.png"))
+        result = analyse_force_loop(scenario, rates, calibration)
+        step = result["step"]
+        rec.metrics.update({"servo_time_constant_s": step["servo_time_constant_s"],
+                            "servo_step_fit_rms_rad_per_s": step["fit_rms_rad_per_s"]})
+        for r, a in zip(rates, result["analyses"]):
+            m, key = a["margins"], f"rate{r:g}"
+            rec.metrics.update({f"{key}_gain_crossover_hz": m.gain_crossover_hz,
+                                f"{key}_phase_margin_deg": m.phase_margin_deg,
+                                f"{key}_phase_crossover_hz": m.phase_crossover_hz,
+                                f"{key}_gain_margin_db": m.gain_margin_db,
+                                f"{key}_bandwidth_hz": a["bandwidth_hz"],
+                                f"{key}_sensor_delay_s": a["sensor_delay_s"]})
+        for r, meas, cmp in zip(rates, result["measurements"], result["comparisons"]):
+            key = f"rate{r:g}"
+            rec.metrics.update({
+                f"{key}_max_magnitude_diff_db_to_crossover": cmp["max_abs_magnitude_diff_db_to_crossover"],
+                f"{key}_max_phase_diff_deg_to_crossover": cmp["max_abs_phase_diff_deg_to_crossover"],
+                f"{key}_lines_to_crossover": cmp["lines_compared"],
+                f"{key}_sweep_frequencies_hz": cmp["frequencies_hz"].tolist(),
+                f"{key}_measured_magnitude_db": (20 * np.log10(np.abs(cmp["measured"]))).tolist(),
+                f"{key}_measured_phase_deg": np.degrees(np.angle(cmp["measured"])).tolist(),
+                f"{key}_linear_magnitude_db": (20 * np.log10(np.abs(cmp["linear"]))).tolist(),
+                f"{key}_linear_phase_deg": np.degrees(np.angle(cmp["linear"])).tolist(),
+                f"{key}_sweep_fit_residual_rms_N": meas["fit_residual_rms_N"],
+                f"{key}_sweep_window_s": list(meas["window_s"]),
+                f"{key}_sweep_force_max_N": meas["draw_metrics"].get("force_max_N"),
+                f"{key}_sweep_contact_lost_s": meas["draw_metrics"].get("contact_lost_s"),
+            })
+            plot_sweep(meas, r, rec.path(f"force_sweep_{r:g}Hz.png"))
+        plot_bode(result["analyses"], result["measurements"], rec.path("force_loop_bode.png"))
         rec.metrics["wall_seconds"] = time.perf_counter() - started
     return 0

@@ -29,7 +29,7 @@ from ..systems.feature_tracker import FeatureTracker
 from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..systems.image_mask import StaticDotMask
 from ..tool_geometry import R_WG_drawing, X_PG_grasp, features, gripper_dots_G, marker_in_tool_frame, \
-    marker_offset_while_pressing, pen_dots_P, tip_in_tool_frame, tool_pose_for_tip
+    marker_offset_while_pressing, marker_points_at_dots, pen_dots_P, tip_in_tool_frame, tool_pose_for_tip
 from ..vision.detection import detect_blobs, match_to_predictions
 from ..vision.triangulation import triangulate_points
 from .common import TruthRecorder, camera_images, finish_run, servo_loggers
@@ -329,14 +329,9 @@ def tip_targets(calibration, dots_B, normal_B, hover_height, tip_radius, marker_
     drawing orientation is constant).
     """
     cal = calibration
-    rows = []
-    points = [dots_B[0] + (tip_radius + hover_height) * normal_B + marker_offset_B] + \
-        [d + tip_radius * normal_B + marker_offset_B for d in dots_B]
-    for p in points:
-        uv1 = project_points(cal["K1"], cal["X_BC1"], p[None, :])[0]
-        uv2 = project_points(cal["K2"], cal["X_BC2"], p[None, :])[0]
-        rows.append(np.concatenate([uv1, uv2]))
-    return np.array(rows)
+    points = np.vstack([marker_points_at_dots(dots_B[:1], normal_B, tip_radius, marker_offset_B, hover_height),
+                        marker_points_at_dots(dots_B, normal_B, tip_radius, marker_offset_B)])
+    return np.hstack([project_points(cal["K1"], cal["X_BC1"], points), project_points(cal["K2"], cal["X_BC2"], points)])
 
 
 def reorient_waypoints(station, q_now, q_ready, clearance_m=0.15):

@@ -393,6 +393,7 @@ class DrawSupervisor(LeafSystem):
 
     def _reference_on_plane(self, x, j, p_hat, P=None):
         from ..camera import project_points
+        from ..tool_geometry import marker_points_at_dots
         from ..vision.triangulation import triangulate_on_plane, triangulate_points, triangulate_with_plane_prior
         uv = x[self._G0 + 4 * j:self._G0 + 4 * j + 4]
         offset = x[self._G0 + 4 * self._max:self._G0 + 4 * self._max + 3]
@@ -412,7 +413,7 @@ class DrawSupervisor(LeafSystem):
             p_contact = triangulate_with_plane_prior(*args, p_hat, sigma)[0]
             # On the estimated plane at that X, Y: the plane-constrained servo can reach it.
             p_contact[2] = p_hat[0] * p_contact[0] + p_hat[1] * p_contact[1] + p_hat[2]
-        p_marker = p_contact + r * n + offset
+        p_marker = marker_points_at_dots(p_contact, n, r, offset)[0]
         uv1 = project_points(cal["K1"], cal["X_BC1"], p_marker[None, :])[0]
         uv2 = project_points(cal["K2"], cal["X_BC2"], p_marker[None, :])[0]
         return np.concatenate([uv1, uv2])
