@@ -54,6 +54,7 @@ from .kinematics import ArmKinematics
 from .scenario import Scenario, ScenarioError, camera_pose, plane_pose, resolve_model_path
 from .sensor_models import CameraFaultModel, ForceTorqueSensorModel
 from .tool_geometry import X_PG_grasp, features as load_features
+from .systems.render_scene import add_render_scene_graph
 from .systems.station_sensors import CameraCapture, ForceTorqueSensor, PenSlipForce, TipContactForce
 
 __all__ = ["Station", "build_station", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
@@ -205,7 +206,8 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     # regularization is off: our contacts (1e5-1e6 N/m) and joint PDs are stiff but well resolved
     # at 1 ms, and the regularized solve costs about 1.5x with the pen held.
     config = MultibodyPlantConfig(time_step=s.time_step, contact_model="point",
-                                  discrete_contact_approximation="lagged", sap_near_rigid_threshold=0.0)
+                                  discrete_contact_approximation="lagged", sap_near_rigid_threshold=0.0,
+                                  use_sampled_output_ports=False)
     plant, scene_graph = AddMultibodyPlant(config, builder)
     parser = Parser(plant)
 
@@ -334,8 +336,12 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
 
     # --- cameras ---
     camera_poses, camera_K, captures = [], [], []
+    render_scene_graph = None
     if cameras:
-        scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(render_params()))
+        # The cameras look into a render-only SceneGraph posed on demand (systems/render_scene.py):
+        # a renderer in the plant's SceneGraph would be re-posed at every 1 ms contact query.
+        render_scene_graph, _ = add_render_scene_graph(builder, scene_graph, plant.get_geometry_pose_output_port(),
+                                                       "vtk", MakeRenderEngineVtk(render_params()))
     for i, c in enumerate(s.cameras):
         X_WC = camera_pose(c.position, c.look_at, c.up)
         u0, v0 = c.principal_point if c.principal_point else ((c.width - 1) / 2, (c.height - 1) / 2)
@@ -347,10 +353,10 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
         info = CameraInfo(c.width, c.height, c.fx, c.fy, u0 + 0.5, v0 + 0.5)
         core = RenderCameraCore("vtk", info, ClippingRange(0.05, 10.0), RigidTransform())
         sensor = builder.AddSystem(RgbdSensor(
-            scene_graph.world_frame_id(), RigidTransform(X_WC), ColorRenderCamera(core, False),
+            render_scene_graph.world_frame_id(), RigidTransform(X_WC), ColorRenderCamera(core, False),
             DepthRenderCamera(core, DepthRange(0.06, 10.0))))
         sensor.set_name(f"{c.name}_sensor")
-        builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+        builder.Connect(render_scene_graph.get_query_output_port(), sensor.query_object_input_port())
         period, offset = 1.0 / c.frame_rate_hz, c.capture_offset_s
         latency = s.faults.camera_delay_s if c.name == s.faults.delayed_camera else 0.0
         if reader_period is not None:
