@@ -234,6 +234,59 @@ def test_a_delayed_camera_delivers_each_frame_its_latency_after_capture():
             assert 0.0667 <= t - capture_time < 0.0667 + 1 / 30 + 1e-9
 
 
+def test_with_read_times_the_reads_see_the_same_frames_and_unread_frames_are_not_rendered():
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.framework import DiagramBuilder as Builder, LeafSystem
+    from pydrake.systems.sensors import ImageRgba8U
+    from vfdrake.systems.station_sensors import CameraCapture
+
+    class CountingRenderer(LeafSystem):
+        """A mid-gray 'camera' that counts its renders (output evaluations)."""
+        def __init__(self):
+            super().__init__()
+            self.renders = 0
+            self.DeclareAbstractOutputPort("color", lambda: AbstractValue.Make(ImageRgba8U(32, 24)), self._calc,
+                                           prerequisites_of_calc={self.time_ticket()})
+
+        def _calc(self, context, output):
+            self.renders += 1
+            output.get_mutable_value().mutable_data[:] = 128
+
+    reads = [0.25, 0.5, 1.0 / 30 * 20 + 0.011 + 0.02, 1.3]    # the third exactly at a frame's delivery
+    logs, renders = {}, {}
+    for gated in (False, True):
+        builder = Builder()
+        source = builder.AddSystem(CountingRenderer())
+        capture = builder.AddSystem(CameraCapture(32, 24, 1 / 30, 0.011, noise_sigma=2.0, latency=0.02))
+        builder.Connect(source.get_output_port(0), capture.get_input_port(0))
+        simulator = Simulator(builder.Build())
+        context = simulator.get_mutable_context()
+        if gated:
+            capture.set_read_times(context, reads)
+        logs[gated] = []
+        capture_context = capture.GetMyContextFromRoot(context)
+        for t in reads:
+            simulator.AdvanceTo(t)
+            logs[gated].append((capture.GetOutputPort("capture_time").Eval(capture_context)[0],
+                                np.asarray(capture.GetOutputPort("image").Eval(capture_context).data)[:, :, 0].copy()))
+        renders[gated] = source.renders
+    for (t_all, image_all), (t_gated, image_gated), t in zip(logs[False], logs[True], reads):
+        assert t_gated == pytest.approx(t_all), f"read at {t:.3f} s: frame of {t_gated} s instead of {t_all} s"
+        assert np.array_equal(image_all, image_gated), f"read at {t:.3f} s: a different image (noise) was delivered"
+    assert renders[True] <= 2 * len(reads) and renders[False] >= 35, \
+        f"{renders[True]} renders for {len(reads)} reads (every frame: {renders[False]})"
+
+
+def test_read_times_render_only_the_frames_next_to_each_read():
+    from vfdrake.systems.station_sensors import CameraCapture
+    capture = CameraCapture(32, 24, 0.1, 0.0, latency=0.0)
+    reads = np.array([0.55, 1.0])
+    frames = np.arange(0, 16) * 0.1
+    used = [capture._read(t, reads) for t in frames]
+    assert [round(t, 1) for t, u in zip(frames, used) if u] == [0.5, 0.9, 1.0], \
+        "the frame before 0.55 s, and both neighbours of the read at the frame instant 1.0 s"
+
+
 def slip_of_a_held_pen(peak_force_N, duration_s=0.02):
     """Axial slip (m, + toward the tip) of the held pen in the gripper after a force pulse, the arm held still."""
     from pydrake.systems.primitives import ConstantVectorSource

@@ -359,6 +359,8 @@ def simulate_views(station, joint_waypoints, hold_seconds=HOLD_SECONDS, progress
     add_joint_trajectory_source(builder, station, trajectory, "calibration_joint_trajectory")
     q_logger = LogVectorOutput(station.diagram.GetOutputPort("joint_position_measured"), builder, s.time_step)
     simulator, context, station_context = start_simulation(builder.Build(), station)
+    for capture in station.captures:
+        capture.set_read_times(context, capture_times)     # render only the frames read below
     simulator.Initialize()
     num_cameras = len(s.cameras)
     images = np.zeros((len(waypoints), num_cameras, s.cameras[0].height, s.cameras[0].width), dtype=np.uint8)

@@ -33,6 +33,12 @@ class CameraCapture(LeafSystem):
     captured at t_c is output from t_c + latency on (a camera whose images reach the controller
     later than the other's).
 
+    Read times (:meth:`set_read_times`, a per-context parameter): when the only consumer reads
+    the images at known times (the calibration's captures), only the frames it can see are
+    rendered: those delivered in the last frame period up to a read (both neighbours of a read at
+    a frame instant). Other frames are counted but not rendered, like a frame the grabber
+    skipped. Empty (the default): every frame is rendered.
+
     Ports
     -----
     color_image (input, ImageRgba8U): the RgbdSensor's color output.
@@ -56,6 +62,7 @@ class CameraCapture(LeafSystem):
         # Captured frames, oldest first: tuples (capture time, gray image (H, W) uint8).
         self._queue_index = self.DeclareAbstractState(AbstractValue.Make(()))
         self._time_index = self.DeclareDiscreteState(np.array([-1.0]))  # index of the last capture event
+        self._reads_index = self.DeclareAbstractParameter(AbstractValue.Make(np.zeros(0)))
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, self._offset, self._capture)
         tickets = {self.abstract_state_ticket(self._queue_index), self.time_ticket()}
         self.DeclareAbstractOutputPort(
@@ -69,6 +76,9 @@ class CameraCapture(LeafSystem):
         t = context.get_time()
         if self._faults is not None and self._faults.dropped(frame):
             return EventStatus.Succeeded()                    # no new frame: nothing rendered
+        reads = context.get_abstract_parameter(self._reads_index).get_value()
+        if len(reads) and not self._read(t, reads):
+            return EventStatus.Succeeded()                    # no reader sees this frame
         if self._faults is not None and self._faults.blinded(t):
             gray = np.full((self._height, self._width), self._faults.blind_level, np.uint8)
         else:
@@ -85,6 +95,20 @@ class CameraCapture(LeafSystem):
         queue = context.get_abstract_state(self._queue_index).get_value()
         state.get_mutable_abstract_state(self._queue_index).set_value((queue + ((t, gray),))[-self._depth:])
         return EventStatus.Succeeded()
+
+    def set_read_times(self, context, times):
+        """Render only the frames read at ``times`` (s) in the simulation of the ROOT ``context``;
+        empty: every frame."""
+        times = np.sort(np.asarray(times, dtype=float).ravel())
+        if not np.all(np.isfinite(times)):
+            raise ValueError(f"CameraCapture.set_read_times: read times must be finite, got {times}")
+        self.GetMyMutableContextFromRoot(context).get_mutable_abstract_parameter(self._reads_index).set_value(times)
+
+    def _read(self, t, reads):
+        """Whether a frame captured at ``t`` is delivered within one period before some read."""
+        delivered = t + self._latency
+        k = np.searchsorted(reads, delivered - 1e-9)
+        return k < len(reads) and reads[k] <= delivered + self._period + 1e-9
 
     def _delivered(self, context):
         """(capture time, gray image) of the newest frame delivered by now, or None."""
