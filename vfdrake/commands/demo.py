@@ -61,7 +61,11 @@ def run(args):
         for key in ("X_BC1_translation_error_mm", "X_BC1_rotation_error_deg", "X_C1C2_translation_error_mm",
                     "cam1_alpha_rel_error_pct", "cam2_alpha_rel_error_pct", "rms_px"):
             rec.metrics[f"calibration_{key}"] = cal_metrics.get(key)
-        sim_total, wall_sim_total = 0.0, 0.0
+        # The real-time factor covers the simulation of all three stages (the robot carrying the
+        # chessboard through its poses, the grasp, the drawing), not the building or the plots.
+        sim_total = float(cal_metrics.get("sim_seconds", 0.0))
+        wall_sim_total = float(cal_metrics.get("simulation_wall_seconds", 0.0))
+        rec.metrics["realtime_factor_calibration"] = sim_total / wall_sim_total if wall_sim_total else None
         # 2. grasp
         meshcat = None
         if not args.no_replay:
@@ -76,6 +80,7 @@ def run(args):
         rec.metrics.update({k: g_metrics.get(k) for k in GRASP_KEYS})
         sim_total += g_metrics["sim_seconds"]
         wall_sim_total += g_metrics["wall_seconds_sim"]
+        rec.metrics["realtime_factor_grasp"] = g_metrics["realtime_factor"]
         if meshcat is not None:
             rec.path("replay_grasp.html").write_text(meshcat.StaticHtml())
             meshcat.Delete()
@@ -99,6 +104,7 @@ def run(args):
         rec.metrics.update({k: d_metrics.get(k) for k in DRAW_KEYS})
         sim_total += d_metrics["sim_seconds"]
         wall_sim_total += d_metrics["wall_seconds_sim"]
+        rec.metrics["realtime_factor_draw"] = d_metrics["realtime_factor"]
         rec.metrics["sim_seconds"] = sim_total
         rec.metrics["wall_seconds_simulation"] = wall_sim_total
         rec.metrics["realtime_factor"] = sim_total / wall_sim_total
