@@ -190,6 +190,26 @@ def test_plane_mode_returns_lookahead_velocity_toward_target():
     assert abs(result.screw[:3] @ normal) < 1e-12, "plane-mode screw must lie in the plane"
 
 
+def test_lookahead_references_steer_only_the_lookahead_velocity():
+    controller, X_start, X_goal, ref1, ref2, uv1, uv2, Z1, Z2 = plane_servo_setup(15)
+    # The servo's reference is lifted 20 mm off the goal (as a reference on a wrong plane estimate
+    # would be); the look-ahead references are the goal's own images.
+    X_off = X_goal.copy()
+    X_off[2, 3] += 0.02
+    off1, off2, _, _ = observe(X_off, np.zeros((1, 3)))
+    plain = controller.step(uv1, uv2, off1, off2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE)
+    steered = controller.step(uv1, uv2, off1, off2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE,
+                              lookahead_references=(ref1, ref2))
+    np.testing.assert_allclose(steered.screw, plain.screw, atol=1e-12,
+                               err_msg="the look-ahead references must not change the servo's screw")
+    direction = X_goal[:3, 3] - X_start[:3, 3]
+    for name, result, expect in (("servo reference", plain, X_off[:3, 3] - X_start[:3, 3]),
+                                 ("look-ahead reference", steered, direction)):
+        v = result.unconstrained_translation
+        cosine = v @ expect / np.linalg.norm(v) / np.linalg.norm(expect)
+        assert cosine > 0.999, f"with the {name}, the look-ahead velocity should point at it (cos = {cosine:.5f})"
+
+
 def test_plane_mode_keeps_servoing_on_camera_2_alone_when_camera_1_loses_the_point():
     controller, X_start, _, ref1, ref2, uv1, uv2, Z1, Z2 = plane_servo_setup(14)
     both = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE)

@@ -71,8 +71,9 @@ class IbvsResult(NamedTuple):
     saturation_scale : float
         Factor applied by the speed saturation (1: none).
     unconstrained_translation : numpy.ndarray, shape (3,) or None
-        Plane mode only: ``[J_v^3]^+ (y_r - y)`` (no gain), the "look-ahead" velocity direction of
-        eq. (2.51) for :class:`~vfdrake.control.plane_rls.PlaneRls`.
+        Plane mode only: ``[J_v^3]^+ (y_r - y)`` (no gain; y_r the look-ahead references if
+        given), the "look-ahead" velocity direction of eq. (2.51) for
+        :class:`~vfdrake.control.plane_rls.PlaneRls`.
     """
 
     screw: np.ndarray
@@ -139,7 +140,8 @@ class IbvsController:
                                valid_cam1, valid_cam2)
 
     def step(self, features_cam1, features_cam2, references_cam1, references_cam2,
-             depths_cam1, depths_cam2, p_BR=None, p_hat=None, valid_cam1=None, valid_cam2=None):
+             depths_cam1, depths_cam2, p_BR=None, p_hat=None, valid_cam1=None, valid_cam2=None,
+             lookahead_references=None):
         """One control sample: velocity screw from the image error.
 
         Parameters
@@ -157,6 +159,11 @@ class IbvsController:
             Estimated plane Z = p1 X + p2 Y + p4; required in "plane" mode.
         valid_cam1, valid_cam2 : array_like of bool, optional
             Feature validity from the tracker; invalid features are dropped from the stack.
+        lookahead_references : (array_like, array_like), optional
+            Plane mode: the image references (cam 1 (n1, 2), cam 2 (n2, 2)) the look-ahead
+            velocity of eq. 2.51 points to, when they differ from the servo's (a servo
+            reference placed on the estimated plane would only echo the estimate back to the
+            RLS). Default: ``references_cam1, references_cam2``.
 
         Returns
         -------
@@ -219,7 +226,11 @@ class IbvsController:
             screw = np.zeros(6)
             screw[0:2] = reduced
             screw[2] = p_hat[0] * reduced[0] + p_hat[1] * reduced[1]   # eq. 2.48
-            unconstrained = np.linalg.lstsq(J3, error, rcond=None)[0]
+            target = y_r
+            if lookahead_references is not None:
+                target = stack_stereo_features(*lookahead_references)
+            if target.shape == y.shape and np.all(np.isfinite(target[kept])):
+                unconstrained = np.linalg.lstsq(J3, target[kept] - y[kept], rcond=None)[0]
         else:
             screw = expand_screw(reduced, IBVS_MODES[self.mode])
         screw, scale = saturate_screw(screw, self.max_translational_speed, self.max_angular_speed)

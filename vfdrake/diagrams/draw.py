@@ -149,6 +149,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
         C(tracker.GetOutputPort(name), ibvs.GetInputPort(name))
         C(tracker.GetOutputPort(name), supervisor.GetInputPort(name))
     C(supervisor.GetOutputPort("feature_reference"), ibvs.GetInputPort("feature_reference"))
+    C(supervisor.GetOutputPort("lookahead_reference"), ibvs.GetInputPort("lookahead_reference"))
     C(supervisor.GetOutputPort("servo_mode"), ibvs.GetInputPort("servo_mode"))
     C(supervisor.GetOutputPort("speed_limit"), ibvs.GetInputPort("speed_limit"))
     C(sd.GetOutputPort("joint_position_measured"), ibvs.GetInputPort("joint_position_measured"))

@@ -169,6 +169,9 @@ class PlaneEstimator(LeafSystem):
     grows as the remaining distance |v| shrinks (``depth_std_m / |v|``): its slope comes from the
     stereo depth, which a 1 px disparity error changes by about 13 mm at 2 m (depth_std_m 2 cm:
     trusted more, the rows disturbed the plane, and the force, right after the first contact).
+    The look-ahead points at the target dot as its own stereo images place it (the
+    supervisor's ``lookahead_reference``), never at the servo's reference, which lies on the
+    plane estimate and would only echo the estimate back.
     Outputs: plane_estimate (3: p1, p2, p4), plane_covariance (9: P row-major, the RLS's
     covariance of p_hat). The state holds p_hat (3) and P (9).
     """
@@ -208,7 +211,7 @@ class PlaneEstimator(LeafSystem):
         enable = int(round(self.GetInputPort("estimator_enable").Eval(context)[0]))
         if self._fixed or enable == 0:
             return
-        rls = PlaneRls(p_hat0=x[:3], P0=x[3:].reshape(3, 3), **self._options)
+        rls = PlaneRls(p_hat0=x[:3], P0=x[3:12].reshape(3, 3), **self._options)
         q = self.GetInputPort("joint_position_measured").Eval(context)
         F = self.GetInputPort("contact_force").Eval(context)[0]
         p_tip = transform_points(self._kin.fk_tool(q), self._tip_G[None, :])[0] - np.array([0, 0, self._r])
@@ -235,7 +238,9 @@ class DrawSupervisor(LeafSystem):
     Inputs: contact_force (1), feature_positions (4), feature_valid (2), ibvs_status (4).
     Outputs: servo_mode (1), feature_reference (4), force_mode (1), estimator_enable (1),
     ft_tare_request (1), speed_limit (1, m/s: transport or drawing speed), joint_waypoint (7:
-    [active, q]), phase (2: [phase index, segment index]).
+    [active, q]), phase (2: [phase index, segment index]), lookahead_reference (4: while drawing,
+    the current dot's references from its stereo images alone, for the look-ahead rows; NaN
+    otherwise).
 
     Optional first phase ``reorient`` (:meth:`set_reorient`): a joint-space move to the ready
     pose (the held pen turned toward the board), then ``ready`` until the targets are set.
@@ -291,6 +296,8 @@ class DrawSupervisor(LeafSystem):
         tick = {self.xd_ticket()}
         self.DeclareVectorOutputPort("servo_mode", 1, self._calc_mode, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("feature_reference", 4, self._calc_reference, prerequisites_of_calc=tick)
+        self.DeclareVectorOutputPort("lookahead_reference", 4, self._calc_lookahead_reference,
+                                     prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("force_mode", 1, self._calc_force_mode, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("estimator_enable", 1, self._calc_estimator, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("ft_tare_request", 1, self._calc_tare, prerequisites_of_calc=tick)
@@ -390,6 +397,16 @@ class DrawSupervisor(LeafSystem):
                 P = np.asarray(cov.Eval(context)).reshape(3, 3) if cov.HasValue(context) else None
                 ref = self._reference_on_plane(x, k - 1, port.Eval(context), P)
         output.SetFromVector(np.where(np.isfinite(ref), ref, 0.0))
+
+    def _calc_lookahead_reference(self, context, output):
+        """While drawing toward dot k: the dot's own references, from its stereo images alone
+        (set_targets' rows; the look-ahead of eq. 2.51 must not see the plane estimate)."""
+        x = self._x(context)
+        k = int(x[1])
+        if DRAW_PHASES[int(x[0])] == "draw" and k >= 1:
+            output.SetFromVector(x[self._T0 + 4 * k:self._T0 + 4 * k + 4])
+        else:
+            output.SetFromVector(np.full(4, np.nan))
 
     def _reference_on_plane(self, x, j, p_hat, P=None):
         from ..camera import project_points

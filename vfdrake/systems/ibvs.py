@@ -59,13 +59,16 @@ class IbvsControllerSystem(LeafSystem):
     speed_limit (1, m/s, optional: a lower translational speed limit than the parameter, e.g.
     while drawing), feature_status (2n, optional: the tracker's track status codes; when
     connected, a feature the tracker coasts through a short occlusion counts as usable, at its
-    Kalman prediction, and only lost or uninitialised tracks are dropped).
+    Kalman prediction, and only lost or uninitialised tracks are dropped),
+    lookahead_reference (4n, px, optional: the references the look-ahead velocity points to,
+    e.g. the images of the target dot itself when the servo's reference is placed on the
+    estimated plane; NaN or unconnected: feature_reference).
 
     Output ports
     ------------
     velocity_screw (6), predicted_image_velocity (4n, px/s: J rdot for the Kalman input,
     eq. 2.35), ibvs_status (4: [status code, condition number, image error RMS px, valid rows]),
-    lookahead_velocity (3: [J_v^3]^+ (y_r - y) in plane mode, for the plane RLS eq. 2.51; NaN
+    lookahead_velocity (3: [J_v^3]^+ (y_r - y) in plane mode, y_r the look-ahead reference if any, for the plane RLS eq. 2.51; NaN
     otherwise).
     """
 
@@ -92,6 +95,7 @@ class IbvsControllerSystem(LeafSystem):
         self.DeclareVectorInputPort("plane_estimate", 3)
         self.DeclareVectorInputPort("speed_limit", 1)
         self.DeclareVectorInputPort("feature_status", 2 * n)
+        self.DeclareVectorInputPort("lookahead_reference", 4 * n)
         self.DeclareVectorOutputPort("velocity_screw", 6, self._calc_screw)
         self.DeclareVectorOutputPort("predicted_image_velocity", 4 * n, self._calc_predicted)
         self.DeclareVectorOutputPort("ibvs_status", 4, self._calc_status)
@@ -133,8 +137,14 @@ class IbvsControllerSystem(LeafSystem):
             if mode == "plane":
                 port = self.GetInputPort("plane_estimate")
                 p_hat = port.Eval(context) if port.HasValue(context) else None
+            lookahead = None
+            port = self.GetInputPort("lookahead_reference")
+            if mode == "plane" and port.HasValue(context):
+                y_la = port.Eval(context).reshape(2, n, 2)
+                lookahead = (y_la[0], y_la[1]) if np.all(np.isfinite(y_la)) else None
             res = self._controllers[mode].step(y[0], y[1], y_r[0], y_r[1], Z1, Z2, p_BR=X_BG[:3, 3], p_hat=p_hat,
-                                               valid_cam1=valid[0], valid_cam2=valid[1])
+                                               valid_cam1=valid[0], valid_cam2=valid[1],
+                                               lookahead_references=lookahead)
             limit_port = self.GetInputPort("speed_limit")
             if limit_port.HasValue(context) and res.status != "hold":
                 limit = float(limit_port.Eval(context)[0])
