@@ -167,6 +167,7 @@ ABLATIONS = {
     "RLS without look-ahead rows (2.51)": {"lookahead_rows": False},
 }
 COMPARE_KEYS = ["draw_phase", "force_rms_error_N", "force_max_N", "force_overshoot_N", "contact_lost_s", "plane_slope_error_deg",
+                "plane_slope_error_rms_deg",
                 "plane_offset_error_mm", "plane_converged_s", "line_deviation_max_mm", "dot_error_max_mm",
                 "realtime_factor"]
 

@@ -521,6 +521,9 @@ def draw_metrics(draw, context, spec):
         bad = np.where(~ok)[0]
         converged = float(phase_t[bad[-1] + 1]) if bad.size else float(phase_t[0])
     m["plane_converged_s"] = converged
+    # The plane error the feed-forward works with while drawing (RMS over the drawing phase).
+    during = drawing[:errors.size] if drawing.size >= errors.size else np.zeros(errors.size, bool)
+    m["plane_slope_error_rms_deg"] = float(np.sqrt(np.mean(errors[during] ** 2))) if during.any() else None
     # Ink: tip contact points while in contact (ground truth), against the true dots.
     ink = ink_polyline(draw, context)
     m["ink_points"] = int(len(ink))

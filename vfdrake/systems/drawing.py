@@ -171,14 +171,20 @@ class PlaneEstimator(LeafSystem):
     trusted more, the rows disturbed the plane, and the force, right after the first contact).
     The look-ahead points at the target dot as its own stereo images place it (the
     supervisor's ``lookahead_reference``), never at the servo's reference, which lies on the
-    plane estimate and would only echo the estimate back.
+    plane estimate and would only echo the estimate back. Look-ahead rows start
+    ``lookahead_after_contact_s`` after the first contact row (our choice; the thesis does not
+    say): until the contact rows anchor the plane at the pen, rows toward the first dot, which
+    carry that dot's stereo depth error, tilt the plane the force loop is settling on (default
+    scenario: first-contact overshoot 0.15 N with them from the start, 0.07 N without).
     Outputs: plane_estimate (3: p1, p2, p4), plane_covariance (9: P row-major, the RLS's
-    covariance of p_hat). The state holds p_hat (3) and P (9).
+    covariance of p_hat). The state holds p_hat (3), P (9) and the first contact row's time
+    (1, NaN before).
     """
 
     def __init__(self, period, kinematics, tip_G, k_z, p_hat0, P0=(4e-3, 4e-3, 4e-4), forgetting_factor=1.0,
                  use_contact_rows=True, use_lookahead_rows=True, contact_std_m=5e-4, lookahead_std=0.02,
-                 tip_radius=0.0, fixed=False, contact_force_min=0.5, depth_std_m=0.02, min_lookahead_m=0.02):
+                 tip_radius=0.0, fixed=False, contact_force_min=0.5, depth_std_m=0.02, min_lookahead_m=0.02,
+                 lookahead_after_contact_s=1.0):
         super().__init__()
         self._kin, self._tip_G, self._k = kinematics, np.asarray(tip_G, float), float(k_z)
         self._r = float(tip_radius)
@@ -187,12 +193,13 @@ class PlaneEstimator(LeafSystem):
                              lookahead_std=lookahead_std, keep_history=False, max_covariance_trace=float(np.sum(P0)))
         self._fixed = bool(fixed)
         self._F_min, self._depth_std, self._min_v = float(contact_force_min), float(depth_std_m), float(min_lookahead_m)
+        self._lookahead_delay = float(lookahead_after_contact_s)
         self.DeclareVectorInputPort("joint_position_measured", 6)
         self.DeclareVectorInputPort("contact_force", 1)
         self.DeclareVectorInputPort("lookahead_velocity", 3)
         self.DeclareVectorInputPort("estimator_enable", 1)
         self.DeclareVectorInputPort("feature_valid", 2)
-        initial = np.concatenate([np.asarray(p_hat0, float), np.diag(P0).ravel()])
+        initial = np.concatenate([np.asarray(p_hat0, float), np.diag(P0).ravel(), [np.nan]])
         self._state = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("plane_estimate", 3, self._calc, prerequisites_of_calc={self.xd_ticket()})
@@ -201,7 +208,7 @@ class PlaneEstimator(LeafSystem):
 
     def reset(self, context, p_hat0, P0):
         context.get_mutable_discrete_state(self._state).set_value(
-            np.concatenate([np.asarray(p_hat0, float), np.diag(P0).ravel()]))
+            np.concatenate([np.asarray(p_hat0, float), np.diag(P0).ravel(), [np.nan]]))
 
     def _calc(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._state).get_value()[:3])
@@ -215,17 +222,20 @@ class PlaneEstimator(LeafSystem):
         q = self.GetInputPort("joint_position_measured").Eval(context)
         F = self.GetInputPort("contact_force").Eval(context)[0]
         p_tip = transform_points(self._kin.fk_tool(q), self._tip_G[None, :])[0] - np.array([0, 0, self._r])
+        t_contact = x[12]
         if F > self._F_min:
             rls.add_contact(p_tip, F, self._k, press_direction_z=-1.0, t=context.get_time())
+            if not np.isfinite(t_contact):
+                t_contact = context.get_time()
         valid_port = self.GetInputPort("feature_valid")
         measured = (not valid_port.HasValue(context)) or bool(np.all(valid_port.Eval(context) > 0.5))
-        if enable >= 2 and measured:
+        if enable >= 2 and measured and context.get_time() >= t_contact + self._lookahead_delay:
             v = np.asarray(self.GetInputPort("lookahead_velocity").Eval(context), float)
             speed = float(np.linalg.norm(v)) if np.all(np.isfinite(v)) else 0.0
             if speed > self._min_v:
                 rls.lookahead_std = max(self._options["lookahead_std"], self._depth_std / speed)
                 rls.add_lookahead(v, t=context.get_time())
-        discrete_state.get_mutable_vector(self._state).set_value(np.concatenate([rls.theta, rls.P.ravel()]))
+        discrete_state.get_mutable_vector(self._state).set_value(np.concatenate([rls.theta, rls.P.ravel(), [t_contact]]))
 
 
 class DrawSupervisor(LeafSystem):

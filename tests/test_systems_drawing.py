@@ -1,0 +1,52 @@
+"""PlaneEstimator (systems/drawing.py): when the look-ahead rows (eq. 2.51) start."""
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from vfdrake.systems.drawing import PlaneEstimator
+
+K_Z = 400.0
+F = 2.0
+TIP = np.array([0.6, 0.1, 0.8 - F / K_Z])     # nominal tip; the compressed spring puts the contact at Z = 0.8 m
+
+
+class TipAt:
+    """Kinematics test double: the tool frame is at q[:3], unrotated (the tip point is its origin)."""
+
+    def fk_tool(self, q):
+        X = np.eye(4)
+        X[:3, 3] = q[:3]
+        return X
+
+
+def plane_after(seconds, delay, lookahead=(1.0, 0.0, 0.05)):
+    builder = DiagramBuilder()
+    estimator = builder.AddSystem(PlaneEstimator(1 / 15, TipAt(), np.zeros(3), K_Z, p_hat0=[0.0, 0.0, 0.8],
+                                                 lookahead_after_contact_s=delay))
+    inputs = {"joint_position_measured": np.concatenate([TIP, np.zeros(3)]), "contact_force": [F],
+              "lookahead_velocity": 0.1 * np.asarray(lookahead), "estimator_enable": [2.0], "feature_valid": [1.0, 1.0]}
+    for name, value in inputs.items():
+        builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(),
+                        estimator.GetInputPort(name))
+    builder.ExportOutput(estimator.GetOutputPort("plane_estimate"), "plane")
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(seconds)
+    return diagram.GetOutputPort("plane").Eval(simulator.get_context())
+
+
+def test_lookahead_rows_wait_for_the_delay_after_the_first_contact():
+    before = plane_after(0.9, delay=1.0)
+    assert before[0] == pytest.approx(0.0, abs=1e-12), \
+        f"before the delay only the contact rows (one point on the prior plane) act: p1 = {before[0]:.4g}"
+    after = plane_after(3.0, delay=1.0)
+    assert after[0] > 0.02, f"after the delay the look-ahead (slope 0.05 along X) must tilt p1, got {after[0]:.4g}"
+    height = after[0] * TIP[0] + after[1] * TIP[1] + after[2]
+    assert height == pytest.approx(0.8, abs=5e-4), f"the plane must still pass through the contact point, Z = {height:.4f}"
+
+
+def test_without_delay_the_lookahead_acts_from_the_first_contact():
+    early = plane_after(0.9, delay=0.0)
+    assert early[0] > 0.01, f"with no delay the look-ahead tilts p1 at once, got {early[0]:.4g}"
