@@ -260,8 +260,12 @@ class DrawSupervisor(LeafSystem):
                  segment_done_px=0.25, segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0,
                  lost_samples=8, lift_seconds=1.5, lookahead=True, settle_seconds=0.4, transport_speed=0.08,
                  draw_speed=0.02, calibration=None, force_limit_samples=2, hard_force_limit=None,
-                 stall_seconds=2.0, stall_px=1.0):
+                 stall_seconds=2.0, stall_px=1.0, tare_seconds=0.5):
         super().__init__()
+        # The tare averages the sensor over tare_seconds at rest: its error is a force bias for
+        # the whole drawing (default F/T noise, 200 seeds: std 0.022 N over 0.5 s, 0.011 N over
+        # 2 s; draw --compare with 2 s: force RMS 0.049 N instead of 0.060 N on the default seed).
+        self._tare_seconds = float(tare_seconds)
         # Force safety stop: above force_limit for force_limit_samples consecutive samples, or
         # above hard_force_limit (default 2 x force_limit) once. A spike shorter than one F/T
         # sample period (the controller reads every other 30 Hz sample) shows in one controller
@@ -499,7 +503,7 @@ class DrawSupervisor(LeafSystem):
         err_max = float(status[2]) if np.isfinite(status[2]) and status[0] != 3 else np.inf
         if phase == "tare":
             x[7] = 1.0                                           # request: tare in free space, at rest
-            if t - x[2] >= 0.5:                                    # ~15 sensor reads averaged
+            if t - x[2] >= self._tare_seconds:
                 x[7] = 0.0
                 go("transport", "F/T sensor tared at rest")
         elif phase == "transport":
