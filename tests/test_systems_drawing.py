@@ -42,9 +42,11 @@ def test_lookahead_rows_wait_for_the_delay_after_the_first_contact():
     assert before[0] == pytest.approx(0.0, abs=1e-12), \
         f"before the delay only the contact rows (one point on the prior plane) act: p1 = {before[0]:.4g}"
     after = plane_after(3.0, delay=1.0)
-    assert after[0] > 0.02, f"after the delay the look-ahead (slope 0.05 along X) must tilt p1, got {after[0]:.4g}"
+    assert after[0] > 0.02, \
+        f"after the delay the look-ahead (slope 0.05 along X) must tilt p1, got {after[0]:.4g}"
     height = after[0] * TIP[0] + after[1] * TIP[1] + after[2]
-    assert height == pytest.approx(0.8, abs=5e-4), f"the plane must still pass through the contact point, Z = {height:.4f}"
+    assert height == pytest.approx(0.8, abs=5e-4), \
+        f"the plane must still pass through the contact point, Z = {height:.4f}"
 
 
 def test_without_delay_the_lookahead_acts_from_the_first_contact():

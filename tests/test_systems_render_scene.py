@@ -52,7 +52,8 @@ def test_mirrored_render_scene_graph_renders_the_same_images(pose):
         images[mirrored] = [np.array(diagram.GetOutputPort(name).Eval(context).data) for name in ("color", "label")]
     for k, name in enumerate(("color", "label")):
         diff = np.abs(images[True][k].astype(int) - images[False][k].astype(int))
-        assert diff.max() == 0, f"{name} image differs from the single-SceneGraph render at {diff.astype(bool).sum()} px"
+        assert diff.max() == 0, \
+            f"{name} image differs from the single-SceneGraph render at {diff.astype(bool).sum()} px"
     # the pose mattered: the box is in the picture
     assert (images[True][0][:, :, 0] > 150).sum() > 100, "the orange box is not in the rendered image"
 
@@ -75,3 +76,13 @@ def test_station_cameras_look_into_the_render_scene_graph():
     inspector = station.scene_graph.model_inspector()
     assert render_sg.model_inspector().NumGeometriesWithRole(Role.kPerception) == \
         inspector.NumGeometriesWithRole(Role.kPerception)
+
+
+def test_a_plant_scene_graph_that_already_renders_is_refused():
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=1e-3), builder)
+    plant.Finalize()
+    scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
+    with pytest.raises(ValueError, match="already owns a renderer"):
+        add_render_scene_graph(builder, scene_graph, plant.get_geometry_pose_output_port(), "vtk2",
+                               MakeRenderEngineVtk(RenderEngineVtkParams()))

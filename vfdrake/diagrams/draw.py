@@ -522,8 +522,9 @@ def draw_metrics(draw, context, spec):
         converged = float(phase_t[bad[-1] + 1]) if bad.size else float(phase_t[0])
     m["plane_converged_s"] = converged
     # The plane error the feed-forward works with while drawing (RMS over the drawing phase).
-    during = drawing[:errors.size] if drawing.size >= errors.size else np.zeros(errors.size, bool)
-    m["plane_slope_error_rms_deg"] = float(np.sqrt(np.mean(errors[during] ** 2))) if during.any() else None
+    n = min(errors.size, drawing.size)             # the plane and phase loggers share the control rate
+    during = errors[:n][drawing[:n]]
+    m["plane_slope_error_rms_deg"] = float(np.sqrt(np.mean(during ** 2))) if during.size else None
     # Ink: tip contact points while in contact (ground truth), against the true dots.
     ink = ink_polyline(draw, context)
     m["ink_points"] = int(len(ink))

@@ -235,7 +235,8 @@ class PlaneEstimator(LeafSystem):
             if speed > self._min_v:
                 rls.lookahead_std = max(self._options["lookahead_std"], self._depth_std / speed)
                 rls.add_lookahead(v, t=context.get_time())
-        discrete_state.get_mutable_vector(self._state).set_value(np.concatenate([rls.theta, rls.P.ravel(), [t_contact]]))
+        discrete_state.get_mutable_vector(self._state).set_value(
+            np.concatenate([rls.theta, rls.P.ravel(), [t_contact]]))
 
 
 class DrawSupervisor(LeafSystem):
@@ -311,7 +312,7 @@ class DrawSupervisor(LeafSystem):
         self.DeclareVectorOutputPort("servo_mode", 1, self._calc_mode, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("feature_reference", 4, self._calc_reference, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("lookahead_reference", 4, self._calc_lookahead_reference,
-                                     prerequisites_of_calc={self.xd_ticket()})
+                                     prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("force_mode", 1, self._calc_force_mode, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("estimator_enable", 1, self._calc_estimator, prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("ft_tare_request", 1, self._calc_tare, prerequisites_of_calc=tick)

@@ -68,8 +68,8 @@ class IbvsControllerSystem(LeafSystem):
     ------------
     velocity_screw (6), predicted_image_velocity (4n, px/s: J rdot for the Kalman input,
     eq. 2.35), ibvs_status (4: [status code, condition number, image error RMS px, valid rows]),
-    lookahead_velocity (3: [J_v^3]^+ (y_r - y) in plane mode, y_r the look-ahead reference if any, for the plane RLS eq. 2.51; NaN
-    otherwise).
+    lookahead_velocity (3: [J_v^3]^+ (y_r - y) in plane mode, y_r the look-ahead reference if
+    any, for the plane RLS eq. 2.51; NaN otherwise).
     """
 
     def __init__(self, calibration, kinematics, model_points_G, gain=1.0, max_translational_speed=0.1,

@@ -12,7 +12,8 @@ every perception-role geometry of the plant's SceneGraph (same shapes, poses in 
 perception properties, so labels and colours are unchanged), whose frames are posed by
 :class:`GeometryPoseMirror` from the plant's geometry poses. The mirror's output is evaluated only
 when a camera renders, so the renderer's pose update happens once per render, not once per step.
-The images are those the single-SceneGraph station renders (a test compares them pixel for pixel).
+The images are those a renderer in the plant's SceneGraph would give (a test compares colour and
+label images pixel for pixel on a small scene).
 
 Written here because Drake has no switch to defer a renderer's pose update.
 """
@@ -78,6 +79,9 @@ def add_render_scene_graph(builder, scene_graph, geometry_poses_output_port, ren
         Connect cameras to the returned SceneGraph's query output port; its world frame id is
         the plant SceneGraph's.
     """
+    if scene_graph.RendererCount() > 0:
+        raise ValueError("add_render_scene_graph: the plant's SceneGraph already owns a renderer; it would still be "
+                         "re-posed at every step (add the renderer only to the render SceneGraph)")
     inspector = scene_graph.model_inspector()
     render_sg = builder.AddSystem(SceneGraph())
     render_sg.set_name(name)

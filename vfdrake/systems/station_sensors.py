@@ -105,7 +105,8 @@ class CameraCapture(LeafSystem):
         self.GetMyMutableContextFromRoot(context).get_mutable_abstract_parameter(self._reads_index).set_value(times)
 
     def _read(self, t, reads):
-        """Whether a frame captured at ``t`` is delivered within one period before some read."""
+        """Whether some read falls within one frame period after the delivery of the frame
+        captured at ``t`` (the frame that read sees, or its neighbour at a frame instant)."""
         delivered = t + self._latency
         k = np.searchsorted(reads, delivered - 1e-9)
         return k < len(reads) and reads[k] <= delivered + self._period + 1e-9

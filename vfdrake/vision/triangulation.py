@@ -41,6 +41,15 @@ class Triangulation(NamedTuple):
     valid: np.ndarray
 
 
+def _views(K1, X_WC1, uv1, K2, X_WC2, uv2):
+    """Per camera: (R_CW (3, 3), t_CW (3,), normalized image points (N, 2), f_x) of the stereo pair."""
+    views = []
+    for K, X_WC, uv in ((K1, X_WC1, uv1), (K2, X_WC2, uv2)):
+        X_CW = invert_pose(np.asarray(X_WC, float))
+        views.append((X_CW[:3, :3], X_CW[:3, 3], normalize_pixels(K, uv), float(np.asarray(K)[0, 0])))
+    return views
+
+
 def _depths(X_WC, p_W):
     X_CW = invert_pose(X_WC)
     return p_W @ X_CW[2, :3] + X_CW[2, 3]
@@ -159,10 +168,7 @@ def triangulate_on_plane(K1, X_WC1, uv1, K2, X_WC2, uv2, plane, iterations=2):
     # p = M [X, Y, 1]: the plane's parametrisation.
     M = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [p1, p2, p4]])
     out = np.full((len(uv1), 3), np.nan)
-    views = []
-    for K, X_WC, uv in ((K1, X_WC1, uv1), (K2, X_WC2, uv2)):
-        X_CW = invert_pose(np.asarray(X_WC, float))
-        views.append((X_CW[:3, :3], X_CW[:3, 3], normalize_pixels(K, uv)))
+    views = [view[:3] for view in _views(K1, X_WC1, uv1, K2, X_WC2, uv2)]
     for i in range(len(uv1)):
         if not (np.all(np.isfinite(uv1[i])) and np.all(np.isfinite(uv2[i]))):
             continue
@@ -214,10 +220,7 @@ def triangulate_with_plane_prior(K1, X_WC1, uv1, K2, X_WC2, uv2, plane, plane_st
     sigma_plane = np.broadcast_to(np.asarray(plane_std_m, float), (len(uv1),))
     if np.any(~(sigma_plane > 0)):
         raise ValueError(f"plane_std_m must be > 0, got {plane_std_m}")
-    views = []
-    for K, X_WC, uv in ((K1, X_WC1, uv1), (K2, X_WC2, uv2)):
-        X_CW = invert_pose(np.asarray(X_WC, float))
-        views.append((X_CW[:3, :3], X_CW[:3, 3], normalize_pixels(K, uv), float(np.asarray(K)[0, 0])))
+    views = _views(K1, X_WC1, uv1, K2, X_WC2, uv2)
     out = np.full((len(uv1), 3), np.nan)
     plane_row = np.array([p1, p2, -1.0])
     for i in range(len(uv1)):
