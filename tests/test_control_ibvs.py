@@ -217,3 +217,19 @@ def test_plane_mode_keeps_servoing_on_camera_2_alone_when_camera_1_loses_the_poi
     assert alone.status == "ok" and alone.kept_rows.tolist() == [2, 3], alone
     cosine = alone.screw[:3] @ both.screw[:3] / np.linalg.norm(alone.screw[:3]) / np.linalg.norm(both.screw[:3])
     assert cosine > 0.95, f"camera 2 alone should move the point the same way (cos = {cosine:.3f})"
+
+
+def test_chord_lookahead_is_the_stereo_displacement_and_the_jacobian_one_its_linearization():
+    controller, X_start, X_goal, ref1, ref2, uv1, uv2, Z1, Z2 = plane_servo_setup(16)
+    linear = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN, lookahead="jacobian")
+    direction = X_goal[:3, 3] - X_start[:3, 3]
+    chord = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE).unconstrained_translation
+    np.testing.assert_allclose(chord, direction, atol=1e-9,
+                               err_msg="the chord look-ahead is the triangulated displacement itself")
+    normal = np.array([P_TRUE[0], P_TRUE[1], -1.0]) / np.linalg.norm([P_TRUE[0], P_TRUE[1], -1.0])
+    v = linear.step(uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE).unconstrained_translation
+    out_of_plane = np.degrees(np.arcsin(abs(v @ normal) / np.linalg.norm(v)))
+    assert 1e-3 < out_of_plane < 10.0, \
+        f"[J_v^3]^-1 (y_r - y) over a finite move is only nearly in the plane: {out_of_plane:.4f} deg"
+    with pytest.raises(ValueError, match="lookahead"):
+        IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", lookahead="exact")

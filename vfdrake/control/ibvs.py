@@ -71,9 +71,10 @@ class IbvsResult(NamedTuple):
     saturation_scale : float
         Factor applied by the speed saturation (1: none).
     unconstrained_translation : numpy.ndarray, shape (3,) or None
-        Plane mode only: ``[J_v^3]^+ (y_r - y)`` (no gain; y_r the look-ahead references if
-        given), the "look-ahead" velocity direction of eq. (2.51) for
-        :class:`~vfdrake.control.plane_rls.PlaneRls`.
+        Plane mode only: the "look-ahead" velocity direction of eq. (2.51) for
+        :class:`~vfdrake.control.plane_rls.PlaneRls`, toward y_r (the look-ahead references if
+        given), no gain: the triangulated displacement, m (``lookahead="chord"``), or
+        ``[J_v^3]^+ (y_r - y)`` (``"jacobian"``). None when it cannot be formed.
     """
 
     screw: np.ndarray
@@ -108,11 +109,20 @@ class IbvsController:
         Passed to :func:`~vfdrake.control.image_jacobian.damped_pinv`.
     remove_epipolar : bool
         Delete camera 2's v rows (thesis after eq. 2.19).
+    lookahead : {"chord", "jacobian"}
+        Plane mode's look-ahead velocity (eq. 2.51): "jacobian" is the thesis's
+        ``[J_v^3]^-1 (y_r - y)``; "chord" (default) the displacement from the features to the
+        references, both triangulated with the calibration. The thesis's premise is that the
+        servo moves the point on the straight line between them; the Jacobian is that line's
+        linearization at the current point, and over the 10-20 cm of a drawn segment at 2 m its
+        direction leaves the board by about 1 deg more than the chord's on the default rig
+        (drawing log, 0.2-0.5 deg for the chord beyond 10 cm from the dot).
     """
 
     def __init__(self, K1, K2, X_BC1, X_BC2, mode="4dof", gain=1.0,
                  max_translational_speed=np.inf, max_angular_speed=np.inf,
-                 damping=0.05, cond_limit=1e3, singular_cond_limit=1e8, remove_epipolar=True):
+                 damping=0.05, cond_limit=1e3, singular_cond_limit=1e8, remove_epipolar=True,
+                 lookahead="chord"):
         if mode not in IBVS_MODES:
             raise ValueError(f"mode must be one of {sorted(IBVS_MODES)}, got {mode!r}")
         if not (np.isfinite(gain) and gain > 0.0):
@@ -131,6 +141,22 @@ class IbvsController:
         self.cond_limit = float(cond_limit)
         self.singular_cond_limit = float(singular_cond_limit)
         self.remove_epipolar = bool(remove_epipolar)
+        if lookahead not in ("chord", "jacobian"):
+            raise ValueError(f"lookahead must be 'chord' or 'jacobian', got {lookahead!r}")
+        self.lookahead = lookahead
+
+    def _stereo_chord(self, y, target, n1):
+        """Mean displacement (3,) from the features to the targets, both triangulated (None if
+        a feature or a target cannot be triangulated in both cameras)."""
+        from ..vision.triangulation import triangulate_points
+        if y.size != 4 * n1:
+            return None
+        points = []
+        for stacked in (y, target):
+            uv = stacked.reshape(2, n1, 2)
+            points.append(triangulate_points(self.K1, self.X_BC1, uv[0], self.K2, self.X_BC2, uv[1]).p_W)
+        chord = np.mean(points[1] - points[0], axis=0)
+        return chord if np.all(np.isfinite(chord)) else None
 
     def jacobian(self, features_cam1, features_cam2, depths_cam1, depths_cam2, p_BR=None,
                  valid_cam1=None, valid_cam2=None):
@@ -230,7 +256,10 @@ class IbvsController:
             if lookahead_references is not None:
                 target = stack_stereo_features(*lookahead_references)
             if target.shape == y.shape and np.all(np.isfinite(target[kept])):
-                unconstrained = np.linalg.lstsq(J3, target[kept] - y[kept], rcond=None)[0]
+                if self.lookahead == "chord":
+                    unconstrained = self._stereo_chord(y, target, n1)
+                else:
+                    unconstrained = np.linalg.lstsq(J3, target[kept] - y[kept], rcond=None)[0]
         else:
             screw = expand_screw(reduced, IBVS_MODES[self.mode])
         screw, scale = saturate_screw(screw, self.max_translational_speed, self.max_angular_speed)

@@ -68,12 +68,13 @@ class IbvsControllerSystem(LeafSystem):
     ------------
     velocity_screw (6), predicted_image_velocity (4n, px/s: J rdot for the Kalman input,
     eq. 2.35), ibvs_status (4: [status code, condition number, image error RMS px, valid rows]),
-    lookahead_velocity (3: [J_v^3]^+ (y_r - y) in plane mode, y_r the look-ahead reference if
-    any, for the plane RLS eq. 2.51; NaN otherwise).
+    lookahead_velocity (3: in plane mode the look-ahead direction of eq. 2.51 toward y_r, the
+    look-ahead reference if any, for the plane RLS: the triangulated displacement, m, or
+    [J_v^3]^+ (y_r - y) with ``lookahead="jacobian"``; NaN otherwise).
     """
 
     def __init__(self, calibration, kinematics, model_points_G, gain=1.0, max_translational_speed=0.1,
-                 max_angular_speed=0.5, damping=0.05, cond_limit=1e3):
+                 max_angular_speed=0.5, damping=0.05, cond_limit=1e3, lookahead="chord"):
         super().__init__()
         self._K1, self._K2 = np.asarray(calibration["K1"]), np.asarray(calibration["K2"])
         self._X_BC1, self._X_BC2 = np.asarray(calibration["X_BC1"]), np.asarray(calibration["X_BC2"])
@@ -84,7 +85,7 @@ class IbvsControllerSystem(LeafSystem):
         self._controllers = {mode: IbvsController(self._K1, self._K2, self._X_BC1, self._X_BC2, mode=mode,
                                                   gain=gain, max_translational_speed=max_translational_speed,
                                                   max_angular_speed=max_angular_speed, damping=damping,
-                                                  cond_limit=cond_limit)
+                                                  cond_limit=cond_limit, lookahead=lookahead)
                              for mode in IBVS_MODES}
         self.DeclareVectorInputPort("feature_positions", 4 * n)
         self.DeclareVectorInputPort("feature_valid", 2 * n)
