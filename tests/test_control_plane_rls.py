@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from vfdrake.control.plane_rls import (
-    PlaneRls, contact_point_height, convergence_time, plane_offset_error_m, plane_slope_error_deg,
+    PlaneRls, contact_point_height, convergence_time, plane_offset_error_m, plane_prior_at, plane_prior_from_dots,
+    plane_slope_error_deg,
 )
 
 PERIOD = 1.0 / 30.0
@@ -105,3 +106,46 @@ def test_forgetting_factor_and_switches():
         PlaneRls(forgetting_factor=1.5)
     with pytest.raises(ValueError, match="positive definite"):
         PlaneRls(P0=(1.0, 0.0, 1.0))
+
+
+def height_at(theta, xy):
+    return theta[0] * xy[0] + theta[1] * xy[1] + theta[2]
+
+
+def test_prior_stated_at_the_board_tilts_about_the_board():
+    center = np.array([0.58, -0.02, 0.2])
+    tilt = (1.0, 0.0, 0.05)                     # a look-ahead row: slope 0.05 along X
+    centred = PlaneRls(*plane_prior_at(center), lookahead_std=0.01)
+    at_origin = PlaneRls((0.0, 0.0, 0.2), (4e-3, 4e-3, 4e-4), lookahead_std=0.01)
+    for rls in (centred, at_origin):
+        rls.add_lookahead(tilt)
+    assert centred.p_hat[0] > 0.04 and at_origin.p_hat[0] > 0.04, "the row must tilt both priors"
+    shift = abs(height_at(centred.p_hat, center) - 0.2)
+    assert shift < 1e-12, f"a slope row must not move the centred prior at the board, moved {shift * 1e3:.3f} mm"
+    drop = abs(height_at(at_origin.p_hat, center) - 0.2)
+    assert drop > 0.02, f"a prior stated at the base origin tilts about it: {drop * 1e3:.1f} mm at the board"
+
+
+def test_prior_from_planned_segments_sees_the_slope_across_every_segment():
+    rng = np.random.default_rng(3)
+    errors, mahalanobis = [], []
+    for _ in range(200):
+        dots = np.array([on_plane(xy) for xy in DOTS_XY])
+        dots[:, 2] += rng.normal(0.0, 1e-3, len(dots))       # stereo error along the normal, 1 mm
+        planned, P = plane_prior_from_dots(dots, dot_std_m=1e-3)
+        errors.append(plane_slope_error_deg(planned, P_TRUE))
+        delta = planned[:2] - P_TRUE[:2]
+        mahalanobis.append(delta @ np.linalg.solve(P[:2, :2], delta))
+        assert abs(height_at(planned, dots[:, :2].mean(axis=0)) - dots[:, 2].mean()) < 1e-12, \
+            "the segments carry no height: the prior stays at the dots' mean height"
+    horizontal_error = plane_slope_error_deg((0.0, 0.0, 0.0), P_TRUE)
+    median = float(np.median(errors))
+    assert median < 0.25 * horizontal_error, \
+        f"three 15 cm chords with 1 mm dot errors: median slope error {median:.2f} deg (horizontal: {horizontal_error:.2f})"
+    # The covariance is honest: the slope error's squared Mahalanobis norm averages 2 (two slopes).
+    assert 1.5 < np.mean(mahalanobis) < 2.5, f"mean squared Mahalanobis norm {np.mean(mahalanobis):.2f}, expected 2"
+    horizontal, P_h = plane_prior_from_dots(dots, dot_std_m=1e-3, use_segments=False)
+    assert np.allclose(horizontal[:2], 0.0) and np.allclose(P_h, plane_prior_at(dots.mean(axis=0))[1]), \
+        "without the segments the prior is the horizontal one"
+    with pytest.raises(ValueError, match="dots_B"):
+        plane_prior_from_dots(np.full((2, 3), np.nan))

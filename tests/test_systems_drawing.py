@@ -52,3 +52,18 @@ def test_lookahead_rows_wait_for_the_delay_after_the_first_contact():
 def test_without_delay_the_lookahead_acts_from_the_first_contact():
     early = plane_after(0.9, delay=0.0)
     assert early[0] > 0.01, f"with no delay the look-ahead tilts p1 at once, got {early[0]:.4g}"
+
+
+def test_reset_keeps_a_full_prior_covariance_and_caps_at_its_trace():
+    from vfdrake.control.plane_rls import plane_prior_at
+    estimator = PlaneEstimator(1 / 15, TipAt(), np.zeros(3), K_Z, p_hat0=[0.0, 0.0, 0.8])
+    context = estimator.CreateDefaultContext()
+    theta, P = plane_prior_at([1.1, -0.1, 0.8])
+    assert abs(P[0, 2]) > 1e-3, "a prior stated at the board correlates slope and p4"
+    estimator.reset(context, theta, P)
+    state = context.get_discrete_state_vector().CopyToVector()
+    np.testing.assert_allclose(state[3:12].reshape(3, 3), P, err_msg="reset must keep the off-diagonal terms")
+    assert np.isnan(state[12]) and state[13] == pytest.approx(np.trace(P)), state[12:]
+    estimator.reset(context, [0.0, 0.0, 0.8], (1e-3, 2e-3, 3e-4))
+    state = context.get_discrete_state_vector().CopyToVector()
+    np.testing.assert_allclose(state[3:12].reshape(3, 3), np.diag([1e-3, 2e-3, 3e-4]))

@@ -7,7 +7,9 @@ Starts with the pen held. Writes to ``--out`` (default ``out/draw``): ``metrics.
 ``sim_seconds``, ``wall_seconds``, ``realtime_factor``), the plots of thesis Figs. 3.10-3.15,
 ``replay.html`` (with the ink) and ``scenario.yaml``. ``--compare`` runs the ablations (no
 feed-forward; no RLS with the plane taken as horizontal; RLS without the look-ahead rows of
-eq. 2.51; 15 Hz against 30 Hz) and writes ``compare.md`` and ``compare.json``.
+eq. 2.51; look-ahead rows only while moving, without the planned segments; look-ahead along
+``[J_v^3]^-1 (y_r - y)`` instead of the stereo chord; 15 Hz against 30 Hz) and writes
+``compare.md`` and ``compare.json``.
 """
 from __future__ import annotations
 
@@ -165,6 +167,8 @@ ABLATIONS = {
     "no feed-forward (2.48)": {"feed_forward": False},
     "no RLS, plane horizontal": {"estimate_plane": False},
     "RLS without look-ahead rows (2.51)": {"lookahead_rows": False},
+    "look-ahead rows while moving only (no planned segments)": {"plan_rows": False},
+    "look-ahead along the Jacobian, not the stereo chord": {"lookahead_direction": "jacobian"},
 }
 COMPARE_KEYS = ["draw_phase", "force_rms_error_N", "force_max_N", "force_overshoot_N", "contact_lost_s", "plane_slope_error_deg",
                 "plane_slope_error_rms_deg",

@@ -9,8 +9,10 @@ Two kinds of regressor rows, each switchable:
 * contact rows (eq. 2.50): the contact point ``(X_m, Y_m, Z_c)`` with ``Z_c`` the kinematic tip
   height corrected by the spring compression ``F / k_z``, giving ``Z_c = (X_m, Y_m, 1) . theta``;
 * vision "look-ahead" rows (eq. 2.51): the unconstrained 3-DOF vision velocity
-  ``v = [J_v^3]^+ (y_r - y)`` is parallel to the plane, ``(p1, p2, -1) . v = 0``, i.e.
-  ``v_z = (v_x, v_y, 0) . theta``; each row is normalized by ``|v|``.
+  ``v = [J_v^3]^+ (y_r - y)`` (or the stereo displacement it linearizes) is parallel to the
+  plane, ``(p1, p2, -1) . v = 0``, i.e. ``v_z = (v_x, v_y, 0) . theta``; each row is normalized
+  by ``|v|``. :func:`plane_prior_from_dots` applies the same row to each planned segment between
+  the dots before the drawing starts.
 
 Rows are divided by their noise standard deviations (``contact_std_m``, ``lookahead_std``) so
 that P is the parameter covariance and ``P0`` a prior. The RLS recursion with forgetting factor
@@ -22,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "PlaneRls", "contact_point_height", "plane_normal", "plane_slope_error_deg",
+    "PlaneRls", "plane_prior_at", "plane_prior_from_dots", "contact_point_height", "plane_normal", "plane_slope_error_deg",
     "plane_offset_error_m", "convergence_time",
 ]
 
@@ -54,6 +56,69 @@ def plane_offset_error_m(p_hat, p_true, X, Y):
     X = np.asarray(X, dtype=float)
     Y = np.asarray(Y, dtype=float)
     return float(np.max(np.abs((a[0] - b[0]) * X + (a[1] - b[1]) * Y + (a[2] - b[2]))))
+
+
+def plane_prior_at(center_xyz, slope_variance=4e-3, height_variance=4e-4):
+    """Horizontal-plane prior (theta, P) whose uncertainty is stated at a point of the board.
+
+    ``theta = (0, 0, Z_c)``; P is the covariance of (p1, p2, p4) for independent slopes (variance
+    ``slope_variance`` each) and height at ``(X_c, Y_c)`` (``height_variance``, m^2): since
+    ``p4 = Z_c - p1 X_c - p2 Y_c``, a slope tilts the prior plane about the board's centre, not
+    about the base origin (which is a metre away and would move the plane at the board by
+    centimetres for a degree of tilt).
+
+    Returns
+    -------
+    theta : numpy.ndarray, shape (3,)
+    P : numpy.ndarray, shape (3, 3)
+    """
+    X_c, Y_c, Z_c = np.asarray(center_xyz, dtype=float).reshape(3)
+    A = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-X_c, -Y_c, 1.0]])
+    P = A @ np.diag([slope_variance, slope_variance, height_variance]) @ A.T
+    return np.array([0.0, 0.0, Z_c]), P
+
+
+def plane_prior_from_dots(dots_B, dot_std_m=2e-3, use_segments=True, slope_variance=4e-3,
+                          height_variance=4e-4):
+    """Prior (theta, P) for the drawing from the board dots found by stereo, before any contact.
+
+    Horizontal at the dots' mean height (:func:`plane_prior_at`); with ``use_segments`` one
+    look-ahead row (eq. 2.51) per planned segment, i.e. the chord from each dot to the next in
+    drawing order: the vision system will move the pen along it, so it lies in the plane. This
+    is eq. 2.51 applied to the whole plan at once rather than sample by sample (our extension):
+    the slope across the first segment, which no contact row sees until the second segment
+    starts, is known from the start.
+
+    Parameters
+    ----------
+    dots_B : array_like, shape (n, 3)
+        Triangulated dots in drawing order, m, base frame.
+    dot_std_m : float
+        Stereo error of a dot along the board normal, m (a chord of length L has a slope
+        standard deviation ``sqrt(2) dot_std_m / L``). The default rig measures about 1.2 mm.
+    use_segments : bool
+        False: the horizontal prior alone (the ablation without look-ahead rows).
+
+    Returns
+    -------
+    theta : numpy.ndarray, shape (3,)
+    P : numpy.ndarray, shape (3, 3)
+    """
+    dots = np.asarray(dots_B, dtype=float).reshape(-1, 3)
+    if len(dots) == 0 or not np.all(np.isfinite(dots)):
+        raise ValueError(f"dots_B must be finite points (n, 3) with n >= 1, got {dots.tolist()}")
+    if not dot_std_m > 0.0:
+        raise ValueError(f"dot_std_m must be positive, got {dot_std_m}")
+    theta, P = plane_prior_at(dots.mean(axis=0), slope_variance, height_variance)
+    if not use_segments:
+        return theta, P
+    rls = PlaneRls(theta, P, keep_history=False, max_covariance_trace=np.inf, min_lookahead_speed=1e-6)
+    for start, end in zip(dots[:-1], dots[1:]):
+        length = float(np.linalg.norm(end - start))
+        if length > 1e-6:
+            rls.lookahead_std = np.sqrt(2.0) * dot_std_m / length
+            rls.add_lookahead(end - start)
+    return rls.theta, rls.P
 
 
 def contact_point_height(Z_m, force, k_z, press_direction_z=-1.0):

@@ -20,7 +20,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from ..camera import project_points
-from ..control.plane_rls import plane_slope_error_deg
+from ..control.plane_rls import plane_prior_from_dots, plane_slope_error_deg
 from ..geometry import invert_pose, transform_points
 from ..runio import progress
 from ..station import build_station
@@ -49,6 +49,9 @@ class DrawOptions:
     feed_forward: bool = True            # eq. 2.48 (the Z part of the constrained screw)
     estimate_plane: bool = True          # RLS (2.50); False: plane taken horizontal
     lookahead_rows: bool = True          # eq. 2.51
+    lookahead_direction: str = "chord"   # "chord" (stereo displacement) or "jacobian" ([J_v^3]^-1 (y_r - y))
+    plan_rows: bool = True               # eq. 2.51 on the planned segments between the detected dots
+    plan_dot_std_m: float = 2e-3         # stereo error of a detected dot along the board normal, m
     force_limit_N: float = 15.0
     hover_height: float = 0.03           # m above the first dot before the guarded approach
     dark_threshold: float = 70.0         # I_t of the dot extraction, gray levels
@@ -103,7 +106,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     tracker.set_name("pen_marker_tracker")
     ibvs = builder.AddSystem(IbvsControllerSystem(calibration, station.kinematics, marker_in_tool_frame()[None, :],
                                                   gain=options.vision_gain, max_translational_speed=0.1,
-                                                  max_angular_speed=0.2))
+                                                  max_angular_speed=0.2, lookahead=options.lookahead_direction))
     ibvs.set_name("ibvs")
     pipeline = builder.AddSystem(ForcePipeline(h, pen_axis_S=[1.0, 0.0, 0.0], cutoff_hz=options.force_filter_hz))
     pipeline.set_name("ft_pipeline")
@@ -193,6 +196,8 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
         "force": LogVectorOutput(pipeline.GetOutputPort("contact_force"), builder, h),
         "force_raw": LogVectorOutput(pipeline.GetOutputPort("raw_contact_force"), builder, h),
         "plane": LogVectorOutput(estimator.GetOutputPort("plane_estimate"), builder, h),
+        "lookahead_velocity": LogVectorOutput(ibvs.GetOutputPort("lookahead_velocity"), builder, h),
+        "lookahead_reference": LogVectorOutput(supervisor.GetOutputPort("lookahead_reference"), builder, h),
         "truth_force_W": LogVectorOutput(sd.GetOutputPort("truth_tip_contact_force_W"), builder, 0.01),
         "force_reference": LogVectorOutput(force_ref_port, builder, h),
     })
@@ -445,8 +450,11 @@ def run_draw(scenario, calibration, options=None, meshcat=None, sim_seconds=90.0
             targets = targets[:keep + 1]
     if len(spec["dots_B"]) >= 2 and np.all(np.isfinite(spec["tip_uv"])):
         fit = spec["plane_fit"]
-        p_hat0 = np.array([0.0, 0.0, float(np.mean(spec["dots_B"][:, 2]))])
-        draw.estimator.reset(draw.estimator.GetMyMutableContextFromRoot(context), p_hat0, (4e-3, 4e-3, 4e-4))
+        use_plan = options.estimate_plane and options.lookahead_rows and options.plan_rows
+        p_hat0, P0 = plane_prior_from_dots(spec["dots_B"], options.plan_dot_std_m, use_segments=use_plan)
+        if use_plan:
+            metrics["plane_from_planned_segments"] = list(map(float, p_hat0))
+        draw.estimator.reset(draw.estimator.GetMyMutableContextFromRoot(context), p_hat0, P0)
         draw.tracker.set_feature_positions(draw.tracker.GetMyMutableContextFromRoot(context), spec["tip_uv"])
         draw.supervisor.set_targets(sup_context, targets, dots_uv=np.hstack(spec["dots_uv_measured"]),
                                     marker_offset_B=marker_offset,

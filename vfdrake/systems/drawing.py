@@ -176,9 +176,12 @@ class PlaneEstimator(LeafSystem):
     say): until the contact rows anchor the plane at the pen, rows toward the first dot, which
     carry that dot's stereo depth error, tilt the plane the force loop is settling on (default
     scenario: first-contact overshoot 0.15 N with them from the start, 0.07 N without).
+    The drawing starts it (:meth:`reset`) from
+    :func:`~vfdrake.control.plane_rls.plane_prior_from_dots`: horizontal at the detected dots,
+    its uncertainty stated at the board, tilted by the look-ahead rows of the planned segments.
     Outputs: plane_estimate (3: p1, p2, p4), plane_covariance (9: P row-major, the RLS's
-    covariance of p_hat). The state holds p_hat (3), P (9) and the first contact row's time
-    (1, NaN before).
+    covariance of p_hat). The state holds p_hat (3), P (9), the first contact row's time
+    (1, NaN before) and the cap on trace(P) (1: trace(P0)).
     """
 
     def __init__(self, period, kinematics, tip_G, k_z, p_hat0, P0=(4e-3, 4e-3, 4e-4), forgetting_factor=1.0,
@@ -190,7 +193,7 @@ class PlaneEstimator(LeafSystem):
         self._r = float(tip_radius)
         self._options = dict(forgetting_factor=forgetting_factor, use_contact_rows=use_contact_rows,
                              use_lookahead_rows=use_lookahead_rows, contact_std_m=contact_std_m,
-                             lookahead_std=lookahead_std, keep_history=False, max_covariance_trace=float(np.sum(P0)))
+                             lookahead_std=lookahead_std, keep_history=False)
         self._fixed = bool(fixed)
         self._F_min, self._depth_std, self._min_v = float(contact_force_min), float(depth_std_m), float(min_lookahead_m)
         self._lookahead_delay = float(lookahead_after_contact_s)
@@ -199,16 +202,22 @@ class PlaneEstimator(LeafSystem):
         self.DeclareVectorInputPort("lookahead_velocity", 3)
         self.DeclareVectorInputPort("estimator_enable", 1)
         self.DeclareVectorInputPort("feature_valid", 2)
-        initial = np.concatenate([np.asarray(p_hat0, float), np.diag(P0).ravel(), [np.nan]])
-        self._state = self.DeclareDiscreteState(initial)
+        self._state = self.DeclareDiscreteState(self._initial_state(p_hat0, P0))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("plane_estimate", 3, self._calc, prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("plane_covariance", 9, lambda context, output: output.SetFromVector(
             context.get_discrete_state(self._state).get_value()[3:12]), prerequisites_of_calc={self.xd_ticket()})
 
+    @staticmethod
+    def _initial_state(p_hat0, P0):
+        P0 = np.asarray(P0, float)
+        P0 = np.diag(P0) if P0.shape == (3,) else P0.reshape(3, 3)
+        return np.concatenate([np.asarray(p_hat0, float).reshape(3), P0.ravel(), [np.nan, np.trace(P0)]])
+
     def reset(self, context, p_hat0, P0):
-        context.get_mutable_discrete_state(self._state).set_value(
-            np.concatenate([np.asarray(p_hat0, float), np.diag(P0).ravel(), [np.nan]]))
+        """Restart the estimate at ``p_hat0`` (3,) with covariance ``P0`` ((3,) diagonal or (3, 3));
+        the covariance-trace cap (anti wind-up under forgetting) becomes trace(P0)."""
+        context.get_mutable_discrete_state(self._state).set_value(self._initial_state(p_hat0, P0))
 
     def _calc(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._state).get_value()[:3])
@@ -218,7 +227,7 @@ class PlaneEstimator(LeafSystem):
         enable = int(round(self.GetInputPort("estimator_enable").Eval(context)[0]))
         if self._fixed or enable == 0:
             return
-        rls = PlaneRls(p_hat0=x[:3], P0=x[3:12].reshape(3, 3), **self._options)
+        rls = PlaneRls(p_hat0=x[:3], P0=x[3:12].reshape(3, 3), max_covariance_trace=x[13], **self._options)
         q = self.GetInputPort("joint_position_measured").Eval(context)
         F = self.GetInputPort("contact_force").Eval(context)[0]
         p_tip = transform_points(self._kin.fk_tool(q), self._tip_G[None, :])[0] - np.array([0, 0, self._r])
@@ -236,7 +245,7 @@ class PlaneEstimator(LeafSystem):
                 rls.lookahead_std = max(self._options["lookahead_std"], self._depth_std / speed)
                 rls.add_lookahead(v, t=context.get_time())
         discrete_state.get_mutable_vector(self._state).set_value(
-            np.concatenate([rls.theta, rls.P.ravel(), [t_contact]]))
+            np.concatenate([rls.theta, rls.P.ravel(), [t_contact, x[13]]]))
 
 
 class DrawSupervisor(LeafSystem):
