@@ -74,6 +74,10 @@ def test_drawing_the_default_dots_at_2_N():
     assert metrics["contact_lost_s"] == 0.0, metrics
     assert metrics["dot_error_max_mm"] < 3.0, metrics
     assert metrics["plane_slope_error_deg"] < 0.2, metrics
+    # The planned segments' look-ahead rows see the slope across the first segment before any
+    # contact row does: without them the plane error while drawing is about 1.5 deg (the tilt
+    # across segment 1 until segment 2 starts), with them about 0.15 deg.
+    assert metrics["plane_slope_error_rms_deg"] < 0.5, metrics["plane_slope_error_rms_deg"]
 
 
 @pytest.mark.slow

@@ -34,7 +34,7 @@ GRASP_KEYS = ["grasp_success", "grasp_image_error_px", "grasp_position_error_x_m
               "grasp_position_error_z_mm", "grasp_rotation_error_deg", "grasp_converged_s"]
 DRAW_KEYS = ["draw_phase", "force_rms_error_N", "force_max_N", "force_overshoot_N", "contact_lost_s",
              "line_deviation_max_mm", "line_deviation_rms_mm", "dot_error_max_mm", "plane_slope_error_deg",
-             "plane_offset_error_mm", "p_hat", "plane_converged_s"]
+             "plane_offset_error_mm", "p_hat", "plane_converged_s", "plane_slope_error_rms_deg"]
 
 
 def run(args):
