@@ -200,7 +200,7 @@ def operating_context(diagram, force_reference):
     F_r with the F/T pipeline's filter settled on F_r (the station model starts there)."""
     context = diagram.CreateDefaultContext()
     pipeline = diagram.GetSubsystemByName("ft_pipeline")
-    pipeline.GetMyMutableContextFromRoot(context).SetDiscreteState([float(force_reference)])
+    pipeline.GetMyMutableContextFromRoot(context).SetDiscreteState([float(force_reference)] * 2)
     diagram.get_input_port(0).FixValue(context, [float(force_reference)])
     return context
 

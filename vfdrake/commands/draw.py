@@ -8,7 +8,8 @@ Starts with the pen held. Writes to ``--out`` (default ``out/draw``): ``metrics.
 ``replay.html`` (with the ink) and ``scenario.yaml``. ``--compare`` runs the ablations (no
 feed-forward; no RLS with the plane taken as horizontal; RLS without the look-ahead rows of
 eq. 2.51; look-ahead rows only while moving, without the planned segments; look-ahead along
-``[J_v^3]^-1 (y_r - y)`` instead of the stereo chord; 15 Hz against 30 Hz) and writes
+``[J_v^3]^-1 (y_r - y)`` instead of the stereo chord; the force along the pen axis (the
+thesis's F_z) instead of the estimated board normal; 15 Hz against 30 Hz) and writes
 ``compare.md`` and ``compare.json``.
 """
 from __future__ import annotations
@@ -169,6 +170,7 @@ ABLATIONS = {
     "RLS without look-ahead rows (2.51)": {"lookahead_rows": False},
     "look-ahead rows while moving only (no planned segments)": {"plan_rows": False},
     "look-ahead along the Jacobian, not the stereo chord": {"lookahead_direction": "jacobian"},
+    "force measured along the pen axis, not the board normal": {"force_along_normal": False},
 }
 COMPARE_KEYS = ["draw_phase", "force_rms_error_N", "force_max_N", "force_overshoot_N", "contact_lost_s", "plane_slope_error_deg",
                 "plane_slope_error_rms_deg",

@@ -24,7 +24,8 @@ from ..control.plane_rls import plane_prior_from_dots, plane_slope_error_deg
 from ..geometry import invert_pose, transform_points
 from ..runio import progress
 from ..station import build_station
-from ..systems.drawing import DRAW_PHASES, DrawSupervisor, ForceLoop, ForcePipeline, PlaneEstimator
+from ..systems.drawing import (DRAW_PHASES, BoardNormalInSensorFrame, DrawSupervisor, ForceLoop, ForcePipeline,
+                               PlaneEstimator)
 from ..systems.feature_tracker import FeatureTracker
 from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..systems.image_mask import StaticDotMask
@@ -53,6 +54,8 @@ class DrawOptions:
     plan_rows: bool = True               # eq. 2.51 on the planned segments between the detected dots
     plan_dot_std_m: float = 2e-3         # stereo error of a detected dot along the board normal, m
     force_limit_N: float = 15.0
+    tare_seconds: float = 0.5            # F/T tare at rest before the transport (averaging time)
+    force_along_normal: bool = True      # measure the force along the estimated board normal (else the pen axis)
     hover_height: float = 0.03           # m above the first dot before the guarded approach
     dark_threshold: float = 70.0         # I_t of the dot extraction, gray levels
     targets_on_plane: bool = True        # dot references recomputed on the estimated plane
@@ -118,7 +121,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
         h, station.kinematics, tip_G, k_z, p_hat0=[0.0, 0.0, 0.0], use_lookahead_rows=options.lookahead_rows,
         tip_radius=features("pen")["tip_radius"], fixed=not options.estimate_plane))
     estimator.set_name("plane_rls")
-    supervisor = builder.AddSystem(DrawSupervisor(h, force_limit=options.force_limit_N,
+    supervisor = builder.AddSystem(DrawSupervisor(h, force_limit=options.force_limit_N, tare_seconds=options.tare_seconds,
                                                   lookahead=options.lookahead_rows, draw_speed=options.draw_speed,
                                                   calibration=calibration if options.targets_on_plane else None))
     supervisor.set_name("draw_supervisor")
@@ -159,6 +162,12 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     C(trajectory.GetOutputPort("commanded_screw"), ibvs.GetInputPort("commanded_screw"))
     C(estimator.GetOutputPort("plane_estimate"), ibvs.GetInputPort("plane_estimate"))
     C(sd.GetOutputPort("ft_wrench"), pipeline.GetInputPort("ft_wrench"))
+    if options.force_along_normal:
+        normal_axis = builder.AddSystem(BoardNormalInSensorFrame(station.kinematics))
+        normal_axis.set_name("board_normal_in_sensor_frame")
+        C(estimator.GetOutputPort("plane_estimate"), normal_axis.GetInputPort("plane_estimate"))
+        C(sd.GetOutputPort("joint_position_measured"), normal_axis.GetInputPort("joint_position_measured"))
+        C(normal_axis.GetOutputPort("force_axis_S"), pipeline.GetInputPort("force_axis_S"))
     C(ibvs.GetOutputPort("velocity_screw"), loop.GetInputPort("vision_screw"))
     C(pipeline.GetOutputPort("contact_force"), loop.GetInputPort("contact_force"))
     C(supervisor.GetOutputPort("force_mode"), loop.GetInputPort("force_mode"))
@@ -171,7 +180,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
     C(trajectory.GetOutputPort("joint_velocity_command"), sd.GetInputPort("joint_velocity_command"))
     C(sd.GetOutputPort("joint_position_measured"), estimator.GetInputPort("joint_position_measured"))
     C(tracker.GetOutputPort("feature_valid"), estimator.GetInputPort("feature_valid"))
-    C(pipeline.GetOutputPort("contact_force"), estimator.GetInputPort("contact_force"))
+    C(pipeline.GetOutputPort("pen_axis_force"), estimator.GetInputPort("contact_force"))     # the spring's force
     C(ibvs.GetOutputPort("lookahead_velocity"), estimator.GetInputPort("lookahead_velocity"))
     C(supervisor.GetOutputPort("estimator_enable"), estimator.GetInputPort("estimator_enable"))
     C(pipeline.GetOutputPort("contact_force"), supervisor.GetInputPort("contact_force"))
