@@ -110,6 +110,25 @@ def supervisor_in_draw(force_limit_samples=2):
     return sup, simulator, context
 
 
+def test_the_guarded_approach_needs_two_samples_above_the_contact_threshold():
+    sup, simulator, context = supervisor_in_draw()
+    sup.GetInputPort("contact_force").FixValue(context, [0.0])
+    sup.GetInputPort("ibvs_status").FixValue(context, [0.0, 10.0, 0.1, 3.0])   # above the first dot
+    simulator.AdvanceTo(context.get_time() + 1.0)
+    assert sup.phase_name(context) == "approach", sup.log
+    sup.GetInputPort("contact_force").FixValue(context, [0.6])                # one noisy sample in the air
+    simulator.AdvanceTo(context.get_time() + 1 / 15)
+    sup.GetInputPort("contact_force").FixValue(context, [0.1])
+    simulator.AdvanceTo(context.get_time() + 0.5)
+    assert sup.phase_name(context) == "approach", f"one sample above 0.5 N declared contact: {sup.log[-1]}"
+    sup.GetInputPort("contact_force").FixValue(context, [0.6])
+    first = np.ceil(context.get_time() * 15 - 1e-9) / 15                     # the next sample instant
+    simulator.AdvanceTo(context.get_time() + 2 / 15)
+    assert sup.phase_name(context) == "draw" and "2 samples" in sup.log[-1][2], sup.log[-1]
+    assert sup.first_contact_time(context) == pytest.approx(first, abs=1e-9), \
+        "the first contact time is that of the first sample above the threshold"
+
+
 def test_a_single_force_spike_above_the_limit_does_not_stop_two_samples_do():
     """15 N limit: one sample at 25 N (a spike) is tolerated, two at 16 N or one above 30 N stop."""
     sup, simulator, context = supervisor_in_draw()

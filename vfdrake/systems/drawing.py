@@ -323,8 +323,14 @@ class DrawSupervisor(LeafSystem):
                  segment_done_px=0.25, segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0,
                  lost_samples=8, lift_seconds=1.5, lookahead=True, settle_seconds=0.4, transport_speed=0.08,
                  draw_speed=0.02, calibration=None, force_limit_samples=2, hard_force_limit=None,
-                 stall_seconds=2.0, stall_px=1.0, tare_seconds=0.5):
+                 stall_seconds=2.0, stall_px=1.0, tare_seconds=0.5, contact_samples=2):
         super().__init__()
+        # The guarded approach declares contact after contact_samples consecutive samples above
+        # contact_threshold: in free air the filtered F/T noise has a std of about 0.15 N (the
+        # thesis's low signal-to-noise ratio), so single samples reach 0.5 N (a sweep trial went
+        # into force control 2 s before touching the board); the board adds about 0.27 N per
+        # sample at the approach speed, so the second sample costs little overshoot.
+        self._contact_samples = max(1, int(contact_samples))
         # The tare averages the sensor over tare_seconds at rest: its error is a force bias for
         # the whole drawing (default F/T noise, 200 seeds: std 0.022 N over 0.5 s, 0.011 N over
         # 2 s; draw --compare with 2 s: force RMS 0.049 N instead of 0.060 N on the default seed).
@@ -574,10 +580,12 @@ class DrawSupervisor(LeafSystem):
             if x[3] >= 3 and t - x[2] > self._settle:
                 go("approach", f"above the first dot (|e| {err_max:.2f} px): guarded approach")
         elif phase == "approach":
-            if F > self._contact:
-                x[6] = t
+            x[3] = x[3] + 1 if F > self._contact else 0
+            if x[3] >= self._contact_samples:
+                x[6] = t - (self._contact_samples - 1) * self._h     # the first sample above
                 x[1] = 2 if int(x[5]) > 2 else 1
-                go("draw", f"contact at {F:.2f} N: drawing segment 1")
+                go("draw", f"contact at {F:.2f} N ({int(x[3])} samples above {self._contact:.2f} N): "
+                           "drawing segment 1")
         elif phase == "draw":
             x[3] = x[3] + 1 if err_max < self._seg_px else 0
             counts = discrete_state.get_mutable_vector(self._counts).get_value().copy()
