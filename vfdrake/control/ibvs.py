@@ -15,6 +15,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from ..geometry import check_pose
+from ..vision.triangulation import triangulate_points
 from .image_jacobian import (
     damped_pinv, expand_screw, plane_constrained_jacobian, select_dof, stack_stereo_features,
     stereo_jacobian,
@@ -148,7 +149,6 @@ class IbvsController:
     def _stereo_chord(self, y, target, n1):
         """Mean displacement (3,) from the features to the targets, both triangulated (None if
         a feature or a target cannot be triangulated in both cameras)."""
-        from ..vision.triangulation import triangulate_points
         if y.size != 4 * n1:
             return None
         points = []

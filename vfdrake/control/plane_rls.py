@@ -24,8 +24,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "PlaneRls", "plane_prior_at", "plane_prior_from_dots", "contact_point_height", "plane_normal", "plane_slope_error_deg",
-    "plane_offset_error_m", "convergence_time",
+    "PlaneRls", "plane_prior_at", "plane_prior_from_dots", "contact_point_height", "plane_normal",
+    "plane_slope_error_deg", "plane_offset_error_m", "convergence_time",
 ]
 
 

@@ -205,8 +205,6 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None):
         "force": LogVectorOutput(pipeline.GetOutputPort("contact_force"), builder, h),
         "force_raw": LogVectorOutput(pipeline.GetOutputPort("raw_contact_force"), builder, h),
         "plane": LogVectorOutput(estimator.GetOutputPort("plane_estimate"), builder, h),
-        "lookahead_velocity": LogVectorOutput(ibvs.GetOutputPort("lookahead_velocity"), builder, h),
-        "lookahead_reference": LogVectorOutput(supervisor.GetOutputPort("lookahead_reference"), builder, h),
         "truth_force_W": LogVectorOutput(sd.GetOutputPort("truth_tip_contact_force_W"), builder, 0.01),
         "force_reference": LogVectorOutput(force_ref_port, builder, h),
     })

@@ -20,10 +20,11 @@ from pydrake.autodiffutils import AutoDiffXd
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ..control.force_law import force_rate
-from ..control.plane_rls import PlaneRls
+from ..control.plane_rls import PlaneRls, plane_normal
 from ..geometry import transform_points
 
-__all__ = ["ForcePipeline", "ForcePipeline_", "BoardNormalInSensorFrame", "ForceLoop", "ForceLoop_", "PlaneEstimator", "DrawSupervisor", "DRAW_PHASES", "FORCE_MODES"]
+__all__ = ["ForcePipeline", "ForcePipeline_", "BoardNormalInSensorFrame", "ForceLoop", "ForceLoop_", "PlaneEstimator",
+           "DrawSupervisor", "DRAW_PHASES", "FORCE_MODES"]
 
 #: ``force_mode`` codes of :class:`ForceLoop`.
 FORCE_MODES = {0: "vision only", 1: "guarded approach", 2: "force control (2.49)", 3: "retract", 4: "stop"}
@@ -127,6 +128,8 @@ class BoardNormalInSensorFrame(LeafSystem):
     plane estimate, which the drawing has.
 
     Inputs: plane_estimate (3: p1, p2, p4), joint_position_measured (6). Output: force_axis_S (3).
+    ``R_GS`` is the sensor's orientation in the tool frame (identity on this station: the sensor
+    frame is the flange's, and the tool frame only moves along its z).
     """
 
     def __init__(self, kinematics, R_GS=np.eye(3)):
@@ -137,7 +140,6 @@ class BoardNormalInSensorFrame(LeafSystem):
         self.DeclareVectorOutputPort("force_axis_S", 3, self._calc)
 
     def _calc(self, context, output):
-        from ..control.plane_rls import plane_normal
         p_hat = self.GetInputPort("plane_estimate").Eval(context)
         R_BS = self._kin.fk_tool(self.GetInputPort("joint_position_measured").Eval(context))[:3, :3] @ self._R_GS
         output.SetFromVector(R_BS.T @ -plane_normal(p_hat))
@@ -214,8 +216,9 @@ class PlaneEstimator(LeafSystem):
     and, while the pen moves toward the next dot, a look-ahead row from the unconstrained 3-DOF
     vision velocity (the "look-ahead" of the vision system).
 
-    Inputs: joint_position_measured (6), contact_force (1, N, along the pen axis: the spring's force), lookahead_velocity (3),
-    estimator_enable (1: 0 off, 1 contact rows only, 2 contact + look-ahead), feature_valid (2).
+    Inputs: joint_position_measured (6), contact_force (1, N, along the pen axis: the spring's
+    force), lookahead_velocity (3), estimator_enable (1: 0 off, 1 contact rows only, 2 contact +
+    look-ahead), feature_valid (2).
 
     Contact rows are added only in contact (F above ``contact_force_min``). A look-ahead row
     v / |v| is added only when both cameras measured the pen this sample; its standard deviation
@@ -333,7 +336,8 @@ class DrawSupervisor(LeafSystem):
         self._contact_samples = max(1, int(contact_samples))
         # The tare averages the sensor over tare_seconds at rest: its error is a force bias for
         # the whole drawing (default F/T noise, 200 seeds: std 0.022 N over 0.5 s, 0.011 N over
-        # 2 s; draw --compare with 2 s: force RMS 0.049 N instead of 0.060 N on the default seed).
+        # 2 s). Force RMS with 2 s against 0.5 s, seeds 0 / 1 / 2: 0.034 / 0.046 / 0.040 N against
+        # 0.040 / 0.039 / 0.044 N (no consistent gain; other per-run offsets of ~0.02 N remain).
         self._tare_seconds = float(tare_seconds)
         # Force safety stop: above force_limit for force_limit_samples consecutive samples, or
         # above hard_force_limit (default 2 x force_limit) once. A spike shorter than one F/T
