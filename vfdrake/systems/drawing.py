@@ -502,8 +502,7 @@ class DrawSupervisor(LeafSystem):
         uv = x[self._G0 + 4 * j:self._G0 + 4 * j + 4]
         offset = x[self._G0 + 4 * self._max:self._G0 + 4 * self._max + 3]
         r = x[self._G0 + 4 * self._max + 3]
-        n = np.array([-p_hat[0], -p_hat[1], 1.0])
-        n /= np.linalg.norm(n)
+        n = plane_normal(p_hat)
         cal = self._calibration
         args = (cal["K1"], cal["X_BC1"], uv[None, :2], cal["K2"], cal["X_BC2"], uv[None, 2:])
         if P is None:
