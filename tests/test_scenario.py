@@ -24,7 +24,8 @@ def test_default_scenario_is_the_thesis_setup():
     baseline = np.linalg.norm(np.subtract(s.cameras[0].position, s.cameras[1].position))
     assert baseline == pytest.approx(0.7, abs=0.01), "thesis 3.3: b ~ 0.7 m"
     assert s.cameras[0].capture_offset_s != s.cameras[1].capture_offset_s, "cameras are unsynchronized"
-    assert s.pen.tip_stiffness_N_per_m == pytest.approx(400.0)
+    assert s.control.pen_stiffness_N_per_m == pytest.approx(400.0), "the controller assumes the thesis's k_z"
+    assert s.pen.tip_stiffness_N_per_m == pytest.approx(450.0), "the plant's pen is 11 % stiffer"
 
 
 def test_default_cameras_toe_in_about_12_degrees_and_about_2_m_away():

@@ -1,5 +1,6 @@
 """The simulation station: rendered features, pen contact force and sign, servo, bad input."""
 import dataclasses as dc
+import math
 
 import cv2
 import numpy as np
@@ -10,9 +11,12 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from vfdrake.camera import project_points
 from vfdrake.geometry import transform_points
-from vfdrake.scenario import ScenarioError, load_scenario
-from vfdrake.station import add_joint_trajectory_source, build_station, identify_servo_time_constant, start_simulation
+from vfdrake.scenario import ScenarioError, default_scenario_path, load_scenario
+from vfdrake.station import add_joint_trajectory_source, add_joint_velocity_profile, build_station, identify_servo_time_constant, start_simulation
 from vfdrake.tool_geometry import R_WG_drawing, X_PG_grasp, features, pen_dots_P, tool_pose_for_tip
+
+#: The matched lab (no servo imperfections): the servo tests add exactly the one they test.
+IDEAL = default_scenario_path().parent / "ideal.yaml"
 
 
 def feature_points_W(station, context):
@@ -85,8 +89,8 @@ def test_dots_are_at_least_3_px_in_radius(rendered):
 
 
 def press_scenario():
-    s = load_scenario()
-    s = dc.replace(s, pen=dc.replace(s.pen, start="gripper"),
+    s = load_scenario(IDEAL)                  # the 400 N/m pen (default.yaml's plant pen is 450 N/m)
+    s = dc.replace(s, pen=dc.replace(s.pen, start="gripper", grasp_offset_m=[], grasp_offset_deg=0.0),
                    force_sensor=dc.replace(s.force_sensor, noise_std_N=0.0, noise_std_Nm=0.0, tare_time_s=0.3),
                    image=dc.replace(s.image, noise_sigma_gray=0.0))
     return s
@@ -151,6 +155,185 @@ def test_servo_velocity_step_is_first_order_with_T_rob_about_100_ms():
     result = identify_servo_time_constant(load_scenario())
     assert 0.08 <= result["servo_time_constant_s"] <= 0.12, result
     assert result["fit_rms_rad_per_s"] < 0.02, f"response not close to first order: {result}"
+
+
+# --- the robot's servo (issue 15, item 1): delay, hold, limits, friction ---
+
+#: Values of the kind recommended for the thesis's IRB 2000 (vfdrake/station.py, the comment
+#: block above _limited_servo_system).
+SERVO_DELAY_S, SERVO_SAMPLE_PERIOD_S = 0.012, 0.004
+SPEED_LIMIT_DEG_S = [115.0, 115.0, 115.0, 280.0, 300.0, 400.0]
+ACCELERATION_LIMIT_DEG_S2 = [1150.0, 1150.0, 1150.0, 2800.0, 3000.0, 4000.0]
+COULOMB_NM, VISCOUS_NMS = [40.0, 40.0, 25.0, 5.0, 5.0, 3.0], [30.0, 30.0, 20.0, 2.0, 2.0, 1.0]
+
+
+def with_robot(s, **robot):
+    return dc.replace(s, robot=dc.replace(s.robot, **robot))
+
+
+def joint_response(s, times, velocities, joint=0, duration=None):
+    """(t, q, v, q_end) of ``joint`` (rad, rad/s; 1 kHz) under a piecewise-constant velocity
+    reference (``velocities[i]`` from ``times[i]``; 0 before) with its consistent position ramp;
+    ``q_end`` is where the position reference ends."""
+    from pydrake.systems.primitives import LogVectorOutput
+    station = build_station(s, cameras=False, check_visibility=False)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    q0 = np.radians(s.robot.q_initial_deg)
+    velocity = np.concatenate([velocities, [velocities[-1]]])
+    q = add_joint_velocity_profile(builder, station, q0, joint, times, velocity)
+    q_log = LogVectorOutput(station.diagram.GetOutputPort("joint_position_measured"), builder, s.time_step)
+    v_log = LogVectorOutput(station.diagram.GetOutputPort("joint_velocity_measured"), builder, s.time_step)
+    simulator, context, _ = start_simulation(builder.Build(), station)
+    simulator.AdvanceTo(times[-1] if duration is None else duration)
+    return (q_log.FindLog(context).sample_times(), q_log.FindLog(context).data()[joint],
+            v_log.FindLog(context).data()[joint], q[joint, -1])
+
+
+def test_with_every_servo_imperfection_off_the_servo_is_the_linear_cascade_of_before():
+    from pydrake.systems.primitives import LinearSystem
+    from vfdrake.station import _servo_system
+    s = load_scenario(IDEAL)
+    r = s.robot
+    assert (r.servo_delay_s, r.servo_sample_period_s) == (0.0, 0.0) and not (
+        r.joint_speed_limit_deg_s or r.joint_acceleration_limit_deg_s2 or r.joint_coulomb_friction_Nm
+        or r.joint_viscous_friction_Nms), "ideal.yaml's servo imperfections are off (else update this test)"
+    station = build_station(s, cameras=False)
+    names = {station.diagram.GetSystems()[i].get_name() for i in range(len(station.diagram.GetSystems()))}
+    assert not names & {"servo_reference_delay", "servo_reference_hold", "joint_coulomb_friction"}, names
+    servo = station.diagram.GetSubsystemByName("joint_servo")
+    reference = _servo_system(s.time_step, r.servo_velocity_time_constant_s, r.servo_position_gain)
+    assert isinstance(servo, LinearSystem)
+    for name in ("A", "B", "C", "D"):
+        assert np.array_equal(getattr(servo, name)(), getattr(reference, name)()), f"servo matrix {name} changed"
+    context = station.plant.CreateDefaultContext()
+    assert all(station.plant.GetJointByName(j, station.arm).GetDamping(context) == 0.0 for j in
+               ("joint1", "joint6")), "no joint damping without viscous friction"
+    # The figures the station gave before issue 15: T = 99.94 ms and a 1.04 ms dead time (the
+    # plant's one-step pipeline), a near-perfect first-order fit.
+    result = identify_servo_time_constant(s)
+    assert result["servo_time_constant_s"] == pytest.approx(0.09994, abs=2e-5), result
+    assert result["servo_dead_time_s"] == pytest.approx(0.00104, abs=5e-5), result
+    assert result["fit_rms_rad_per_s"] < 1e-4, result
+
+
+def test_the_reference_delay_and_hold_show_in_the_step_response_as_a_dead_time():
+    s = load_scenario(IDEAL)
+    base = identify_servo_time_constant(s)
+    delayed = identify_servo_time_constant(with_robot(s, servo_delay_s=SERVO_DELAY_S))
+    assert delayed["servo_dead_time_s"] - base["servo_dead_time_s"] == pytest.approx(SERVO_DELAY_S, abs=1e-4), \
+        f"a pure delay of {SERVO_DELAY_S} s adds exactly that: {delayed}"
+    both = identify_servo_time_constant(with_robot(s, servo_delay_s=SERVO_DELAY_S,
+                                                   servo_sample_period_s=SERVO_SAMPLE_PERIOD_S))
+    expected = SERVO_DELAY_S + SERVO_SAMPLE_PERIOD_S / 2
+    assert both["servo_dead_time_s"] == pytest.approx(expected, abs=2e-3), \
+        f"dead time {both['servo_dead_time_s'] * 1e3:.2f} ms, expected delay + half the hold {expected * 1e3:.1f} ms"
+    for result in (delayed, both):
+        assert result["servo_time_constant_s"] == pytest.approx(0.1, abs=1e-3), "the lag is still T_v"
+        assert result["fit_rms_rad_per_s"] < 1e-3, f"still a good first-order-plus-dead-time fit: {result}"
+
+
+def test_the_servo_samples_and_holds_its_references_at_its_own_period():
+    s = with_robot(load_scenario(IDEAL), servo_sample_period_s=0.01)
+    station = build_station(s, cameras=False)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    q0 = np.radians(s.robot.q_initial_deg)
+    ramp = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.column_stack([q0, q0 + 0.1]))
+    add_joint_trajectory_source(builder, station, ramp)
+    simulator, context, _ = start_simulation(builder.Build(), station)
+    hold = station.diagram.GetSubsystemByName("servo_reference_hold")
+    hold_context = hold.GetMyContextFromRoot(context)
+    held = []
+    for k in range(1, 61):
+        simulator.AdvanceTo(k * s.time_step)
+        held.append(hold.get_output_port().Eval(hold_context)[0])      # q_cmd - q0 of joint 1
+    held = np.array(held)
+    changes = np.nonzero(np.diff(held))[0] + 2                          # plant steps where the held value changed
+    assert list(changes) == [11, 21, 31, 41, 51], f"the references change only every 10 ms: at steps {changes}"
+    assert held[10] == pytest.approx(0.1 * 0.01), "each hold samples the reference at its instant"
+
+
+def test_speed_and_acceleration_limits_bind_on_a_fast_reference_and_the_joint_ends_where_it_is_sent():
+    s = load_scenario(IDEAL)
+    limited = with_robot(s, joint_speed_limit_deg_s=SPEED_LIMIT_DEG_S,
+                         joint_acceleration_limit_deg_s2=ACCELERATION_LIMIT_DEG_S2)
+    V, A = math.radians(SPEED_LIMIT_DEG_S[0]), math.radians(ACCELERATION_LIMIT_DEG_S2[0])
+    # 3 rad/s for 0.6 s, 1.5 times the joint's rated speed.
+    for scenario, binds in ((s, False), (limited, True)):
+        t, q, v, q_end = joint_response(scenario, [0.0, 0.1, 0.7, 3.5], [0.0, 3.0, 0.0])
+        if binds:
+            assert V * 0.995 < v.max() <= V * 1.001, f"joint 1 at {v.max():.4f} rad/s, its limit is {V:.4f}"
+            assert abs(q[-1] - q_end) < 1e-5, f"the limited joint ends {q[-1] - q_end:.2e} rad off the reference"
+        else:
+            assert v.max() > 2.9, "without limits the joint follows the fast reference"
+    # A reversal from +1.5 to -1.5 rad/s (within the speed limit): 30 rad/s^2 in the first-order response.
+    for scenario, binds in ((s, False), (limited, True)):
+        t, q, v, q_end = joint_response(scenario, [0.0, 0.1, 0.6, 1.1, 3.0], [0.0, 1.5, -1.5, 0.0])
+        acceleration = np.abs(np.diff(v) / np.diff(t)).max()
+        if binds:
+            assert 0.98 * A < acceleration < 1.08 * A, \
+                f"joint 1 accelerates at {acceleration:.2f} rad/s^2, its limit is {A:.2f}"
+            assert abs(q[-1] - q_end) < 1e-5, f"the limited joint ends {q[-1] - q_end:.2e} rad off the reference"
+        else:
+            assert acceleration > 1.4 * A
+
+
+def test_the_limits_do_not_bind_in_the_task_motions():
+    """The largest velocity steps the task's trajectory block sends (from rest to its joint speed
+    limits and back: joint moves, screws saturated at those limits) leave the limited servo
+    identical to the linear one. (A full reversal at those limits, never sent, would bind.)"""
+    from pydrake.systems.primitives import LinearSystem, LogVectorOutput, Multiplexer, TrajectorySource
+    from vfdrake.diagrams.grasp import MAX_JOINT_SPEED
+    from vfdrake.station import _limited_servo_system, _servo_system
+    dt, T_v, K_p = 0.001, 0.1, 5.0
+    q0 = np.radians([0.0, 15.0, 10.0, 0.0, 65.0, 0.0])
+    assert np.all(np.degrees(MAX_JOINT_SPEED) <= np.asarray(SPEED_LIMIT_DEG_S)), "the block's limits are below"
+    times = np.array([0.0, 0.1, 0.4, 0.7, 1.0, 1.3, 1.6, 2.0])
+    speeds = np.column_stack([np.zeros(6), MAX_JOINT_SPEED, np.zeros(6), -MAX_JOINT_SPEED, np.zeros(6),
+                              0.5 * MAX_JOINT_SPEED, np.zeros(6), np.zeros(6)])
+    positions = q0[:, None] + np.concatenate([np.zeros((6, 1)), np.cumsum(speeds[:, :-1] * np.diff(times), axis=1)],
+                                             axis=1)
+    outputs = []
+    for servo in (_servo_system(dt, T_v, K_p), _limited_servo_system(dt, T_v, K_p, q0, np.radians(SPEED_LIMIT_DEG_S),
+                                                                     np.radians(ACCELERATION_LIMIT_DEG_S2))):
+        if isinstance(servo, LinearSystem):
+            servo.configure_default_state(np.concatenate([q0, np.zeros(6), q0]))
+        builder = DiagramBuilder()
+        builder.AddSystem(servo)
+        q_source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, positions)))
+        v_source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(times, speeds)))
+        mux = builder.AddSystem(Multiplexer([6, 6]))
+        builder.Connect(q_source.get_output_port(), mux.get_input_port(0))
+        builder.Connect(v_source.get_output_port(), mux.get_input_port(1))
+        builder.Connect(mux.get_output_port(0), servo.get_input_port(0))
+        log = LogVectorOutput(servo.get_output_port(0), builder, dt)
+        simulator = Simulator(builder.Build())
+        simulator.AdvanceTo(times[-1])
+        outputs.append(log.FindLog(simulator.get_context()).data())
+    linear, limited = outputs
+    change = np.abs(limited - linear).max()
+    assert change < 1e-9, f"the limits changed the servo's reference by {change:.2e}"
+    acceleration = np.abs(np.diff(linear[6:], axis=1)).max(axis=1) / dt
+    assert np.all(acceleration < 0.95 * np.radians(ACCELERATION_LIMIT_DEG_S2)), np.degrees(acceleration)
+
+
+def test_joint_friction_slows_a_joint_as_its_law_says():
+    """Coulomb (smooth, tanh) and viscous friction against the stiff joint PD: at a constant
+    joint speed v the joint lags its reference by (F_c tanh(v / v_c) + b v) / k_p more."""
+    from vfdrake.station import COULOMB_SMOOTHING_RAD_S
+    s = load_scenario(IDEAL)
+    rough = with_robot(s, joint_coulomb_friction_Nm=COULOMB_NM, joint_viscous_friction_Nms=VISCOUS_NMS)
+    times, speeds = [0.0, 0.1, 0.8, 1.5, 2.2], [0.0, 0.1, 0.3, -0.2]
+    t, q_free, _, _ = joint_response(s, times, speeds)
+    _, q_rough, _, _ = joint_response(rough, times, speeds)
+    k_p = s.robot.joint_pd_stiffness
+    for end, v in zip(times[2:], speeds[1:]):
+        i = np.searchsorted(t, end - 0.002)
+        law = (COULOMB_NM[0] * math.tanh(v / COULOMB_SMOOTHING_RAD_S) + VISCOUS_NMS[0] * v) / k_p
+        lag = q_free[i] - q_rough[i]
+        assert lag == pytest.approx(law, rel=2e-3), \
+            f"at {v} rad/s the joint lags {lag:.3e} rad more, the law says {law:.3e} rad"
 
 
 def test_camera_that_sees_none_of_the_workspace_is_named():
@@ -290,7 +473,7 @@ def slip_of_a_held_pen(peak_force_N, duration_s=0.02):
     """Axial slip (m, + toward the tip) of the held pen in the gripper after a force pulse, the arm held still."""
     from pydrake.systems.primitives import ConstantVectorSource
     s = load_scenario()
-    s = dc.replace(s, pen=dc.replace(s.pen, start="gripper"),
+    s = dc.replace(s, pen=dc.replace(s.pen, start="gripper", grasp_offset_m=[], grasp_offset_deg=0.0),
                    faults=dc.replace(s.faults, pen_slip_force_N=peak_force_N, pen_slip_time_s=0.3,
                                      pen_slip_duration_s=duration_s))
     station = build_station(s, cameras=False, check_visibility=False)

@@ -63,6 +63,23 @@ class RobotConfig:
     joint_pd_stiffness: float = 1.0e7
     gripper_pd_stiffness: float = 1500.0
     gripper_pd_damping: float = 30.0
+    #: Transport delay of the external controller's references to the robot's servo, s (the
+    #: network and the robot controller's interpolation; 0: none; rounded to whole plant steps).
+    servo_delay_s: float = 0.0
+    #: The robot controller's own sample period, s: it samples and holds the references (0: every
+    #: plant step).
+    servo_sample_period_s: float = 0.0
+    #: Joint speed and acceleration limits of the servo per joint, deg/s and deg/s^2 ([]: none).
+    joint_speed_limit_deg_s: List[float] = dc.field(default_factory=list)
+    joint_acceleration_limit_deg_s2: List[float] = dc.field(default_factory=list)
+    #: Joint friction of the plant per joint: Coulomb, N m, and viscous, N m s/rad ([]: none).
+    joint_coulomb_friction_Nm: List[float] = dc.field(default_factory=list)
+    joint_viscous_friction_Nms: List[float] = dc.field(default_factory=list)
+    #: The plant's kinematic error from the controller's nominal model (a real arm's absolute
+    #: accuracy): link length errors [d1, a2, a3, d4, d6], m, and joint zero offsets, deg, per
+    #: joint ([]: none). The controller always uses the nominal model.
+    link_length_error_m: List[float] = dc.field(default_factory=list)
+    joint_offset_error_deg: List[float] = dc.field(default_factory=list)
 
 
 @dc.dataclass
@@ -86,13 +103,23 @@ class CameraConfig:
     frame_rate_hz: float = 30.0
     #: Capture time offset within the frame period, s (the thesis's cameras were not synchronized).
     capture_offset_s: float = 0.0
+    #: Standard deviation of each frame's capture time about its schedule, s (seeded; 0: none).
+    capture_jitter_s: float = 0.0
+    #: Lens distortion of the camera, OpenCV's [k1, k2, p1, p2, k3] (fewer: the rest 0; []: an
+    #: ideal pinhole), applied to the rendered images.
+    distortion: List[float] = dc.field(default_factory=list)
 
 
 @dc.dataclass
 class ImageConfig:
     """Image realism added to the rendered images."""
+    #: Additive white noise, gray levels (on top of the sensor model below).
     noise_sigma_gray: float = 2.0
     blur_sigma_px: float = 0.0
+    #: Sensor model: the full-well capacity, electrons, at gray level 255 (shot noise with
+    #: sqrt(electrons); 0: no shot noise) and the read noise, gray levels; then 8-bit quantization.
+    full_well_electrons: float = 0.0
+    read_noise_gray: float = 0.0
 
 
 @dc.dataclass
@@ -115,8 +142,14 @@ class ForceSensorConfig:
     #: Sample period of the sensor output, s (the filter runs at raw_rate_hz inside it).
     sample_period_s: float = 1.0 / 30.0
     #: Report the mean of the filtered signal over each sample period (the sensor's averaging
-    #: of its filtered samples between two reads) rather than the last filtered value.
-    average_samples: bool = True
+    #: of its filtered samples between two reads) rather than the last filtered value (off: read
+    #: as the thesis did; on: 3-4x less noise at the read, models/scenarios/ideal.yaml).
+    average_samples: bool = False
+    #: The controller reads the sensor at its own samples (the thesis: the 125 Hz-filtered JR3
+    #: signal read at the control instant): the sensor samples one plant step before each
+    #: controller sample, and ``sample_period_s`` is the controller's period. False: the sensor
+    #: samples at ``sample_period_s`` on its own schedule.
+    synchronized: bool = True
 
 
 @dc.dataclass
@@ -157,6 +190,10 @@ class PenConfig:
     tip_stiffness_N_per_m: float = 400.0
     #: "table": lying on the table; "gripper": held in the closed gripper at the start.
     start: str = "table"
+    #: With ``start: gripper``: the pen's offset from the nominal grasp, [dx, dy, dz] in the
+    #: pen frame, m, and its turn about the gripper's axis, deg (how a physical grasp leaves it).
+    grasp_offset_m: List[float] = dc.field(default_factory=list)
+    grasp_offset_deg: float = 0.0
 
 
 @dc.dataclass
@@ -187,8 +224,22 @@ class CalibrationTargetConfig:
 class ControlConfig:
     """Controller rates and gains used by the diagrams."""
     rate_hz: float = 15.0
-    #: First-order robot model time constant used by the controller and Kalman filter (2.34), s.
+    #: The controller's model of the robot: the first-order time constant T_rob (eqs. 2.34, 2.45)
+    #: used by the Kalman filter and the force-loop analysis, s, and its dead time, s; both as a
+    #: step response identifies them (``vfdrake scene``: servo_time_constant_s, servo_dead_time_s).
     T_rob_s: float = 0.1
+    servo_dead_time_s: float = 0.0
+    #: The controller's nominal pen stiffness k_z, N/m (eqs. 2.46, 2.50); 0: the plant's value
+    #: (a matched model). The plant's spring is always ``pen.tip_stiffness_N_per_m``.
+    pen_stiffness_N_per_m: float = 0.0
+    #: The force law's K_F (eq. 2.47), m/(N s), and the guarded approach's speed, m/s: tuned to
+    #: the lab's F/T noise (the thesis gives no values). Read as the thesis read the JR3 (0.3-0.4
+    #: N at each read) the loop follows the noise below its crossover K_F k_z, and the approach
+    #: speed sets the first-contact overshoot; default drawing, true-force RMS error / overshoot:
+    #: 0.157 / 0.54 N at (0.008, 0.01), 0.114 / 0.17 N at (0.006, 0.006), 0.100 / 0.14 N at
+    #: (0.005, 0.006). models/scenarios/ideal.yaml (averaged reads, 0.1 N) keeps (0.008, 0.01).
+    force_gain_m_per_Ns: float = 0.005
+    approach_speed_m_per_s: float = 0.006
 
 
 @dc.dataclass
@@ -218,17 +269,21 @@ class FaultConfig:
           camera_delay_s: 0.0                # extra delivery delay of that camera's frames
 
     Documented behaviour of the drawing (``vfdrake draw``) under each fault, with its test
-    (closed loop: ``tests/test_diagrams_draw.py``, a 2-dot, 5 cm drawing; figures measured there;
-    without faults that drawing holds 2 N with 0.11 N RMS error, lines within 0.9 mm):
+    (closed loop: ``tests/test_diagrams_draw.py``, a 2-dot, 5 cm drawing on the default scenario,
+    first contact at 8.8 s; figures measured there; without faults that drawing holds 2 N with
+    0.08 N RMS error, lines within 0.4 mm):
 
     ================  ===========  =========================================================
     fault             behaviour    what happens (measured)
     ================  ===========  =========================================================
     dropped frames    carry on     the grabber repeats the last image and its capture time;
                                    the tracker sees the same capture time and coasts on the
-                                   Kalman prediction (8 in a row would lose the track). 20 %
-                                   in both cameras (with the delay and spikes below): done,
-                                   0.21 N RMS, lines within 0.8 mm, dot 0.2 mm.
+                                   Kalman prediction (8 in a row would lose the track). Read at
+                                   15 Hz, a 30 Hz camera misses a read only when both frames
+                                   since the last one were dropped (else the read gets the
+                                   frame before the dropped one): 20 % in both cameras, 4-8 %
+                                   of the reads missed (with the delay and spikes below):
+                                   done, lines within 2 mm.
     blinded camera    degrade      a uniform frame (white or black) is never measured (the
                                    tracker rejects it); the track coasts 8 samples, is lost
                                    and not re-acquired. While drawing (2-DOF servo on the
@@ -243,12 +298,15 @@ class FaultConfig:
                                    0.1 N (0.5 N/s: 3.4 N after 2.9 s); bounded by the 40 s
                                    phase timeout. Along the default sensor z it does not
                                    enter the contact force at all.
-    F/T spikes        carry on     the 125 Hz low-pass and the averaging over each 33 ms read
-                                   leave magnitude x duration / 33 ms of a short spike (100 N
-                                   x 1 ms -> 3 N) in one controller sample; the supervisor
-                                   stops on force only after 2 samples above the limit
-                                   (15 N) or 1 above the hard limit (30 N). 2 spikes/s of
-                                   100 N: done, true force at most 2.5 N.
+    F/T spikes        carry on     read at the control instant (the default) a spike is seen
+                                   whole when a read falls inside it, not at all otherwise
+                                   (with ``average_samples`` the read keeps magnitude x
+                                   duration / 33 ms of it); the supervisor stops on force
+                                   only after 2 samples above the limit (15 N) or 1 above
+                                   the hard limit (30 N), and a glitch's decaying tail does
+                                   not declare contact in the approach. The force law has no
+                                   outlier rejection: 2 spikes/s of 10 N x 30 ms: done,
+                                   0.55 N RMS, true force at most 3.4 N.
     board shift       stop safely  45 mm toward the pen: the true force peaks at ~45 N for
                                    ~70 ms and reads 43 N, above the hard limit: safety stop
                                    and retract (a shift reading 15-30 N for one sample only
@@ -527,10 +585,59 @@ def check_plausible(s: Scenario, path="<scenario>"):
     _check_range(pen.tip_stiffness_N_per_m, 1.0, 1.0e6, path, "pen.tip_stiffness_N_per_m", "N/m")
     _check_vector(s.table.center_xy, 2, path, "table.center_xy", "m", PLAUSIBLE_WORKSPACE_M)
     _check_range(s.table.height, 0.2, 1.5, path, "table.height", "m", millimetre_hint(s.table.height, 1.5))
+    _check_imperfections(s, path)
     ct = s.calibration_target
     _check_vector(ct.rpy_deg_GT, 3, path, "calibration_target.rpy_deg_GT", "deg", 360.0)
     _check_vector(ct.xyz_GT, 3, path, "calibration_target.xyz_GT", "m", 0.5)
     _check_range(s.control.T_rob_s, 0.001, 1.0, path, "control.T_rob_s", "s")
+    _check_range(s.control.servo_dead_time_s, 0.0, 0.2, path, "control.servo_dead_time_s", "s")
+    _check_range(s.control.force_gain_m_per_Ns, 1e-4, 0.1, path, "control.force_gain_m_per_Ns", "m/(N s)")
+    _check_range(s.control.approach_speed_m_per_s, 1e-4, 0.1, path, "control.approach_speed_m_per_s", "m/s",
+                 millimetre_hint(s.control.approach_speed_m_per_s, 0.1))
+
+
+def _check_optional_vector(values, size, path, field, unit, plausible_max, minimum=None):
+    """An empty list (off) or ``size`` finite values, each at most ``plausible_max`` (and >= minimum)."""
+    if len(values) == 0:
+        return
+    _check_vector(values, size, path, field, unit, plausible_max)
+    if minimum is not None:
+        _check(min(values) >= minimum, path, field, f"must be >= {minimum:g} {unit}, got {list(values)}")
+
+
+def _check_imperfections(s: Scenario, path):
+    """Ranges of the station's imperfections (servo, kinematics, cameras, sensor, grasp)."""
+    r = s.robot
+    _check_range(r.servo_delay_s, 0.0, 0.2, path, "robot.servo_delay_s", "s")
+    _check_range(r.servo_sample_period_s, 0.0, 0.05, path, "robot.servo_sample_period_s", "s")
+    steps = r.servo_sample_period_s / s.time_step
+    _check(r.servo_sample_period_s == 0.0 or (steps >= 1.0 - 1e-9 and abs(steps - round(steps)) < 1e-6), path,
+           "robot.servo_sample_period_s", f"must be 0 or a whole number of plant steps ({s.time_step:g} s), "
+           f"got {r.servo_sample_period_s:g} s")
+    _check_optional_vector(r.joint_speed_limit_deg_s, 6, path, "robot.joint_speed_limit_deg_s", "deg/s", 2000.0, 1.0)
+    _check_optional_vector(r.joint_acceleration_limit_deg_s2, 6, path, "robot.joint_acceleration_limit_deg_s2",
+                           "deg/s^2", 1e5, 1.0)
+    _check_optional_vector(r.joint_coulomb_friction_Nm, 6, path, "robot.joint_coulomb_friction_Nm", "N m", 1000.0, 0.0)
+    _check_optional_vector(r.joint_viscous_friction_Nms, 6, path, "robot.joint_viscous_friction_Nms", "N m s/rad",
+                           1000.0, 0.0)
+    _check_optional_vector(r.link_length_error_m, 5, path, "robot.link_length_error_m", "m", 0.02)
+    _check_optional_vector(r.joint_offset_error_deg, 6, path, "robot.joint_offset_error_deg", "deg", 2.0)
+    for i, c in enumerate(s.cameras):
+        f = f"cameras[{i}] ({c.name})"
+        _check(len(c.distortion) <= 5, path, f + ".distortion", "at most 5 coefficients [k1, k2, p1, p2, k3]")
+        _check(all(math.isfinite(v) for v in c.distortion), path, f + ".distortion", "contains NaN or inf")
+        _check(all(abs(v) <= 2.0 for v in c.distortion[:2]) and all(abs(v) <= 0.05 for v in c.distortion[2:4])
+               and all(abs(v) <= 5.0 for v in c.distortion[4:]), path, f + ".distortion",
+               f"{list(c.distortion)} is implausible (|k1|, |k2| <= 2, |p1|, |p2| <= 0.05, |k3| <= 5)")
+        _check_range(c.capture_jitter_s, 0.0, 0.5 / c.frame_rate_hz, path, f + ".capture_jitter_s", "s")
+    _check_range(s.image.full_well_electrons, 0.0, 1e7, path, "image.full_well_electrons", "electrons")
+    _check(s.image.full_well_electrons == 0.0 or s.image.full_well_electrons >= 100.0, path,
+           "image.full_well_electrons", "must be 0 (no shot noise) or at least 100 electrons")
+    _check_range(s.image.read_noise_gray, 0.0, 64.0, path, "image.read_noise_gray", "gray levels")
+    _check_optional_vector(s.pen.grasp_offset_m, 3, path, "pen.grasp_offset_m", "m", 0.02)
+    _check_range(s.pen.grasp_offset_deg, -10.0, 10.0, path, "pen.grasp_offset_deg", "deg")
+    _check(s.control.pen_stiffness_N_per_m == 0.0 or 1.0 <= s.control.pen_stiffness_N_per_m <= 1e6, path,
+           "control.pen_stiffness_N_per_m", "must be 0 (the plant's) or in [1, 1e6] N/m")
 
 
 def load_scenario(path=None) -> Scenario:

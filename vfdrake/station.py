@@ -25,11 +25,18 @@ and blinded camera frames and a delayed camera (in ``CameraCapture``), F/T drift
 the sensor model), a board shift (the board's stiff prismatic mount) and a pen slip (a force on
 the pen body, the slip through the gripper's contact).
 
-The joint servo is a C++ ``LinearSystem`` at the plant rate modelling the IRB's cascade
-(thesis Fig. 1.2): an outer position loop around an inner velocity loop with a first-order
-lag T_v (see :func:`_servo_system`); the plant's stiff implicit joint PD then tracks the
-servo's output. The response to a consistent velocity step is first order with
-T_rob ~ 0.1 s (thesis 2.34, 2.45; :func:`identify_servo_time_constant` measures it).
+The joint servo models the IRB's cascade (thesis Fig. 1.2) at the plant rate in C++ primitives:
+the references reach it through a transport delay (``robot.servo_delay_s``) and are sampled
+and held at the robot's own period (``robot.servo_sample_period_s``); an outer position loop
+around an inner velocity loop with a first-order lag T_v (:func:`_servo_system`, a
+``LinearSystem``), with joint speed and acceleration limits on its reference when the scenario
+sets them (:func:`_limited_servo_system`); the plant's stiff implicit joint PD then tracks the
+servo's output, against the joints' Coulomb and viscous friction. The response to a consistent
+velocity step is first order with T_rob ~ 0.1 s after a dead time (thesis 2.34, 2.45;
+:func:`identify_servo_time_constant` measures both: T_rob is what the controller's model,
+``control.T_rob_s``, should be). The numbers and their sources: the comment block above
+:func:`_limited_servo_system`. With every imperfection off (the default) the servo is the
+linear cascade alone.
 """
 from __future__ import annotations
 
@@ -46,7 +53,9 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import PdControllerGains, PrismaticSpring, WeldJoint
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import AffineSystem, Demultiplexer, LinearSystem, MatrixGain, Multiplexer
+from pydrake.symbolic import MakeVectorVariable, tanh as symbolic_tanh
+from pydrake.systems.primitives import (AffineSystem, Demultiplexer, DiscreteTimeDelay, LinearSystem, MatrixGain,
+                                        Multiplexer, Saturation, SymbolicVectorSystem, ZeroOrderHold)
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from .camera import project_points
@@ -54,6 +63,7 @@ from .kinematics import ArmKinematics
 from .scenario import Scenario, ScenarioError, camera_intrinsics_and_pose, plane_pose, resolve_model_path
 from .sensor_models import CameraFaultModel, ForceTorqueSensorModel
 from .tool_geometry import X_PG_grasp, features as load_features
+from .vision.lens import render_margin_px
 from .systems.render_scene import add_render_scene_graph
 from .systems.station_sensors import CameraCapture, ForceTorqueSensor, PenSlipForce, TipContactForce
 
@@ -138,6 +148,287 @@ def _servo_system(dt, T_v, K_p, n=6):
     return LinearSystem(A, B, C, np.zeros((2 * n, 2 * n)), dt)
 
 
+# --- The IRB 2000's joint servo as the external controller sees it (issue 15, item 1) ---------
+# Every number of the servo model comes from the scenario (``scenario.robot``); the values
+# recommended for the thesis's robot, and where each comes from:
+#
+# Published figures
+#   * Structure: one built-in cascaded PID controller per joint, an outer position loop around an
+#     inner velocity loop; the robot is driven from Matlab/Simulink by trajectories of position
+#     and velocity references sent over the network (thesis 1.2, Fig. 1.2), here at the
+#     controller rate of 15 or 30 Hz (ScrewToJointTrajectory, eq. 2.31).
+#   * T_rob: "the robot dynamics can be described as a first order system with a time-constant of
+#     around 100 ms" (thesis 2.3, with eq. 2.34), "estimated from a simple step response
+#     experiment" (thesis 2.4, eq. 2.45): servo_velocity_time_constant_s = 0.100 s.
+#   * Joint speed limits [115, 115, 115, 280, 300, 400] deg/s: about those of the IRB 2000
+#     product specification, rounded (models/irb2000/README.md; the URDF's velocity limits).
+#   * ABB S4 controller generation: a 4 ms servo (axis computer) cycle and a 24 ms path
+#     interpolation cycle are the commonly published figures. The IRB 2000 of the thesis ran on
+#     the earlier S3 controller, whose cycles we assume to be of the same order.
+# Our assumptions (no published figure for the thesis's robot and interface)
+#   * servo_sample_period_s = 0.004 s: the joint controllers sample and hold the external
+#     references at the S4's 4 ms servo cycle.
+#   * servo_delay_s = 0.012 s: transport delay of the references from the external computer to
+#     the joint controllers (network, reception, one buffering/interpolation step of the robot
+#     controller): three 4 ms servo cycles, half the 24 ms interpolation cycle. With the hold the
+#     references take effect 0.012 + 0.004 / 2 = 0.014 s late on average.
+#   * joint_acceleration_limit_deg_s2 = [1150, 1150, 1150, 2800, 3000, 4000]: the rated speed
+#     divided by T_rob, i.e. the largest acceleration of the 100 ms first-order response to a
+#     step from rest to the rated speed (the servo then follows the thesis's model up to its
+#     rated speed and is limited beyond it; ABB publishes no joint accelerations).
+#   * joint_coulomb_friction_Nm = [40, 40, 25, 5, 5, 3] and joint_viscous_friction_Nms =
+#     [30, 30, 20, 2, 2, 1]: joint-side friction of a 10 kg-payload arm of this size, a few
+#     percent of the ~1 kN m the main axes hold against gravity in this model. Against the
+#     plant's stiff joint PD (robot.joint_pd_stiffness, 1e7 N m/rad: the servo's position loop
+#     rejects load torques) 40 N m moves a joint by only 4 micro-radians.
+#   * Smoothing velocity of the Coulomb law, COULOMB_SMOOTHING_RAD_S below (a local default: the
+#     scenario has no field for it).
+# Everything below runs at the plant rate and is built of Drake's C++ primitives (DESIGN.md 2).
+
+#: Velocity scale v_c of the smooth Coulomb law tau = -F_c tanh(v / v_c), rad/s: full Coulomb
+#: friction above ~3 v_c; explicit in the plant step, stable next to the stiff implicit joint PD.
+COULOMB_SMOOTHING_RAD_S = 0.01
+#: Natural frequency (rad/s, critically damped) with which a limited servo's reference catches up
+#: with the unlimited response once a speed or acceleration limit lets go of it.
+LIMITED_SERVO_CATCH_UP_RAD_S = 20.0
+
+
+def _limited_servo_system(dt, T_v, K_p, q0, speed_limit, acceleration_limit):
+    """The cascaded joint servo of :func:`_servo_system` with joint speed and acceleration limits.
+
+    A Diagram of Drake primitives at the plant rate (a LinearSystem core, Saturation, MatrixGain,
+    Multiplexer). State per joint ``[q_s, v_s, p, w, y]``:
+
+    * ``p``, the interpolated reference, follows the references through the outer position loop
+      with its speed limited: ``u = sat_V(v_cmd + K_p (q_cmd - p))``, ``p' = u``;
+    * ``(y, w)`` is the unlimited first-order velocity response to ``u`` (lag T_v, exactly the
+      ``(q_s, v_s)`` of :func:`_servo_system`);
+    * ``(q_s, v_s)``, the servo's output (the reference the plant's joint PD tracks), follows
+      ``(y, w)`` with the acceleration ``a = sat_A(w' + K_1 (y - q_s) + K_2 (w - v_s))``:
+      ``v_s+ = sat_V(v_s + dt a)``, ``q_s+ = q_s + dt v_s+``, so that ``|v_s'| <= A`` and
+      ``|v_s| <= V``.
+
+    While no limit binds, ``q_s = y`` and ``v_s = w`` (to rounding): the servo is the linear
+    one. Once a limit lets go, the position loop on ``y - q_s`` (gains K_1 = w_n^2, K_2 = 2 w_n,
+    w_n = LIMITED_SERVO_CATCH_UP_RAD_S) brings the joint back onto the unlimited response, and
+    ``p`` catches up with the references through the outer loop: consistent references still
+    end where they end.
+
+    Parameters
+    ----------
+    dt : float
+        Plant step, s.
+    T_v, K_p : float
+        Velocity-loop time constant (s) and position-loop gain (1/s).
+    q0 : array_like, shape (6,)
+        Initial joint positions, rad (the servo's default state: at rest there).
+    speed_limit, acceleration_limit : array_like, shape (6,)
+        V (rad/s) and A (rad/s^2) per joint; ``inf`` where there is none.
+
+    Returns
+    -------
+    pydrake.systems.framework.Diagram
+        Input ``reference`` (12: [q_cmd (rad), v_cmd (rad/s)]), output ``servo_reference``
+        (12: [q_s (rad), v_s (rad/s)]).
+    """
+    n = 6
+    a = math.exp(-dt / T_v)
+    I, Z = np.eye(n), np.zeros((n, n))
+    # x = [q_s, v_s, p, w, y]; core input [u, v_new]: v_s+ = v_new, q_s+ = q_s + dt v_new.
+    A = np.block([[I, Z, Z, Z, Z],
+                  [Z, Z, Z, Z, Z],
+                  [Z, Z, I, Z, Z],
+                  [Z, Z, Z, a * I, Z],
+                  [Z, Z, Z, dt * a * I, I]])
+    B = np.block([[Z, dt * I],
+                  [Z, I],
+                  [dt * I, Z],
+                  [(1.0 - a) * I, Z],
+                  [dt * (1.0 - a) * I, Z]])
+    V = np.broadcast_to(np.asarray(speed_limit, float), (n,)).copy()
+    A_max = np.broadcast_to(np.asarray(acceleration_limit, float), (n,)).copy()
+    w_n = LIMITED_SERVO_CATCH_UP_RAD_S
+    k1, k2 = w_n * w_n, 2.0 * w_n
+    builder = DiagramBuilder()
+
+    def add(system, name):
+        system = builder.AddSystem(system)
+        system.set_name(name)
+        return system
+
+    core = add(LinearSystem(A, B, np.eye(5 * n), np.zeros((5 * n, 2 * n)), dt), "servo_core")
+    core.configure_default_state(np.concatenate([q0, np.zeros(n), q0, np.zeros(n), q0]))
+    # u = sat_V(v_cmd + K_p (q_cmd - p)), from [q_cmd, v_cmd, x]
+    reference_and_state = add(Multiplexer([2 * n, 5 * n]), "reference_and_state")
+    position_loop = add(MatrixGain(np.hstack([K_p * I, I, Z, Z, -K_p * I, Z, Z])), "position_loop")
+    speed_of_reference = add(Saturation(-V, V), "speed_limit_of_reference")
+    # acceleration = w' + K_1 (y - q_s) + K_2 (w - v_s), w' = (1 - a) / dt (u - w), from [u, x]
+    u_and_state = add(Multiplexer([n, 5 * n]), "u_and_state")
+    g = (1.0 - a) / dt
+    catch_up = add(MatrixGain(np.hstack([g * I, -k1 * I, -k2 * I, Z, (k2 - g) * I, k1 * I])), "catch_up_loop")
+    acceleration_limit = add(Saturation(-A_max, A_max), "acceleration_limit")
+    # v_new = sat_V(v_s + dt acceleration), from [acceleration, x]
+    acceleration_and_state = add(Multiplexer([n, 5 * n]), "acceleration_and_state")
+    integrate = add(MatrixGain(np.hstack([dt * I, Z, I, Z, Z, Z])), "velocity_step")
+    speed_limit = add(Saturation(-V, V), "speed_limit")
+    core_input = add(Multiplexer([n, n]), "core_input")
+    output = add(MatrixGain(np.eye(2 * n, 5 * n)), "servo_output")
+    C = builder.Connect
+    C(core.get_output_port(), reference_and_state.get_input_port(1))
+    C(reference_and_state.get_output_port(0), position_loop.get_input_port())
+    C(position_loop.get_output_port(), speed_of_reference.get_input_port())
+    C(speed_of_reference.get_output_port(), u_and_state.get_input_port(0))
+    C(core.get_output_port(), u_and_state.get_input_port(1))
+    C(u_and_state.get_output_port(0), catch_up.get_input_port())
+    C(catch_up.get_output_port(), acceleration_limit.get_input_port())
+    C(acceleration_limit.get_output_port(), acceleration_and_state.get_input_port(0))
+    C(core.get_output_port(), acceleration_and_state.get_input_port(1))
+    C(acceleration_and_state.get_output_port(0), integrate.get_input_port())
+    C(integrate.get_output_port(), speed_limit.get_input_port())
+    C(speed_of_reference.get_output_port(), core_input.get_input_port(0))
+    C(speed_limit.get_output_port(), core_input.get_input_port(1))
+    C(core_input.get_output_port(0), core.get_input_port())
+    C(core.get_output_port(), output.get_input_port())
+    builder.ExportInput(reference_and_state.get_input_port(0), "reference")
+    builder.ExportOutput(output.get_output_port(), "servo_reference")
+    diagram = builder.Build()
+    return diagram
+    diagram = builder.Build()
+    diagram.set_name("joint_servo")
+    return diagram
+
+
+def _offset_system(offset):
+    """Stateless y = u + offset (C++ AffineSystem)."""
+    offset = np.asarray(offset, float)
+    m = len(offset)
+    return AffineSystem(A=np.zeros((0, 0)), B=np.zeros((0, m)), f0=np.zeros(0), C=np.zeros((m, 0)),
+                        D=np.eye(m), y0=offset)
+
+
+def _servo_delay_steps(scenario):
+    """The reference delay ``robot.servo_delay_s`` in whole plant steps (rounded)."""
+    return int(round(scenario.robot.servo_delay_s / scenario.time_step))
+
+
+def _add_joint_servo(builder, s, plant, arm, q0):
+    """The robot's joint servo between the station's command inputs and the plant's desired state.
+
+    joint_position_command, joint_velocity_command -> [transport delay ``robot.servo_delay_s``
+    (DiscreteTimeDelay at the plant step, rounded to whole steps)] -> [sample and hold at
+    ``robot.servo_sample_period_s`` (ZeroOrderHold)] -> cascaded servo (:func:`_servo_system`,
+    or :func:`_limited_servo_system` with ``robot.joint_speed_limit_deg_s`` /
+    ``robot.joint_acceleration_limit_deg_s2``) -> the plant's stiff joint PD. The delay and the
+    hold work on the references' deviation from rest at q0 (their default state, zero, is then
+    the arm at rest at q0 before t = 0). With every imperfection off (0, []) only the linear
+    servo is built: the station of before issue 15.
+
+    Parameters
+    ----------
+    builder : DiagramBuilder
+        The station's builder (the plant is finalized).
+    s : Scenario
+    plant, arm
+        The MultibodyPlant and the arm's model instance.
+    q0 : numpy.ndarray, shape (6,)
+        Initial joint positions, rad.
+
+    Returns
+    -------
+    (servo, command_mux)
+        The servo system (input 0: [q_cmd, v_cmd] after delay and hold; output 0: the desired
+        arm state) and the Multiplexer whose inputs are the station's command inputs.
+
+    Notes
+    -----
+    Values for the thesis's IRB 2000 (reasons in the comment block above
+    :func:`_limited_servo_system`):
+
+    * ``servo_velocity_time_constant_s`` 0.100 s: published (thesis 2.3, 2.45, "around 100 ms");
+    * ``servo_sample_period_s`` 0.004 s: the ABB S4's published servo cycle, assumed for the
+      IRB 2000's controller;
+    * ``servo_delay_s`` 0.012 s: assumption (three 4 ms servo cycles, half the S4's published
+      24 ms interpolation cycle);
+    * ``joint_speed_limit_deg_s`` [115, 115, 115, 280, 300, 400]: published (IRB 2000 product
+      specification, rounded);
+    * ``joint_acceleration_limit_deg_s2`` [1150, 1150, 1150, 2800, 3000, 4000]: assumption
+      (rated speed / T_rob);
+    * ``joint_coulomb_friction_Nm`` [40, 40, 25, 5, 5, 3], ``joint_viscous_friction_Nms``
+      [30, 30, 20, 2, 2, 1]: assumption.
+
+    With these :func:`identify_servo_time_constant` finds T_rob = 99.9 ms and a dead time of
+    14.6 ms (the delay, on average half the hold and the plant's one-step pipeline of 1 ms).
+    """
+    r = s.robot
+    dt = s.time_step
+    command_mux = builder.AddSystem(Multiplexer([6, 6]))
+    command_mux.set_name("joint_command_mux")
+    reference = command_mux.get_output_port(0)
+    steps = _servo_delay_steps(s)
+    hold = r.servo_sample_period_s > 0.0
+    if steps > 0 or hold:
+        rest = np.concatenate([q0, np.zeros(6)])
+        to_deviation = builder.AddSystem(_offset_system(-rest))
+        to_deviation.set_name("servo_reference_from_rest")
+        builder.Connect(reference, to_deviation.get_input_port())
+        reference = to_deviation.get_output_port()
+        # Each sampled block delays by one plant step more than its own count (the servo reads
+        # its output at the next step): DiscreteTimeDelay(dt, k) by k + 1 steps, a hold by one.
+        # The delay block takes what the hold does not.
+        remaining = steps - (1 if hold else 0)
+        if remaining > 0:
+            delay = builder.AddSystem(DiscreteTimeDelay(dt, remaining - 1, 12) if remaining > 1
+                                      else ZeroOrderHold(dt, 12))
+            delay.set_name("servo_reference_delay")
+            builder.Connect(reference, delay.get_input_port())
+            reference = delay.get_output_port()
+        if hold:
+            sampler = builder.AddSystem(ZeroOrderHold(r.servo_sample_period_s, 12))
+            sampler.set_name("servo_reference_hold")
+            builder.Connect(reference, sampler.get_input_port())
+            reference = sampler.get_output_port()
+        from_deviation = builder.AddSystem(_offset_system(rest))
+        from_deviation.set_name("servo_reference")
+        builder.Connect(reference, from_deviation.get_input_port())
+        reference = from_deviation.get_output_port()
+    T_v, K_p = r.servo_velocity_time_constant_s, r.servo_position_gain
+    if r.joint_speed_limit_deg_s or r.joint_acceleration_limit_deg_s2:
+        speed = np.radians(r.joint_speed_limit_deg_s) if r.joint_speed_limit_deg_s else np.full(6, np.inf)
+        acceleration = (np.radians(r.joint_acceleration_limit_deg_s2) if r.joint_acceleration_limit_deg_s2
+                        else np.full(6, np.inf))
+        servo = builder.AddSystem(_limited_servo_system(dt, T_v, K_p, q0, speed, acceleration))
+    else:
+        servo = builder.AddSystem(_servo_system(dt, T_v, K_p))
+        servo.configure_default_state(np.concatenate([q0, np.zeros(6), q0]))     # at rest at q0
+    servo.set_name("joint_servo")
+    builder.Connect(reference, servo.get_input_port(0))
+    builder.Connect(servo.get_output_port(0), plant.get_desired_state_input_port(arm))
+    return servo, command_mux
+
+
+def _set_joint_viscous_friction(plant, s, arm):
+    """Viscous joint friction ``robot.joint_viscous_friction_Nms`` as the arm joints' damping (the
+    plant treats it implicitly). Call before ``Finalize``."""
+    for name, b in zip(ARM_JOINTS, s.robot.joint_viscous_friction_Nms):
+        plant.GetJointByName(name, arm).set_default_damping(float(b))
+
+
+def _add_joint_coulomb_friction(builder, plant, s, arm):
+    """Coulomb joint friction ``robot.joint_coulomb_friction_Nm`` on the arm's actuation input
+    (added to the joint PD's torque): tau_i = -F_c,i tanh(v_i / COULOMB_SMOOTHING_RAD_S), a
+    C++ SymbolicVectorSystem of the arm's joint velocities. Returns the system or None."""
+    F_c = np.asarray(s.robot.joint_coulomb_friction_Nm, float)
+    if F_c.size == 0 or not np.any(F_c > 0.0):
+        return None
+    x = MakeVectorVariable(12, "x")
+    law = [-float(F_c[i]) * symbolic_tanh(x[6 + i] / COULOMB_SMOOTHING_RAD_S) for i in range(6)]
+    friction = builder.AddSystem(SymbolicVectorSystem(input=x, output=law))
+    friction.set_name("joint_coulomb_friction")
+    builder.Connect(plant.get_state_output_port(arm), friction.get_input_port())
+    builder.Connect(friction.get_output_port(), plant.get_actuation_input_port(arm))
+    return friction
+
+
 def used_frame_schedule(frame_period, offset, reader_period):
     """(period, offset) rendering only the camera frames a reader sampling at ``reader_period``
     uses: the last frame completed strictly before each of its samples.
@@ -192,7 +483,16 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
             raise ScenarioError(f"scenario.{field}: model file not found: {path}")
         return parser.AddModels(str(path))[0]
 
-    arm = add(s.robot.model, "robot.model")
+    if s.robot.link_length_error_m or s.robot.joint_offset_error_deg:
+        # The plant's kinematics differ from the controller's nominal model (vfdrake/arm_model.py).
+        from .arm_model import arm_model_with_error
+        path = resolve_model_path(s.robot.model)
+        if not path.is_file():
+            raise ScenarioError(f"scenario.robot.model: model file not found: {path}")
+        arm = parser.AddModelsFromString(arm_model_with_error(path, s.robot.link_length_error_m,
+                                                              s.robot.joint_offset_error_deg), "urdf")[0]
+    else:
+        arm = add(s.robot.model, "robot.model")
     gripper = add(s.robot.gripper_model, "robot.gripper_model")
     pen = add(s.pen.model, "pen.model")
     table = add(s.table.model, "table.model")
@@ -228,23 +528,19 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     # The board's normal joint: held at 0 by a very stiff PD (1e7 N/m: the board is rigid), or
     # moved by the board-shift fault.
     plant.GetJointActuatorByName("board_shift", board).set_controller_gains(PdControllerGains(p=1e7, d=2e4))
+    _set_joint_viscous_friction(plant, s, arm)
     plant.Finalize()
     kinematics = tool_kinematics()
     X_FG = kinematics.X_FT
     q0 = np.radians(s.robot.q_initial_deg)
     _set_initial_state(plant, s, arm, gripper, pen, kinematics, q0)
 
-    # --- joint servo (C++, plant rate) ---
-    servo = builder.AddSystem(_servo_system(s.time_step, s.robot.servo_velocity_time_constant_s,
-                                            s.robot.servo_position_gain))
-    servo.set_name("joint_servo")
-    servo.configure_default_state(np.concatenate([q0, np.zeros(6), q0]))     # at rest at q0
-    command_mux = builder.AddSystem(Multiplexer([6, 6]))
-    command_mux.set_name("joint_command_mux")
-    builder.Connect(command_mux.get_output_port(0), servo.get_input_port())
-    builder.Connect(servo.get_output_port(), plant.get_desired_state_input_port(arm))
+    # --- joint servo: reference delay and hold, cascaded servo with limits; joint friction (C++,
+    # plant rate; the numbers and their sources: the comment block above _limited_servo_system) ---
+    servo, command_mux = _add_joint_servo(builder, s, plant, arm, q0)
     builder.ExportInput(command_mux.get_input_port(0), "joint_position_command")
     builder.ExportInput(command_mux.get_input_port(1), "joint_velocity_command")
+    _add_joint_coulomb_friction(builder, plant, s, arm)
 
     # --- gripper: 0 = open, 1 = closed (target slightly past the centre: the jaws squeeze) ---
     open_q, closed_q = 0.045, -0.005
@@ -283,13 +579,19 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     # --- F/T sensor on the weld ---
     fs = s.force_sensor
     weld = plant.GetJointByName("ft_sensor_weld")
+    ft_period, ft_offset, raw_dt = fs.sample_period_s, 0.0, 1.0 / fs.raw_rate_hz
+    if fs.synchronized and reader_period is not None:
+        # Read at the controller's samples (one plant step before each): the sensor's period is
+        # the controller's, with a whole number of raw samples in it (the raw rate rounded).
+        ft_period, ft_offset = float(reader_period), float(reader_period) - s.time_step
+        raw_dt = ft_period / max(1, round(ft_period * fs.raw_rate_hz))
     model = ForceTorqueSensorModel(
-        dt=1.0 / fs.raw_rate_hz, sample_period=fs.sample_period_s, cutoff_hz=fs.lowpass_cutoff_hz,
+        dt=raw_dt, sample_period=ft_period, cutoff_hz=fs.lowpass_cutoff_hz,
         noise_std=[fs.noise_std_N] * 3 + [fs.noise_std_Nm] * 3, bias=fs.bias,
         drift_per_s=[fs.bias_drift_N_per_s] * 3 + [0.0] * 3, seed=s.seed, average=fs.average_samples,
         **_ft_fault_arguments(s.faults))
     ft = builder.AddSystem(ForceTorqueSensor(plant.get_reaction_forces_output_port().Allocate(),
-                                             weld.index(), model, tare_time=fs.tare_time_s))
+                                             weld.index(), model, tare_time=fs.tare_time_s, offset=ft_offset))
     ft.set_name("ft_sensor")
     builder.Connect(plant.get_reaction_forces_output_port(), ft.get_input_port(0))
     builder.ExportInput(ft.get_input_port(1), "ft_tare_request")
@@ -329,7 +631,10 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
         camera_K.append(K)
         if not cameras:
             continue
-        info = CameraInfo(c.width, c.height, c.fx, c.fy, u0 + 0.5, v0 + 0.5)
+        # With a lens, render a margin around the image so that the distortion's remap samples
+        # real scene at the edges (vfdrake/vision/lens.py).
+        mx, my = render_margin_px(K, c.distortion, (c.width, c.height)) if c.distortion else (0, 0)
+        info = CameraInfo(c.width + 2 * mx, c.height + 2 * my, c.fx, c.fy, u0 + 0.5 + mx, v0 + 0.5 + my)
         core = RenderCameraCore("vtk", info, ClippingRange(0.05, 10.0), RigidTransform())
         sensor = builder.AddSystem(RgbdSensor(
             render_scene_graph.world_frame_id(), RigidTransform(X_WC), ColorRenderCamera(core, False),
@@ -345,7 +650,11 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
             offset = (offset - latency) % period
         capture = builder.AddSystem(CameraCapture(
             c.width, c.height, period, offset, s.image.noise_sigma_gray,
-            s.image.blur_sigma_px, seed=s.seed, camera_index=i, faults=_camera_faults(s, i), latency=latency))
+            s.image.blur_sigma_px, seed=s.seed, camera_index=i, faults=_camera_faults(s, i), latency=latency,
+            K=K, distortion=c.distortion, full_well_electrons=s.image.full_well_electrons,
+            read_noise_gray=s.image.read_noise_gray, capture_jitter_s=c.capture_jitter_s,
+            jitter_resolution_s=s.time_step, frame_period=1.0 / c.frame_rate_hz, frame_offset=c.capture_offset_s,
+            reader_period=reader_period, render_margin_px=(mx, my)))
         capture.set_name(f"{c.name}_capture")
         builder.Connect(sensor.color_image_output_port(), capture.get_input_port(0))
         builder.ExportOutput(capture.GetOutputPort("image"), f"camera{i + 1}_image")
@@ -385,7 +694,14 @@ def _set_initial_state(plant, s, arm, gripper, pen, kinematics, q0):
     features = load_features("pen")
     plant.SetDefaultPositions(arm, q0)
     if s.pen.start == "gripper":
-        X_WP = kinematics.fk_tool(q0) @ np.linalg.inv(X_PG_grasp())
+        X_PG = X_PG_grasp()
+        if s.pen.grasp_offset_m or s.pen.grasp_offset_deg:
+            # Held off the nominal grasp (how a physical grasp leaves it): shifted in the pen's
+            # frame and turned about the gripper's axis z_G.
+            X_PG = X_PG.copy()
+            X_PG[:3, 3] += np.resize(np.asarray(s.pen.grasp_offset_m, float), 3) if s.pen.grasp_offset_m else 0.0
+            X_PG[:3, :3] = X_PG[:3, :3] @ RotationMatrix.MakeZRotation(math.radians(s.pen.grasp_offset_deg)).matrix()
+        X_WP = kinematics.fk_tool(q0) @ np.linalg.inv(X_PG)
         width = features["size"][1]
         squeeze = 3e-4       # start with the grip force already built up (no initial slip)
         plant.SetDefaultPositions(gripper, [width / 2 - squeeze, width / 2 - squeeze])
@@ -457,6 +773,45 @@ def add_joint_trajectory_source(builder, station, trajectory, name="joint_trajec
     return source
 
 
+def add_joint_velocity_profile(builder, station, q0, joint, times, velocities):
+    """Drive one joint of the station's servo with a piecewise-constant velocity reference.
+
+    ``station.diagram`` must already be in ``builder``. The velocity reference of ``joint`` is
+    ``velocities[i]`` from ``times[i]`` (zero-order hold; the last value holds at ``times[-1]``),
+    the position reference its integral from ``q0`` (first-order hold), so that the two agree as
+    an external controller's would; the other joints hold ``q0``.
+
+    Parameters
+    ----------
+    q0 : array_like, shape (6,)
+        Joint positions the references start from, rad.
+    joint : int
+        The joint that moves (0-5).
+    times : array_like, shape (n,)
+        Increasing instants, s.
+    velocities : array_like, shape (n,)
+        The velocity reference from each instant on, rad/s.
+
+    Returns
+    -------
+    numpy.ndarray, shape (6, n)
+        The position reference at ``times``, rad.
+    """
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+    times = np.asarray(times, float)
+    velocities = np.asarray(velocities, float)
+    v = np.zeros((6, len(times)))
+    v[joint] = velocities
+    q = np.tile(np.asarray(q0, float)[:, None], (1, len(times)))
+    q[joint] += np.concatenate([[0.0], np.cumsum(velocities[:-1] * np.diff(times))])
+    qs = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, q)))
+    vs = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(times, v)))
+    builder.Connect(qs.get_output_port(), station.diagram.GetInputPort("joint_position_command"))
+    builder.Connect(vs.get_output_port(), station.diagram.GetInputPort("joint_velocity_command"))
+    return q
+
+
 def start_simulation(diagram, station, gripper_command=0.0):
     """Simulator of ``diagram`` (containing ``station``) in the scenario's initial state, with the
     gripper command fixed; returns (simulator, root context, station context)."""
@@ -468,40 +823,62 @@ def start_simulation(diagram, station, gripper_command=0.0):
     return simulator, context, station_context
 
 
-def identify_servo_time_constant(scenario, joint=0, step_rad_per_s=0.2, duration=1.0):
-    """Identify T_rob from a velocity step on one joint (thesis 2.45) in the plant + servo alone.
+def identify_servo_time_constant(scenario, joint=0, step_rad_per_s=0.2, steps=4, step_window_s=0.5):
+    """Identify T_rob and the dead time from velocity steps on one joint (thesis 2.45), plant + servo alone.
 
-    Applies a step in the joint's velocity reference at t = 0.1 s (with the consistent position
-    ramp, as the screw-to-trajectory block sends), logs the measured joint velocity at 1 kHz and
-    fits v(t) = v_step (1 - exp(-(t - t0) / T)) by least squares.
+    The thesis: "T_rob can be estimated from a simple step response experiment". The joint's
+    velocity reference steps ``steps`` times, alternately up to ``step_rad_per_s`` and back to 0,
+    ``step_window_s`` apart, with the consistent position reference (its integral, as the
+    screw-to-trajectory block sends). The step instants are spread over one servo sample period
+    (``robot.servo_sample_period_s``, in ``steps`` equal parts) so that, as in repeated
+    experiments on a robot whose sampling phase is unknown, the hold adds half its period on
+    average. The measured joint velocity (1 kHz) is fitted by least squares with the
+    superposition of first-order responses with a dead time,
+    ``v(t) = sum_k dv_k (1 - exp(-(t - t_k - t_d) / T))`` for ``t > t_k + t_d``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    joint : int
+        Joint index 0-5.
+    step_rad_per_s : float
+        Velocity step, rad/s (small: no limit binds).
+    steps : int
+        Number of steps (>= 1).
+    step_window_s : float
+        Time between steps, s (several T_rob).
 
     Returns
     -------
-    dict with ``servo_time_constant_s``, ``fit_rms_rad_per_s``, ``wall_seconds``,
-    ``realtime_factor`` (plant + servo alone).
+    dict
+        ``servo_time_constant_s`` (T, s), ``servo_dead_time_s`` (t_d, s: the reference delay,
+        on average half the hold period and the plant's one-step pipeline of ~1 ms),
+        ``fit_rms_rad_per_s``, ``steps``, ``wall_seconds``, ``realtime_factor`` (plant + servo
+        alone).
     """
     import time
     from scipy.optimize import least_squares
     from pydrake.systems.analysis import Simulator
-    from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
-    from pydrake.trajectories import PiecewisePolynomial
+    from pydrake.systems.primitives import LogVectorOutput
 
     s = scenario
+    steps = int(steps)
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
     station = build_station(s, cameras=False, check_visibility=False)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     q0 = np.radians(s.robot.q_initial_deg)
-    t0 = 0.1
-    times = [0.0, t0, duration]
-    v = np.zeros((6, 3))
-    v[joint, 1:] = step_rad_per_s
-    q = np.column_stack([q0, q0, q0 + v[:, 2] * (duration - t0)])
-    q_traj = PiecewisePolynomial.FirstOrderHold(times, q)
-    v_traj = PiecewisePolynomial.ZeroOrderHold(times, v)
-    qs = builder.AddSystem(TrajectorySource(q_traj))
-    vs = builder.AddSystem(TrajectorySource(v_traj))
-    builder.Connect(qs.get_output_port(), station.diagram.GetInputPort("joint_position_command"))
-    builder.Connect(vs.get_output_port(), station.diagram.GetInputPort("joint_velocity_command"))
+    # Step instants spread over one hold period, on the plant's steps (1e-7 s before one, so that
+    # the servo's update at that step sees the new references).
+    phase = s.robot.servo_sample_period_s / steps
+    dt = s.time_step
+    t_steps = np.round((0.1 + np.arange(steps) * (step_window_s + phase)) / dt) * dt - 1e-7
+    dv = step_rad_per_s * np.where(np.arange(steps) % 2 == 0, 1.0, -1.0)
+    duration = float(t_steps[-1] + step_window_s)
+    times = np.concatenate([[0.0], t_steps, [duration]])
+    velocity = np.concatenate([[0.0], np.cumsum(dv), [np.sum(dv)]])
+    add_joint_velocity_profile(builder, station, q0, joint, times, velocity)
     logger = LogVectorOutput(station.diagram.GetOutputPort("joint_velocity_measured"), builder, s.time_step)
     diagram = builder.Build()
     simulator = Simulator(diagram)
@@ -515,14 +892,26 @@ def identify_servo_time_constant(scenario, joint=0, step_rad_per_s=0.2, duration
     log = logger.FindLog(context)
     t = log.sample_times()
     w = log.data()[joint]
-    mask = t >= t0
+    mask = t >= t_steps[0]
+    t_fit, w_fit = t[mask], w[mask]
+
+    def model(T, dead_time):
+        tau = np.maximum(t_fit[:, None] - t_steps[None, :] - dead_time, 0.0)
+        return ((1.0 - np.exp(-tau / T)) * dv[None, :]).sum(axis=1)
 
     def residual(x):
-        T, delay = x
-        tau = np.maximum(t[mask] - t0 - delay, 0.0)
-        return step_rad_per_s * (1.0 - np.exp(-tau / T)) - w[mask]
+        return model(*x) - w_fit
 
-    fit = least_squares(residual, [0.1, 0.0], bounds=([1e-3, 0.0], [1.0, 0.05]))
-    return {"servo_time_constant_s": float(fit.x[0]), "servo_delay_s": float(fit.x[1]),
-            "fit_rms_rad_per_s": float(np.sqrt(np.mean(fit.fun ** 2))), "wall_seconds": wall,
+    # Initial guess from the first step's data: dead time where 5 % of the step is reached,
+    # T from the 63 % point.
+    first = t_fit < t_steps[0] + step_window_s
+    rise = (t_fit[first] - t_steps[0])[w_fit[first] / step_rad_per_s > 0.05]
+    t_5 = float(rise[0]) if rise.size else 0.0
+    rise = (t_fit[first] - t_steps[0])[w_fit[first] / step_rad_per_s > 0.632]
+    t_63 = float(rise[0]) if rise.size else t_5 + 0.1
+    dead_guess = max(t_5 - 0.05 * max(t_63 - t_5, 1e-3), 0.0)
+    guess = [min(max(t_63 - dead_guess, 2e-3), 0.9), min(dead_guess, 0.29)]
+    fit = least_squares(residual, guess, bounds=([1e-3, 0.0], [1.0, 0.3]))
+    return {"servo_time_constant_s": float(fit.x[0]), "servo_dead_time_s": float(fit.x[1]),
+            "fit_rms_rad_per_s": float(np.sqrt(np.mean(fit.fun ** 2))), "steps": steps, "wall_seconds": wall,
             "realtime_factor": duration / wall}
