@@ -1,4 +1,4 @@
-"""Tests of the image noise / blur model."""
+"""Tests of the image noise / blur model and the sensor model (shot and read noise, quantization)."""
 import numpy as np
 import pytest
 from scipy.stats import norm
@@ -45,7 +45,9 @@ def test_rgba_alpha_untouched():
 
 
 @pytest.mark.parametrize("kwargs", [dict(sigma_gray=-1.0), dict(sigma_gray=np.nan),
-                                    dict(sigma_gray=1.0, blur_sigma_px=-0.5)])
+                                    dict(sigma_gray=1.0, blur_sigma_px=-0.5),
+                                    dict(sigma_gray=1.0, full_well_electrons=-5.0),
+                                    dict(sigma_gray=1.0, read_noise_gray=np.inf)])
 def test_bad_parameters_raise(kwargs):
     with pytest.raises(ValueError):
         add_image_noise(np.zeros((4, 4), np.uint8), rng=0, **kwargs)
@@ -54,3 +56,51 @@ def test_bad_parameters_raise(kwargs):
 def test_bad_image_raises():
     with pytest.raises(ValueError, match="image"):
         add_image_noise(np.zeros((0, 0), np.uint8), 1.0, 0)
+
+
+QUANTIZATION_VARIANCE = 1.0 / 12.0      # gray levels^2 of the 8-bit rounding (signal uniform over a level)
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_shot_noise_variance_is_proportional_to_the_signal(fast):
+    # N_fw = 2000 electrons at gray 255: variance I 255 / N_fw gray levels^2 at gray level I.
+    full_well = 2000.0
+    levels = np.array([20.0, 60.0, 120.0, 200.0])
+    variances = []
+    for k, level in enumerate(levels):
+        image = np.full((240, 320), level, np.float32) + 0.5 * np.random.default_rng(k).random((240, 320))
+        noisy = add_image_noise(image, 0.0, np.random.default_rng(10 + k), fast=fast, full_well_electrons=full_well)
+        variances.append(float(np.var(noisy.astype(float) - image)))
+    variances = np.array(variances) - QUANTIZATION_VARIANCE
+    expected = (levels + 0.25) * 255.0 / full_well
+    assert np.allclose(variances, expected, rtol=0.05), f"variances {variances.round(3)} vs {expected.round(3)}"
+    slope = np.polyfit(levels, variances, 1)
+    assert slope[0] == pytest.approx(255.0 / full_well, rel=0.05) and abs(slope[1]) < 0.3, \
+        f"variance = {slope[0]:.4f} I + {slope[1]:.3f}: proportional to the signal"
+
+
+def test_read_noise_adds_to_the_additive_noise_in_quadrature_and_the_mean_is_kept():
+    image = np.full((240, 320), 100.0, np.float32) + 0.5 * np.random.default_rng(3).random((240, 320))
+    noisy = add_image_noise(image, 2.0, np.random.default_rng(4), read_noise_gray=1.5)
+    difference = noisy.astype(float) - image
+    assert difference.var() - QUANTIZATION_VARIANCE == pytest.approx(2.0 ** 2 + 1.5 ** 2, rel=0.03)
+    assert abs(difference.mean()) < 0.05
+    both = add_image_noise(image, 0.0, np.random.default_rng(5), full_well_electrons=1000.0, read_noise_gray=3.0)
+    expected = 9.0 + 100.25 * 255.0 / 1000.0
+    assert (both.astype(float) - image).var() - QUANTIZATION_VARIANCE == pytest.approx(expected, rel=0.04)
+
+
+def test_without_a_sensor_model_the_frames_are_the_additive_model_bit_for_bit():
+    image = np.random.default_rng(6).integers(0, 256, (240, 320)).astype(np.uint8)
+    for fast in (False, True):
+        plain = add_image_noise(image, 2.0, np.random.default_rng(7), blur_sigma_px=0.7, fast=fast)
+        with_zeros = add_image_noise(image, 2.0, np.random.default_rng(7), blur_sigma_px=0.7, fast=fast,
+                                     full_well_electrons=0.0, read_noise_gray=0.0)
+        assert np.array_equal(plain, with_zeros)
+
+
+def test_a_float_image_is_quantized_once_and_clipped():
+    image = np.array([[-3.0, 0.4, 0.6, 254.6, 300.0]], np.float32)
+    assert add_image_noise(image, 0.0, 0).tolist() == [[0, 0, 1, 255, 255]]
+    dark = add_image_noise(np.zeros((100, 100), np.float32), 0.0, 1, full_well_electrons=500.0)
+    assert dark.max() == 0, "no shot noise without signal"

@@ -135,19 +135,25 @@ class ForceTorqueSensorModel:
 
     def advance_with_reading(self, y, wrench_true, t, sample_index):
         """(new filter state, reading) after one sample period; reading = state unless averaging."""
+        y_new, reading, _ = self.advance_with_readings(y, wrench_true, t, sample_index)
+        return y_new, reading
+
+    def advance_with_readings(self, y, wrench_true, t, sample_index):
+        """(new filter state, reading, period mean) after one sample period from state y (6,).
+
+        The reading is the new state, or the period mean with ``average``; the period mean (the
+        filtered signal averaged over the period's internal steps) is what a tare averages.
+        """
         rng = np.random.default_rng([self.seed, int(sample_index)])
         noise = rng.standard_normal((self.n_sub, 6)) * self.noise_std + self.spike_signal(sample_index)
         x_mean = np.asarray(wrench_true, dtype=float) + self.raw_offset(t + 0.5 * self.sample_period)
         y = np.asarray(y, dtype=float)
-        if not self.average:
-            y_new = self._an * y + (1.0 - self._an) * x_mean + self._noise_weights @ noise
-            return y_new, y_new
         # The first-order filter over the period's raw samples in closed form: the last value and
         # the mean are fixed weightings of the start value and of the samples (scipy's lfilter
         # gives the same, at a per-call cost).
         y_new = self._an * y + (1.0 - self._an) * x_mean + self._noise_weights @ noise
-        reading = self._mean_start * y + (1.0 - self._mean_start) * x_mean + self._mean_weights @ noise
-        return y_new, reading
+        mean = self._mean_start * y + (1.0 - self._mean_start) * x_mean + self._mean_weights @ noise
+        return y_new, (mean if self.average else y_new), mean
 
     def filtered_noise_std(self):
         """Stationary standard deviation of the filtered noise, shape (6,)."""

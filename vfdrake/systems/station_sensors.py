@@ -1,8 +1,8 @@
 """Sensor LeafSystems of the station: camera capture, force/torque sensor, contact truth; and
 the pen-slip fault force.
 
-Each is a thin wrapper: the math is in :mod:`vfdrake.sensor_models` and
-:mod:`vfdrake.vision.image_noise`. They run at sensor rates (30 Hz cameras, the F/T sample
+Each is a thin wrapper: the math is in :mod:`vfdrake.sensor_models`, :mod:`vfdrake.vision.lens`
+and :mod:`vfdrake.vision.image_noise`. They run at sensor rates (30 Hz cameras, the F/T sample
 rate), never at the 1 kHz plant rate.
 """
 from __future__ import annotations
@@ -13,8 +13,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 
+from ..camera import has_distortion
 from ..sensor_models import ForceTorqueSensorModel
 from ..vision.image_noise import add_image_noise
+from ..vision.lens import apply_lens, lens_remap
 
 __all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
 
@@ -22,9 +24,33 @@ __all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForc
 class CameraCapture(LeafSystem):
     """Samples a rendered color image at the camera's frame rate and outputs it in grayscale.
 
-    Rendering happens only here, once per frame (the RgbdSensor renders on demand). Gray-level
-    noise of ``noise_sigma`` (and optional blur) makes the image realistic; frame k's noise is
-    seeded by (seed, camera_index, k), so runs are reproducible.
+    Rendering happens only here, once per frame (the RgbdSensor renders on demand). Each frame
+    goes through, in this order (pure maths in :mod:`vfdrake.vision.lens` and
+    :mod:`vfdrake.vision.image_noise`):
+
+    1. the lens (``K``, ``distortion`` = OpenCV's [k1, k2, p1, p2, k3], thesis App. A): the raw
+       image at pixel (u, v) is the render, bilinearly sampled, at the ideal pixel
+       ``undistort(u, v)`` (a ``cv2.remap`` table built once); with ``render_margin_px`` the
+       input is a render that much larger on each side (principal point shifted by the margin),
+       otherwise samples beyond the render's edge replicate its edge pixels;
+    2. the optics' blur (``blur_sigma``) and the sensor: shot noise (``full_well_electrons`` at
+       gray 255), read noise (``read_noise_gray``) and the additive noise ``noise_sigma``, then
+       8-bit quantization. (The blur is optics and comes before the sensor's noise, which it
+       would otherwise smooth.)
+
+    Frame k's noise is seeded by (seed, camera_index, k), so runs are reproducible. Without a
+    lens, shot or read noise the frames are those of the additive-noise model alone, bit for bit.
+
+    Capture jitter (``capture_jitter_s`` > 0): frame j of the camera's own schedule
+    (``frame_period``, ``frame_offset``; default ``period``, ``offset``) is captured at
+    ``t_j + delta_j``, ``delta_j ~ N(0, capture_jitter_s)`` seeded by (seed, camera_index, j),
+    truncated at +-min(3 sigma, 0.45 period) (frames stay in order) and rounded to
+    ``jitter_resolution_s`` (the plant step: the scene is constant within a step, so a capture
+    at the rounded time sees exactly what one at the unrounded time would). Drake events are
+    at fixed times: one periodic event per possible rounded offset, each rendering only the
+    frames whose offset it is (the render happens AT the jittered time, so the image content,
+    the reported ``capture_time`` and the delivery all move with the jitter). Frame j's index
+    is then the camera's own frame number, also for the noise seeds and the dropped frames.
 
     Faults (``faults``, a :class:`vfdrake.sensor_models.CameraFaultModel`): a dropped frame is
     not rendered and the outputs keep the previous image AND its capture time (a frame grabber
@@ -35,67 +61,164 @@ class CameraCapture(LeafSystem):
 
     Read times (:meth:`set_read_times`, a per-context parameter): when the only consumer reads
     the images at known times (the calibration's captures), only the frames it can see are
-    rendered: those delivered in the last frame period up to a read (both neighbours of a read at
-    a frame instant). Other frames are counted but not rendered, like a frame the grabber
-    skipped. Empty (the default): every frame is rendered.
+    rendered: those delivered in the interval up to the next frame's delivery before a read (both
+    neighbours of a read at a frame instant). Other frames are counted but not rendered, like a
+    frame the grabber skipped. Empty (the default): every frame is rendered. With jitter, a
+    periodic reader (``reader_period``: samples at multiples of it, as the station's controller)
+    is honoured the same way (without jitter the station gives such a reader a schedule of only
+    the used frames, :func:`vfdrake.station.used_frame_schedule`).
 
     Ports
     -----
-    color_image (input, ImageRgba8U): the RgbdSensor's color output.
+    color_image (input, ImageRgba8U): the RgbdSensor's color output, (width + 2 mx) x
+        (height + 2 my) with ``render_margin_px`` = (mx, my).
     image (output, ImageGrey8U): the last delivered grayscale frame (uint8; white before the first).
-    capture_time (output, 1-vector, s): capture time of that frame (NaN before the first).
+    capture_time (output, 1-vector, s): capture time of that frame (with jitter the jittered
+        time; NaN before the first).
     """
 
     def __init__(self, width, height, period, offset, noise_sigma=0.0, blur_sigma=0.0, seed=0,
-                 camera_index=0, faults=None, latency=0.0):
+                 camera_index=0, faults=None, latency=0.0, *, K=None, distortion=None, render_margin_px=(0, 0),
+                 full_well_electrons=0.0, read_noise_gray=0.0, capture_jitter_s=0.0, jitter_resolution_s=1e-3,
+                 frame_period=None, frame_offset=None, reader_period=None):
         super().__init__()
         if latency < 0:
             raise ValueError(f"CameraCapture: latency must be >= 0 s, got {latency}")
+        if not (np.isfinite(capture_jitter_s) and capture_jitter_s >= 0):
+            raise ValueError(f"CameraCapture: capture_jitter_s must be >= 0 s, got {capture_jitter_s}")
+        if not jitter_resolution_s > 0:
+            raise ValueError(f"CameraCapture: jitter_resolution_s must be > 0 s, got {jitter_resolution_s}")
         self._width, self._height = int(width), int(height)
         self._noise_sigma, self._blur_sigma = float(noise_sigma), float(blur_sigma)
+        self._full_well, self._read_noise = float(full_well_electrons), float(read_noise_gray)
         self._seed, self._camera_index = int(seed), int(camera_index)
         self._period, self._offset = float(period), float(offset)
         self._faults, self._latency = faults, float(latency)
+        self._margin = (int(render_margin_px[0]), int(render_margin_px[1]))
+        if min(self._margin) < 0:
+            raise ValueError(f"CameraCapture: render_margin_px must be >= 0, got {render_margin_px}")
+        self._lens = None
+        if has_distortion(distortion):
+            if K is None:
+                raise ValueError("CameraCapture: a lens distortion needs the camera's K (3, 3)")
+            self._lens = lens_remap(K, distortion, (self._width, self._height), self._margin)
+        self._sensor = self._full_well > 0 or self._read_noise > 0
+        # Capture jitter: the camera's own schedule and one event per rounded offset m * resolution.
+        self._jitter = float(capture_jitter_s)
+        self._frame_period = float(frame_period) if frame_period is not None else self._period
+        self._frame_offset = float(frame_offset) if frame_offset is not None else self._offset
+        self._reader_period = float(reader_period) if reader_period else None
+        self._resolution = float(jitter_resolution_s)
+        self._jitter_bound = min(3.0 * self._jitter, 0.45 * self._frame_period)
+        self._slots = int(np.floor(self._jitter_bound / self._resolution + 1e-9)) if self._jitter > 0 else 0
+        self._slot_cache = {}
         # Frames captured but possibly not yet delivered: enough for the latency plus one.
-        self._depth = int(np.ceil(self._latency / self._period)) + 2
-        self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(self._width, self._height)))
+        capture_period = self._frame_period if self._jitter > 0 else self._period
+        self._depth = int(np.ceil(self._latency / capture_period)) + 2
+        render_size = (self._width + 2 * self._margin[0], self._height + 2 * self._margin[1])
+        self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(*render_size)))
         # Captured frames, oldest first: tuples (capture time, gray image (H, W) uint8).
         self._queue_index = self.DeclareAbstractState(AbstractValue.Make(()))
         self._time_index = self.DeclareDiscreteState(np.array([-1.0]))  # index of the last capture event
         self._reads_index = self.DeclareAbstractParameter(AbstractValue.Make(np.zeros(0)))
-        self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, self._offset, self._capture)
+        if self._jitter > 0:
+            for m in range(-self._slots, self._slots + 1):
+                slot_offset = (self._frame_offset + m * self._resolution) % self._frame_period
+                self.DeclarePeriodicUnrestrictedUpdateEvent(self._frame_period, slot_offset, self._make_slot_event(m))
+        else:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, self._offset, self._capture)
         tickets = {self.abstract_state_ticket(self._queue_index), self.time_ticket()}
         self.DeclareAbstractOutputPort(
             "image", lambda: AbstractValue.Make(ImageGrey8U(self._width, self._height)), self._output_image,
             prerequisites_of_calc=tickets)
         self.DeclareVectorOutputPort("capture_time", 1, self._output_time, prerequisites_of_calc=tickets)
 
+    # ------------------------------------------------------------------ capture events
     def _capture(self, context, state):
+        """The capture event without jitter: frame = the count of these events."""
         frame = int(context.get_discrete_state(self._time_index).get_value()[0]) + 1
         state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([frame])
         t = context.get_time()
+        return self._take(context, state, frame, t, t + self._period)
+
+    def _make_slot_event(self, m):
+        def event(context, state):
+            t = context.get_time()
+            frame = int(round((t - m * self._resolution - self._frame_offset) / self._frame_period))
+            if frame < 0 or self.jitter_slot(frame) != m:
+                return EventStatus.DidNothing()           # another slot captures this frame
+            state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([frame])
+            return self._take(context, state, frame, t, self._next_capture_time(frame))
+        return event
+
+    def jitter_slot(self, frame):
+        """The rounded jitter of ``frame`` in units of ``jitter_resolution_s`` (an int in
+        [-slots, slots]; its capture is at ``t_frame + slot * resolution`` >= 0)."""
+        slot = self._slot_cache.get(frame)
+        if slot is None:
+            rng = np.random.default_rng([self._seed, self._camera_index, int(frame), 3])
+            delta = self._jitter * rng.standard_normal()
+            while abs(delta) > self._jitter_bound:            # truncated normal
+                delta = self._jitter * rng.standard_normal()
+            slot = int(np.clip(round(delta / self._resolution), -self._slots, self._slots))
+            nominal = self._frame_offset + frame * self._frame_period
+            if nominal + slot * self._resolution < -1e-12:     # no capture before t = 0
+                slot = int(np.ceil(-nominal / self._resolution - 1e-9))
+            if len(self._slot_cache) > 4096:
+                self._slot_cache.clear()
+            self._slot_cache[frame] = slot
+        return slot
+
+    def capture_time_of(self, frame):
+        """Capture time of frame ``frame`` of the camera's own schedule, s (with its jitter)."""
+        nominal = self._frame_offset + int(frame) * self._frame_period
+        return nominal + (self.jitter_slot(frame) * self._resolution if self._jitter > 0 else 0.0)
+
+    def _next_capture_time(self, frame):
+        """Capture time of the next frame after ``frame`` that is not dropped, s."""
+        following = frame + 1
+        while self._faults is not None and self._faults.dropped(following) and following < frame + 1000:
+            following += 1
+        return self.capture_time_of(following)
+
+    def _take(self, context, state, frame, t, t_next):
+        """Render, process and queue frame ``frame`` captured at ``t`` (the next one at ``t_next``)."""
         if self._faults is not None and self._faults.dropped(frame):
             return EventStatus.Succeeded()                    # no new frame: nothing rendered
         reads = context.get_abstract_parameter(self._reads_index).get_value()
-        if len(reads) and not self._read(t, reads):
+        if len(reads) and not self._read(t, reads, t_next):
             return EventStatus.Succeeded()                    # no reader sees this frame
+        if not len(reads) and self._jitter > 0 and self._reader_period and not self._read_periodic(t, t_next):
+            return EventStatus.Succeeded()
         if self._faults is not None and self._faults.blinded(t):
             gray = np.full((self._height, self._width), self._faults.blind_level, np.uint8)
         else:
-            color = self.get_input_port(0).Eval(context)
-            rgba = np.asarray(color.data)
-            if rgba.shape[0] != self._height or rgba.shape[1] != self._width:
-                raise RuntimeError(f"CameraCapture: rendered image is {rgba.shape[1]}x{rgba.shape[0]}, "
-                                   f"expected {self._width}x{self._height}")
-            gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
-            rng = np.random.default_rng([self._seed, self._camera_index, frame])
-            if self._noise_sigma > 0 or self._blur_sigma > 0:
-                gray = add_image_noise(gray, self._noise_sigma, rng, self._blur_sigma, fast=True)
+            gray = self._process(self.get_input_port(0).Eval(context), frame)
         gray.setflags(write=False)
         queue = context.get_abstract_state(self._queue_index).get_value()
         state.get_mutable_abstract_state(self._queue_index).set_value((queue + ((t, gray),))[-self._depth:])
         return EventStatus.Succeeded()
 
+    def _process(self, color, frame):
+        """The gray frame (H, W) uint8 of a render: lens, blur, sensor noise, quantization."""
+        rgba = np.asarray(color.data)
+        expected = (self._height + 2 * self._margin[1], self._width + 2 * self._margin[0])
+        if rgba.shape[:2] != expected:
+            raise RuntimeError(f"CameraCapture: rendered image is {rgba.shape[1]}x{rgba.shape[0]}, "
+                               f"expected {expected[1]}x{expected[0]}")
+        gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
+        if self._lens is not None:
+            gray = apply_lens(gray.astype(np.float32), self._lens)     # unrounded until the sensor
+        elif self._margin != (0, 0):
+            mx, my = self._margin
+            gray = np.ascontiguousarray(gray[my:my + self._height, mx:mx + self._width])
+        rng = np.random.default_rng([self._seed, self._camera_index, frame])
+        if self._noise_sigma > 0 or self._blur_sigma > 0 or self._sensor or gray.dtype != np.uint8:
+            gray = add_image_noise(gray, self._noise_sigma, rng, self._blur_sigma, fast=True,
+                                   full_well_electrons=self._full_well, read_noise_gray=self._read_noise)
+        return gray
+
+    # ------------------------------------------------------------------ which frames are rendered
     def set_read_times(self, context, times):
         """Render only the frames read at ``times`` (s) in the simulation of the ROOT ``context``;
         empty: every frame."""
@@ -104,13 +227,22 @@ class CameraCapture(LeafSystem):
             raise ValueError(f"CameraCapture.set_read_times: read times must be finite, got {times}")
         self.GetMyMutableContextFromRoot(context).get_mutable_abstract_parameter(self._reads_index).set_value(times)
 
-    def _read(self, t, reads):
-        """Whether some read falls within one frame period after the delivery of the frame
-        captured at ``t`` (the frame that read sees, or its neighbour at a frame instant)."""
+    def _read(self, t, reads, t_next=None):
+        """Whether some read falls between the delivery of the frame captured at ``t`` and that of
+        the next frame (captured at ``t_next``; default one period later): the frame that read
+        sees, or its neighbour at a frame instant."""
+        t_next = t + self._period if t_next is None else t_next
         delivered = t + self._latency
         k = np.searchsorted(reads, delivered - 1e-9)
-        return k < len(reads) and reads[k] <= delivered + self._period + 1e-9
+        return k < len(reads) and reads[k] <= t_next + self._latency + 1e-9
 
+    def _read_periodic(self, t, t_next):
+        """:meth:`_read` for a reader sampling at every multiple of ``reader_period``."""
+        h = self._reader_period
+        n = np.ceil((t + self._latency - 1e-9) / h)
+        return n * h <= t_next + self._latency + 1e-9
+
+    # ------------------------------------------------------------------ outputs
     def _delivered(self, context):
         """(capture time, gray image) of the newest frame delivered by now, or None."""
         t = context.get_time()
@@ -141,14 +273,20 @@ class ForceTorqueSensor(LeafSystem):
     -----
     reaction_forces (input, abstract std::vector<SpatialForce>): the plant's reaction forces.
     tare_request (input, optional 1-vector): while > 0.5 the sensor tares: the offset becomes the
-        mean of the readings over the request (one noisy reading would leave its noise as a bias).
+        mean of the filtered signal over the request, averaged at the sensor's internal rate as
+        its DSP does (one noisy reading would leave its noise as a bias; the mean of the
+        controller's reads alone, one per control period when read as the thesis did, left
+        0.09 N in the default drawing).
     wrench (output, 6-vector): [Fx, Fy, Fz, Mx, My, Mz] in the sensor frame S, N and N m,
         the environment's wrench on the tool (plus the tool's weight until tared).
     true_wrench (output, 6-vector): ground truth for evaluation: the same wrench noise-free,
         unfiltered and untared.
+
+    ``offset`` (s) is the time of the first sample: a sensor read at the controller's samples
+    (``force_sensor.synchronized``) samples one plant step before each of them.
     """
 
-    def __init__(self, model_value, joint_index, model: ForceTorqueSensorModel, tare_time=-1.0):
+    def __init__(self, model_value, joint_index, model: ForceTorqueSensorModel, tare_time=-1.0, offset=0.0):
         super().__init__()
         self._joint_index = int(joint_index)
         self._model = model
@@ -156,9 +294,9 @@ class ForceTorqueSensor(LeafSystem):
         self.DeclareAbstractInputPort("reaction_forces", model_value)
         self.DeclareVectorInputPort("tare_request", 1)
         # state: filter state (6), tare offset (6), [sample index, tared flag], reading (6),
-        #        sum of readings during a tare request (6), their count
+        #        sum of period means during a tare request (6), their count
         self._state_index = self.DeclareDiscreteState(np.zeros(27))
-        self.DeclarePeriodicDiscreteUpdateEvent(model.sample_period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(model.sample_period, float(offset), self._update)
         self.DeclareVectorOutputPort("wrench", 6, self._output, prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("true_wrench", 6, lambda context, output: output.SetFromVector(
             self.true_wrench(context)))
@@ -174,11 +312,11 @@ class ForceTorqueSensor(LeafSystem):
         y, tare, k, tared = x[:6], x[6:12], int(x[12]), x[13]
         t = context.get_time()
         true = self.true_wrench(context)
-        y_new, reading = self._model.advance_with_reading(y if k > 0 else true, true, t, k)
+        y_new, reading, period_mean = self._model.advance_with_readings(y if k > 0 else true, true, t, k)
         request = self.get_input_port(1).HasValue(context) and self.get_input_port(1).Eval(context)[0] > 0.5
         total, count = x[20:26].copy(), x[26]
         if request:
-            total, count = total + reading, count + 1
+            total, count = total + period_mean, count + 1
             tare, tared = total / count, 1.0
         else:
             total, count = np.zeros(6), 0.0

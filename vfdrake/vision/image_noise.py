@@ -1,8 +1,15 @@
-"""Image realism: optional Gaussian blur (optics) and gray-level Gaussian noise (sensor).
+"""Image realism: optional Gaussian blur (optics), a sensor model and gray-level Gaussian noise.
 
 Drake's renderer gives noise-free, sharp images (DESIGN.md section 5); real cameras do not.
-:func:`add_image_noise` blurs first (``cv2.GaussianBlur``) and then adds zero-mean Gaussian noise
-of ``sigma_gray`` gray levels, rounds and clips to [0, 255].
+:func:`add_image_noise` blurs first (``cv2.GaussianBlur``, the optics), then applies the sensor:
+
+* shot noise: a pixel of gray level I collects ``e = I N_fw / 255`` electrons (``N_fw`` the
+  full-well capacity, at gray 255) with Poisson standard deviation ``sqrt(e)``, i.e. a gray-level
+  variance ``I 255 / N_fw`` proportional to the signal (the Gaussian approximation of the Poisson
+  count, good above ~10 electrons; the scenario requires ``N_fw >= 100``);
+* read noise, ``read_noise_gray`` gray levels, signal independent, and the additive white noise
+  ``sigma_gray`` on top (the two are one Gaussian of ``hypot(sigma_gray, read_noise_gray)``);
+* 8-bit quantization: round and clip to [0, 255].
 """
 from __future__ import annotations
 
@@ -25,13 +32,15 @@ def _noise_field(shape, rng, bank_size=32, bank_seed=12345):
     return np.roll(bank[i], (int(dy), int(dx)), axis=(0, 1))
 
 
-def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False):
-    """Return a noisy uint8 copy of ``image``.
+def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False, full_well_electrons=0.0,
+                    read_noise_gray=0.0):
+    """Return a noisy uint8 copy of ``image`` (blur, shot noise, read + additive noise, quantization).
 
     Parameters
     ----------
-    image : numpy.ndarray, shape (H, W) or (H, W, C), uint8
-        Gray or colour image. With 4 channels (RGBA) the alpha channel is left unchanged.
+    image : numpy.ndarray, shape (H, W) or (H, W, C), uint8 or float
+        Gray or colour image, gray levels (a float image, e.g. a remapped render, is quantized
+        only once, here). With 4 channels (RGBA) the alpha channel is left unchanged.
     sigma_gray : float
         Standard deviation of the additive noise in gray levels (>= 0).
     rng : numpy.random.Generator or int
@@ -41,6 +50,11 @@ def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False):
     fast : bool
         Draw the noise field from a bank of 32 precomputed fields, each rolled by a random offset
         (what the station's cameras use at 30 frames/s), instead of a fresh draw.
+    full_well_electrons : float
+        Full-well capacity, electrons at gray level 255: shot noise of variance ``I 255 / N_fw``
+        gray levels^2 at gray level I (0: no shot noise).
+    read_noise_gray : float
+        Read noise, gray levels (standard deviation; 0: none).
 
     Returns
     -------
@@ -50,7 +64,7 @@ def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False):
     Raises
     ------
     ValueError
-        On a negative sigma or a non-image input.
+        On a negative sigma, full well or read noise, or a non-image input.
     """
     image = np.asarray(image)
     if image.ndim not in (2, 3) or image.size == 0:
@@ -59,6 +73,10 @@ def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False):
         raise ValueError(f"sigma_gray must be a finite value >= 0 (gray levels), got {sigma_gray!r}")
     if not (np.isfinite(blur_sigma_px) and blur_sigma_px >= 0):
         raise ValueError(f"blur_sigma_px must be a finite value >= 0 (pixels), got {blur_sigma_px!r}")
+    if not (np.isfinite(full_well_electrons) and full_well_electrons >= 0):
+        raise ValueError(f"full_well_electrons must be a finite value >= 0 (electrons), got {full_well_electrons!r}")
+    if not (np.isfinite(read_noise_gray) and read_noise_gray >= 0):
+        raise ValueError(f"read_noise_gray must be a finite value >= 0 (gray levels), got {read_noise_gray!r}")
     if not isinstance(rng, np.random.Generator):
         rng = np.random.default_rng(rng)
     color = image.ndim == 3 and image.shape[2] == 4
@@ -67,10 +85,19 @@ def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False):
     if blur_sigma_px > 0:
         result = cv2.GaussianBlur(result, (0, 0), sigmaX=float(blur_sigma_px), sigmaY=float(blur_sigma_px),
                                   borderType=cv2.BORDER_REPLICATE)
-    if sigma_gray > 0 and fast:
-        result = result + _noise_field(result.shape, rng) * np.float32(sigma_gray)
-    elif sigma_gray > 0:
-        result = result + rng.normal(0.0, float(sigma_gray), size=result.shape).astype(np.float32)
+    # Read noise and the additive noise: one Gaussian (with no read noise exactly the additive one).
+    sigma = float(np.hypot(sigma_gray, read_noise_gray)) if read_noise_gray > 0 else float(sigma_gray)
+    signal = result
+    if sigma > 0 and fast:
+        result = result + _noise_field(result.shape, rng) * np.float32(sigma)
+    elif sigma > 0:
+        result = result + rng.normal(0.0, sigma, size=result.shape).astype(np.float32)
+    if full_well_electrons > 0:
+        # Shot noise, std sqrt(I 255 / N_fw) gray levels at gray level I (of the blurred signal).
+        shot_std = np.sqrt(np.maximum(signal, 0.0) * np.float32(255.0 / full_well_electrons))
+        unit = (_noise_field(result.shape, rng) if fast
+                else rng.standard_normal(size=result.shape, dtype=np.float32))
+        result = result + shot_std * unit
     noisy = np.clip(np.rint(result), 0, 255).astype(np.uint8)
     if color:
         out = image.astype(np.uint8, copy=True)
