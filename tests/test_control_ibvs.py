@@ -266,3 +266,104 @@ def test_screw_is_gain_times_pseudo_inverse_of_the_image_error(mode):
         expected = expand_screw(GAIN * np.linalg.pinv(select_dof(J6, dof)) @ error, dof)
     difference = np.abs(result.screw - expected).max() / np.abs(expected).max()
     assert difference < 1e-12, f"{mode}: screw differs from K_v J^+ (y_r - y) by {difference:.2e} (relative)"
+
+
+# ------------------------------------------------------------------ stereo consistency check
+# Sweep seed 4265 at commit c95737b: while drawing toward dot 3, the pen's marker crossed the
+# masked image of that dot in camera 2; its track coasted for 4 samples and came back on the pen
+# tip's blob, 11 px away. The two cameras' features were then no image of one point: the
+# plane-constrained servo settled on the least-squares compromise (rows u1, v1, u2 at +2.0,
+# -0.4, -2.1 px, 1.7 px RMS) with the pen 5.8 mm from the dot, above the segment's 0.25 px and
+# the stall rule's 1 px, until the 40 s timeout. TIP_OFFSET: the other blob seen from the
+# tracked point, chosen so that in camera 2 of this rig it lies (-5.3, -9.4) px away (the tip
+# from the marker's true image there: (5.2, 10.3) px).
+TIP_OFFSET = np.array([-0.005, 0.011, -0.022])
+
+
+def simulate_switched_track(controller, seconds=6.0, predicted_error_px=(0.8, -0.6)):
+    """Plane servo of a point (the marker) to a goal on the plane while camera 2's track is on
+    another point of the tool (marker + TIP_OFFSET). The prediction (forward kinematics) is the
+    marker's images off by ``predicted_error_px`` (model error). Returns the final result, the
+    final distance to the goal (m) and the per-sample results."""
+    X, X_goal = start_goal("plane", np.random.default_rng(41))
+    point = np.zeros((1, 3))
+    ref1, ref2, _, _ = observe(X_goal, point)
+    results = []
+    for _ in range(int(round(seconds / PERIOD))):
+        uv1, _, Z1, Z2 = observe(X, point)
+        _, tip2, _, _ = observe(X, TIP_OFFSET[None, :])
+        m1, m2, _, _ = observe(X, point)
+        predicted = (m1 + predicted_error_px, m2 + predicted_error_px)
+        result = controller.step(uv1, tip2, ref1, ref2, Z1, Z2, p_BR=X[:3, 3], p_hat=P_TRUE,
+                                 predicted_features=predicted)
+        results.append(result)
+        X = integrate_screw(X, result.screw, PERIOD, "tool")
+    return results[-1], float(np.linalg.norm(X[:3, 3] - X_goal[:3, 3])), results
+
+
+def test_a_track_on_another_blob_in_one_camera_leaves_a_residual_the_servo_cannot_remove():
+    """The failure class without the check: the servo converges (its step vanishes) off the goal,
+    with an image error above the supervisor's segment (0.25 px) and stall (1 px) limits."""
+    unchecked = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN, stereo_gate_px=np.inf)
+    last, miss, _ = simulate_switched_track(unchecked)
+    rms = float(np.sqrt(np.mean(last.error ** 2)))
+    assert np.linalg.norm(last.screw[:3]) < 1e-4, "the servo has settled (its least-squares optimum)"
+    assert rms > 1.0 and miss > 3e-3, f"expected a stuck servo: {rms:.2f} px RMS, {miss * 1e3:.1f} mm off"
+    assert last.unconstrained_translation is not None and last.rejected is None
+
+
+def test_stereo_check_drops_the_camera_whose_track_left_the_point_and_the_servo_reaches_the_goal():
+    checked = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN)
+    assert checked.stereo_gate_px == 3.0
+    last, miss, results = simulate_switched_track(checked)
+    assert all(r.rejected.tolist() == [[False], [True]] for r in results), "camera 2's feature, every sample"
+    assert last.kept_rows.tolist() == [0, 1], "the servo runs on camera 1's rows (and the plane)"
+    assert last.stereo_residual[0] > 5.0, last.stereo_residual            # seed 4265: 7.3 px
+    assert np.sqrt(np.mean(last.error ** 2)) < 0.25 and miss < 1e-4, (last.error, miss)
+    assert last.unconstrained_translation is None, "no look-ahead from a pair that does not locate the point"
+    assert "camera 2's feature dropped" in last.message and last.status == "ok"
+
+
+def test_stereo_check_without_prediction_or_with_both_cameras_off_drops_nothing():
+    controller, X_start, _, ref1, ref2, uv1, uv2, Z1, Z2 = plane_servo_setup(17)
+    _, tip2, _, _ = observe(X_start, TIP_OFFSET[None, :])
+    unchecked = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN, stereo_gate_px=np.inf)
+    plain = unchecked.step(uv1, tip2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE)
+    for predicted in (None, (uv1 + 20.0, uv2 + 20.0)):
+        result = controller.step(uv1, tip2, ref1, ref2, Z1, Z2, X_start[:3, 3], p_hat=P_TRUE,
+                                 predicted_features=predicted)
+        assert not result.rejected.any() and result.stereo_residual[0] > 5.0
+        np.testing.assert_array_equal(result.screw, plain.screw)
+        assert "kept" in result.message
+    with pytest.raises(ValueError, match="stereo_gate_px"):
+        IbvsController(K1, K2, X_BC1, X_BC2, stereo_gate_px=0.0)
+
+
+@pytest.mark.parametrize("mode", ["4dof", "3dof", "plane"])
+def test_stereo_check_leaves_true_pairs_alone(mode):
+    """Features of the true points with 0.3 px noise and a prediction 2 px off (the drawing's
+    measured floor: 0.05 px median, 1.0 px at most): same screw as without the check."""
+    rng = np.random.default_rng(50)
+    X_start, X_goal = start_goal(mode, rng)
+    p_GQ = np.zeros((1, 3)) if mode in ("3dof", "plane") else GRIPPER_POINTS
+    ref1, ref2, _, _ = observe(X_goal, p_GQ)
+    uv1, uv2, Z1, Z2 = observe(X_start, p_GQ)
+    uv1, uv2 = uv1 + rng.normal(0, 0.3, uv1.shape), uv2 + rng.normal(0, 0.3, uv2.shape)
+    args = (uv1, uv2, ref1, ref2, Z1, Z2, X_start[:3, 3])
+    kwargs = {"p_hat": P_TRUE, "predicted_features": (uv1 + [1.5, -1.3], uv2 - [1.2, 1.5])}
+    checked = IbvsController(K1, K2, X_BC1, X_BC2, mode=mode, gain=GAIN).step(*args, **kwargs)
+    plain = IbvsController(K1, K2, X_BC1, X_BC2, mode=mode, gain=GAIN, stereo_gate_px=np.inf).step(*args, **kwargs)
+    assert not checked.rejected.any() and np.nanmax(checked.stereo_residual) < 3.0
+    np.testing.assert_array_equal(checked.screw, plain.screw)
+    assert checked.message == plain.message
+
+
+def test_stereo_residual_is_zero_for_the_images_of_a_point_and_grows_off_the_epipolar_line():
+    from vfdrake.control.ibvs import stereo_residual_px
+    p = TARGET + np.array([[0.0, 0.0, 0.0], [0.02, -0.03, 0.01]])
+    uv1, uv2 = project_points(K1, X_BC1, p), project_points(K2, X_BC2, p)
+    assert np.all(stereo_residual_px(K1, X_BC1, uv1, K2, X_BC2, uv2) < 1e-6)
+    moved = uv2 + [0.0, 5.0]                          # 5 px across the (nearly horizontal) epipolar lines
+    assert np.all(stereo_residual_px(K1, X_BC1, uv1, K2, X_BC2, moved) > 2.0)
+    uv1[1] = np.nan
+    assert np.isnan(stereo_residual_px(K1, X_BC1, uv1, K2, X_BC2, uv2)[1])

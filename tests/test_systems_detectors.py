@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from vfdrake.camera import distort_pixels
 from vfdrake.geometry import transform_points
 from vfdrake.scenario import load_scenario
 
@@ -57,7 +58,12 @@ def test_the_dot_mask_paints_exactly_the_detected_dots(draw_after_detection):
         painted = masked != raw
         yy, xx = np.mgrid[:raw.shape[0], :raw.shape[1]]
         inside = np.zeros_like(painted)
-        for (u, v), r in zip(dots.dots_uv[k], dots.dots_radius_px[k] + 1.0):
+        # The detection's dots are in ideal (undistorted) pixels; the mask paints the raw image.
+        K, dist = draw.blocks.detector._Ks[k], draw.station.scenario.cameras[k].distortion
+        raw_uv = distort_pixels(K, dist, dots.dots_uv[k])
+        painted_at = np.asarray(mask.GetInputPort("dots").Eval(mask_context)).reshape(-1, 3)
+        np.testing.assert_allclose(painted_at[:len(raw_uv), :2], raw_uv, atol=1e-9)
+        for (u, v), r in zip(raw_uv, dots.dots_radius_px[k] + 1.0):
             inside |= (xx - u) ** 2 + (yy - v) ** 2 <= r * r
             assert raw[int(round(v)), int(round(u))] < 70, "a board dot is dark in the camera's image"
             assert masked[int(round(v)), int(round(u))] > 120, "and painted with the board's background"
@@ -75,3 +81,89 @@ def test_the_planner_answers_the_detection_with_targets_and_a_prior(draw_after_d
     prior = planner.GetOutputPort("plane_prior").Eval(planner_context)
     assert prior[0] == 1 and abs(prior[3] - draw.station.scenario.whiteboard.p4) < 0.05
     assert draw.supervisor.phase_name(context) == "tare", draw.supervisor.messages(context)
+
+
+#: A strong lens (k1 = -1: 1-1.3 px at the board's dots, ~11 px at the image corners), so that the
+#: undistortion's effect on the triangulated dots stands out from their ~1 mm stereo noise.
+STRONG_LENS = [-1.0, 0.0, 1e-3, -1e-3]
+
+
+def distorted_scenario(dist):
+    import dataclasses as dc
+    scenario = load_scenario()
+    return dc.replace(scenario, cameras=[dc.replace(c, distortion=list(dist)) for c in scenario.cameras])
+
+
+@pytest.fixture(scope="module")
+def draw_with_lens():
+    """The dot detection of the draw diagram on distorted images, with and without undistortion."""
+    from vfdrake.diagrams.draw import DrawOptions, build_draw_diagram
+    from vfdrake.runs.calibration import calibration_from_station
+    from vfdrake.station import build_station
+    scenario = distorted_scenario(STRONG_LENS)
+    calibration = calibration_from_station(build_station(scenario, cameras=False))
+    runs = {}
+    for undistort in (True, False):
+        draw = build_draw_diagram(scenario, calibration, DrawOptions(undistort=undistort))
+        simulator = Simulator(draw.diagram)
+        simulator.AdvanceTo(0.45)
+        runs[undistort] = (draw, simulator.get_context())
+    return calibration, runs
+
+
+def dot_errors(draw, context):
+    detector = draw.blocks.detector
+    dots = detector.result(detector.GetMyContextFromRoot(context))[1]
+    assert dots is not None and not dots.problems, dots and dots.problems
+    true = transform_points(draw.station.X_WBoard, [[d.x, d.y, 0.0] for d in draw.station.scenario.whiteboard.dots])
+    assert len(dots.dots_B) == len(true)
+    return np.array([np.min(np.linalg.norm(true - p, axis=1)) for p in dots.dots_B])
+
+
+def test_with_a_distorting_lens_the_board_dots_are_found_and_undistortion_matters(draw_with_lens):
+    calibration, runs = draw_with_lens
+    assert np.allclose(calibration["dist1"], STRONG_LENS + [0.0]), "the true calibration carries the lens"
+    with_lens = dot_errors(*runs[True])
+    without = dot_errors(*runs[False])
+    assert with_lens.max() < 2e-3, f"triangulated dots within 2 mm with undistortion: {with_lens * 1000} mm"
+    assert with_lens.max() < 0.6 * without.max(), \
+        f"undistortion: {with_lens.max() * 1000:.2f} mm, without: {without.max() * 1000:.2f} mm"
+
+
+def test_with_a_lens_the_dot_mask_is_in_raw_image_pixels(draw_with_lens):
+    from vfdrake.camera import distort_pixels
+    from vfdrake.vision.detection import detect_blobs
+    calibration, runs = draw_with_lens
+    draw, context = runs[True]
+    detector = draw.blocks.detector
+    detector_context = detector.GetMyContextFromRoot(context)
+    dots = detector.result(detector_context)[1]
+    for k, mask in enumerate(draw.blocks.masks):
+        painted = detector.GetOutputPort(f"camera{k + 1}_dot_mask").Eval(detector_context).reshape(-1, 3)
+        painted = painted[np.isfinite(painted[:, 0])]
+        np.testing.assert_allclose(painted[:, :2], distort_pixels(calibration[f"K{k + 1}"], calibration[f"dist{k + 1}"],
+                                                                  dots.dots_uv[k]), atol=1e-9)
+        raw = np.asarray(mask.GetInputPort("image").Eval(mask.GetMyContextFromRoot(context)).data)[:, :, 0]
+        blobs = detect_blobs(raw, threshold=70).uv
+        offsets = np.array([np.min(np.linalg.norm(blobs - uv, axis=1)) for uv in painted[:, :2]])
+        assert offsets.max() < 0.3, f"camera {k + 1}: mask centres {offsets.round(3)} px from the raw dots"
+
+
+def test_with_a_lens_the_pen_detector_reports_ideal_pixels():
+    from vfdrake.camera import project_points
+    from vfdrake.diagrams.grasp import build_grasp_diagram
+    from vfdrake.runs.calibration import calibration_from_station
+    from vfdrake.station import build_station
+    from vfdrake.tool_geometry import gripper_dots_G
+    scenario = distorted_scenario(STRONG_LENS)
+    calibration = calibration_from_station(build_station(scenario, cameras=False))
+    grasp = build_grasp_diagram(scenario, calibration)
+    simulator = Simulator(grasp.diagram)
+    simulator.AdvanceTo(0.6)
+    served, detection, q = grasp.detector.result(grasp.detector.GetMyContextFromRoot(simulator.get_context()))
+    assert served == 1 and detection.ok, detection.problems
+    p_B = transform_points(grasp.station.kinematics.fk_tool(q), gripper_dots_G())
+    ideal = np.stack([project_points(calibration[f"K{k}"], calibration[f"X_BC{k}"], p_B) for k in (1, 2)])
+    error = np.linalg.norm(detection.gripper_uv - ideal, axis=2)
+    assert error.max() < 0.3, f"gripper dots {error.round(3)} px from their ideal (pinhole) projection"
+    assert np.all(np.isfinite(detection.pen_uv)), "the pen's pattern is found in both cameras"

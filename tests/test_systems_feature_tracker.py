@@ -235,3 +235,48 @@ def test_configuration_errors_raise_at_construction():
         FeatureTracker(4, H, image_type="bgr")
     with pytest.raises(ValueError, match="num_features"):
         FeatureTracker(0, H)
+
+
+def test_with_a_lens_model_positions_are_undistorted_and_windows_sit_at_the_distorted_prediction():
+    from vfdrake.camera import distort_pixels, make_K
+    K = make_K(816.0, 854.0, 159.5, 119.5)
+    dist = [-2.0, 0.0, 1e-3, -1e-3]         # strong, so that the raw dots lie outside the ideal windows
+    ideal = np.array([[20.3, 18.7], [300.2, 20.1], [22.9, 221.4], [297.5, 219.8]])
+    raw = distort_pixels(K, dist, ideal)
+    assert np.linalg.norm(raw - ideal, axis=1).min() > 13.0, "each raw dot is outside a window at its ideal position"
+    start = np.stack([ideal + [0.4, -0.3], ideal + [-0.2, 0.5]])
+    image = rgba(draw(raw))
+    lens = FeatureTracker(4, H, initial_positions=start, K=[K, K], dist=[dist, dist])
+    context = lens.CreateDefaultContext()
+    for port in ("camera1_image", "camera2_image"):
+        lens.GetInputPort(port).FixValue(context, image)
+    Simulator(lens, context).AdvanceTo(4.5 * H)
+    out = outputs(lens, context)
+    assert out["feature_valid"].tolist() == [1.0] * 8, lens.feature_reasons(context)
+    # The centroids of the drawn disks are good to ~0.1 px; the undistortion maps them to the ideal pixels.
+    for name in ("feature_positions", "predicted_feature_positions"):
+        error = np.abs(out[name].reshape(-1, 2) - np.vstack([ideal, ideal])).max()
+        assert error < 0.2, f"{name}: {error:.3f} px from the ideal (undistorted) positions"
+    # Without the lens model a window at the ideal prediction sees no dot, or only the edge of the
+    # raw (distorted) one, which it measures ~14 px from the ideal position.
+    plain = FeatureTracker(4, H, initial_positions=start)
+    plain_context = plain.CreateDefaultContext()
+    for port in ("camera1_image", "camera2_image"):
+        plain.GetInputPort(port).FixValue(plain_context, image)
+    Simulator(plain, plain_context).AdvanceTo(1.5 * H)
+    out = outputs(plain, plain_context)
+    valid = out["feature_valid"] > 0.5
+    assert valid.sum() < 8
+    offsets = np.linalg.norm(out["feature_positions"].reshape(-1, 2) - np.vstack([ideal, ideal]), axis=1)
+    assert np.all(offsets[valid] > 10.0), offsets
+
+
+def test_a_lens_model_needs_one_distortion_and_a_K_per_camera():
+    from vfdrake.camera import make_K
+    K = make_K(816.0, 854.0, 159.5, 119.5)
+    with pytest.raises(ValueError, match="one distortion per camera"):
+        FeatureTracker(4, H, K=[K, K], dist=[[-0.2]])
+    with pytest.raises(ValueError, match="K: a distortion needs the intrinsics"):
+        FeatureTracker(4, H, dist=[[-0.2], [-0.2]])
+    # Zero coefficients are no lens: no K needed, and today's behaviour.
+    FeatureTracker(4, H, dist=[np.zeros(5), []])

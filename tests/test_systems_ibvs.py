@@ -96,3 +96,43 @@ def test_ibvs_outputs_share_one_cached_solve_that_follows_the_inputs(station_geo
     assert second is not first and not np.allclose(second.screw, first.screw), "a new input, a new solve"
     ibvs.GetInputPort("servo_mode").FixValue(context, [0.0])
     assert np.isnan(ibvs.GetOutputPort("image_error_px").Eval(context)[0]), "holding: no image error"
+
+
+def test_ibvs_block_drops_the_camera_whose_feature_is_not_the_image_of_the_point_the_other_sees(station_geometry):
+    """Sweep seed 4265 at c95737b, the pen marker tracked in plane mode: camera 2's track jumped to
+    the pen tip's blob, (5.2, 10.3) px from the marker. The block finds the pair inconsistent,
+    tells the cameras apart by the forward kinematics' prediction and drops camera 2's feature:
+    the same screw as with camera 2 marked invalid, and no look-ahead velocity from the pair."""
+    from vfdrake.camera import project_points
+    from vfdrake.geometry import transform_points
+    from vfdrake.systems.ibvs import IbvsControllerSystem
+    from vfdrake.tool_geometry import marker_in_tool_frame
+    scenario, station, cal = station_geometry
+    q = np.radians(scenario.robot.q_initial_deg)
+    p_B = transform_points(station.kinematics.fk_tool(q), marker_in_tool_frame()[None, :])
+    marker = np.concatenate([project_points(cal["K1"], cal["X_BC1"], p_B).ravel(),
+                             project_points(cal["K2"], cal["X_BC2"], p_B).ravel()])
+    switched = marker + [0.4, -0.3, 5.2, 10.3]         # camera 1 on the marker (0.5 px noise), camera 2 on the tip
+
+    def solve(features, valid):
+        ibvs = IbvsControllerSystem(cal, station.kinematics, marker_in_tool_frame()[None, :], gain=1.5)
+        context = ibvs.CreateDefaultContext()
+        for name, value in (("feature_positions", features), ("feature_valid", valid),
+                            ("feature_reference", marker + [-12.0, 8.0, -10.0, 8.0]),
+                            ("joint_position_measured", q), ("commanded_screw", np.zeros(6)), ("servo_mode", [2.0]),
+                            ("plane_estimate", [0.0, 0.0, p_B[0, 2] - 0.01]),
+                            ("lookahead_reference", marker + [-12.0, 8.0, -10.0, 8.0])):
+            ibvs.GetInputPort(name).FixValue(context, np.asarray(value, float))
+        return {name: ibvs.GetOutputPort(name).Eval(context).copy() for name in
+                ("velocity_screw", "ibvs_status", "stereo_residual_px", "rejected_features", "lookahead_velocity")}
+
+    checked = solve(switched, [1.0, 1.0])
+    camera1_alone = solve(switched, [1.0, 0.0])
+    true_pair = solve(marker + [0.4, -0.3, -0.2, 0.3], [1.0, 1.0])
+    assert checked["stereo_residual_px"][0] > 5.0, checked["stereo_residual_px"]
+    assert checked["rejected_features"].tolist() == [0.0, 1.0]
+    np.testing.assert_allclose(checked["velocity_screw"], camera1_alone["velocity_screw"], atol=1e-12)
+    assert checked["ibvs_status"][3] == 2 and checked["ibvs_status"][0] != 3, checked["ibvs_status"]
+    assert np.all(np.isnan(checked["lookahead_velocity"]))
+    assert true_pair["stereo_residual_px"][0] < 1.0 and not true_pair["rejected_features"].any()
+    assert np.all(np.isfinite(true_pair["lookahead_velocity"])) and true_pair["ibvs_status"][3] == 3

@@ -132,3 +132,21 @@ def test_order_pattern_failures_have_reasons():
     assert "max_candidates" in order_planar_pattern(many, KITE).reason
     collinear = np.column_stack([np.arange(4) * 10.0, np.zeros(4)])
     assert not order_planar_pattern(collinear, KITE).valid
+
+
+def test_undistorted_blobs_are_at_the_ideal_pixels_of_dots_drawn_through_a_lens():
+    from vfdrake.camera import distort_pixels
+    from vfdrake.vision.detection import undistorted_blobs
+    K = make_K(816.0, 854.0, 159.5, 119.5)
+    dist = [-1.0, 0.1, 1e-3, -1e-3]
+    ideal = np.array([[25.3, 20.7], [290.4, 30.2], [160.1, 120.8], [40.6, 210.3], [280.2, 215.9]])
+    image = np.full((240, 320), 200, np.uint8)
+    for u, v in distort_pixels(K, dist, ideal):
+        cv2.circle(image, (int(round(u * 16)), int(round(v * 16))), 64, 20, -1, lineType=cv2.LINE_AA, shift=4)
+    raw = detect_blobs(image)
+    blobs = undistorted_blobs(raw, K, dist)
+    found = np.array([blobs.uv[np.argmin(np.linalg.norm(blobs.uv - p, axis=1))] for p in ideal])
+    assert np.linalg.norm(found - ideal, axis=1).max() < 0.15
+    assert np.linalg.norm(raw.uv[np.argsort(raw.uv[:, 0])] - blobs.uv[np.argsort(blobs.uv[:, 0])], axis=1).max() > 5
+    assert np.array_equal(blobs.area, raw.area), "areas stay the raw image's"
+    assert undistorted_blobs(raw, K, None) is raw and undistorted_blobs(raw, K, np.zeros(5)) is raw

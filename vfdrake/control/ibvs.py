@@ -5,8 +5,10 @@ Plain numpy, no Drake import.
 ``u_i = K_v e`` with ``e = y_r - y`` (eq. 2.24) and ``rdot = J_v^+ u_i`` (eq. 2.25), with the
 stacked stereo Jacobian of :mod:`vfdrake.control.image_jacobian` in pixel units. Hand-written
 additions (not in the thesis): velocity saturation that scales the whole screw (its direction is
-kept), dropping invalid features, and a hold (zero screw) with a logged reason whenever too few
-features remain, the input is not finite or the Jacobian is singular.
+kept), dropping invalid features, a stereo consistency check that drops a camera's feature which
+is not the image of the point the other camera sees (:func:`stereo_residual_px`; e.g. a track
+that jumped to another dark blob of the tool), and a hold (zero screw) with a logged reason
+whenever too few features remain, the input is not finite or the Jacobian is singular.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from .image_jacobian import (
     stereo_jacobian,
 )
 
-__all__ = ["IBVS_MODES", "IbvsResult", "IbvsController", "saturate_screw"]
+__all__ = ["IBVS_MODES", "IbvsResult", "IbvsController", "saturate_screw", "stereo_residual_px"]
 
 #: Servo modes and the number of screw components each one solves for.
 IBVS_MODES = {"6dof": 6, "4dof": 4, "3dof": 3, "plane": 2}
@@ -50,6 +52,38 @@ def saturate_screw(screw, max_translational_speed=np.inf, max_angular_speed=np.i
     return screw * scale, float(scale)
 
 
+def stereo_residual_px(K1, X_BC1, uv1, K2, X_BC2, uv2):
+    """How far each stereo pair of features is from being the two images of one point, px.
+
+    The pair is triangulated (linear, :func:`vfdrake.vision.triangulation.triangulate_points`)
+    and reprojected: the residual is ``sqrt(d1^2 + d2^2)`` of the reprojection distances in the
+    two cameras. Two views of one point leave one degree of freedom unexplained, the distance
+    of the pair from the epipolar geometry, so the residual is the image noise plus the
+    calibration's epipolar error for a true pair and grows with the mismatch for any other
+    (a camera's feature on another blob off the epipolar line).
+
+    Parameters
+    ----------
+    uv1, uv2 : array_like, shape (n, 2)
+        The same n features in camera 1 and camera 2, px (NaN: not measured).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        NaN where a feature is missing in either camera or cannot be triangulated.
+    """
+    uv1 = np.atleast_2d(np.asarray(uv1, dtype=float)).reshape(-1, 2)
+    uv2 = np.atleast_2d(np.asarray(uv2, dtype=float)).reshape(-1, 2)
+    residual = np.full(uv1.shape[0], np.nan)
+    if uv1.shape != uv2.shape:
+        return residual
+    ok = np.all(np.isfinite(uv1), axis=1) & np.all(np.isfinite(uv2), axis=1)
+    if ok.any():
+        errors = triangulate_points(K1, X_BC1, uv1[ok], K2, X_BC2, uv2[ok]).reprojection_error_px
+        residual[ok] = np.sqrt(np.sum(errors ** 2, axis=1))
+    return residual
+
+
 class IbvsResult(NamedTuple):
     """Output of :meth:`IbvsController.step`.
 
@@ -62,7 +96,8 @@ class IbvsResult(NamedTuple):
         ``"ok"``, ``"saturated"`` (speed limit scaled the screw), ``"damped"`` (ill-conditioned
         Jacobian, damped least squares; may also be saturated) or ``"hold"``.
     message : str
-        Reason / log line (empty when ``"ok"``).
+        Reason / log line (empty when ``"ok"``, unless the stereo check has a note: a dropped
+        feature, or an inconsistent pair it could not attribute).
     error : numpy.ndarray, shape (k,)
         Image error ``y_r - y`` of the rows used, px (empty on some holds).
     kept_rows : numpy.ndarray of int, shape (k,)
@@ -75,7 +110,13 @@ class IbvsResult(NamedTuple):
         Plane mode only: the "look-ahead" velocity direction of eq. (2.51) for
         :class:`~vfdrake.control.plane_rls.PlaneRls`, toward y_r (the look-ahead references if
         given), no gain: the triangulated displacement, m (``lookahead="chord"``), or
-        ``[J_v^3]^+ (y_r - y)`` (``"jacobian"``). None when it cannot be formed.
+        ``[J_v^3]^+ (y_r - y)`` (``"jacobian"``). None when it cannot be formed, or when a
+        feature was rejected by the stereo check (the pair no longer locates the point).
+    stereo_residual : numpy.ndarray, shape (n,) or None
+        Per feature seen by both cameras, :func:`stereo_residual_px` of the measured pair, px
+        (NaN otherwise); None when not computed (holds before the features were read).
+    rejected : numpy.ndarray of bool, shape (2, n) or None
+        Features the stereo check dropped: ``rejected[c, i]`` for camera c + 1, feature i.
     """
 
     screw: np.ndarray
@@ -86,6 +127,8 @@ class IbvsResult(NamedTuple):
     condition_number: float
     saturation_scale: float
     unconstrained_translation: Optional[np.ndarray] = None
+    stereo_residual: Optional[np.ndarray] = None
+    rejected: Optional[np.ndarray] = None
 
 
 class IbvsController:
@@ -118,12 +161,28 @@ class IbvsController:
         linearization at the current point, and over the 10-20 cm of a drawn segment at 2 m its
         direction leaves the board by about 1 deg more than the chord's on the default rig
         (drawing log, 0.2-0.5 deg for the chord beyond 10 cm from the dot).
+    stereo_gate_px : float
+        Stereo consistency check (our addition), px; inf: off. A feature seen by both cameras
+        whose :func:`stereo_residual_px` exceeds it is not the image of one point in the two
+        cameras: one camera's track is on something else. Given the features' predicted images
+        (``predicted_features`` in :meth:`step`, e.g. forward kinematics of the measured joints
+        through the calibration), that camera's feature is dropped when its measurement is
+        more than ``stereo_gate_px`` and more than twice as far from its prediction as the
+        other camera's (``rejected`` in the result); without predictions, or when neither
+        camera stands out, nothing is dropped. Why: servoing on such a pair, the servo settles
+        where the least-squares compromise between the two cameras leaves a residual it can
+        never remove (sweep seed 4265 at commit c95737b: camera 2's pen-marker track jumped to
+        the pen tip's blob, 11 px away, after the marker crossed a masked board dot; residual
+        1.7 px RMS, the pen 5.8 mm from the dot until the 40 s timeout). Measured there: true
+        pairs 0.05 px median, 1.0 px at most (the marker partly masked by a dot); the switched
+        pair 7.3 px; the kinematic prediction within 1 px of the true features (3 px while
+        transporting at speed) and 10.6 px from the switched one.
     """
 
     def __init__(self, K1, K2, X_BC1, X_BC2, mode="4dof", gain=1.0,
                  max_translational_speed=np.inf, max_angular_speed=np.inf,
                  damping=0.05, cond_limit=1e3, singular_cond_limit=1e8, remove_epipolar=True,
-                 lookahead="chord"):
+                 lookahead="chord", stereo_gate_px=3.0):
         if mode not in IBVS_MODES:
             raise ValueError(f"mode must be one of {sorted(IBVS_MODES)}, got {mode!r}")
         if not (np.isfinite(gain) and gain > 0.0):
@@ -145,6 +204,56 @@ class IbvsController:
         if lookahead not in ("chord", "jacobian"):
             raise ValueError(f"lookahead must be 'chord' or 'jacobian', got {lookahead!r}")
         self.lookahead = lookahead
+        if not stereo_gate_px > 0.0:
+            raise ValueError(f"stereo_gate_px must be positive (inf: no check), got {stereo_gate_px}")
+        self.stereo_gate_px = float(stereo_gate_px)
+
+    def stereo_check(self, features_cam1, features_cam2, valid_cam1, valid_cam2, predicted_features=None):
+        """The stereo consistency check (see ``stereo_gate_px``).
+
+        Returns
+        -------
+        residual : numpy.ndarray, shape (n,)
+            :func:`stereo_residual_px` of the valid pairs, px (NaN where a camera misses it).
+        rejected : numpy.ndarray of bool, shape (2, n)
+            The camera's feature to drop.
+        reasons : list of str
+            One line per rejected feature, and per inconsistent pair left as it is.
+        """
+        uv1 = np.atleast_2d(np.asarray(features_cam1, dtype=float)).reshape(-1, 2)
+        uv2 = np.atleast_2d(np.asarray(features_cam2, dtype=float)).reshape(-1, 2)
+        n = uv1.shape[0]
+        rejected = np.zeros((2, n), dtype=bool)
+        if uv2.shape != uv1.shape:
+            return np.full(n, np.nan), rejected, []
+        both = np.asarray(valid_cam1, bool) & np.asarray(valid_cam2, bool)
+        residual = stereo_residual_px(self.K1, self.X_BC1, np.where(both[:, None], uv1, np.nan),
+                                      self.K2, self.X_BC2, np.where(both[:, None], uv2, np.nan))
+        reasons = []
+        with np.errstate(invalid="ignore"):
+            inconsistent = np.flatnonzero(residual > self.stereo_gate_px)
+        if inconsistent.size == 0:
+            return residual, rejected, reasons
+        distance = np.full((2, n), np.nan)
+        if predicted_features is not None:
+            for c, (uv, predicted) in enumerate(((uv1, predicted_features[0]), (uv2, predicted_features[1]))):
+                predicted = np.atleast_2d(np.asarray(predicted, dtype=float)).reshape(-1, 2)
+                if predicted.shape == uv.shape:
+                    distance[c] = np.linalg.norm(uv - predicted, axis=1)
+        for i in inconsistent:
+            d = distance[:, i]
+            text = f"feature {i + 1}: stereo residual {residual[i]:.1f} px > {self.stereo_gate_px:g} px"
+            if np.all(np.isfinite(d)):
+                c = int(np.argmax(d))
+                if d[c] > self.stereo_gate_px and d[c] > 2.0 * d[1 - c]:
+                    rejected[c, i] = True
+                    reasons.append(f"{text}: camera {c + 1}'s feature dropped ({d[c]:.1f} px from its "
+                                   f"prediction, camera {2 - c}'s {d[1 - c]:.1f} px)")
+                    continue
+                reasons.append(f"{text}, kept: neither camera stands out (prediction {d[0]:.1f} / {d[1]:.1f} px)")
+            else:
+                reasons.append(f"{text}, kept: no prediction to tell the cameras apart")
+        return residual, rejected, reasons
 
     def _stereo_chord(self, y, target, n1):
         """Mean displacement (3,) from the features to the targets, both triangulated (None if
@@ -167,7 +276,7 @@ class IbvsController:
 
     def step(self, features_cam1, features_cam2, references_cam1, references_cam2,
              depths_cam1, depths_cam2, p_BR=None, p_hat=None, valid_cam1=None, valid_cam2=None,
-             lookahead_references=None):
+             lookahead_references=None, predicted_features=None):
         """One control sample: velocity screw from the image error.
 
         Parameters
@@ -190,6 +299,10 @@ class IbvsController:
             velocity of eq. 2.51 points to, when they differ from the servo's (a servo
             reference placed on the estimated plane would only echo the estimate back to the
             RLS). Default: ``references_cam1, references_cam2``.
+        predicted_features : (array_like, array_like), optional
+            Where the features should be (cam 1 (n1, 2), cam 2 (n2, 2), px), e.g. the model
+            points through the forward kinematics and the calibration: tells which camera's
+            feature the stereo check drops (``stereo_gate_px``).
 
         Returns
         -------
@@ -197,9 +310,11 @@ class IbvsController:
         """
         n_columns = IBVS_MODES[self.mode]
         empty = np.zeros(0)
+        stereo, rejected, reasons = None, None, []          # the stereo check's, once it has run
 
         def hold(reason, error=empty, kept=np.zeros(0, dtype=int), cond=float("nan")):
-            return IbvsResult(np.zeros(6), "hold", f"hold: {reason}", error, kept, cond, 1.0, None)
+            text = "; ".join([f"hold: {reason}"] + reasons)
+            return IbvsResult(np.zeros(6), "hold", text, error, kept, cond, 1.0, None, stereo, rejected)
 
         if self.mode == "plane":
             if p_hat is None:
@@ -223,6 +338,14 @@ class IbvsController:
         reference_ok = np.all(np.isfinite(y_r.reshape(-1, 2)), axis=1)
         valid1 &= reference_ok[:n1]
         valid2 &= reference_ok[n1:]
+        if n1 == n2 and np.isfinite(self.stereo_gate_px):
+            points = y.reshape(-1, 2)
+            finite = np.all(np.isfinite(points), axis=1)
+            stereo, rejected, reasons = self.stereo_check(points[:n1], points[n1:], valid1 & finite[:n1],
+                                                          valid2 & finite[n1:], predicted_features)
+            valid1 &= ~rejected[0]
+            valid2 &= ~rejected[1]
+
         if p_BR is not None and not np.all(np.isfinite(np.asarray(p_BR, dtype=float))):
             return hold("reference point p_BR is not finite")
         try:
@@ -255,7 +378,9 @@ class IbvsController:
             target = y_r
             if lookahead_references is not None:
                 target = stack_stereo_features(*lookahead_references)
-            if target.shape == y.shape and np.all(np.isfinite(target[kept])):
+            if rejected is not None and rejected.any():
+                target = None                 # the pair no longer locates the point (stereo check)
+            if target is not None and target.shape == y.shape and np.all(np.isfinite(target[kept])):
                 if self.lookahead == "chord":
                     unconstrained = self._stereo_chord(y, target, n1)
                 else:
@@ -272,5 +397,6 @@ class IbvsController:
             status = "damped"
             messages.insert(0, f"damped least squares (condition number "
                                f"{inverse.condition_number:.3g} > {self.cond_limit:.3g})")
+        messages.extend(reasons)
         return IbvsResult(screw, status, "; ".join(messages), error, kept,
-                          inverse.condition_number, scale, unconstrained)
+                          inverse.condition_number, scale, unconstrained, stereo, rejected)

@@ -8,6 +8,11 @@ unrestricted update, applied before the discrete updates of the same sample, so 
 and the supervisor see the result at that sample). The outputs are functions of that state
 only (cached until the next detection). Problems (what was not found, by camera) stay in the
 Context too: :meth:`problems`.
+
+Lens distortion (``dist``, per camera the calibration's [k1, k2, p1, p2, k3]): the blob centroids
+are undistorted before matching and triangulation, so the pixel outputs are ideal-pinhole pixels
+(those the tracker, the grasp reference and the IBVS use), except the dot masks, which paint the
+raw image and so are distorted back into it.
 """
 from __future__ import annotations
 
@@ -16,8 +21,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageGrey8U
 
+from ..camera import distort_pixels, has_distortion
 from ..geometry import invert_pose, transform_points
-from ..vision.board_dots import detect_board_dots
+from ..vision.board_dots import detect_board_dots, held_pen_in_tool_frame
 from ..vision.pen_detection import detect_gripper_and_pen
 
 __all__ = ["PenDetector", "BoardDotDetector", "tool_dots_in_tool_frame"]
@@ -25,6 +31,15 @@ __all__ = ["PenDetector", "BoardDotDetector", "tool_dots_in_tool_frame"]
 
 def _grey(image):
     return np.asarray(image.data)[:, :, 0].copy()
+
+
+def _distortions(dist, num_cameras=2):
+    """Per camera the distortion coefficients (an array) or None where there is none."""
+    if dist is None:
+        return (None,) * num_cameras
+    if len(dist) != num_cameras:
+        raise ValueError(f"dist: expected one distortion per camera ({num_cameras}), got {len(dist)}")
+    return tuple(np.asarray(d, float) if has_distortion(d) else None for d in dist)
 
 
 class _Detector(LeafSystem):
@@ -91,6 +106,9 @@ class PenDetector(_Detector):
     image_size : (int, int)
     threshold : float
         Dark threshold, gray levels.
+    dist : sequence of 2 sequences of float, optional
+        Per camera the lens distortion [k1, k2, p1, p2, k3] to undistort with (None, empty or
+        zeros: none).
 
     Input ports
     -----------
@@ -100,15 +118,16 @@ class PenDetector(_Detector):
     Output ports
     ------------
     detection_status (3: [answered request id, 1 if everything was found else 0, number of
-    problems]), gripper_features (16, px: the gripper dots, camera-major), gripper_track_init
-    (17: [id, gripper_features], for the tracker), pen_features (2 N C, px: the pen dots in model
-    order, NaN where not found), pen_features_valid (N C, 0/1), detection_joint_position (6, rad:
-    the joints at the detection).
+    problems]), gripper_features (16, ideal px: the gripper dots, camera-major), gripper_track_init
+    (17: [id, gripper_features], for the tracker), pen_features (2 N C, ideal px: the pen dots in
+    model order, NaN where not found), pen_features_valid (N C, 0/1), detection_joint_position (6,
+    rad: the joints at the detection).
     """
 
     def __init__(self, calibration, kinematics, gripper_dots_G, pen_model_xy, period, image_size=(320, 240),
-                 threshold=100.0):
+                 threshold=100.0, dist=None):
         super().__init__(period, image_size)
+        self._dists = _distortions(dist)
         self._Ks = (np.asarray(calibration["K1"], float), np.asarray(calibration["K2"], float))
         self._Xs = (np.asarray(calibration["X_BC1"], float), np.asarray(calibration["X_BC2"], float))
         self._kin, self._dots_G = kinematics, np.asarray(gripper_dots_G, float)
@@ -127,7 +146,8 @@ class PenDetector(_Detector):
 
     def _detect(self, images, q):
         p_B = transform_points(self._kin.fk_tool(q), self._dots_G)
-        return detect_gripper_and_pen(images, self._Ks, self._Xs, p_B, self._model, threshold=self._threshold)
+        return detect_gripper_and_pen(images, self._Ks, self._Xs, p_B, self._model, threshold=self._threshold,
+                                      dists=self._dists)
 
     def _calc_status(self, context, output):
         served, detection, _ = self.result(context)
@@ -174,6 +194,9 @@ class BoardDotDetector(_Detector):
     image_size : (int, int)
     threshold : float
     max_dots : int
+    dist : sequence of 2 sequences of float, optional
+        Per camera the lens distortion [k1, k2, p1, p2, k3] to undistort with (None, empty or
+        zeros: none).
 
     Input ports
     -----------
@@ -182,15 +205,21 @@ class BoardDotDetector(_Detector):
     Output ports
     ------------
     board_dots (3 + 7 max_dots: [answered id, number of dots n, marker found (0/1), dots_B
-    (3 max_dots, m, NaN-padded, drawing order), measured images [u1 v1 u2 v2] (4 max_dots, px)]),
-    pen_marker_track_init (5: [id, u1 v1 u2 v2] of the pen's marker, for its tracker),
-    camera1_dot_mask, camera2_dot_mask (3 max_dots: [u, v, radius + 1 px] of every detected dot
-    in that camera, NaN-padded, for :class:`~vfdrake.systems.image_mask.StaticDotMask`).
+    (3 max_dots, m, NaN-padded, drawing order), measured images [u1 v1 u2 v2] (4 max_dots, ideal
+    px)]), pen_marker_track_init (5: [id, u1 v1 u2 v2] of the pen's marker, ideal px, for its
+    tracker), camera1_dot_mask, camera2_dot_mask (3 max_dots: [u, v, radius + 1 px] of every
+    detected dot in that camera's RAW image (distorted back), NaN-padded, for
+    :class:`~vfdrake.systems.image_mask.StaticDotMask`), held_pen_tip_G (3, m: the pen tip's centre
+    in G where the grasp holds the pen as the cameras saw it: the nominal grasp shifted by the
+    marker's measured offset when that exceeds its measurement error,
+    :func:`vfdrake.vision.board_dots.held_pen_in_tool_frame`; for the plane estimate's contact
+    rows, eq. 2.50).
     """
 
     def __init__(self, calibration, kinematics, tool_dots_G, tip_G, marker_G, z_range, period, image_size=(320, 240),
-                 threshold=70.0, max_dots=16):
+                 threshold=70.0, max_dots=16, dist=None):
         super().__init__(period, image_size)
+        self._dists = _distortions(dist)
         self._Ks = (np.asarray(calibration["K1"], float), np.asarray(calibration["K2"], float))
         self._Xs = (np.asarray(calibration["X_BC1"], float), np.asarray(calibration["X_BC2"], float))
         self._kin = kinematics
@@ -200,6 +229,7 @@ class BoardDotDetector(_Detector):
         t = self._ticket
         self.DeclareVectorOutputPort("board_dots", 3 + 7 * self._max, self._calc_dots, prerequisites_of_calc=t)
         self.DeclareVectorOutputPort("pen_marker_track_init", 5, self._calc_marker, prerequisites_of_calc=t)
+        self.DeclareVectorOutputPort("held_pen_tip_G", 3, self._calc_held_pen, prerequisites_of_calc=t)
         for k in range(2):
             self.DeclareVectorOutputPort(f"camera{k + 1}_dot_mask", 3 * self._max, self._make_mask(k),
                                          prerequisites_of_calc=t)
@@ -213,7 +243,7 @@ class BoardDotDetector(_Detector):
         return detect_board_dots(images, self._Ks, self._Xs, transform_points(X_BG, self._tool_G),
                                  transform_points(X_BG, self._tip_G[None, :])[0],
                                  transform_points(X_BG, self._marker_G[None, :])[0], self._z_range,
-                                 threshold=self._threshold)
+                                 threshold=self._threshold, dists=self._dists)
 
     def _calc_dots(self, context, output):
         served, dots, _ = self.result(context)
@@ -228,6 +258,17 @@ class BoardDotDetector(_Detector):
                 x[3 + 3 * self._max:3 + 3 * self._max + 4 * n] = uv.ravel()
         output.SetFromVector(x)
 
+    def held_pen(self, context):
+        """(tip_G (3,), marker_G (3,), shift_G (3,)) where the last detection saw the grasp hold the
+        pen (:func:`vfdrake.vision.board_dots.held_pen_in_tool_frame`; the nominal before any)."""
+        _, dots, q = self.result(context)
+        if dots is None:
+            return self._tip_G.copy(), self._marker_G.copy(), np.zeros(3)
+        return held_pen_in_tool_frame(self._kin.fk_tool(q), dots.held_pen_B, self._tip_G, self._marker_G)
+
+    def _calc_held_pen(self, context, output):
+        output.SetFromVector(self.held_pen(context)[0])
+
     def _calc_marker(self, context, output):
         served, dots, _ = self.result(context)
         uv = np.full(4, np.nan) if dots is None else dots.marker_uv.ravel()
@@ -239,7 +280,10 @@ class BoardDotDetector(_Detector):
             x = np.full(3 * self._max, np.nan)
             if dots is not None and len(dots.dots_uv[k]):
                 n = min(len(dots.dots_uv[k]), self._max)
-                x[:3 * n] = np.column_stack([dots.dots_uv[k][:n], dots.dots_radius_px[k][:n] + 1.0]).ravel()
+                uv = dots.dots_uv[k][:n]
+                if self._dists[k] is not None:
+                    uv = distort_pixels(self._Ks[k], self._dists[k], uv)     # the mask paints the raw image
+                x[:3 * n] = np.column_stack([uv, dots.dots_radius_px[k][:n] + 1.0]).ravel()
             output.SetFromVector(x)
         return calc
 

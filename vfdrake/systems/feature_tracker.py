@@ -10,6 +10,12 @@ says why.
 
 Vector layout of every per-feature port: camera-major, ``[cam1 f1, cam1 f2, ..., cam2 f1, ...]``,
 with (u, v) pairs for the 2-per-feature ports.
+
+Lens distortion (``K`` and ``dist`` per camera, the calibration's): the blob centroids measured
+in the raw images are undistorted (:func:`vfdrake.camera.undistort_pixels`) before the Kalman
+filter, so every position, prediction and the IBVS live in ideal-pinhole pixels (those of the
+image Jacobian and of the calibration's K); the windows for the next frame are placed at the
+distorted prediction. Without them (or with zero coefficients) nothing is converted.
 """
 from __future__ import annotations
 
@@ -19,6 +25,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 
+from ..camera import distort_pixels, has_distortion, undistort_pixels
 from ..vision.dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, DOT_REASONS,
                            REASON_BAD_IMAGE, REASON_OK, REASON_WRONG_SIZE, extract_dots)
 from ..vision.kalman import (KalmanParameters, TRACK_LOST, TRACK_MEASURED, TRACK_REASONS,
@@ -93,12 +100,18 @@ class FeatureTracker(LeafSystem):
         Filter parameters; default the thesis's with ``period``.
     offset : float
         Time of the first update in seconds.
+    K : sequence of array_like, shape (3, 3) each, optional
+        Per camera the intrinsics (OpenCV convention) the distortion is undistorted with.
+    dist : sequence of sequences of float, optional
+        Per camera the lens distortion [k1, k2, p1, p2, k3] (or a prefix; empty or zeros: none).
+        With a distortion every position port and ``initial_positions`` / ``track_initialization``
+        are in ideal-pinhole pixels; the image windows are placed in the raw image.
     """
 
     def __init__(self, num_features, period, initial_positions=None, num_cameras=2,
                  image_size=(320, 240), image_type="rgba", window=DEFAULT_WINDOW,
                  threshold=DEFAULT_THRESHOLD, weighting=None, kalman=None, offset=0.0,
-                 border_retry_window=None):
+                 border_retry_window=None, K=None, dist=None):
         super().__init__()
         if int(num_features) != num_features or num_features < 1:
             raise ValueError(f"num_features must be a positive integer, got {num_features!r}")
@@ -112,6 +125,7 @@ class FeatureTracker(LeafSystem):
             raise ValueError(f"kalman.period {self._params.period} differs from period {period}")
         self._F, self._C = int(num_features), int(num_cameras)
         self._P = self._F * self._C
+        self._lenses = self._camera_lenses(K, dist)
         self._image_size = (int(image_size[0]), int(image_size[1]))
         self._image_type = image_type
         self._window, self._threshold, self._weighting = int(window), float(threshold), weighting
@@ -152,6 +166,25 @@ class FeatureTracker(LeafSystem):
                                  ("feature_status", P, "status")):
             self.DeclareVectorOutputPort(name, size, self._make_calc(name, part),
                                          prerequisites_of_calc=ticket)
+
+    def _camera_lenses(self, K, dist):
+        """Per camera (K (3, 3), dist (5,)) or None where there is no distortion."""
+        if dist is None:
+            return [None] * self._C
+        if len(dist) != self._C:
+            raise ValueError(f"dist: expected one distortion per camera ({self._C}), got {len(dist)}")
+        lenses = []
+        for c, d in enumerate(dist):
+            if not has_distortion(d):
+                lenses.append(None)
+                continue
+            if K is None or len(K) != self._C:
+                raise ValueError(f"K: a distortion needs the intrinsics of each of the {self._C} cameras")
+            K_c = np.asarray(K[c], dtype=float)
+            if K_c.shape != (3, 3) or not np.all(np.isfinite(K_c)):
+                raise ValueError(f"K[{c}]: expected a finite (3, 3) matrix, got shape {K_c.shape}")
+            lenses.append((K_c, np.asarray(d, dtype=float)))
+        return lenses
 
     # ------------------------------------------------------------------ state helpers
     def _unpack(self, vector):
@@ -259,10 +292,13 @@ class FeatureTracker(LeafSystem):
                 dot_reason[rows] = _ALL_DOT_REASONS.index(problem)
                 continue
             windows = np.where(active[rows, None], prediction[rows], np.nan)
+            lens = self._lenses[camera]
+            if lens is not None:
+                windows = distort_pixels(*lens, windows)          # the prediction in the raw image
             result = extract_dots(gray, windows, self._window, self._threshold, self._weighting,
                                   expected_shape=(self._image_size[1], self._image_size[0]),
                                   border_retry_window=self._retry)
-            measured[rows] = result.uv
+            measured[rows] = result.uv if lens is None else undistort_pixels(*lens, result.uv)
             measured_valid[rows] = result.valid
             dot_reason[rows] = [_ALL_DOT_REASONS.index(r) for r in result.reasons]
             dot_reason[rows] = np.where(active[rows], dot_reason[rows], DOT_REASONS.index(REASON_OK))

@@ -17,6 +17,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from ..camera import project_points
 from ..control.ibvs import IBVS_MODES, IbvsController, IbvsResult, saturate_screw
 from ..control.image_jacobian import depths_from_points, stereo_jacobian
 from ..control.screw_trajectory import ScrewTrajectoryGenerator
@@ -72,11 +73,20 @@ class IbvsControllerSystem(LeafSystem):
     image_error_px (1: the RMS image error of the rows the servo uses, px; NaN when holding),
     lookahead_velocity (3: in plane mode the look-ahead direction of eq. 2.51 toward y_r, the
     look-ahead reference if any, for the plane RLS: the triangulated displacement, m, or
-    [J_v^3]^+ (y_r - y) with ``lookahead="jacobian"``; NaN otherwise).
+    [J_v^3]^+ (y_r - y) with ``lookahead="jacobian"``; NaN otherwise, and while the stereo check
+    drops a feature), stereo_residual_px (n: per feature seen by both cameras, how far the pair
+    is from the images of one point, px; NaN otherwise), rejected_features (2n, 0/1,
+    camera-major like feature_valid: the features the stereo check dropped this sample).
+
+    The stereo check (``stereo_gate_px``, :class:`~vfdrake.control.ibvs.IbvsController`) tells
+    the cameras apart by the model points' images predicted from the forward kinematics of the
+    measured joints through the calibration: a camera's feature that is not the image of the
+    point the other camera sees, and is far from its prediction while the other is not, is
+    dropped (the servo goes on with the other camera's rows).
     """
 
     def __init__(self, calibration, kinematics, model_points_G, gain=1.0, max_translational_speed=0.1,
-                 max_angular_speed=0.5, damping=0.05, cond_limit=1e3, lookahead="chord"):
+                 max_angular_speed=0.5, damping=0.05, cond_limit=1e3, lookahead="chord", stereo_gate_px=3.0):
         super().__init__()
         self._K1, self._K2 = np.asarray(calibration["K1"]), np.asarray(calibration["K2"])
         self._X_BC1, self._X_BC2 = np.asarray(calibration["X_BC1"]), np.asarray(calibration["X_BC2"])
@@ -87,7 +97,8 @@ class IbvsControllerSystem(LeafSystem):
         self._controllers = {mode: IbvsController(self._K1, self._K2, self._X_BC1, self._X_BC2, mode=mode,
                                                   gain=gain, max_translational_speed=max_translational_speed,
                                                   max_angular_speed=max_angular_speed, damping=damping,
-                                                  cond_limit=cond_limit, lookahead=lookahead)
+                                                  cond_limit=cond_limit, lookahead=lookahead,
+                                                  stereo_gate_px=stereo_gate_px)
                              for mode in IBVS_MODES}
         self.DeclareVectorInputPort("feature_positions", 4 * n)
         self.DeclareVectorInputPort("feature_valid", 2 * n)
@@ -111,12 +122,19 @@ class IbvsControllerSystem(LeafSystem):
         self.DeclareVectorOutputPort("image_error_px", 1, lambda context, output: output.SetAtIndex(
             0, self._status(context)[2] if self._status(context)[0] != 3 else np.nan), prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("lookahead_velocity", 3, self._calc_lookahead, prerequisites_of_calc=after)
+        self.DeclareVectorOutputPort("stereo_residual_px", n, self._calc_stereo_residual, prerequisites_of_calc=after)
+        self.DeclareVectorOutputPort("rejected_features", 2 * n, self._calc_rejected, prerequisites_of_calc=after)
 
-    def _geometry(self, context):
+    def _geometry(self, context, predicted=False):
         q = self.GetInputPort("joint_position_measured").Eval(context)
         X_BG = self._kin.fk_tool(q)
         p_B = transform_points(X_BG, self._points)
-        return X_BG, depths_from_points(p_B, self._X_BC1), depths_from_points(p_B, self._X_BC2)
+        geometry = (X_BG, depths_from_points(p_B, self._X_BC1), depths_from_points(p_B, self._X_BC2))
+        if predicted:
+            # Where the model points should appear (forward kinematics through the calibration):
+            # the stereo check's tie-break between the cameras.
+            geometry += ((project_points(self._K1, self._X_BC1, p_B), project_points(self._K2, self._X_BC2, p_B)),)
+        return geometry
 
     def result(self, context):
         """The :class:`vfdrake.control.ibvs.IbvsResult` for the current inputs (cached in the
@@ -134,7 +152,7 @@ class IbvsControllerSystem(LeafSystem):
             status = np.rint(status_port.Eval(context)).astype(int).reshape(2, n)
             valid = valid | np.isin(status, _COASTING_CODES)
         y_r = self.GetInputPort("feature_reference").Eval(context).reshape(2, n, 2)
-        X_BG, Z1, Z2 = self._geometry(context)
+        X_BG, Z1, Z2, predicted = self._geometry(context, predicted=True)
         if mode == "hold":
             res = IbvsResult(np.zeros(6), "hold", "hold: servo mode 0", np.zeros(0), np.zeros(0, int),
                              float("nan"), 1.0, None)
@@ -150,7 +168,7 @@ class IbvsControllerSystem(LeafSystem):
                 lookahead = (y_la[0], y_la[1]) if np.all(np.isfinite(y_la)) else None
             res = self._controllers[mode].step(y[0], y[1], y_r[0], y_r[1], Z1, Z2, p_BR=X_BG[:3, 3], p_hat=p_hat,
                                                valid_cam1=valid[0], valid_cam2=valid[1],
-                                               lookahead_references=lookahead)
+                                               lookahead_references=lookahead, predicted_features=predicted)
             limit_port = self.GetInputPort("speed_limit")
             if limit_port.HasValue(context) and res.status != "hold":
                 limit = float(limit_port.Eval(context)[0])
@@ -175,6 +193,14 @@ class IbvsControllerSystem(LeafSystem):
     def _calc_lookahead(self, context, output):
         v = self.result(context).unconstrained_translation
         output.SetFromVector(np.full(3, np.nan) if v is None else v)
+
+    def _calc_stereo_residual(self, context, output):
+        residual = self.result(context).stereo_residual
+        output.SetFromVector(np.full(self._n, np.nan) if residual is None else residual)
+
+    def _calc_rejected(self, context, output):
+        rejected = self.result(context).rejected
+        output.SetFromVector(np.zeros(2 * self._n) if rejected is None else rejected.astype(float).ravel())
 
     def _calc_predicted(self, context, output):
         n = self._n

@@ -6,6 +6,11 @@ dots, pen dots, the tip and its marker, predicted from the measured joints and t
 and blobs cut by the image border are dropped; the rest are matched between the cameras by
 stereo consistency and coplanarity (:func:`stereo_match_coplanar`) and triangulated with the
 calibration. The dots are put in drawing order by nearest neighbour from the pen tip.
+
+Lens distortion (``dists``, the calibration's [k1, k2, p1, p2, k3] per camera): the blob
+centroids are undistorted (:func:`vfdrake.camera.undistort_pixels`) before matching and
+triangulation, so every pixel result is in ideal-pinhole pixels; the border test is made in the
+raw image (:func:`vfdrake.camera.distort_pixels` maps a result back into it).
 :class:`vfdrake.systems.BoardDotDetector` runs this inside the diagram.
 """
 from __future__ import annotations
@@ -16,10 +21,15 @@ from typing import NamedTuple
 import numpy as np
 
 from ..camera import project_points
-from .detection import detect_blobs, match_to_predictions
+from .detection import detect_blobs, match_to_predictions, undistorted_blobs
 from .triangulation import triangulate_points
 
-__all__ = ["BoardDots", "detect_board_dots", "stereo_match_coplanar"]
+__all__ = ["BoardDots", "detect_board_dots", "stereo_match_coplanar", "held_pen_in_tool_frame"]
+
+#: Below this (m) the marker's triangulated position is not trusted over the nominal grasp: the
+#: marker disk's blob centroid, seen obliquely, is about 1.2 mm from the image of its centre on
+#: the default rig (measured with the true calibration), the rendered calibration adds ~0.5 mm.
+HELD_PEN_GATE_M = 0.002
 
 
 class BoardDots(NamedTuple):
@@ -32,9 +42,9 @@ class BoardDots(NamedTuple):
     dots_B : numpy.ndarray, shape (n, 3)
         Triangulated board dots in drawing order, base frame, m.
     dots_uv : list of numpy.ndarray, each shape (n, 2)
-        The dots reprojected into each camera, px.
+        The dots reprojected into each camera, ideal-pinhole px.
     dots_uv_measured : list of numpy.ndarray, each shape (n, 2)
-        The dots' blob centroids in each camera, px (the reprojection where unmatched).
+        The dots' blob centroids in each camera, ideal-pinhole px (the reprojection where unmatched).
     dots_radius_px : list of numpy.ndarray, each shape (n,)
         Blob radius per dot and camera, px.
     plane_fit : numpy.ndarray, shape (3,), or None
@@ -42,6 +52,11 @@ class BoardDots(NamedTuple):
         with fewer than 3 dots; None with fewer than 2).
     problems : tuple of str
         One line per thing not found (empty when the dots and the marker were found).
+    tip_uv : numpy.ndarray, shape (2, 2)
+        The pen tip's blob in each camera, ideal-pinhole px (NaN where not found).
+    held_pen_B : numpy.ndarray, shape (2, 3)
+        The held pen's tip centre and marker triangulated from their blobs, base frame, m (NaN
+        rows where a blob was missing in a camera): how the grasp actually holds the pen.
     """
 
     marker_uv: np.ndarray
@@ -51,9 +66,63 @@ class BoardDots(NamedTuple):
     dots_radius_px: list
     plane_fit: object
     problems: tuple
+    tip_uv: np.ndarray = np.full((2, 2), np.nan)
+    held_pen_B: np.ndarray = np.full((2, 3), np.nan)
 
 
-def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range, threshold=70.0):
+def _held_pen(Ks, X_BCs, tip_uv, marker_uv):
+    """The tip centre and the marker triangulated (2, 3), NaN rows where not seen by both cameras.
+
+    The tip is a sphere: its blob's centroid is the image of its centre (to first order), so the
+    triangulated point is the centre; the marker is a flat disk on the pen's side."""
+    out = np.full((2, 3), np.nan)
+    for row, uv in enumerate((tip_uv, marker_uv)):
+        if np.all(np.isfinite(uv)):
+            tri = triangulate_points(Ks[0], X_BCs[0], uv[:1], Ks[1], X_BCs[1], uv[1:])
+            if bool(np.all(tri.valid)) and float(np.nanmax(tri.reprojection_error_px)) < 2.0:
+                out[row] = np.asarray(tri.p_W[0])
+    return out
+
+
+def held_pen_in_tool_frame(X_BG, held_pen_B, tip_G, marker_G, gate_m=HELD_PEN_GATE_M):
+    """Where the grasp actually holds the pen, from the triangulated marker (thesis 3.3, our addition).
+
+    The pen's marker triangulated at the ready pose (:attr:`BoardDots.held_pen_B`) is compared
+    with where the nominal grasp puts it; when they differ by more than ``gate_m`` (larger than
+    the marker's own measurement error, see :data:`HELD_PEN_GATE_M`) the pen is taken as shifted
+    by that difference in the tool frame: tip and marker move together (a rotation in the grasp
+    is not observable from one point). The tip's own blob is not used: the nib hides part of the
+    dark sphere and its centroid lies ~6 mm from the image of its centre.
+
+    Parameters
+    ----------
+    X_BG : array_like, shape (4, 4)
+        The tool pose from the measured joints at the detection.
+    held_pen_B : array_like, shape (2, 3)
+        Triangulated [tip, marker], base frame, m (NaN where not seen).
+    tip_G, marker_G : array_like, shape (3,)
+        The nominal grasp's tip centre and marker in G, m.
+
+    Returns
+    -------
+    tip_G, marker_G : numpy.ndarray, shape (3,)
+        Corrected (or nominal) points in G.
+    shift_G : numpy.ndarray, shape (3,)
+        The correction applied (zeros when none), m.
+    """
+    X_BG = np.asarray(X_BG, float)
+    tip_G, marker_G = np.asarray(tip_G, float), np.asarray(marker_G, float)
+    marker_B = np.asarray(held_pen_B, float).reshape(2, 3)[1]
+    if not np.all(np.isfinite(marker_B)):
+        return tip_G.copy(), marker_G.copy(), np.zeros(3)
+    measured_G = X_BG[:3, :3].T @ (marker_B - X_BG[:3, 3])
+    shift = measured_G - marker_G
+    if np.linalg.norm(shift) <= gate_m:
+        return tip_G.copy(), marker_G.copy(), np.zeros(3)
+    return tip_G + shift, marker_G + shift, shift
+
+
+def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range, threshold=70.0, dists=None):
     """Board dots from the images of both cameras (see the module docstring).
 
     Parameters
@@ -70,6 +139,8 @@ def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range
         Heights a board dot may have, m.
     threshold : float
         Dark threshold of the blob detection, gray levels.
+    dists : sequence of 2 sequences of float, optional
+        Per camera the lens distortion [k1, k2, p1, p2, k3] (or a prefix; None, empty or zeros: none).
 
     Returns
     -------
@@ -78,21 +149,30 @@ def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range
     tool_points_B = np.asarray(tool_points_B, float).reshape(-1, 3)
     tip_B = np.asarray(tip_B, float).reshape(1, 3)
     marker_B = np.asarray(marker_B, float).reshape(1, 3)
-    problems, marker_uv, candidates = [], np.full((2, 2), np.nan), []
-    all_blobs = [detect_blobs(image, threshold=threshold) for image in images]
+    problems, marker_uv, tip_uv, candidates = [], np.full((2, 2), np.nan), np.full((2, 2), np.nan), []
+    raw_blobs = [detect_blobs(image, threshold=threshold) for image in images]
+    all_blobs = [undistorted_blobs(blobs, Ks[k], None if dists is None else dists[k])
+                 for k, blobs in enumerate(raw_blobs)]
     for k, blobs in enumerate(all_blobs):
         match = match_to_predictions(blobs.uv, project_points(Ks[k], X_BCs[k], marker_B), gate_px=6.0,
                                      search_radius_px=25.0)
         if match.blob_index[0] < 0:
             problems.append(f"camera{k + 1}: pen marker not found ({match.reasons[0]})")
         marker_uv[k] = match.uv[0]
+        # The tip sphere's blob beside the marker (the marker found shows where the prediction was off).
+        offset = match.uv[0] - project_points(Ks[k], X_BCs[k], marker_B)[0] if match.blob_index[0] >= 0 else 0.0
+        tip_match = match_to_predictions(blobs.uv, project_points(Ks[k], X_BCs[k], tip_B) + offset, gate_px=4.0,
+                                         search_radius_px=6.0, estimate_offset=False)
+        if tip_match.blob_index[0] >= 0 and tip_match.blob_index[0] != match.blob_index[0]:
+            tip_uv[k] = tip_match.uv[0]
         # Blobs of the tool itself (gripper dots, pen dots, tip) are not board dots, nor are blobs
         # cut by the image border (a dark part of the arm at the edge; a board dot is whole).
         tool_uv = project_points(Ks[k], X_BCs[k], np.vstack([tool_points_B, tip_B]))
         height, width = np.asarray(images[k]).shape[:2]
         radius = np.sqrt(np.asarray(blobs.area, float) / np.pi)
-        border = np.minimum.reduce([blobs.uv[:, 0], blobs.uv[:, 1], width - 1 - blobs.uv[:, 0],
-                                    height - 1 - blobs.uv[:, 1]]) if len(blobs.uv) else np.zeros(0)
+        raw = raw_blobs[k].uv                                # the border is the raw image's
+        border = np.minimum.reduce([raw[:, 0], raw[:, 1], width - 1 - raw[:, 0],
+                                    height - 1 - raw[:, 1]]) if len(raw) else np.zeros(0)
         keep = [uv for i, uv in enumerate(blobs.uv)
                 if i != match.blob_index[0] and np.min(np.linalg.norm(tool_uv - uv, axis=1)) >= 8.0
                 and border[i] > radius[i] + 2.0]
@@ -103,7 +183,8 @@ def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range
     empty = [np.zeros((0, 2)), np.zeros((0, 2))]
     if len(dots) < 2:
         problems.append(f"only {len(dots)} board dot(s) found in both cameras")
-        return BoardDots(marker_uv, dots, empty, empty, [np.zeros(0), np.zeros(0)], None, tuple(problems))
+        return BoardDots(marker_uv, dots, empty, empty, [np.zeros(0), np.zeros(0)], None, tuple(problems), tip_uv,
+                         _held_pen(Ks, X_BCs, tip_uv, marker_uv))
     # Drawing order: nearest neighbour, starting from the dot nearest the pen tip.
     order = [int(np.argmin(np.linalg.norm(dots[:, :2] - tip_B[0, :2], axis=1)))]
     while len(order) < len(dots):
@@ -122,7 +203,8 @@ def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range
     A = np.column_stack([dots[:, 0], dots[:, 1], np.ones(len(dots))])
     plane_fit = np.linalg.lstsq(A, dots[:, 2], rcond=None)[0] if len(dots) >= 3 else np.array(
         [0.0, 0.0, dots[:, 2].mean()])
-    return BoardDots(marker_uv, dots, dots_uv, dots_uv_measured, dots_radius_px, plane_fit, tuple(problems))
+    return BoardDots(marker_uv, dots, dots_uv, dots_uv_measured, dots_radius_px, plane_fit, tuple(problems), tip_uv,
+                     _held_pen(Ks, X_BCs, tip_uv, marker_uv))
 
 
 def stereo_match_coplanar(Ks, Xs, uv1, uv2, problems, z_range, exclude_B=None, max_reprojection_px=2.0,

@@ -31,12 +31,13 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ..camera import has_distortion, undistort_pixels
 from .dots import DEFAULT_THRESHOLD
 from .grasp_spec import fit_homography_batch
 
 __all__ = [
-    "Blobs", "detect_blobs", "Match", "match_to_predictions", "PatternOrder", "order_planar_pattern",
-    "MATCH_OK", "MATCH_NO_PREDICTION", "MATCH_NO_BLOB_IN_GATE", "MATCH_AMBIGUOUS",
+    "Blobs", "detect_blobs", "undistorted_blobs", "Match", "match_to_predictions", "PatternOrder",
+    "order_planar_pattern", "MATCH_OK", "MATCH_NO_PREDICTION", "MATCH_NO_BLOB_IN_GATE", "MATCH_AMBIGUOUS",
 ]
 
 MATCH_OK = "matched"
@@ -138,6 +139,28 @@ def detect_blobs(gray, threshold=DEFAULT_THRESHOLD, min_area=9, max_area=1000, m
                  stats[keep][:, [cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
                                  cv2.CC_STAT_HEIGHT]].astype(int),
                  elongation[keep], fill[keep])
+
+
+def undistorted_blobs(blobs, K, dist):
+    """``blobs`` with the centroids undistorted to ideal-pinhole pixels.
+
+    Parameters
+    ----------
+    blobs : Blobs
+        Of a raw (distorted) image.
+    K : array_like, shape (3, 3)
+    dist : sequence of float or None
+        [k1, k2, p1, p2, k3] or a prefix (:func:`vfdrake.camera.undistort_pixels`); None, empty or
+        zeros: ``blobs`` unchanged.
+
+    Returns
+    -------
+    Blobs
+        ``uv`` in ideal pixels; ``area``, ``bbox`` and the shape measures stay those of the raw image.
+    """
+    if not has_distortion(dist) or not len(blobs.uv):
+        return blobs
+    return blobs._replace(uv=undistort_pixels(K, dist, blobs.uv))
 
 
 class Match(NamedTuple):

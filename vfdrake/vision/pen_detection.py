@@ -8,6 +8,10 @@ calibration, and the pen's pattern is found among the remaining blobs by homogra
 diagram; :class:`vfdrake.systems.GraspReference` turns its result into the grasp end point y_r.
 
 Vector layout: camera-major, ``(C, N, 2)`` pixels, NaN where a point was not found.
+
+Lens distortion (``dists``, the calibration's [k1, k2, p1, p2, k3] per camera): the blob
+centroids of the raw images are undistorted (:func:`vfdrake.camera.undistort_pixels`) before
+any matching, so every result is in ideal-pinhole pixels (those of the calibration's K).
 """
 from __future__ import annotations
 
@@ -16,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..camera import project_points
-from .detection import detect_blobs, match_to_predictions, order_planar_pattern
+from .detection import detect_blobs, match_to_predictions, order_planar_pattern, undistorted_blobs
 
 __all__ = ["PenDetection", "detect_gripper_and_pen", "find_pen_pattern", "resolve_with_other_camera",
            "refine_camera"]
@@ -51,7 +55,7 @@ class PenDetection(NamedTuple):
         return not self.problems
 
 
-def detect_gripper_and_pen(images, Ks, X_BCs, p_B_gripper_dots, pen_model_xy, threshold=100.0):
+def detect_gripper_and_pen(images, Ks, X_BCs, p_B_gripper_dots, pen_model_xy, threshold=100.0, dists=None):
     """Gripper dots (matched to a prediction) and pen dots (pattern search) in every image.
 
     Parameters
@@ -66,10 +70,14 @@ def detect_gripper_and_pen(images, Ks, X_BCs, p_B_gripper_dots, pen_model_xy, th
         The pen's dot pattern in its top-face plane, m (N >= 4).
     threshold : float
         Dark threshold of the blob detection, gray levels.
+    dists : sequence of sequences of float, optional
+        Per camera the lens distortion [k1, k2, p1, p2, k3] (or a prefix; None, empty or zeros:
+        none): the blob centroids are undistorted first and every result is in ideal pixels.
 
     Returns
     -------
     PenDetection
+        Pixel positions in ideal-pinhole pixels.
     """
     p_B = np.asarray(p_B_gripper_dots, dtype=float)
     model_xy = np.asarray(pen_model_xy, dtype=float)
@@ -79,7 +87,8 @@ def detect_gripper_and_pen(images, Ks, X_BCs, p_B_gripper_dots, pen_model_xy, th
     pen_uv = np.full((C, len(model_xy), 2), np.nan)
     problems, reasons, ties = [], [None] * C, [[] for _ in range(C)]
     for k, image in enumerate(images):
-        blobs = detect_blobs(image, threshold=threshold)
+        blobs = undistorted_blobs(detect_blobs(image, threshold=threshold), Ks[k],
+                                  None if dists is None else dists[k])
         predicted = project_points(Ks[k], X_BCs[k], p_B)
         match = match_to_predictions(blobs.uv, predicted, gate_px=5.0, search_radius_px=40.0)
         gripper_uv[k] = match.uv
