@@ -195,7 +195,8 @@ def test_calibration_checked_against_the_cameras(tmp_path, calibration_document)
 def test_load_calibration_gives_the_servo_its_stereo_rig(tmp_path, calibration_document):
     path = write_edited(tmp_path, calibration_document, lambda d: None)
     calibration = load_calibration(path)
-    assert set(calibration) == {"K1", "K2", "X_BC1", "X_BC2", "source"} and calibration["source"] == str(path)
+    assert set(calibration) == {"K1", "K2", "dist1", "dist2", "X_BC1", "X_BC2", "source"}
+    assert calibration["source"] == str(path)
     cameras = calibration_document["cameras"]
     assert np.allclose(calibration["K1"], cameras[0]["K"]) and np.allclose(calibration["K2"], cameras[1]["K"])
     assert np.allclose(calibration["X_BC1"], cameras[0]["X_BC"])
@@ -232,3 +233,16 @@ def test_corners_npz_with_non_rigid_pose_is_a_file_error(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(CalibrationFileError, match="junk.npz: not a readable .npz file"):
         load_corners_npz(tmp_path / "junk.npz")
+
+
+def test_load_calibration_gives_five_distortion_coefficients_zeros_when_the_file_has_none(tmp_path,
+                                                                                        calibration_document):
+    def set_dist(document):
+        document["cameras"][0]["dist"] = [-0.21, 0.08]
+        document["cameras"][1].pop("dist", None)
+    calibration = load_calibration(write_edited(tmp_path, calibration_document, set_dist))
+    assert calibration["dist1"].tolist() == [-0.21, 0.08, 0.0, 0.0, 0.0]
+    assert calibration["dist2"].tolist() == [0.0] * 5
+    full = load_calibration(write_edited(tmp_path, calibration_document,
+                                         lambda d: d["cameras"][1].__setitem__("dist", [-0.2, 0.1, 1e-3, -2e-3, 0.05])))
+    assert full["dist2"].tolist() == [-0.2, 0.1, 1e-3, -2e-3, 0.05]

@@ -6,6 +6,7 @@ through 6 poses; the corners come from the rendered images. About 15 s on one co
 """
 import dataclasses as dc
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,10 @@ from vfdrake.calibration.io import write_calibration_yaml
 from vfdrake.calibration.pipeline import calibrate, make_synthetic_dataset
 from vfdrake.errors import BadInputError
 from vfdrake.runs.calibration import calibration_for_scenario, obtain_calibration
+from vfdrake.camera import distortion_coefficients
 from vfdrake.scenario import camera_intrinsics_and_pose, load_scenario
+
+IDEAL = Path(__file__).resolve().parents[1] / "models" / "scenarios" / "ideal.yaml"
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +33,7 @@ def stereo_calibration_file(tmp_path_factory):
 def test_calibration_for_scenario_checks_the_file_against_the_cameras(tmp_path, stereo_calibration_file):
     scenario = load_scenario()
     calibration = calibration_for_scenario(stereo_calibration_file, scenario)
-    assert set(calibration) == {"K1", "K2", "X_BC1", "X_BC2", "source"}
+    assert set(calibration) == {"K1", "K2", "dist1", "dist2", "X_BC1", "X_BC2", "source"}
     assert calibration["source"] == str(stereo_calibration_file)
     with pytest.raises(BadInputError, match=r"--calibration .*none\.yaml: calibration file not found"):
         calibration_for_scenario(tmp_path / "none.yaml", scenario)
@@ -47,6 +51,10 @@ def test_obtain_calibration_ideal_and_from_a_file(tmp_path, stereo_calibration_f
     for k, camera in enumerate(scenario.cameras, start=1):
         K, X_WC = camera_intrinsics_and_pose(camera)
         assert np.allclose(ideal[f"K{k}"], K) and np.allclose(ideal[f"X_BC{k}"], X_WC), f"camera {k}"
+        assert np.allclose(ideal[f"dist{k}"], distortion_coefficients(camera.distortion)), "the true lens"
+    lens = dc.replace(scenario, cameras=[dc.replace(c, distortion=[-0.25, 0.1, 5e-4]) for c in scenario.cameras])
+    true = obtain_calibration(lens, tmp_path, ideal=True)
+    assert true["dist1"].tolist() == true["dist2"].tolist() == [-0.25, 0.1, 5e-4, 0.0, 0.0], "the true lens"
     from_file = obtain_calibration(scenario, tmp_path, calibration_path=stereo_calibration_file)
     assert from_file["source"] == str(stereo_calibration_file)
     assert not (tmp_path / "calibrate").exists(), "a calibration was given: none must be made"
@@ -56,10 +64,14 @@ def test_obtain_calibration_ideal_and_from_a_file(tmp_path, stereo_calibration_f
 def test_simulated_calibration_on_rendered_images(tmp_path):
     from vfdrake.cli import main
 
+    # The matched lab (ideal.yaml): the reported std covers the image noise, which is all the
+    # error there is. (On the default lab the arm's kinematic error, which no std covers, puts
+    # errors at up to 3.6 std: the demo's calibration.)
     out = tmp_path / "sim"
-    assert main(["calibrate", "--simulate", "--poses", "6", "--out", str(out)]) == 0
+    assert main(["calibrate", "--simulate", "--poses", "6", "--scenario", str(IDEAL), "--out", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert "error" not in m, m.get("error")
+    assert m["distortion_model"] == "none", "auto: no lens model for pinhole cameras"
     assert m["num_views"] == 6 and m["skipped_views"] == [], m["skipped_views"]
     assert m["X_BC1_translation_error_mm"] < 10.0, (
         f"X_BC1 translation error {m['X_BC1_translation_error_mm']:.2f} mm (thesis: within 10 mm)")

@@ -43,7 +43,9 @@ __all__ = [
 ]
 
 #: Lens models of the joint optimization.
-DISTORTION_MODELS = ("none", "radial")
+DISTORTION_MODELS = ("none", "k1", "radial")
+#: Estimated distortion coefficients per camera of each model.
+_FREE_DISTORTION = {"none": 0, "k1": 1, "radial": 2}
 
 
 def _skew_batch(v):
@@ -86,8 +88,10 @@ class BundleProblem:
         Starting point; its rotations become the reference rotations ``R_ref``.
     skew : bool
         Estimate the skew gamma of each camera (thesis) or keep it at ``initial``'s value.
-    distortion : {"none", "radial"}
-        Estimate radial (k1, k2) per camera or keep the initial distortion fixed.
+    distortion : {"none", "k1", "radial"}
+        Estimate radial (k1, k2) per camera, k1 alone (k2 kept at its initial value: when the
+        views cover only the image's centre, k1 and k2 trade off and neither is determined), or
+        keep the initial distortion fixed.
     """
 
     def __init__(self, observations: CalibrationObservations, initial: CalibrationEstimate,
@@ -124,8 +128,7 @@ class BundleProblem:
         self.distortion_start = []
         for k in range(self.num_cameras):
             self.distortion_start.append(len(names))
-            if distortion == "radial":
-                names += [f"cam{k + 1}_k1", f"cam{k + 1}_k2"]
+            names += [f"cam{k + 1}_k1", f"cam{k + 1}_k2"][:_FREE_DISTORTION[distortion]]
         self.pose_blocks = {}
 
         def add_pose(name, X):
@@ -172,9 +175,10 @@ class BundleProblem:
             values = [alpha, beta] + ([gamma] if self.skew else []) + [u0, v0]
             s = self.intrinsic_start[k]
             x[s:s + len(values)] = values
-            if self.distortion == "radial":
+            free = _FREE_DISTORTION[self.distortion]
+            if free:
                 d = np.resize(np.asarray(estimate.dist[k], dtype=float), 2) if len(estimate.dist[k]) else np.zeros(2)
-                x[self.distortion_start[k]:self.distortion_start[k] + 2] = d
+                x[self.distortion_start[k]:self.distortion_start[k] + free] = d[:free]
         for name, block in self.pose_blocks.items():
             X = self._pose_of(estimate, name)
             x[block.start:block.start + 3] = rotvec_from_rotation(block.R_ref.T @ X[:3, :3])
@@ -204,10 +208,11 @@ class BundleProblem:
         else:
             alpha, beta, u0, v0 = x[s:s + 4]
             gamma = self.fixed_gamma[k]
+        k1, k2 = self.fixed_dist[k]
         if self.distortion == "radial":
             k1, k2 = x[self.distortion_start[k]:self.distortion_start[k] + 2]
-        else:
-            k1, k2 = self.fixed_dist[k]
+        elif self.distortion == "k1":
+            k1 = x[self.distortion_start[k]]
         return alpha, beta, gamma, u0, v0, k1, k2
 
     def unpack(self, x):
@@ -299,10 +304,10 @@ class BundleProblem:
             else:
                 J[rows, 0, s0 + 2] = 1.0
                 J[rows, 1, s0 + 3] = 1.0
-            if self.distortion == "radial":
+            if _FREE_DISTORTION[self.distortion]:
                 d0 = self.distortion_start[k]
                 # d(xd, yd)/dk1 = (x, y) r2, /dk2 = (x, y) r2^2; then through [[a, g], [0, b]].
-                for column, power in ((d0, 1), (d0 + 1, 2)):
+                for column, power in ((d0, 1), (d0 + 1, 2))[:_FREE_DISTORTION[self.distortion]]:
                     dxd = xn[rows] * r2[rows] ** power
                     dyd = yn[rows] * r2[rows] ** power
                     J[rows, 0, column] = alpha[rows] * dxd + gamma[rows] * dyd
@@ -376,8 +381,7 @@ class BundleProblem:
         for o in range(self.num_observations):
             k, i = self.k_index[o], self.i_index[o]
             columns = list(range(self.intrinsic_start[k], self.intrinsic_start[k] + (5 if self.skew else 4)))
-            if self.distortion == "radial":
-                columns += [self.distortion_start[k], self.distortion_start[k] + 1]
+            columns += [self.distortion_start[k] + c for c in range(_FREE_DISTORTION[self.distortion])]
             if k > 0:
                 start = self.pose_blocks[f"X_C1C{k + 1}"].start
                 columns += list(range(start, start + 6))
@@ -453,7 +457,7 @@ def bundle_adjust(observations, initial, skew=True, distortion="none", loss="lin
         Steps 1-2 estimate (Zhang + hand-target), or any starting point.
     skew : bool
         Estimate gamma (5 intrinsics per camera) or keep ``initial``'s gamma (4 intrinsics).
-    distortion : {"none", "radial"}
+    distortion : {"none", "k1", "radial"}
         Also estimate (k1, k2) per camera.
     loss : str
         :func:`scipy.optimize.least_squares` loss: "linear" (Gaussian ML), "huber", "soft_l1",

@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 import cv2
 
+from ..camera import distortion_coefficients
 from ..errors import BadInputError
 from ..geometry import check_pose, orthonormalize
 from .corners import (detect_chessboard_corners, is_symmetric_pattern, resolve_corner_order,
@@ -359,9 +360,10 @@ def load_calibration(path):
     Returns
     -------
     dict
-        ``K1``, ``K2`` (3, 3) OpenCV convention (pixel centres at integers); ``X_BC1``, ``X_BC2``
-        (4, 4) camera poses in the robot base frame B (``X_BC2 = X_BC1 X_C1C2``); ``source`` (the
-        path as a string).
+        ``K1``, ``K2`` (3, 3) OpenCV convention (pixel centres at integers); ``dist1``, ``dist2``
+        (5,): the lens distortion [k1, k2, p1, p2, k3] of each camera (the file's ``dist``, padded
+        with zeros; zeros when it has none); ``X_BC1``, ``X_BC2`` (4, 4) camera poses in the robot
+        base frame B (``X_BC2 = X_BC1 X_C1C2``); ``source`` (the path as a string).
 
     Raises
     ------
@@ -376,7 +378,9 @@ def load_calibration(path):
         raise CalibrationError(f"{path}: the servo needs an eye-to-hand stereo calibration with X_BC "
                                f"(got setup '{data['setup']}' with {estimate.num_cameras} camera(s))")
     X_BC1 = np.asarray(estimate.X_RC1, float)
-    return {"K1": np.asarray(estimate.K[0], float), "K2": np.asarray(estimate.K[1], float), "X_BC1": X_BC1,
+    dist = [distortion_coefficients(estimate.dist[k] if k < len(estimate.dist) else None) for k in (0, 1)]
+    return {"K1": np.asarray(estimate.K[0], float), "K2": np.asarray(estimate.K[1], float),
+            "dist1": dist[0], "dist2": dist[1], "X_BC1": X_BC1,
             "X_BC2": X_BC1 @ np.asarray(estimate.X_C1C[1], float), "source": str(path)}
 
 

@@ -262,8 +262,32 @@ def _checked_bundle(observations, initial, closed_form_rms, skew, distortion, lo
     return bundle, None
 
 
+def reject_gross_corners(observations, bundle, floor_px=3.0, factor=6.0):
+    """Observations with the gross outliers of a joint optimization removed (set to NaN).
+
+    A corner whose reprojection error exceeds ``max(floor_px, factor * sigma)``, sigma the
+    residuals' robust standard deviation (1.4826 MAD of the per-coordinate residuals), is a
+    detection error, not noise (a misplaced corner of a lens-distorted chessboard image came out
+    8.6 px off at 0.2 px noise). Returns (observations, number of corners removed).
+    """
+    residuals = np.asarray(bundle.residuals_px, float).reshape(-1, 2)
+    sigma = 1.4826 * float(np.median(np.abs(residuals - np.median(residuals, axis=0))))
+    limit = max(float(floor_px), float(factor) * sigma)
+    gross = np.linalg.norm(residuals, axis=1) > limit
+    if not gross.any():
+        return observations, 0
+    problem = bundle.problem
+    image_points = np.array(observations.image_points, dtype=float, copy=True)
+    image_points[problem.k_index[gross], problem.i_index[gross], problem.j_index[gross]] = np.nan
+    cleaned = CalibrationObservations(
+        object_points=observations.object_points, image_points=image_points, image_size=observations.image_size,
+        X_BG=observations.X_BG, setup=observations.setup, view_names=observations.view_names,
+        camera_names=observations.camera_names)
+    return cleaned, int(gross.sum())
+
+
 def calibrate(observations: CalibrationObservations, setup=None, distortion="none", skew=True,
-              loss="linear", f_scale_px=1.0, cameras=None):
+              loss="linear", f_scale_px=1.0, cameras=None, reject_outliers=True):
     """Run the thesis's three calibration steps (section 2.2) on corner observations.
 
     Parameters
@@ -272,7 +296,7 @@ def calibrate(observations: CalibrationObservations, setup=None, distortion="non
     setup : str, optional
         Override ``observations.setup`` ("eye-to-hand", "eye-in-hand", "camera-only"); mono is
         any setup with one camera (see ``cameras``).
-    distortion : {"none", "radial"}
+    distortion : {"none", "k1", "radial"}
         Lens model of step 3 (steps 1-2 assume none).
     skew : bool
         Estimate the skew gamma (thesis) or force gamma = 0 (OpenCV's model).
@@ -280,6 +304,9 @@ def calibrate(observations: CalibrationObservations, setup=None, distortion="non
         Loss of step 3 (see :func:`vfdrake.calibration.bundle.bundle_adjust`).
     cameras : sequence of int, optional
         Use only these cameras (e.g. ``[0]`` for a mono calibration of camera 1).
+    reject_outliers : bool
+        After step 3, remove gross outliers (:func:`reject_gross_corners`) and run step 3 again
+        from its result (``options["rejected_corners"]`` counts them).
 
     Returns
     -------
@@ -319,6 +346,16 @@ def calibrate(observations: CalibrationObservations, setup=None, distortion="non
                                               f_scale_px)
         if failure is not None:
             raise CalibrationError(f"joint optimization did not converge from any start: {failure}")
+    rejected = 0
+    if reject_outliers:
+        cleaned, rejected = reject_gross_corners(observations, bundle)
+        if rejected:
+            again, failure = _checked_bundle(cleaned, bundle.estimate, closed_form_rms, skew, distortion, loss,
+                                             f_scale_px)
+            if failure is None:
+                observations, bundle = cleaned, again
+            else:
+                rejected = 0
     t2 = time.perf_counter()
     return CalibrationResult(
         setup=observations.setup, camera_names=list(observations.camera_names),
@@ -327,7 +364,8 @@ def calibrate(observations: CalibrationObservations, setup=None, distortion="non
         wall_seconds=time.perf_counter() - start,
         step_seconds={"closed_form_seconds": t1 - t0, "joint_optimization_seconds": t2 - t1},
         options={"skew": bool(skew), "distortion": distortion, "loss": loss, "f_scale_px": f_scale_px,
-                 "refined_start": refined_start, "closed_form_models": [z.model for z in zhang]})
+                 "refined_start": refined_start, "closed_form_models": [z.model for z in zhang],
+                 "rejected_corners": rejected})
 
 
 # ------------------------------------------------------------------------------ metrics

@@ -90,7 +90,10 @@ def register(subparsers):
     p.add_argument("--pose-units", choices=("m", "mm"), default="m", help="translation units in poses.txt")
     p.add_argument("--setup", choices=("eye-to-hand", "eye-in-hand", "camera-only"), default=None,
                    help="default: from the file / eye-to-hand with poses, camera-only without")
-    p.add_argument("--distortion", choices=("none", "radial"), default="none", help="lens model of the final step")
+    p.add_argument("--distortion", choices=("auto", "none", "k1", "radial"), default="auto",
+                   help="lens model of the final step: none, k1 (radial, first term), radial (k1, k2); auto "
+                        "(default): k1 for --simulate on a scenario whose cameras have a lens distortion, "
+                        "none otherwise")
     p.add_argument("--no-skew", action="store_true", help="force gamma = 0 (OpenCV's model)")
     p.add_argument("--loss", default="linear", choices=("linear", "huber", "soft_l1", "cauchy"),
                    help="least-squares loss (default linear)")
@@ -106,7 +109,9 @@ def _run_mode(mode, args, out, metrics):
     """Call the mode's function of :mod:`vfdrake.runs.calibration` with the parsed options."""
     from ..runs import calibration as runs
 
-    model = {"distortion": args.distortion, "skew": not args.no_skew, "loss": args.loss}
+    # auto: resolved by calibrate_simulated from the scenario's lenses; none for real data.
+    distortion = "none" if args.distortion == "auto" and mode != "simulate" else args.distortion
+    model = {"distortion": distortion, "skew": not args.no_skew, "loss": args.loss}
     if mode == "corners":
         runs.calibrate_from_corners(args.corners, out, setup=args.setup, metrics=metrics, **model)
     elif mode == "images":

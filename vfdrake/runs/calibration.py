@@ -343,7 +343,9 @@ def run_simulated_calibration(scenario=None, *, poses=8, sigma_px=0.0, out="out/
         Seed of the extra corner noise and of any random poses beyond the planned eight (default:
         the scenario's ``seed``; the station's image noise always uses the scenario's ``seed``).
     skew, distortion, loss
-        Model and loss of the calibration (:func:`vfdrake.calibration.pipeline.calibrate`).
+        Model and loss of the calibration (:func:`vfdrake.calibration.pipeline.calibrate`);
+        ``distortion="auto"``: ``"k1"`` when the scenario's cameras have a lens distortion, else
+        ``"none"`` (recorded as ``metrics["distortion_model"]``).
     metrics : dict, optional
         Filled in place with the run's measurements (the command passes its metrics.json dict).
     progress : callable(str), optional
@@ -366,6 +368,10 @@ def run_simulated_calibration(scenario=None, *, poses=8, sigma_px=0.0, out="out/
     out.mkdir(parents=True, exist_ok=True)
     scenario = calibration_scenario(_scenario(scenario))
     save_scenario(scenario, out / "scenario.yaml")
+    if distortion == "auto":
+        from ..camera import has_distortion
+        distortion = "k1" if any(has_distortion(c.distortion) for c in scenario.cameras) else "none"
+    metrics["distortion_model"] = distortion or "none"
     num_poses = int(poses)
     sigma = float(sigma_px or 0.0)
     say = progress or (lambda message: None)
@@ -587,10 +593,15 @@ def calibration_from_station(station):
     Returns
     -------
     dict
-        ``K1``, ``K2`` (3x3, OpenCV convention), ``X_BC1``, ``X_BC2`` (4x4; base = world) and
-        ``source`` ("ground truth (ideal)").
+        ``K1``, ``K2`` (3x3, OpenCV convention), ``dist1``, ``dist2`` (5,: the cameras' lens
+        distortion [k1, k2, p1, p2, k3], zeros for a pinhole), ``X_BC1``, ``X_BC2`` (4x4; base =
+        world) and ``source`` ("ground truth (ideal)").
     """
+    from ..camera import distortion_coefficients
+    cameras = station.scenario.cameras
     return {"K1": station.camera_K[0], "K2": station.camera_K[1],
+            "dist1": distortion_coefficients(cameras[0].distortion),
+            "dist2": distortion_coefficients(cameras[1].distortion),
             "X_BC1": station.camera_poses[0], "X_BC2": station.camera_poses[1], "source": "ground truth (ideal)"}
 
 
@@ -649,14 +660,20 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
     Without ``ideal`` or ``calibration_path``: :func:`run_simulated_calibration` (8 poses, no extra
     corner noise) into ``out_dir/calibrate``, which gets ``scenario.yaml``, the first view's
     images, ``calibration.yaml``, ``corners.npz`` and ``metrics.json`` (the simulation's
-    measurements and the errors against the truth).
+    measurements and the errors against the truth). When a camera of the scenario has a lens
+    distortion, the calibration estimates the first radial coefficient k1 of each camera
+    (``distortion="k1"``: the views of the thesis's rig cover only the image's centre, where k1 and
+    k2 trade off and neither is determined when both are free; k2, p1, p2, k3 are left 0), and
+    ``metrics.json`` gets ``cam<k>_k1``, ``cam<k>_k2`` and the true
+    ``cam<k>_k1_true``, ``cam<k>_k2_true``.
 
     Returns
     -------
     dict
-        ``K1``, ``K2``, ``X_BC1``, ``X_BC2``, ``source``.
+        ``K1``, ``K2``, ``dist1``, ``dist2``, ``X_BC1``, ``X_BC2``, ``source``.
     """
     from ..calibration.io import load_calibration, save_corners_npz, write_calibration_yaml
+    from ..camera import distortion_coefficients, has_distortion
 
     if ideal:
         from ..station import build_station
@@ -667,8 +684,19 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
     cal_dir.mkdir(parents=True, exist_ok=True)
     print_progress(f"calibrating the rig first (vfdrake calibrate --simulate --out {cal_dir})")
     metrics = {}
-    observations, result, _ = run_simulated_calibration(scenario_path if scenario_path is not None else scenario,
-                                                        poses=8, sigma_px=0.0, out=cal_dir, metrics=metrics)
+    calibrated = _scenario(scenario_path if scenario_path is not None else scenario)
+    distorted = any(has_distortion(c.distortion) for c in calibrated.cameras)
+    observations, result, _ = run_simulated_calibration(calibrated, poses=8, sigma_px=0.0, out=cal_dir,
+                                                        distortion="k1" if distorted else "none", metrics=metrics)
+    if distorted:
+        for k, c in enumerate(calibrated.cameras):
+            true, estimated = distortion_coefficients(c.distortion), np.resize(np.asarray(result.final.dist[k]), 2)
+            metrics.update({f"cam{k + 1}_k1": float(estimated[0]), f"cam{k + 1}_k2": float(estimated[1]),
+                            f"cam{k + 1}_k1_true": float(true[0]), f"cam{k + 1}_k2_true": float(true[1])})
+        print_progress("calibrated lens distortion: " + ", ".join(
+            f"camera{k + 1} k1 {metrics[f'cam{k + 1}_k1']:.4f} (true {metrics[f'cam{k + 1}_k1_true']:.4f}), "
+            f"k2 {metrics[f'cam{k + 1}_k2']:.4f} (true {metrics[f'cam{k + 1}_k2_true']:.4f})"
+            for k in range(len(calibrated.cameras))))
     write_calibration_yaml(cal_dir / "calibration.yaml", result)
     save_corners_npz(cal_dir / "corners.npz", observations)
     (cal_dir / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2, sort_keys=True))
