@@ -80,9 +80,9 @@ def test_force_loop_is_stable_with_margins_at_15_and_30_hz(scenario, calibration
         a = linear_force_loop_analysis(draw)
         m = a["margins"]
         assert np.all(a["closed_loop_pole_magnitudes"] <= 1.0 + 1e-9), a["closed_loop_pole_magnitudes"]
-        assert m.phase_margin_deg > 60.0 and m.gain_margin_db > 15.0, (a["rate_hz"], m)
+        assert m.phase_margin_deg > 55.0 and m.gain_margin_db > 12.0, (a["rate_hz"], m)
         # The loop is the thesis's first-order picture: crossover near K_F k / (2 pi).
-        K_F, k = DrawOptions().force_gain, scenario.pen.tip_stiffness_N_per_m
+        K_F, k = scenario.control.force_gain_m_per_Ns, scenario.pen.tip_stiffness_N_per_m
         assert m.gain_crossover_hz == pytest.approx(K_F * k / (2 * np.pi), rel=0.15), m
         assert abs(a["closed_loop"][0]) == pytest.approx(1.0, abs=1e-3), "no static force error (integrating loop)"
 
@@ -91,7 +91,7 @@ def test_a_swapped_force_law_is_the_one_analysed(scenario, calibration, draw15):
     base = linear_force_loop_analysis(draw15)
     stiff = linear_force_loop_analysis(draw_at(scenario, calibration, force_law=ForceLaw(gain=0.02)))
     slow = linear_force_loop_analysis(draw15, servo_time_constant=0.2)
-    assert stiff["force_gain"] == 0.02 and base["force_gain"] == DrawOptions().force_gain
+    assert stiff["force_gain"] == 0.02 and base["force_gain"] == scenario.control.force_gain_m_per_Ns
     assert stiff["margins"].gain_crossover_hz > 2.0 * base["margins"].gain_crossover_hz, "K_F 2.5x: crossover up"
     assert stiff["margins"].phase_margin_deg < base["margins"].phase_margin_deg - 5.0
     assert slow["margins"].phase_margin_deg < base["margins"].phase_margin_deg
@@ -137,7 +137,16 @@ def test_a_force_law_without_autodiff_is_refused_with_its_name():
 
 
 def test_sensor_delay_and_bad_arguments(scenario, draw15):
-    assert 0.0 < sensor_delay_s(scenario, 1 / 15) < 1 / 30
+    lag = 1.0 / (2 * np.pi * scenario.force_sensor.lowpass_cutoff_hz)
+    # A 30 Hz sensor on its own schedule (267 raw samples: 33.375 ms, drifting against the
+    # controller) is seen half a period late on average; its average is half a period old; plus
+    # the JR3 filter's lag.
+    fs = dc.replace(scenario.force_sensor, sample_period_s=1 / 30, average_samples=True, synchronized=False)
+    assert sensor_delay_s(dc.replace(scenario, force_sensor=fs), 1 / 15) == pytest.approx(1 / 60 + 1 / 60 + lag,
+                                                                                          abs=2e-3)
+    fs = dc.replace(fs, average_samples=False, synchronized=True)
+    assert sensor_delay_s(dc.replace(scenario, force_sensor=fs), 1 / 15) == pytest.approx(scenario.time_step + lag), \
+        "read at the control instant: one plant step and the filter's lag"
     with pytest.raises(ValueError, match="loop must be"):
         build_force_loop_cut(draw15, loop="half")
     with pytest.raises(TypeError, match="TaskDiagram or DrawDiagram"):

@@ -16,7 +16,7 @@ def law_output(law, mode, F, vision=(0.01, 0.0, 0.001, 0, 0, 0), F_r=2.0):
 
 def test_default_law_and_gain():
     law = ForceLaw()
-    assert law.gain == 0.008, "the drawing's K_F"
+    assert law.gain == 0.005, "the drawing's K_F"
     assert ForceLaw(gain=0.02).gain == 0.02
     assert [(p, law.GetInputPort(p).size()) for p, _ in FORCE_LAW_INPUTS] == list(FORCE_LAW_INPUTS)
     assert [(p, law.GetOutputPort(p).size()) for p, _ in FORCE_LAW_OUTPUTS] == list(FORCE_LAW_OUTPUTS)

@@ -43,3 +43,24 @@ def test_sweep_starts_only_in_the_draw_phase_and_fades_in():
         values.append(sweep.get_output_port(0).Eval(context)[0] - 2.0)
     assert max(values) == pytest.approx(0.3, abs=0.01) and min(values) == pytest.approx(-0.3, abs=0.01)
     assert abs(float(sweep.excitation(0.01))) < 0.3 * 0.01, "the window starts the sine smoothly"
+
+
+def test_station_model_with_a_servo_delay_presses_later_and_converts_to_autodiff():
+    h = 0.05
+    forces = {}
+    for delay in (0.0, 0.07):
+        model = NormalAxisStationModel(h, 0.1, 5.0, 400.0, 2.0, servo_delay=delay)
+        assert model.ToAutoDiffXd() is not None, "the linearization needs the AutoDiffXd version"
+        simulator = Simulator(model)
+        context = simulator.get_mutable_context()
+        assert context.get_discrete_state(0).size() == (5 if delay == 0.0 else 7), "2 references on their way"
+        screw = np.zeros(6)
+        screw[2] = -0.001
+        model.get_input_port(0).FixValue(context, screw)
+        forces[delay] = []
+        for k in range(1, 41):
+            simulator.AdvanceTo(k * h)
+            forces[delay].append(model.GetOutputPort("truth_contact_force").Eval(context)[0] - 2.0)
+    assert forces[0.07][0] == 0.0 and forces[0.0][0] > 0.0, "nothing reaches the servo in the first 0.05 s"
+    # Later on, the delayed response is the undelayed one 0.07 s late: 0.001 m/s * 400 N/m * 0.07 s behind.
+    assert forces[0.0][-1] - forces[0.07][-1] == pytest.approx(400.0 * 0.001 * 0.07, rel=0.02)

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..control.force_loop_dynamics import (closed_loop_bandwidth, estimate_frequency_response, frequency_response,
                                            stability_margins)
+from ..diagrams.draw import controller_pen_stiffness
 from ..diagrams.force_loop import build_force_loop_cut, operating_context, sensor_delay_s
 from ..systems.draw_supervisor import DRAW_PHASES
 from ..systems.linearization import linearize_discrete
@@ -33,27 +34,32 @@ __all__ = ["SWEEP_FREQUENCIES_HZ", "SWEEP_AMPLITUDES_N", "sensor_delay_s", "line
 
 #: Excited lines of the measured response (multiples of 0.1 Hz: the multisine repeats every 10 s).
 SWEEP_FREQUENCIES_HZ = (0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0)
-#: Amplitude per line, N (larger above the loop's bandwidth, where the response is small).
-SWEEP_AMPLITUDES_N = (0.1, 0.1, 0.1, 0.1, 0.12, 0.15, 0.2, 0.25, 0.3)
+#: Amplitude per line, N (larger above the loop's bandwidth, where the response is small). At the
+#: thesis's F/T noise (0.4 N at each read) the loop's own noise-driven force, ~0.08 N RMS in
+#: 0.2-0.5 Hz, put the 0.3 Hz line 7.5 dB off at 0.1 N; 0.2 N below the crossover and a longer
+#: window (:func:`vfdrake.runs.force_loop.measure_force_frequency_response` draws at half speed)
+#: bring every line to within 1.3 dB.
+SWEEP_AMPLITUDES_N = (0.2, 0.2, 0.2, 0.2, 0.15, 0.15, 0.2, 0.25, 0.3)
 
 
-def linearized_force_loop(source, loop="closed", servo_time_constant=None):
+def linearized_force_loop(source, loop="closed", servo_time_constant=None, servo_dead_time=None):
     """(A, B, C, D, period) of the force loop of ``source`` (a TaskDiagram or DrawDiagram), by
     Drake's ``FirstOrderTaylorApproximation`` of its cut (:func:`build_force_loop_cut`) at the
     operating point F = F_r."""
-    cut = build_force_loop_cut(source, loop, servo_time_constant)
+    cut = build_force_loop_cut(source, loop, servo_time_constant, servo_dead_time=servo_dead_time)
     linear = linearize_discrete(cut, operating_context(cut, source.draw_options.force_reference_N))
     return linear.A(), linear.B(), linear.C(), linear.D(), float(linear.time_period())
 
 
-def linear_force_loop_analysis(source, servo_time_constant=None, frequencies_hz=None):
+def linear_force_loop_analysis(source, servo_time_constant=None, frequencies_hz=None, servo_dead_time=None):
     """Linearize the force loop of ``source`` at its controller rate: Bode data, margins, bandwidth.
 
     Parameters
     ----------
     source : vfdrake.diagrams.task.TaskDiagram or vfdrake.diagrams.draw.DrawDiagram
-    servo_time_constant : float, optional
-        T_rob, s (default the scenario's servo time constant).
+    servo_time_constant, servo_dead_time : float, optional
+        T_rob and the robot's dead time, s (default the controller's model: ``control.T_rob_s``,
+        ``control.servo_dead_time_s``).
     frequencies_hz : array_like, optional
 
     Returns
@@ -68,17 +74,19 @@ def linear_force_loop_analysis(source, servo_time_constant=None, frequencies_hz=
     h = float(source.period)
     nyquist = 0.5 / h
     f = np.geomspace(0.01, 0.999 * nyquist, 600) if frequencies_hz is None else np.asarray(frequencies_hz, float)
-    A, B, C, D, period = linearized_force_loop(source, "closed", servo_time_constant)
-    Ao, Bo, Co, Do, _ = linearized_force_loop(source, "open", servo_time_constant)
+    A, B, C, D, period = linearized_force_loop(source, "closed", servo_time_constant, servo_dead_time)
+    Ao, Bo, Co, Do, _ = linearized_force_loop(source, "open", servo_time_constant, servo_dead_time)
     T = frequency_response(A, B, C, D, period, f)
     L = -frequency_response(Ao, Bo, Co, Do, period, f)
     poles = np.linalg.eigvals(A)
-    T_v = scenario.robot.servo_velocity_time_constant_s if servo_time_constant is None else servo_time_constant
+    T_v = scenario.control.T_rob_s if servo_time_constant is None else servo_time_constant
     return {"rate_hz": 1.0 / period, "period_s": period, "frequencies_hz": f, "closed_loop": T, "loop": L,
             "margins": stability_margins(L, f), "bandwidth_hz": closed_loop_bandwidth(T, f),
             "closed_loop_pole_magnitudes": np.sort(np.abs(poles)), "matrices": (A, B, C, D),
             "sensor_delay_s": sensor_delay_s(scenario, h), "servo_time_constant_s": float(T_v),
-            "stiffness_N_per_m": float(scenario.pen.tip_stiffness_N_per_m),
+            "servo_dead_time_s": float(scenario.control.servo_dead_time_s if servo_dead_time is None
+                                       else servo_dead_time),
+            "stiffness_N_per_m": float(controller_pen_stiffness(scenario, source.draw_options)),
             "force_gain": getattr(source.force_law, "gain", None)}
 
 

@@ -52,8 +52,8 @@ class ForceLawParameters(NamedTuple):
         (False: the ablation that leaves Z to the force loop alone).
     """
 
-    gain: float = 0.008
-    approach_speed: float = 0.01
+    gain: float = 0.005
+    approach_speed: float = 0.006
     retract_speed: float = 0.03
     max_press_speed: float = 0.03
     press_z: float = -1.0

@@ -7,7 +7,8 @@ that needs no simulator:
 * :func:`servo_axis_step_matrices`: the station's cascaded joint servo (see
   ``vfdrake.station._servo_system``), along one axis, sampled exactly at the controller period
   h for the references the screw-to-trajectory block sends (a constant velocity v over the
-  sample and the position reference at the sample's midpoint, eq. 2.31).
+  sample and the position reference at the sample's midpoint, eq. 2.31), optionally with the
+  robot's dead time (the delay its references take to reach the servo).
 * :func:`frequency_response`, :func:`stability_margins`, :func:`closed_loop_bandwidth`: the
   Bode quantities of a discrete state-space model. ``scipy.signal`` has the frequency response
   (``dlti.freqresp``) but no margins; the crossover search is written here.
@@ -29,7 +30,7 @@ __all__ = [
 ]
 
 
-def servo_axis_step_matrices(period, velocity_time_constant, position_gain):
+def servo_axis_step_matrices(period, velocity_time_constant, position_gain, reference_delay=0.0):
     """Exact one-sample map of the joint servo along one axis, driven by eq. 2.31 references.
 
     Continuous servo (the station's ``_servo_system`` before its 1 ms discretization), with
@@ -40,7 +41,12 @@ def servo_axis_step_matrices(period, velocity_time_constant, position_gain):
         q_s' = v_s                                 (the joint follows q_s: stiff plant PD)
 
     The screw-to-trajectory block sends ``v_c = v`` and ``q_c = r + h v / 2`` where ``r`` is the
-    integral of the velocity references sent so far (``r+ = r + h v``).
+    integral of the velocity references sent so far (``r+ = r + h v``). With a
+    ``reference_delay`` D (the robot's dead time, e.g. identified from a step together with
+    T_rob: :func:`vfdrake.station.identify_servo_time_constant`) the servo receives each sample's
+    references D later: with D = m h + d (0 <= d < h) it runs on sample k - m - 1's references
+    for the first d seconds of sample k and on sample k - m's for the rest, so the past m + 1
+    velocity references join the state.
 
     Parameters
     ----------
@@ -50,17 +56,22 @@ def servo_axis_step_matrices(period, velocity_time_constant, position_gain):
         T_v (the robot's T_rob for consistent references, eq. 2.45), s.
     position_gain : float
         K_p, 1/s.
+    reference_delay : float
+        D >= 0, s (0: no delay, the 4-state model).
 
     Returns
     -------
-    A : numpy.ndarray, shape (4, 4)
-        State ``[q_s, v_s, p, r]`` (m or rad, per s) to the next sample.
-    B : numpy.ndarray, shape (4,)
+    A : numpy.ndarray, shape (4 + n_d, 4 + n_d)
+        State ``[q_s, v_s, p, r, v_(k-1), ..., v_(k-n_d)]`` (m or rad, per s; n_d = 0 without
+        a delay, m + 1 with one) to the next sample.
+    B : numpy.ndarray, shape (4 + n_d,)
         Effect of the velocity command v held over the sample.
     """
-    h, T_v, K_p = float(period), float(velocity_time_constant), float(position_gain)
+    h, T_v, K_p, D = float(period), float(velocity_time_constant), float(position_gain), float(reference_delay)
     if not (h > 0 and T_v > 0 and K_p >= 0):
         raise ValueError(f"need period > 0, T_v > 0, K_p >= 0; got {h}, {T_v}, {K_p}")
+    if not (math.isfinite(D) and D >= 0):
+        raise ValueError(f"reference_delay must be a finite time >= 0 s, got {reference_delay}")
     # x = [q_s, v_s, p], inputs w = [q_c, v_c]
     Ac = np.array([[0.0, 1.0, 0.0],
                    [0.0, -1.0 / T_v, -K_p / T_v],
@@ -68,19 +79,54 @@ def servo_axis_step_matrices(period, velocity_time_constant, position_gain):
     Bc = np.array([[0.0, 0.0],
                    [K_p / T_v, 1.0 / T_v],
                    [K_p, 1.0]])
-    M = np.zeros((5, 5))
-    M[:3, :3], M[:3, 3:] = Ac, Bc
-    E = expm(M * h)
-    Ad, Bd = E[:3, :3], E[:3, 3:]
-    # q_c = r + h v / 2, v_c = v
-    A = np.zeros((4, 4))
-    A[:3, :3] = Ad
-    A[:3, 3] = Bd[:, 0]
-    A[3, 3] = 1.0
-    B = np.zeros(4)
-    B[:3] = Bd[:, 0] * h / 2.0 + Bd[:, 1]
-    B[3] = h
-    return A, B
+
+    def flow(tau):
+        M = np.zeros((5, 5))
+        M[:3, :3], M[:3, 3:] = Ac, Bc
+        E = expm(M * tau)
+        return E[:3, :3], E[:3, 3:]
+
+    if D == 0.0:
+        Ad, Bd = flow(h)
+        # q_c = r + h v / 2, v_c = v
+        A = np.zeros((4, 4))
+        A[:3, :3] = Ad
+        A[:3, 3] = Bd[:, 0]
+        A[3, 3] = 1.0
+        B = np.zeros(4)
+        B[:3] = Bd[:, 0] * h / 2.0 + Bd[:, 1]
+        B[3] = h
+        return A, B
+    m = int(math.floor(D / h + 1e-12))
+    d = max(D - m * h, 0.0)
+    n = 4 + m + 1                      # past references v_(k-1) ... v_(k-m-1) at 4 ... 4 + m
+    # Extended vector e = [state (n), v_k]; the references of sample k - j as rows over e.
+    def references(j):
+        """(q_c, v_c) of sample k - j as (2, n + 1) rows: v_(k-j) and r_(k-j) + h v_(k-j) / 2
+        with r_(k-j) = r_k - h (v_(k-1) + ... + v_(k-j))."""
+        rows = np.zeros((2, n + 1))
+        v_col = n if j == 0 else 4 + j - 1
+        rows[1, v_col] = 1.0
+        rows[0, 3] = 1.0
+        for i in range(1, j + 1):
+            rows[0, 4 + i - 1] -= h
+        rows[0, v_col] += h / 2.0
+        return rows
+
+    servo = np.zeros((3, n + 1))
+    servo[:, :3] = np.eye(3)
+    for length, j in ((d, m + 1), (h - d, m)):
+        if length <= 0.0:
+            continue
+        Ad, Bd = flow(length)
+        servo = Ad @ servo + Bd @ references(j)
+    step = np.zeros((n, n + 1))
+    step[:3] = servo
+    step[3, 3], step[3, n] = 1.0, h                   # r+ = r + h v
+    step[4, n] = 1.0                                  # v_(k-1)+ = v
+    for i in range(1, m + 1):
+        step[4 + i, 4 + i - 1] = 1.0                  # shift the past references
+    return step[:, :n], step[:, n]
 
 
 def frequency_response(A, B, C, D, period, frequencies_hz):

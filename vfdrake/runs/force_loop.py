@@ -34,19 +34,24 @@ def _at_rate(scenario, rate_hz):
 
 def measure_force_frequency_response(scenario, calibration, rate_hz, options=None, force_law=None,
                                      frequencies_hz=SWEEP_FREQUENCIES_HZ, amplitudes_N=SWEEP_AMPLITUDES_N,
-                                     sim_seconds=60.0):
+                                     sim_seconds=120.0, draw_speed=None):
     """Frequency response F_true / F_r of the full nonlinear drawing diagram (a sine sweep).
 
     Runs :func:`vfdrake.runs.task.run_draw` on the scenario at ``rate_hz`` (pen held, cameras
     rendering, vision, RLS, contact) with the multisine added to the force reference from 0.5 s
     after the first contact, and ``force_law`` (a copy of the analysed diagram's, default the
-    drawing's); :func:`vfdrake.analysis.force_loop.measured_frequency_response` fits it.
+    drawing's); :func:`vfdrake.analysis.force_loop.measured_frequency_response` fits it. The
+    drawing moves at ``draw_speed`` (m/s; None: half the options' ``draw_speed``, 0.01 by
+    default): the window is the drawing, and a window twice as long halves the noise's power on
+    each line (default scenario: 43 s).
 
     Returns
     -------
     dict: the fit's keys, ``rate_hz`` and ``draw_metrics`` (the run's metrics).
     """
-    options = dc.replace(options or DrawOptions(), force_sweep=(tuple(frequencies_hz), tuple(amplitudes_N)))
+    options = options or DrawOptions()
+    speed = 0.5 * options.draw_speed if draw_speed is None else float(draw_speed)
+    options = dc.replace(options, force_sweep=(tuple(frequencies_hz), tuple(amplitudes_N)), draw_speed=speed)
     run = run_draw(_at_rate(scenario, rate_hz), calibration, options=options, force_law=force_law,
                    sim_seconds=sim_seconds)
     result = measured_frequency_response(run.built.loggers, run.context, run.built.station, frequencies_hz)
@@ -83,12 +88,16 @@ def analyse_force_loop(scenario, rates_hz, calibration=None, measure=True, optio
     on_progress("force-loop: identifying T_rob from a joint velocity step (eq. 2.45)")
     step = identify_servo_time_constant(scenario)
     T_rob = step["servo_time_constant_s"]
-    on_progress(f"force-loop: T_rob = {T_rob * 1000:.1f} ms")
+    on_progress(f"force-loop: T_rob = {T_rob * 1000:.1f} ms, dead time {step['servo_dead_time_s'] * 1000:.1f} ms "
+                f"(the controller's model control.T_rob_s = {scenario.control.T_rob_s * 1000:.1f} ms)")
+    if abs(scenario.control.T_rob_s - T_rob) > 0.1 * T_rob:
+        on_progress(f"force-loop: warning: the controller's T_rob_s ({scenario.control.T_rob_s:.3f} s) is not the "
+                    f"identified {T_rob:.3f} s: set control.T_rob_s to it")
     analyses, measurements, comparisons = [], [], []
     for r in rates_hz:
         law = None if force_law is None else clone_system(force_law)
         draw = build_draw_diagram(_at_rate(scenario, r), calibration, options=options, force_law=law)
-        a = linear_force_loop_analysis(draw, servo_time_constant=T_rob)
+        a = linear_force_loop_analysis(draw, servo_time_constant=T_rob, servo_dead_time=step["servo_dead_time_s"])
         m = a["margins"]
         on_progress(f"force-loop: {r:g} Hz linear model of {draw.force_law.get_name()}: crossover "
                     f"{m.gain_crossover_hz:.2f} Hz, phase margin {m.phase_margin_deg:.1f} deg, gain margin "
@@ -142,6 +151,8 @@ def run_force_loop_job(scenario_path=None, out="out/force_loop", *, rates_hz=(15
         result = analyse_force_loop(scenario, rates_hz, calibration, measure=measure)
         step = result["step"]
         rec.metrics.update({"servo_time_constant_s": step["servo_time_constant_s"],
+                            "servo_dead_time_s": step["servo_dead_time_s"],
+                            "controller_T_rob_s": scenario.control.T_rob_s,
                             "servo_step_fit_rms_rad_per_s": step["fit_rms_rad_per_s"]})
         for r, a in zip(rates_hz, result["analyses"]):
             m, key = a["margins"], f"rate{r:g}"

@@ -50,7 +50,7 @@ def ForceLaw_(T):
         Parameters
         ----------
         gain : float
-            K_F, m/(N s) (default 0.008: 2 N on the 400 N/m pen with a 0.5 Hz loop crossover).
+            K_F, m/(N s) (default 0.005: on the 400 N/m pen a loop crossover K_F k_z of 2 rad/s, 0.32 Hz).
         approach_speed, retract_speed, max_press_speed : float
             m/s.
         press_z : float
@@ -59,7 +59,7 @@ def ForceLaw_(T):
             Keep the plane feed-forward of eq. 2.48 (False: the ablation).
         """
 
-        def _construct(self, gain=0.008, approach_speed=0.01, retract_speed=0.03, max_press_speed=0.03,
+        def _construct(self, gain=0.005, approach_speed=0.006, retract_speed=0.03, max_press_speed=0.03,
                        press_z=-1.0, feed_forward=True, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self.parameters = ForceLawParameters(float(gain), float(approach_speed), float(retract_speed),

@@ -28,9 +28,12 @@ def NormalAxisStationModel_(T):
     class Impl(LeafSystem_[T]):
         """The station along the pressing direction, at the controller period (a model).
 
-        State ``[q_s, v_s, p, r, dF_prev]``: the servo's position (m, along the pressing
-        direction, 0 at the operating point) and velocity, its interpolated reference, the
-        integral of the references, and the contact force at the previous sample minus F_0.
+        State ``[q_s, v_s, p, r, (v_(k-1), ..., v_(k-n_d),) dF_prev]``: the servo's position (m,
+        along the pressing direction, 0 at the operating point) and velocity, its interpolated
+        reference, the integral of the references, with a ``servo_delay`` the n_d past pressing
+        velocities still on their way to the servo
+        (:func:`~vfdrake.control.force_loop_dynamics.servo_axis_step_matrices`), and the contact
+        force at the previous sample minus F_0.
 
         * Input ``velocity_screw`` (6): the force loop's screw; its base-z part times
           ``press_z`` is the pressing velocity v (m/s), held over the sample (eq. 2.31).
@@ -46,32 +49,38 @@ def NormalAxisStationModel_(T):
         period : float
             Controller period h, s.
         servo_time_constant, servo_position_gain : float
-            T_v (s) and K_p (1/s) of the joint servo (``scenario.robot``), or T_rob identified
-            from a step (eq. 2.45).
+            T_rob (s), the robot's first-order time constant as identified from a step (eq.
+            2.45: :func:`vfdrake.station.identify_servo_time_constant`, or the controller's
+            model ``scenario.control.T_rob_s``), and K_p (1/s) of the servo's position loop.
         stiffness : float
             Combined pen spring and board stiffness k_z, N/m (eq. 2.46).
         force_operating_point : float
             F_0, N (the force reference).
         sensor_delay : float
             Age of the F/T reading at the controller's sample, s (0 <= delay <= h).
+        servo_delay : float
+            The robot's dead time, s (>= 0): its references reach the servo this much later (the
+            identified ``servo_dead_time_s``; 0: none).
         """
 
         def _construct(self, period, servo_time_constant, servo_position_gain, stiffness, force_operating_point,
-                       sensor_delay=0.0, press_z=-1.0, pen_axis_S=(1.0, 0.0, 0.0), converter=None):
+                       sensor_delay=0.0, press_z=-1.0, pen_axis_S=(1.0, 0.0, 0.0), servo_delay=0.0, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self._args = (period, servo_time_constant, servo_position_gain, stiffness, force_operating_point,
-                          sensor_delay, press_z, tuple(pen_axis_S))
+                          sensor_delay, press_z, tuple(pen_axis_S), float(servo_delay))
             h = float(period)
             if not 0.0 <= sensor_delay <= h:
                 raise ValueError(f"sensor_delay must be in [0, period = {h}] s, got {sensor_delay}")
-            self._A, self._B = servo_axis_step_matrices(h, servo_time_constant, servo_position_gain)
+            self._A, self._B = servo_axis_step_matrices(h, servo_time_constant, servo_position_gain,
+                                                        reference_delay=servo_delay)
+            self._n = len(self._B)
             self._k, self._F0 = float(stiffness), float(force_operating_point)
             self._alpha = float(sensor_delay) / h
             self._press = float(press_z)
             axis = np.asarray(pen_axis_S, float)
             self._axis = axis / np.linalg.norm(axis)
             self.DeclareVectorInputPort("velocity_screw", 6)
-            self._state = self.DeclareDiscreteState(5)        # zero: at the operating point
+            self._state = self.DeclareDiscreteState(self._n + 1)        # zero: at the operating point
             self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
             state_only = {self.xd_ticket()}            # no feedthrough: the outputs depend on the state
             self.DeclareVectorOutputPort("ft_wrench", 6, self._calc_wrench, prerequisites_of_calc=state_only)
@@ -91,13 +100,14 @@ def NormalAxisStationModel_(T):
 
         def _calc_wrench(self, context, output):
             x = self._x(context)
-            measured = (1.0 - self._alpha) * self._force(x) + self._alpha * (self._F0 + x[4])
+            measured = (1.0 - self._alpha) * self._force(x) + self._alpha * (self._F0 + x[self._n])
             output.SetFromVector(np.array([-measured * a for a in self._axis] + [0.0 * measured] * 3))
 
         def _update(self, context, discrete_state):
             x = self._x(context)
             v = self._press * self.get_input_port(0).Eval(context)[2]
-            servo = [sum(self._A[i, j] * x[j] for j in range(4)) + self._B[i] * v for i in range(4)]
+            n = self._n
+            servo = [sum(self._A[i, j] * x[j] for j in range(n)) + self._B[i] * v for i in range(n)]
             discrete_state.get_mutable_vector(self._state).SetFromVector(np.array(servo + [self._k * x[0]]))
 
     return Impl

@@ -31,7 +31,10 @@ def ForcePipeline_(T):
         it is the spring's force, whose compression F / k_z the plane estimate corrects for
         (eq. 2.50), while the force loop wants the normal force. The discrete low-pass
         ``F[k+1] = b F[k] + (1 - b) F_raw`` with ``b = exp(-2 pi f_c h)`` trades noise for lag
-        (thesis 2.4: at 1-3 N the signal-to-noise ratio is low).
+        (thesis 2.4: at 1-3 N the signal-to-noise ratio is low). The pen-axis force has its own
+        cut-off ``pen_axis_cutoff_hz`` (default: the same): it feeds no loop, only the plane's
+        contact rows, where the force noise enters each row as sigma_F / k_z and a slower filter
+        costs nothing but lag.
 
         Templated on the scalar type (``ForcePipeline = ForcePipeline_[None]`` is the float
         system) so that the force loop can be linearized (:mod:`vfdrake.analysis.force_loop`).
@@ -43,11 +46,13 @@ def ForcePipeline_(T):
         unfiltered), pen_axis_force (1, N, filtered, along the pen axis).
         """
 
-        def _construct(self, period, pen_axis_S, cutoff_hz=6.0, converter=None):
+        def _construct(self, period, pen_axis_S, cutoff_hz=6.0, pen_axis_cutoff_hz=None, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self._period, self._cutoff = float(period), float(cutoff_hz)
+            self._pen_cutoff = self._cutoff if pen_axis_cutoff_hz is None else float(pen_axis_cutoff_hz)
             self._axis = np.asarray(pen_axis_S, dtype=float) / np.linalg.norm(pen_axis_S)
             self._b = math.exp(-2.0 * math.pi * cutoff_hz * period) if cutoff_hz > 0 else 0.0
+            self._b_pen = math.exp(-2.0 * math.pi * self._pen_cutoff * period) if self._pen_cutoff > 0 else 0.0
             self.DeclareVectorInputPort("ft_wrench", 6)
             self.DeclareVectorInputPort("force_axis_S", 3)
             self._state = self.DeclareDiscreteState(2)      # filtered [measuring axis, pen axis]
@@ -57,7 +62,7 @@ def ForcePipeline_(T):
             self.DeclareVectorOutputPort("pen_axis_force", 1, self._calc_pen_axis)
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other._period, other._axis, other._cutoff, converter=converter)
+            Impl._construct(self, other._period, other._axis, other._cutoff, other._pen_cutoff, converter=converter)
 
         def _measuring_axis(self, context):
             port = self.GetInputPort("force_axis_S")
@@ -76,7 +81,8 @@ def ForcePipeline_(T):
         def _filtered(self, context, index=0):
             previous = context.get_discrete_state(self._state).GetAtIndex(index)
             raw = self._raw(context) if index == 0 else self._raw(context, self._axis)
-            return self._b * previous + (1.0 - self._b) * raw
+            b = self._b if index == 0 else self._b_pen
+            return b * previous + (1.0 - b) * raw
 
         def _update(self, context, discrete_state):
             state = discrete_state.get_mutable_vector(self._state)
