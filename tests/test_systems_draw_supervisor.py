@@ -46,7 +46,7 @@ def in_transport(sup, plan=None):
     """(simulator, context) of ``sup`` started at its ready pose, past the detection and the tare."""
     simulator = Simulator(sup)
     context = simulator.get_mutable_context()
-    fix_inputs(sup, context, plan=plan)
+    fix_inputs(sup, context, F=0.0, plan=plan)                      # free air
     simulator.AdvanceTo(1.0 + 0.5 * H)                              # between two samples
     assert sup.phase_name(context) == "transport", sup.messages(context)
     return simulator, context
@@ -130,7 +130,7 @@ def test_the_guarded_approach_needs_two_samples_above_the_contact_threshold():
     sup.GetInputPort("contact_force").FixValue(context, [0.6])                # one noisy sample in the air
     step(simulator, context)
     sup.GetInputPort("contact_force").FixValue(context, [0.1])
-    simulator.AdvanceTo(context.get_time() + 0.5)
+    simulator.AdvanceTo(context.get_time() + 0.5 + 0.5 * H)                  # between two samples
     assert sup.phase_name(context) == "approach", f"one sample above 0.5 N declared contact: {last_message(sup, context)}"
     sup.GetInputPort("contact_force").FixValue(context, [0.6])
     first = np.ceil(context.get_time() * 15 - 1e-9) / 15                     # the next sample instant
@@ -211,9 +211,65 @@ def test_contact_loss_is_logged_after_exactly_loss_samples_and_its_end_too():
     assert sup.phase_name(context) == "draw", "the force law brings the pen back: no stop"
     step(simulator, context, 5)
     assert sup.contact_losses(context) == 1, "one loss, logged once"
+    assert sup.GetOutputPort("estimator_enable").Eval(context)[0] == 0.0, "no plane rows with the pen in the air"
     sup.GetInputPort("contact_force").FixValue(context, [0.7])
     step(simulator, context)
     assert "contact regained at 0.70 N" in last_message(sup, context)
+    assert sup.GetOutputPort("estimator_enable").Eval(context)[0] == 2.0, "the rows resume with the contact"
+
+
+def approach_after_noise(noise_std, seed=0, transient=0.0, transport_seconds=3.0, **kwargs):
+    """A supervisor that has read white force noise of ``noise_std`` (N, seeded) in free air,
+    from the tare (plus ``transient`` N on its first sample, the filter's untared start) through
+    ``transport_seconds`` of transport, now in the guarded approach; (sup, simulator, context)."""
+    rng = np.random.default_rng(seed)
+    sup = DrawSupervisor(H, **kwargs)
+    simulator = Simulator(sup)
+    context = simulator.get_mutable_context()
+    fix_inputs(sup, context, F=0.0)
+    simulator.AdvanceTo(0.4 + 0.5 * H)
+    assert sup.phase_name(context) == "tare", sup.messages(context)
+    sup.GetInputPort("contact_force").FixValue(context, [transient])
+    step(simulator, context)
+    t_end = context.get_time() + 0.5 + transport_seconds
+    while context.get_time() < t_end:
+        sup.GetInputPort("contact_force").FixValue(context, [rng.normal(0.0, noise_std)])
+        step(simulator, context)
+    sup.GetInputPort("ibvs_status").FixValue(context, [0.0, 10.0, 0.1, 3.0])     # above the first dot
+    while sup.phase_name(context) == "transport":
+        sup.GetInputPort("contact_force").FixValue(context, [rng.normal(0.0, noise_std)])
+        step(simulator, context)
+    assert sup.phase_name(context) == "approach", sup.messages(context)
+    return sup, simulator, context
+
+
+def test_the_contact_threshold_adapts_to_the_noise_read_in_free_air():
+    quiet = approach_after_noise(0.05)
+    assert quiet[0].contact_threshold(quiet[2]) == 0.5, "a quiet sensor keeps contact_threshold"
+    rms = []
+    for seed in range(20):
+        sup, simulator, context = approach_after_noise(0.25, seed)
+        rms.append(sup.contact_threshold(context) / 4.0)
+        assert f"contact threshold {sup.contact_threshold(context):.2f} N" in last_message(sup, context)
+    # ~55 samples (the tare's second half, 3 s of transport and its settling): ~10 % scatter.
+    assert np.mean(rms) == pytest.approx(0.25, rel=0.05), rms
+    assert min(rms) > 0.2 and max(rms) < 0.3, rms
+    noisy = approach_after_noise(0.25, transient=5.0)
+    assert noisy[0].contact_threshold(noisy[2]) < 1.3, "the tare's first half (the filter's transient) is skipped"
+    capped = approach_after_noise(1.0, max_contact_threshold=1.5)
+    assert capped[0].contact_threshold(capped[2]) == 1.5
+
+
+def test_the_guarded_approach_uses_the_adapted_threshold():
+    sup, simulator, context = approach_after_noise(0.25, seed=1)
+    threshold = sup.contact_threshold(context)
+    assert threshold > 0.8, threshold
+    sup.GetInputPort("contact_force").FixValue(context, [0.75])       # above 0.5 N, within the noise
+    step(simulator, context, 4)
+    assert sup.phase_name(context) == "approach", f"noise declared contact: {last_message(sup, context)}"
+    sup.GetInputPort("contact_force").FixValue(context, [threshold + 0.1])
+    step(simulator, context, 2)
+    assert sup.phase_name(context) == "draw" and f"above {threshold:.2f} N" in last_message(sup, context)
 
 
 def test_a_segment_that_stalls_close_to_its_dot_is_accepted_and_logged():
@@ -226,7 +282,7 @@ def test_a_segment_that_stalls_close_to_its_dot_is_accepted_and_logged():
     simulator.AdvanceTo(t0 + 3.0)
     assert sup.phase_name(context) == "lift", sup.messages(context)
     assert "as close as the plane-constrained servo gets" in last_message(sup, context)
-    # A large stuck error is not accepted (it would be a real failure: the timeout stops it).
+    # A large stuck error is not accepted (a real failure: stuck_seconds or the timeout stop it).
     sup2, sim2, ctx2 = in_draw()
     sup2.GetInputPort("ibvs_status").FixValue(ctx2, [0.0, 10.0, 3.0, 3.0])
     sim2.AdvanceTo(ctx2.get_time() + 5.0)
@@ -296,3 +352,33 @@ def test_supervisor_walks_the_reorient_waypoints_in_order():
         update()
     assert np.allclose(reached, W), "waypoints must be commanded one after another"
     assert sup.phase_name(context) == "ready" and sup.GetOutputPort("joint_waypoint").Eval(context)[0] == 0.0
+
+
+def test_a_segment_stuck_above_the_stall_limit_stops_after_stuck_seconds_not_at_the_timeout():
+    """Sweep seed 4265 at c95737b: the servo settled at 1.7 px RMS (a camera's track on the wrong
+    blob) and the segment waited for the 40 s timeout. No progress for stuck_seconds (6 s) above
+    stall_px (1 px) is a stuck segment: stop then; an error still falling is not."""
+    sup, simulator, context = in_draw()
+    sup.GetInputPort("ibvs_status").FixValue(context, [0.0, 10.0, 1.7, 3.0])
+    t0 = context.get_time()
+    simulator.AdvanceTo(t0 + 5.9)
+    assert sup.phase_name(context) == "draw", "no stop before stuck_seconds"
+    simulator.AdvanceTo(t0 + 6.2)
+    assert sup.phase_name(context) == "safety_stop", sup.messages(context)
+    assert "dot 2 not reached: the servo settled at |e| 1.70 px" in last_message(sup, context)
+    assert "no progress for 6.0 s" in last_message(sup, context)
+    # Slow but steady progress (5 % every 1.5 s) keeps the segment going.
+    sup2, sim2, ctx2 = in_draw()
+    error, t0 = 8.0, ctx2.get_time()
+    while ctx2.get_time() < t0 + 15.0:
+        sup2.GetInputPort("ibvs_status").FixValue(ctx2, [0.0, 10.0, error, 3.0])
+        sim2.AdvanceTo(ctx2.get_time() + 1.5)
+        error *= 0.94
+    assert sup2.phase_name(ctx2) == "draw", sup2.messages(ctx2)
+    # stuck_seconds = inf: only the timeout ends it.
+    sup3, sim3, ctx3 = in_draw(stuck_seconds=np.inf, timeout_s=10.0)
+    sup3.GetInputPort("ibvs_status").FixValue(ctx3, [0.0, 10.0, 1.7, 3.0])
+    sim3.AdvanceTo(ctx3.get_time() + 9.0)
+    assert sup3.phase_name(ctx3) == "draw"
+    sim3.AdvanceTo(ctx3.get_time() + 1.5)
+    assert "draw took longer than 10 s" in last_message(sup3, ctx3)

@@ -47,11 +47,25 @@ PLANE_ESTIMATOR_OUTPUTS = (("plane_estimate", 3), ("plane_covariance", 9))
 class DrawOptions:
     """Controller settings of the drawing (defaults: the full method of the thesis)."""
     force_reference_N: float = 2.0
-    force_gain: float = 0.008            # K_F, m/(N s) (of the default force law)
+    #: K_F of eq. 2.47, m/(N s), of the default force law; None: the scenario's
+    #: ``control.force_gain_m_per_Ns`` (tuned to the lab's F/T noise, see there).
+    force_gain: object = None
     vision_gain: float = 1.5             # K_v, 1/s
     draw_speed: float = 0.02             # m/s, IBVS saturation while drawing
-    approach_speed: float = 0.01         # m/s
-    force_filter_hz: float = 8.0
+    #: m/s toward the board in the guarded approach; None: the scenario's
+    #: ``control.approach_speed_m_per_s``. The contact is declared two samples above a threshold
+    #: of 4 noise std (~1 N at the thesis's noise), so the speed sets the first-contact overshoot.
+    approach_speed: object = None
+    #: Cut-off of the force law's first-order low-pass on the measured force, Hz (must lie below
+    #: the controller's Nyquist frequency); None: designed for the rate, a fifth of it (3 Hz at
+    #: 15 Hz, 6 Hz at 30 Hz: coefficient exp(-2 pi / 5) = 0.28, the noise's std at the force law
+    #: x0.75 for ~6 deg of phase at the 0.31 Hz crossover of K_F 0.005; :mod:`vfdrake.analysis.force_loop`
+    #: models it as it is in the diagram).
+    force_filter_hz: object = None
+    #: Cut-off of the low-pass on the spring's force for the plane's contact rows (F / k_z in eq.
+    #: 2.50), Hz: no loop runs through it, so it can be slow (the thesis's F/T noise, 0.3 N at
+    #: the read, would add 0.7 mm of noise to each row).
+    plane_force_filter_hz: float = 1.0
     feed_forward: bool = True            # eq. 2.48 (the Z part of the constrained screw)
     estimate_plane: bool = True          # RLS (2.50); False: plane taken horizontal
     lookahead_rows: bool = True          # eq. 2.51
@@ -65,11 +79,15 @@ class DrawOptions:
     dark_threshold: float = 70.0         # I_t of the dot extraction, gray levels
     targets_on_plane: bool = True        # dot references recomputed on the estimated plane
     #: The controller's nominal pen stiffness k_z, N/m (eqs. 2.46, 2.50); None: the scenario's
-    #: nominal value. The plant's spring is the scenario's, whatever the controller assumes.
+    #: ``control.pen_stiffness_N_per_m`` (0 there: the plant's). The plant's spring is
+    #: ``pen.tip_stiffness_N_per_m``, whatever the controller assumes.
     pen_stiffness_N_per_m: object = None
     #: (frequencies Hz, amplitudes N) of a multisine added to the force reference once drawing
     #: starts (frequency analysis, :mod:`vfdrake.analysis.force_loop`); None: constant F_r.
     force_sweep: object = None
+    #: Undistort the images' features with the calibration's lens model (``dist1``, ``dist2``);
+    #: False ignores it (the ablation that shows the undistortion matters).
+    undistort: bool = True
 
 
 @dc.dataclass
@@ -121,6 +139,36 @@ def ready_pose(scenario):
     return tool_pose_for_tip(np.asarray(scenario.robot.draw_ready_tip_xyz, dtype=float), R_WG_drawing())
 
 
+def force_filter_cutoff_hz(options, period):
+    """The force law's low-pass cut-off, Hz: ``options.force_filter_hz``, or a fifth of the
+    controller rate; a cut-off at or above the Nyquist frequency is refused (it would filter
+    nothing: 8 Hz at 15 Hz has the coefficient 0.035)."""
+    nyquist = 0.5 / float(period)
+    cutoff = 0.2 / float(period) if options.force_filter_hz is None else float(options.force_filter_hz)
+    if not 0.0 <= cutoff < nyquist:
+        raise ValueError(f"DrawOptions.force_filter_hz: {cutoff:g} Hz must lie below the controller's Nyquist "
+                         f"frequency {nyquist:g} Hz (0: no filter)")
+    return cutoff
+
+
+def controller_pen_stiffness(scenario, options):
+    """The controller's nominal k_z, N/m: ``options.pen_stiffness_N_per_m``, else the scenario's
+    ``control.pen_stiffness_N_per_m``, else (0) the plant's spring (a matched model)."""
+    if options.pen_stiffness_N_per_m is not None:
+        return float(options.pen_stiffness_N_per_m)
+    if scenario.control.pen_stiffness_N_per_m > 0:
+        return float(scenario.control.pen_stiffness_N_per_m)
+    return float(scenario.pen.tip_stiffness_N_per_m)
+
+
+def controller_force_gains(scenario, options):
+    """(K_F m/(N s), approach speed m/s) of the default force law: ``options.force_gain`` and
+    ``options.approach_speed``, else the scenario's ``control`` values."""
+    gain = scenario.control.force_gain_m_per_Ns if options.force_gain is None else options.force_gain
+    speed = scenario.control.approach_speed_m_per_s if options.approach_speed is None else options.approach_speed
+    return float(gain), float(speed)
+
+
 def add_draw_blocks(builder, station, calibration, trajectory, options, period, force_law=None,
                     plane_estimator=None):
     """Add the drawing's systems and wire them to the station, to each other and to the trajectory
@@ -130,14 +178,15 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
     s = station.scenario
     cam = s.cameras[0]
     size = (cam.width, cam.height)
-    k_z = s.pen.tip_stiffness_N_per_m if options.pen_stiffness_N_per_m is None else options.pen_stiffness_N_per_m
+    k_z = controller_pen_stiffness(s, options)
     tip_G, marker_G = tip_in_tool_frame(), marker_in_tool_frame()
     tip_radius = features("pen")["tip_radius"]
     C = builder.Connect
     from ..vision.kalman import KalmanParameters
     detector = builder.AddSystem(BoardDotDetector(
         calibration, station.kinematics, tool_dots_in_tool_frame(gripper_dots_G(), pen_dots_P(), X_PG_grasp()), tip_G,
-        marker_G, (s.table.height - 0.05, s.table.height + 0.6), period, size, threshold=options.dark_threshold))
+        marker_G, (s.table.height - 0.05, s.table.height + 0.6), period, size, threshold=options.dark_threshold,
+        dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None))
     detector.set_name("board_dot_detector")
     use_plan = options.estimate_plane and options.lookahead_rows and options.plan_rows
     planner = builder.AddSystem(DrawingPlanner(
@@ -147,24 +196,31 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
     planner.set_name("drawing_planner")
     tracker = builder.AddSystem(FeatureTracker(1, period, image_size=size, image_type="grey",
                                                threshold=options.dark_threshold,
-                                               kalman=KalmanParameters(period=period, max_misses=8)))
+                                               kalman=KalmanParameters(period=period, max_misses=8,
+                                                                       robot_time_constant=s.control.T_rob_s),
+                                               K=[calibration["K1"], calibration["K2"]],
+                                               dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)]
+                                               if options.undistort else None))
     tracker.set_name("pen_marker_tracker")
     ibvs = builder.AddSystem(IbvsControllerSystem(calibration, station.kinematics, marker_G[None, :],
                                                   gain=options.vision_gain, max_translational_speed=0.1,
                                                   max_angular_speed=0.2, lookahead=options.lookahead_direction))
     ibvs.set_name("draw_ibvs")
-    pipeline = builder.AddSystem(ForcePipeline(period, pen_axis_S=[1.0, 0.0, 0.0], cutoff_hz=options.force_filter_hz))
+    cutoff = force_filter_cutoff_hz(options, period)
+    pen_axis_cutoff = cutoff if options.plane_force_filter_hz is None else float(options.plane_force_filter_hz)
+    pipeline = builder.AddSystem(ForcePipeline(period, pen_axis_S=[1.0, 0.0, 0.0], cutoff_hz=cutoff,
+                                               pen_axis_cutoff_hz=pen_axis_cutoff))
     pipeline.set_name("ft_pipeline")
     if force_law is None:
-        force_law = ForceLaw(gain=options.force_gain, approach_speed=options.approach_speed,
-                             feed_forward=options.feed_forward)
+        gain, approach_speed = controller_force_gains(s, options)
+        force_law = ForceLaw(gain=gain, approach_speed=approach_speed, feed_forward=options.feed_forward)
         force_law.set_name("force_law")
     check_block_ports(force_law, FORCE_LAW_INPUTS, FORCE_LAW_OUTPUTS, "force_law")
     builder.AddSystem(force_law)
     if plane_estimator is None:
         plane_estimator = PlaneEstimator(period, station.kinematics, tip_G, k_z, p_hat0=[0.0, 0.0, 0.0],
                                          use_lookahead_rows=options.lookahead_rows, tip_radius=tip_radius,
-                                         fixed=not options.estimate_plane)
+                                         fixed=not options.estimate_plane, contact_filter_hz=pen_axis_cutoff)
         plane_estimator.set_name("plane_rls")
     check_block_ports(plane_estimator, PLANE_ESTIMATOR_INPUTS, PLANE_ESTIMATOR_OUTPUTS, "plane_estimator")
     estimator = builder.AddSystem(plane_estimator)
@@ -201,6 +257,8 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
     C(detector.GetOutputPort("board_dots"), planner.GetInputPort("board_dots"))
     C(planner.GetOutputPort("drawing_plan"), supervisor.GetInputPort("drawing_plan"))
     C(planner.GetOutputPort("plane_prior"), estimator.GetInputPort("plane_prior"))
+    if estimator.HasInputPort("tip_G"):
+        C(detector.GetOutputPort("held_pen_tip_G"), estimator.GetInputPort("tip_G"))
     C(detector.GetOutputPort("pen_marker_track_init"), tracker.GetInputPort("track_initialization"))
     wire_servo(builder, station, tracker, ibvs, supervisor, trajectory)
     C(tracker.GetOutputPort("feature_status"), ibvs.GetInputPort("feature_status"))

@@ -46,6 +46,9 @@ class GraspOptions:
     detection_threshold: float = 100.0   # I_t of the full-frame detection, gray levels
     refine_camera_above_px: object = 1.0  # re-estimate a camera from the gripper dots above this RMS (None: never)
     clear_view_moves: tuple = CLEAR_VIEW_MOVES
+    #: Undistort the images' features with the calibration's lens model (``dist1``, ``dist2``);
+    #: False ignores it (the ablation that shows the undistortion matters).
+    undistort: bool = True
 
 
 @dc.dataclass
@@ -123,8 +126,10 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
     cam = station.scenario.cameras[0]
     size = (cam.width, cam.height)
     model_xy, gripper_O = grasp_model_points()
-    detector = builder.AddSystem(PenDetector(calibration, station.kinematics, gripper_dots_G(), model_xy, period,
-                                             size, threshold=options.detection_threshold))
+    detector = builder.AddSystem(PenDetector(
+        calibration, station.kinematics, gripper_dots_G(), model_xy, period, size,
+        threshold=options.detection_threshold,
+        dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None))
     detector.set_name("pen_detector")
     reference = builder.AddSystem(GraspReference(
         model_xy, gripper_O, num_cameras=2, K=[calibration["K1"], calibration["K2"]], method="stereo",
@@ -133,7 +138,11 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
         refine_camera_above_px=options.refine_camera_above_px))
     reference.set_name("grasp_reference")
     n = len(gripper_dots_G())
-    tracker = builder.AddSystem(FeatureTracker(n, period, image_size=size, image_type="grey"))
+    from ..vision.kalman import KalmanParameters
+    tracker = builder.AddSystem(FeatureTracker(
+        n, period, image_size=size, image_type="grey", K=[calibration["K1"], calibration["K2"]],
+        kalman=KalmanParameters(period=period, robot_time_constant=station.scenario.control.T_rob_s),
+        dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None))
     tracker.set_name("gripper_dot_tracker")
     ibvs = builder.AddSystem(IbvsControllerSystem(calibration, station.kinematics, gripper_dots_G(), gain=options.gain,
                                                   max_translational_speed=options.max_speed,

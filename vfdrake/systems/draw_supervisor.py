@@ -6,8 +6,8 @@ skipped when the arm is already at the ready pose) -> ``ready`` (settle, fresh f
 ``detect`` (request the board-dot detection, take the plan) -> ``tare`` (F/T tare at rest) ->
 ``transport`` (3-DOF servo above the first dot) -> ``approach`` (guarded move until contact)
 -> ``draw`` (one segment per dot: plane-constrained servo + force control, eq. 2.49) ->
-``lift`` -> ``done``; ``safety_stop`` (force limit, lost pen, servo holding, timeout, nothing
-to draw: stop and retract).
+``lift`` -> ``done``; ``safety_stop`` (force limit, lost pen, servo holding, a segment stuck
+short of its dot, timeout, nothing to draw: stop and retract).
 
 The supervisor does not compute control: it chooses the IBVS and force-law modes and the image
 reference per phase, asks for the detection, enables the plane estimator and the tare, and
@@ -34,7 +34,7 @@ _P = {name: i for i, name in enumerate(DRAW_PHASES)}
 # Event codes of the log.
 (_E_START, _E_AT_READY, _E_READY, _E_DETECT, _E_PLAN, _E_NO_PLAN, _E_TARED, _E_ABOVE, _E_CONTACT, _E_DOT,
  _E_DOT_STALLED, _E_LAST, _E_LAST_STALLED, _E_DONE, _E_HARD, _E_LIMIT, _E_LOST, _E_HOLD, _E_TIMEOUT,
- _E_UNREACHABLE, _E_CONTACT_LOST, _E_CONTACT_BACK) = range(1, 23)
+ _E_UNREACHABLE, _E_CONTACT_LOST, _E_CONTACT_BACK, _E_STUCK) = range(1, 24)
 
 
 class DrawSupervisor(LeafSystem):
@@ -56,9 +56,9 @@ class DrawSupervisor(LeafSystem):
     max_targets : int
         Size of the plan (the planner's ``max_dots``).
     contact_threshold, loss_threshold : float
-        N: contact is declared after ``contact_samples`` consecutive samples above the first;
-        while drawing, ``loss_samples`` consecutive samples below the second log a contact
-        loss (the force law then brings the pen back: with F = 0 it presses at K_F F_r).
+        N: contact is declared after ``contact_samples`` consecutive samples above the first
+        (raised after the tare, see ``contact_noise_factor``); while drawing, ``loss_samples``
+        consecutive samples below the second log a contact loss (the force law then brings the pen back: with F = 0 it presses at K_F F_r).
     force_limit, hard_force_limit, force_limit_samples
         Safety stop: above ``force_limit`` for ``force_limit_samples`` consecutive samples, or
         above ``hard_force_limit`` (default 2 x force_limit) once.
@@ -66,6 +66,21 @@ class DrawSupervisor(LeafSystem):
         A segment ends when the image error of the used rows stays below ``segment_done_px``
         for ``segment_done_samples`` samples, or is below ``stall_px`` and has not improved for
         ``stall_seconds`` (as close as the plane-constrained servo gets).
+    contact_noise_factor, max_contact_threshold : float
+        At the approach the contact threshold becomes max(contact_threshold,
+        contact_noise_factor x the RMS of the force read in free air, from the tare's second
+        half to the end of the transport), at most max_contact_threshold (N): the guarded
+        approach adapts to the sensor it reads. The consecutive samples above it must not fall
+        by more than 2 noise RMS from one to the next (a contact's force rises; a glitch's tail
+        through the low-pass decays).
+    stuck_seconds : float
+        A segment whose image error is at or above ``stall_px`` and has not improved for this
+        long stops safely (inf: only the timeout ends it). The servo has settled short of its
+        dot, where no plane-constraint residual explains the error: sweep seed 4265 at
+        c95737b (a camera's track on the wrong blob) sat still at 1.7 px for 32 s, from 27 s
+        to the 40 s timeout; with 6 s it stops at 32.5 s. Normal segments never pause above
+        1 px (the error falls 5 % in 0.03-0.2 s; no such pause of even 3 s in the drawings
+        measured).
     transport_done_px, settle_seconds
         The transport ends after 3 samples below ``transport_done_px`` and ``settle_seconds``.
     timeout_s : float
@@ -102,7 +117,8 @@ class DrawSupervisor(LeafSystem):
                  segment_done_samples=3, transport_done_px=1.0, timeout_s=40.0, lost_samples=8, lift_seconds=1.5,
                  lookahead=True, settle_seconds=0.4, transport_speed=0.08, draw_speed=0.02, force_limit_samples=2,
                  hard_force_limit=None, stall_seconds=2.0, stall_px=1.0, tare_seconds=0.5, contact_samples=2,
-                 ready_seconds=0.3, reorient_clearance_m=0.15):
+                 ready_seconds=0.3, reorient_clearance_m=0.15, stuck_seconds=6.0, contact_noise_factor=4.0,
+                 max_contact_threshold=1.5):
         super().__init__()
         # The guarded approach declares contact after contact_samples consecutive samples above
         # contact_threshold: in free air the filtered F/T noise has a std of about 0.15 N (the
@@ -110,10 +126,22 @@ class DrawSupervisor(LeafSystem):
         # into force control 2 s before touching the board); the board adds about 0.27 N per
         # sample at the approach speed, so the second sample costs little overshoot.
         self._contact_samples = max(1, int(contact_samples))
+        # The contact threshold follows the sensor: from the tare's second half to the end of the
+        # transport (the arm in free air) the supervisor takes the RMS of the force it reads, and
+        # the approach's threshold is max(contact_threshold, contact_noise_factor x RMS), at most
+        # max_contact_threshold. Read as the thesis did (the 125 Hz-filtered JR3 signal at the
+        # control instant, 0.3 N of noise after the low-pass), a fixed 0.5 N declared contact in
+        # free air (default scenario: "contact at 0.63 N" 1.2 s before touching, then a contact
+        # loss and 0.34 N force RMS). The tare alone is too short to measure the noise: its 4-8
+        # samples put the estimate anywhere between 0.5 and 1.5 times the true value.
+        self._noise_factor = float(contact_noise_factor)
+        self._max_contact = float(max_contact_threshold)
         # The tare averages the sensor over tare_seconds at rest: its error is a force bias for
-        # the whole drawing (default F/T noise, 200 seeds: std 0.022 N over 0.5 s, 0.011 N over
-        # 2 s). Force RMS with 2 s against 0.5 s, seeds 0 / 1 / 2: 0.034 / 0.046 / 0.040 N against
-        # 0.040 / 0.039 / 0.044 N (no consistent gain; other per-run offsets of ~0.02 N remain).
+        # the whole drawing. It reads the sensor's mean over each of its own periods (not the
+        # controller's 125 Hz-filtered sample), so the tare is as good as the averaged read
+        # (measured with the averaged read, 200 seeds: std 0.022 N over 0.5 s, 0.011 N over 2 s;
+        # force RMS with 2 s against 0.5 s, seeds 0 / 1 / 2: 0.034 / 0.046 / 0.040 N against
+        # 0.040 / 0.039 / 0.044 N: no consistent gain from a longer tare).
         self._tare_seconds = float(tare_seconds)
         # Force safety stop: above force_limit for force_limit_samples consecutive samples, or
         # above hard_force_limit (default 2 x force_limit) once. A spike shorter than one F/T
@@ -123,6 +151,7 @@ class DrawSupervisor(LeafSystem):
         self._limit_samples = max(1, int(force_limit_samples))
         self._hard_limit = 2.0 * float(force_limit) if hard_force_limit is None else float(hard_force_limit)
         self._stall_s, self._stall_px = float(stall_seconds), float(stall_px)
+        self._stuck_s = float(stuck_seconds)
         self._h = float(period)
         self._max = int(max_targets)
         self._contact, self._loss, self._limit = float(contact_threshold), float(loss_threshold), float(force_limit)
@@ -160,8 +189,11 @@ class DrawSupervisor(LeafSystem):
                                                                 np.full(4 * self._max + 4, np.nan)]))
         # [samples above the force limit, samples the visual servo has been holding,
         #  smallest image error of the segment, time it was reached, samples below the loss
-        #  threshold, contact lost (0/1), contact losses so far]
-        self._counts = self.DeclareDiscreteState([0.0, 0.0, np.inf, 0.0, 0.0, 0.0, 0.0])
+        #  threshold, contact lost (0/1), contact losses so far, free-air force samples, their
+        #  sum, their sum of squares, contact threshold in use, free-air force RMS, the last
+        #  approach sample]
+        self._counts = self.DeclareDiscreteState([0.0, 0.0, np.inf, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                                  float(contact_threshold), 0.0, 0.0])
         self._events = EventLog(self, self._templates(), DRAW_PHASES)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         tick = {self.xd_ticket()}
@@ -182,7 +214,7 @@ class DrawSupervisor(LeafSystem):
         self.DeclareVectorOutputPort("phase", 2, self._calc_phase, prerequisites_of_calc=tick)
 
     def _templates(self):
-        limit, hard, contact = self._limit, self._hard_limit, self._contact
+        limit, hard = self._limit, self._hard_limit
         stall = f"no progress for {self._stall_s:.1f} s: as close as the plane-constrained servo gets"
         return {
             _E_START: "drawing started: turning the pen toward the board through {a:.0f} joint waypoint(s)",
@@ -192,8 +224,9 @@ class DrawSupervisor(LeafSystem):
             _E_PLAN: "{a:.0f} dot(s) planned: taring the F/T sensor at rest",
             _E_NO_PLAN: "nothing to draw ({a:.0f} dot(s) planned from the detection): stop",
             _E_TARED: "F/T sensor tared at rest",
-            _E_ABOVE: "above the first dot (|e| {a:.2f} px): guarded approach",
-            _E_CONTACT: "contact at {a:.2f} N ({b:.0f} samples above " + f"{contact:.2f} N): drawing segment 1",
+            _E_ABOVE: "above the first dot (|e| {a:.2f} px): guarded approach, contact threshold {b:.2f} N "
+                      "(from the force noise read in free air)",
+            _E_CONTACT: "contact at {a:.2f} N (" + f"{self._contact_samples}" + " samples above {b:.2f} N): drawing segment 1",
             _E_DOT: "dot {a:.0f} reached (|e| {b:.2f} px): segment {a:.0f}",
             _E_DOT_STALLED: "dot {a:.0f} reached (|e| {b:.2f} px, " + stall + "): segment {a:.0f}",
             _E_LAST: "last dot reached (|e| {b:.2f} px): lift",
@@ -207,6 +240,8 @@ class DrawSupervisor(LeafSystem):
             _E_UNREACHABLE: "the ready pose is out of reach: stop",
             _E_CONTACT_LOST: "contact lost ({a:.2f} N for {b:.0f} samples): the force loop returns to the board",
             _E_CONTACT_BACK: "contact regained at {a:.2f} N",
+            _E_STUCK: "dot {a:.0f} not reached: the servo settled at |e| {b:.2f} px, above " + f"{self._stall_px:g} "
+                      f"px, with no progress for {self._stuck_s:.1f} s: stop and retract",
         }
 
     # ------------------------------------------------------------------ reading the context
@@ -321,7 +356,10 @@ class DrawSupervisor(LeafSystem):
                               "safety_stop": 3.0}.get(phase, 4.0))
 
     def _calc_estimator(self, context, output):
-        output.SetAtIndex(0, (2.0 if self._lookahead else 1.0) if int(self._x(context)[0]) == _P["draw"] else 0.0)
+        # Off while the contact is lost: rows taken with the pen in the air would bend the plane.
+        drawing = int(self._x(context)[0]) == _P["draw"]
+        lost = context.get_discrete_state(self._counts).get_value()[5] > 0.5
+        output.SetAtIndex(0, (2.0 if self._lookahead else 1.0) if drawing and not lost else 0.0)
 
     def _calc_speed(self, context, output):
         output.SetAtIndex(0, self._speeds[0] if int(self._x(context)[0]) == _P["transport"] else self._speeds[1])
@@ -413,20 +451,33 @@ class DrawSupervisor(LeafSystem):
                     go("safety_stop", _E_NO_PLAN, 0)
         elif phase == "tare":
             x[7] = 1.0                                           # request: tare in free space, at rest
-            if t - x[2] >= self._tare_seconds:
+            # The noise statistics skip the tare's first half: the force law's low-pass still
+            # carries the untared reading (the tool's weight in the new pose) at its start.
+            if t - x[2] >= 0.5 * self._tare_seconds - 1e-9:
+                counts[7:10] += [1.0, F, F * F]
+            if t - x[2] >= self._tare_seconds - 1e-9:
                 x[7] = 0.0
                 go("transport", _E_TARED)
         elif phase == "transport":
+            counts[7:10] += [1.0, F, F * F]
             x[3] = x[3] + 1 if err_max < self._transport_px else 0
             if x[3] >= 3 and t - x[2] > self._settle:
-                go("approach", _E_ABOVE, err_max)
+                counts[11] = self._noise_rms(counts)
+                counts[10] = min(self._max_contact, max(self._contact, self._noise_factor * counts[11]))
+                counts[12] = F
+                go("approach", _E_ABOVE, err_max, counts[10])
         elif phase == "approach":
-            x[3] = x[3] + 1 if F > self._contact else 0
+            # A contact's force rises (0.2 N a sample at the default approach); a glitch decays
+            # through the force law's low-pass (a 25 N one-sample F/T spike reads 17.9, 5.1, 1.5
+            # N), so a sample that falls more than 2 noise RMS below the one before starts the
+            # count again.
+            rising = F >= counts[12] - max(2.0 * counts[11], 0.05)
+            x[3] = (x[3] + 1 if (rising or x[3] == 0) else 1) if F > counts[10] else 0
+            counts[12] = F
             if x[3] >= self._contact_samples:
                 x[6] = t - (self._contact_samples - 1) * self._h     # the first sample above
                 x[1] = 2 if int(x[5]) > 2 else 1
-                samples = x[3]
-                go("draw", _E_CONTACT, F, samples)
+                go("draw", _E_CONTACT, F, counts[10])
                 counts[4], counts[5] = 0, 0
         elif phase == "draw":
             self._watch_contact(t, F, counts, discrete_state, x)
@@ -444,6 +495,8 @@ class DrawSupervisor(LeafSystem):
                     counts[2], counts[3] = np.inf, t
                 else:
                     go("lift", _E_LAST if plain else _E_LAST_STALLED, k, err_max)
+            elif np.isfinite(err_max) and err_max >= self._stall_px and t - counts[3] > self._stuck_s:
+                go("safety_stop", _E_STUCK, k, err_max)
         elif phase == "lift" and t - x[2] > self._lift:
             go("done", _E_DONE)
         discrete_state.get_mutable_vector(self._counts).set_value(counts)
@@ -456,9 +509,24 @@ class DrawSupervisor(LeafSystem):
             if counts[4] >= self._loss_samples:
                 counts[5], counts[6] = 1, counts[6] + 1
                 self._events.record(discrete_state, t, x[0], _E_CONTACT_LOST, F, counts[4])
-        elif F > self._contact:
+        elif F > counts[10]:
             counts[4], counts[5] = 0, 0
             self._events.record(discrete_state, t, x[0], _E_CONTACT_BACK, F)
+
+    @staticmethod
+    def _noise_rms(counts):
+        """RMS of the force read in free air (tare's second half and transport), N (0: none)."""
+        n, _, squares = counts[7:10]
+        return float(np.sqrt(squares / n)) if n >= 1 else 0.0
+
+    def free_air_force_rms(self, context):
+        """RMS of the force read in free air so far (tare's second half and transport), N."""
+        return self._noise_rms(context.get_discrete_state(self._counts).get_value())
+
+    def contact_threshold(self, context):
+        """The guarded approach's contact threshold, N: ``contact_threshold`` until the
+        approach starts, then adapted to the noise read in free air."""
+        return float(context.get_discrete_state(self._counts).get_value()[10])
 
     def _start(self, context, x, go):
         """Leave ``wait``: to ``reorient`` through the waypoints to the ready pose, or to ``ready``."""
