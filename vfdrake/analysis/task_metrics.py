@@ -14,7 +14,8 @@ from ..systems.draw_supervisor import DRAW_PHASES
 from ..systems.truth import poses_from_vector
 from ..tool_geometry import X_PG_grasp, features
 
-__all__ = ["grasp_metrics", "draw_metrics", "ink_polyline", "line_metrics", "truth_pose_at"]
+__all__ = ["grasp_metrics", "draw_metrics", "ink_polyline", "line_metrics", "truth_pose_at", "imperfection_metrics",
+           "kinematic_error_max_mm", "ft_noise_at_rest_N"]
 
 
 def _logs(loggers, context):
@@ -222,3 +223,62 @@ def line_metrics(ink, true_dots, detected_dots):
     dot_errors = [np.min(np.linalg.norm(ink - dot, axis=1)) for dot in dots[1:]]
     return {"line_deviation_max_mm": float(d.max() * 1000), "line_deviation_rms_mm": float(np.sqrt(np.mean(d ** 2)) * 1000),
             "dot_error_max_mm": float(max(dot_errors) * 1000), "dot_errors_mm": [float(e * 1000) for e in dot_errors]}
+
+
+def kinematic_error_max_mm(loggers, context, station, truth_poses, phase_codes=None):
+    """Largest distance (mm) between the tool centre where the plant has it (ground truth) and
+    where the controller's nominal kinematics put it (forward kinematics of the measured joints),
+    over the samples whose drawing phase is in ``phase_codes`` (default: the drawing phase).
+
+    Returns None when no sample qualifies."""
+    q_log = loggers["q"].FindLog(context)
+    phase_log = loggers["phase"].FindLog(context)
+    codes = [DRAW_PHASES.index("draw")] if phase_codes is None else list(phase_codes)
+    selected = np.isin(phase_log.data()[0], codes)
+    if not selected.any():
+        return None
+    truth_log = loggers["truth_poses"].FindLog(context)
+    worst = 0.0
+    for t, q in zip(q_log.sample_times()[selected], q_log.data()[:, selected].T):
+        X_WG_true = truth_pose_at(truth_poses, truth_log, t)["gripper_base"] @ station.X_FG
+        worst = max(worst, float(np.linalg.norm(X_WG_true[:3, 3] - station.kinematics.fk_tool(q)[:3, 3])))
+    return worst * 1000.0
+
+
+def ft_noise_at_rest_N(loggers, context, phase_names=("ready", "detect", "tare")):
+    """The F/T noise at the controller's read (N, one standard deviation), measured while the
+    arm is at rest before the transport: the unfiltered contact force the controller reads
+    (``force_raw``), from its sample-to-sample differences (robust to the tare's offset step:
+    1.4826 MAD(diff) / sqrt(2)). None with fewer than 5 samples."""
+    force = loggers["force_raw"].FindLog(context)
+    phase = loggers["phase"].FindLog(context).data()[0]
+    n = min(len(phase), force.data().shape[1])
+    rest = np.isin(phase[:n], [DRAW_PHASES.index(p) for p in phase_names])
+    values = force.data()[0, :n][rest]
+    if values.size < 5:
+        return None
+    diff = np.diff(values)
+    return float(1.4826 * np.median(np.abs(diff - np.median(diff))) / np.sqrt(2.0))
+
+
+def imperfection_metrics(scenario, k_z_controller, loggers, context, station, truth_poses):
+    """The imperfections a run had (issue 15): ``servo_delay_s`` (the robot's reference delay
+    plus half its sample period), ``kinematic_error_max_mm`` (:func:`kinematic_error_max_mm`),
+    ``tip_stiffness_error_pct`` (|plant k_z - controller k_z| / plant k_z, %),
+    ``camera_distortion_max_px`` (the largest displacement the lens distortion makes in either
+    image) and ``ft_noise_std_N`` (:func:`ft_noise_at_rest_N`)."""
+    robot = scenario.robot
+    k_plant = scenario.pen.tip_stiffness_N_per_m
+    distortion = 0.0
+    for camera in scenario.cameras:
+        if camera.distortion:
+            from ..camera import distortion_max_displacement_px
+            from ..scenario import camera_intrinsics_and_pose
+            K, _ = camera_intrinsics_and_pose(camera)
+            distortion = max(distortion, distortion_max_displacement_px(K, camera.distortion,
+                                                                        (camera.width, camera.height)))
+    return {"servo_delay_s": float(robot.servo_delay_s + 0.5 * robot.servo_sample_period_s),
+            "kinematic_error_max_mm": kinematic_error_max_mm(loggers, context, station, truth_poses),
+            "tip_stiffness_error_pct": float(abs(k_plant - k_z_controller) / k_plant * 100.0),
+            "camera_distortion_max_px": float(distortion),
+            "ft_noise_std_N": ft_noise_at_rest_N(loggers, context)}

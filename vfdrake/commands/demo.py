@@ -22,9 +22,12 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed (image and force noise)")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     p.add_argument("--no-replay", action="store_true", help="no Meshcat replay.html")
+    p.add_argument("--no-undistort", action="store_true",
+                   help="ablation: the controller ignores the calibration's lens model (tracker, IBVS, "
+                        "triangulation and detections use the distorted pixels)")
     p.set_defaults(func=run)
 
 
 def run(args):
     from ..runs.jobs import run_demo
-    return run_demo(args.scenario, args.out, seed=args.seed, replay=not args.no_replay)
+    return run_demo(args.scenario, args.out, seed=args.seed, replay=not args.no_replay, undistort=not args.no_undistort)

@@ -86,6 +86,7 @@ def perturb_calibration(calibration, rng, focal_rel=0.05, translation_m=0.02, ro
     point and skew kept). X_BC: ``mode="independent"``: each camera's centre moved by
     ``translation_m`` along its own random direction and its orientation turned by
     ``rotation_deg`` about its own random axis through the camera centre (R_BC' = R(a) R_BC);
+    in this mode each of the two may be a pair (one value per camera);
     ``mode="rig"``: one rigid motion of the whole rig (both cameras turned ``rotation_deg`` about
     one random axis through the midpoint of their centres, then moved ``translation_m``), which
     keeps X_C1C2 exact.
@@ -101,7 +102,11 @@ def perturb_calibration(calibration, rng, focal_rel=0.05, translation_m=0.02, ro
         raise ValueError(f"mode must be 'independent' or 'rig', got {mode!r}")
     out = dict(calibration)
     info = {"mode": mode}
-    angle = math.radians(rotation_deg)
+    translations = np.broadcast_to(np.asarray(translation_m, float), (2,))
+    angles = np.radians(np.broadcast_to(np.asarray(rotation_deg, float), (2,)))
+    if mode == "rig" and (np.ptp(translations) > 0 or np.ptp(angles) > 0):
+        raise ValueError("mode='rig' moves both cameras together: one translation_m and one rotation_deg")
+    angle = float(angles[0])
     if mode == "rig":
         axis, direction = _unit(rng), _unit(rng)
         R = rotation_from_rotvec(angle * axis)
@@ -115,8 +120,8 @@ def perturb_calibration(calibration, rng, focal_rel=0.05, translation_m=0.02, ro
         K[1, 1] *= scale[1]
         X = np.array(calibration[f"X_BC{k}"], dtype=float)
         if mode == "independent":
-            R = rotation_from_rotvec(angle * _unit(rng))
-            X_new = make_pose(R @ X[:3, :3], X[:3, 3] + translation_m * _unit(rng))
+            R = rotation_from_rotvec(angles[k - 1] * _unit(rng))
+            X_new = make_pose(R @ X[:3, :3], X[:3, 3] + translations[k - 1] * _unit(rng))
         else:
             X_new = delta @ X
         out[f"K{k}"], out[f"X_BC{k}"] = K, X_new
@@ -126,7 +131,7 @@ def perturb_calibration(calibration, rng, focal_rel=0.05, translation_m=0.02, ro
     out["source"] = (f"{calibration.get('source', 'calibration')} perturbed ({mode}: fx/fy x "
                      f"{info['camera1_fx_scale']:.2f}/{info['camera1_fy_scale']:.2f}, "
                      f"{info['camera2_fx_scale']:.2f}/{info['camera2_fy_scale']:.2f}; X_BC "
-                     f"{translation_m * 100:.0f} cm, {rotation_deg:.0f} deg)")
+                     f"{np.max(translations) * 100:.0f} cm, {np.degrees(np.max(angles)):.0f} deg)")
     return out, info
 
 

@@ -14,6 +14,7 @@ import numpy as np
 from ..analysis.task_metrics import ink_polyline
 from ..analysis.task_plots import draw_plots, grasp_plots
 from ..diagrams.draw import DrawOptions
+from ..diagrams.grasp import GraspOptions
 from ..errors import check_count, check_positive
 from ..runio import RunRecorder, progress, to_jsonable
 from ..scenario import load_scenario, save_scenario
@@ -21,10 +22,13 @@ from .calibration import obtain_calibration
 from .task import run_draw, run_grasp, run_task
 
 __all__ = ["run_demo", "run_grasp_job", "run_draw_job", "run_draw_compare", "start_meshcat", "GRASP_KEYS",
-           "DRAW_KEYS", "ABLATIONS", "COMPARE_KEYS"]
+           "DRAW_KEYS", "IMPERFECTION_KEYS", "ABLATIONS", "COMPARE_KEYS"]
 
 GRASP_KEYS = ["grasp_success", "grasp_image_error_px", "grasp_position_error_x_mm", "grasp_position_error_y_mm",
               "grasp_position_error_z_mm", "grasp_rotation_error_deg", "grasp_converged_s"]
+#: The imperfections a run had (issue 15), recorded with its figures.
+IMPERFECTION_KEYS = ["servo_delay_s", "kinematic_error_max_mm", "tip_stiffness_error_pct", "camera_distortion_max_px",
+                     "ft_noise_std_N"]
 DRAW_KEYS = ["draw_phase", "force_rms_error_N", "force_max_N", "force_overshoot_N", "contact_lost_s",
              "line_deviation_max_mm", "line_deviation_rms_mm", "dot_error_max_mm", "plane_slope_error_deg",
              "plane_offset_error_mm", "p_hat", "plane_converged_s", "plane_slope_error_rms_deg"]
@@ -64,11 +68,12 @@ def add_ink_to_meshcat(meshcat, station, truth_poses, loggers, context):
     meshcat.SetLine("ink", ink.T + np.array([[0.0], [0.0], [0.0005]]), 3.0, Rgba(0.1, 0.1, 0.8, 1.0))
 
 
-def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_seconds=120.0):
+def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_seconds=120.0, undistort=True):
     """The whole task on a scenario: calibrate the rig from rendered images (``calibrate/``), then
     grasp and draw in one simulation of the task diagram (``grasp/`` and ``draw/`` plots and
     metrics, ``replay.html``); top-level ``metrics.json`` with each stage's figures, the
-    real-time factor over all simulated time and ``task_success``.
+    real-time factor over all simulated time and ``task_success``. ``undistort=False`` is the
+    ablation of the lens model: the controller uses the distorted pixels as they are.
 
     Returns
     -------
@@ -87,8 +92,12 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
         wall_total = float(cal_metrics.get("simulation_wall_seconds", 0.0))
         rec.metrics["realtime_factor_calibration"] = sim_total / wall_total if wall_total else None
         meshcat = start_meshcat() if replay else None
-        progress("demo: the task (grasp the pen, draw on the board) in one simulation")
-        run = run_task(scenario, calibration, meshcat=meshcat, sim_seconds=sim_seconds)
+        progress("demo: the task (grasp the pen, draw on the board) in one simulation"
+                 + ("" if undistort else " (ablation: no undistortion)"))
+        rec.metrics["undistort"] = bool(undistort)
+        run = run_task(scenario, calibration, meshcat=meshcat, sim_seconds=sim_seconds,
+                       grasp_options=GraspOptions(undistort=bool(undistort)),
+                       draw_options=DrawOptions(undistort=bool(undistort)))
         task, context, metrics = run.built, run.context, run.metrics
         for stage in ("grasp", "draw"):
             (rec.out / stage).mkdir(exist_ok=True)
@@ -103,7 +112,7 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
         if meshcat is not None:
             add_ink_to_meshcat(meshcat, task.station, task.truth_poses, task.loggers, context)
             rec.path("replay.html").write_text(meshcat.StaticHtml())
-        rec.metrics.update({k: metrics.get(k) for k in GRASP_KEYS + DRAW_KEYS})
+        rec.metrics.update({k: metrics.get(k) for k in GRASP_KEYS + DRAW_KEYS + IMPERFECTION_KEYS})
         rec.metrics["task_phase"] = metrics["task_phase"]
         rec.metrics["realtime_factor_task"] = metrics["realtime_factor"]
         sim_total += metrics["sim_seconds"]

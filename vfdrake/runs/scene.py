@@ -4,7 +4,8 @@
 ``camera2_last.png``, ``replay.html`` (Meshcat), the resolved ``scenario.yaml`` and the metrics
 ``sim_seconds``, ``wall_seconds``, ``realtime_factor`` (plant + servo + both cameras rendering at
 30 Hz), ``realtime_factor_plant_servo`` (the same motion without cameras) and
-``servo_time_constant_s`` (identified from a velocity step, thesis 2.45).
+``servo_time_constant_s`` and ``servo_dead_time_s`` (T_rob and the robot's dead time, identified
+from velocity steps, thesis 2.45: :func:`vfdrake.station.identify_servo_time_constant`).
 :func:`simulate_scene` is the scripted motion alone (also timed by ``vfdrake bench``).
 """
 from __future__ import annotations
@@ -158,9 +159,11 @@ def run_scene(scenario=None, out="out/scene", *, sim_seconds=4.0, replay=True, m
     progress("scene: identifying the servo time constant from a velocity step")
     servo = identify_servo_time_constant(scenario)
     metrics["servo_time_constant_s"] = servo["servo_time_constant_s"]
+    metrics["servo_dead_time_s"] = servo["servo_dead_time_s"]
     metrics["servo_fit_rms_rad_per_s"] = servo["fit_rms_rad_per_s"]
     metrics["wall_seconds"] = time.perf_counter() - start
     progress(f"scene: realtime factor {metrics['realtime_factor']:.2f} with cameras, "
-             f"{plain['realtime_factor']:.1f} plant+servo; T_rob = {servo['servo_time_constant_s']:.3f} s; "
+             f"{plain['realtime_factor']:.1f} plant+servo; T_rob = {servo['servo_time_constant_s']:.3f} s, "
+             f"dead time {servo['servo_dead_time_s'] * 1000:.1f} ms; "
              f"wrote {out}")
     return metrics

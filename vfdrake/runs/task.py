@@ -14,8 +14,8 @@ import time
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
-from ..analysis.task_metrics import draw_metrics, grasp_metrics
-from ..diagrams.draw import build_draw_diagram
+from ..analysis.task_metrics import draw_metrics, grasp_metrics, imperfection_metrics
+from ..diagrams.draw import build_draw_diagram, controller_pen_stiffness
 from ..diagrams.grasp import build_grasp_diagram
 from ..diagrams.task import build_task_diagram
 from ..runio import progress as default_progress
@@ -110,6 +110,8 @@ def run_task(scenario, calibration, *, sim_seconds=120.0, grasp_options=None, dr
     metrics = {"task_phase": task_phase_name(port.Eval(context)[0])}
     metrics.update(grasp_metrics(task.grasp, task.loggers, context, task.station, task.truth_poses, prefix="grasp_"))
     metrics.update(draw_metrics(task.draw, task.loggers, context, task.station, task.truth_poses, task.draw_options))
+    metrics.update(imperfection_metrics(scenario, controller_pen_stiffness(scenario, task.draw_options), task.loggers,
+                                        context, task.station, task.truth_poses))
     metrics["task_success"] = bool(metrics["grasp_success"] and metrics["draw_phase"] == "done")
     return Run(_timing(metrics, simulator, wall), task, simulator)
 
@@ -132,6 +134,9 @@ def run_draw(scenario, calibration, *, sim_seconds=90.0, options=None, force_law
                               plane_estimator=plane_estimator)
     simulator, wall = simulate_until(draw.diagram, draw.supervisor.phase_name, sim_seconds, "draw", progress=progress,
                                      visualizer=draw.station.visualizer)
-    metrics = draw_metrics(draw.blocks, draw.loggers, simulator.get_context(), draw.station, draw.truth_poses,
-                           draw.options)
+    context = simulator.get_context()
+    metrics = draw_metrics(draw.blocks, draw.loggers, context, draw.station, draw.truth_poses, draw.options)
+    metrics.update(imperfection_metrics(draw.station.scenario, controller_pen_stiffness(draw.station.scenario,
+                                                                                        draw.options),
+                                        draw.loggers, context, draw.station, draw.truth_poses))
     return Run(_timing(metrics, simulator, wall), draw, simulator)

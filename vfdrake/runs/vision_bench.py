@@ -55,8 +55,11 @@ class RenderedScene:
 
     No simulation: :meth:`set_arm` / :meth:`set_pen` write the plant's positions and
     :meth:`gray` evaluates the camera's colour port (rendering on demand) and converts it to
-    gray exactly as the station's ``CameraCapture`` does (``cv2.cvtColor`` RGBA -> gray, then
-    :func:`~vfdrake.vision.image_noise.add_image_noise` (``fast=True``) when ``noise_sigma`` > 0).
+    gray as the station's ``CameraCapture`` does (``cv2.cvtColor`` RGBA -> gray, the lens's
+    remap of the margin-enlarged render when the camera has a distortion
+    (:mod:`vfdrake.vision.lens`), then :func:`~vfdrake.vision.image_noise.add_image_noise`
+    (``fast=True``) when ``noise_sigma`` > 0). :meth:`project` gives the true pixels in those
+    images: the pinhole projection through the camera's lens model.
     """
 
     def __init__(self, scenario=None, station=None):
@@ -82,6 +85,15 @@ class RenderedScene:
         wb = self.scenario.whiteboard
         self.board_dots_W = transform_points(station.X_WBoard, [[d.x, d.y, 0.0] for d in wb.dots])
         self.board_dot_radius = float(wb.dot_radius)
+        from ..camera import distortion_coefficients, has_distortion
+        from ..vision.lens import lens_remap, render_margin_px
+        self.distortion = [distortion_coefficients(c.distortion) for c in self.scenario.cameras]
+        self._margins, self._remaps = [], []
+        for c, K, dist in zip(self.scenario.cameras, station.camera_K, self.distortion):
+            lens = has_distortion(dist)
+            margin = render_margin_px(K, dist, (c.width, c.height)) if lens else (0, 0)
+            self._margins.append(margin)
+            self._remaps.append(lens_remap(K, dist, (c.width, c.height), margin) if lens else None)
 
     @property
     def num_cameras(self):
@@ -111,24 +123,34 @@ class RenderedScene:
                 "board": (self.board_dots_W, self.board_dot_radius)}
 
     def project(self, camera, p_W, return_depth=False):
-        """True projection (OpenCV pixels) of world points into ``camera`` (0-based)."""
+        """True projection (OpenCV pixels) of world points into ``camera`` (0-based) as its
+        images show them (through the lens model, if any)."""
         return project_points(self.station.camera_K[camera], self.station.camera_poses[camera], p_W,
-                              return_depth=return_depth)
+                              dist=self.distortion[camera], return_depth=return_depth)
 
     def gray(self, camera, noise_sigma=0.0, rng=None):
         """Rendered gray image (H, W) uint8 of ``camera`` (0-based), optionally with noise."""
         from ..vision.image_noise import add_image_noise
+        from ..vision.lens import apply_lens
         color = self.station.diagram.GetOutputPort(f"truth_camera{camera + 1}_color").Eval(self.context)
         gray = cv2.cvtColor(np.asarray(color.data), cv2.COLOR_RGBA2GRAY)
+        if self._remaps[camera] is not None:
+            gray = np.clip(np.rint(apply_lens(gray.astype(np.float32), self._remaps[camera])), 0, 255).astype(np.uint8)
         if noise_sigma > 0:
             gray = add_image_noise(gray, float(noise_sigma), np.random.default_rng(rng), fast=True)
         return gray
 
     def depth(self, camera):
-        """Rendered depth image (H, W) float32, metres along the optical axis."""
+        """Rendered depth image (H, W) float32, metres along the optical axis, in the camera's
+        image (through the lens's remap, bilinear, if any)."""
         sensor = self._sensors[camera]
         sensor_context = sensor.GetMyContextFromRoot(self.context)
-        return np.asarray(sensor.depth_image_32F_output_port().Eval(sensor_context).data)[:, :, 0].copy()
+        depth = np.asarray(sensor.depth_image_32F_output_port().Eval(sensor_context).data)[:, :, 0].copy()
+        remap = self._remaps[camera]
+        if remap is not None:
+            depth = cv2.remap(depth, remap.map_x, remap.map_y, interpolation=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REPLICATE)
+        return depth
 
     def visible_dots(self, camera, depth=None, margin_px=8.0, depth_tolerance=0.002, separation_px=3.0):
         """True dot centres that are fully visible and isolated in ``camera``.
