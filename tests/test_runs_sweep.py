@@ -35,6 +35,44 @@ def test_sampling_is_seeded(base):
     assert a[0].seed == 7, "the simulation noise must be seeded by the trial seed"
 
 
+def test_every_imperfection_is_sampled_within_its_range_each_camera_its_own(base):
+    r = NOMINAL_RANGES
+    delays, stiffness_errors, k1 = [], [], []
+    for seed in SEEDS:
+        scenario, error, params = sample_trial(seed, base)
+        robot = scenario.robot
+        assert r["servo_delay_s"][0] <= robot.servo_delay_s <= r["servo_delay_s"][1]
+        delays.append(robot.servo_delay_s)
+        assert len(robot.link_length_error_m) == 5 and len(robot.joint_offset_error_deg) == 6
+        assert max(map(abs, robot.link_length_error_m)) <= r["link_length_error_m"]
+        assert max(map(abs, robot.joint_offset_error_deg)) <= r["joint_offset_error_deg"]
+        k_c, k_p = scenario.control.pen_stiffness_N_per_m, scenario.pen.tip_stiffness_N_per_m
+        assert k_c == base.control.pen_stiffness_N_per_m, "the controller keeps its nominal k_z"
+        assert r["pen_stiffness_error_rel"][0] - 1e-12 <= k_p / k_c - 1 <= r["pen_stiffness_error_rel"][1] + 1e-12
+        stiffness_errors.append(k_p / k_c - 1)
+        lenses = [c.distortion for c in scenario.cameras]
+        assert lenses[0] != lenses[1], f"seed {seed}: each camera has its own lens"
+        for d in lenses:
+            assert r["distortion_k1"][0] <= d[0] <= r["distortion_k1"][1] and abs(d[2]) <= r["distortion_tangential"]
+            k1.append(d[0])
+        assert r["image_read_noise_gray"][0] <= scenario.image.read_noise_gray <= r["image_read_noise_gray"][1]
+        assert np.linalg.norm(scenario.pen.grasp_offset_m) <= r["grasp_offset_m"] + 1e-12
+        assert len(error["camera_rotation_deg"]) == 2 and error["camera_rotation_deg"][0] != error["camera_rotation_deg"][1]
+        assert max(error["camera_rotation_deg"]) <= r["calibration_camera_rotation_error_deg"][1]
+        assert params["pen_stiffness_error_pct"] == pytest.approx(abs(k_p - k_c) / k_p * 100)
+    assert max(delays) > 0.02 and min(delays) < 0.01, "the servo delay spans its range"
+    assert max(stiffness_errors) > 0.2 and min(stiffness_errors) < -0.2, "k_z errors up to +-30 %"
+    assert min(k1) < -0.3 and max(k1) > -0.1
+
+
+def test_a_seeds_geometry_does_not_depend_on_the_imperfection_ranges(base):
+    a = sample_trial(4265, base)
+    b = sample_trial(4265, base, ranges={"servo_delay_s": (0.0, 0.0), "distortion_k1": (0.0, 0.0)})
+    assert a[0].whiteboard == b[0].whiteboard and a[0].pen.x == b[0].pen.x, "same board and pen"
+    assert a[2]["board_tilt_deg"] == pytest.approx(2.0769, abs=1e-4), "trial 4265: the board of the issue"
+    assert b[0].robot.servo_delay_s == 0.0 and a[0].robot.servo_delay_s > 0.0
+
+
 def test_sampled_trials_lie_within_the_documented_ranges_and_are_valid(base):
     r = NOMINAL_RANGES
     tilts, counts = [], set()
@@ -96,12 +134,14 @@ def test_unknown_range_is_rejected(base):
         sample_trial(0, base, ranges={"board_tilt": (0, 5)})
 
 
-def test_calibration_error_is_the_sampled_rigid_rig_error(base):
+def test_calibration_error_is_the_sampled_rig_error_then_each_cameras_own(base):
     from vfdrake.geometry import invert_pose, rotation_angle_deg
     scenario, error, _ = sample_trial(5, base)
     cams = sweep._true_cameras(scenario)
-    truth = {"K1": cams[0][0], "K2": cams[1][0], "X_BC1": cams[0][1], "X_BC2": cams[1][1]}
-    perturbed, info = apply_calibration_error(truth, error)
+    truth = {"K1": cams[0][0], "K2": cams[1][0], "X_BC1": cams[0][1], "X_BC2": cams[1][1],
+             "dist1": np.array([-0.3, 0.0, 0.0, 0.0, 0.0]), "dist2": np.zeros(5)}
+    rig_only = {k: v for k, v in error.items() if k not in ("camera_translation_m", "camera_rotation_deg", "k1_error")}
+    perturbed, info = apply_calibration_error(truth, rig_only)
     for k in (1, 2):
         scale = perturbed[f"K{k}"][0, 0] / truth[f"K{k}"][0, 0]
         assert abs(scale - 1) == pytest.approx(error["focal_rel"], rel=1e-9)
@@ -110,8 +150,17 @@ def test_calibration_error_is_the_sampled_rigid_rig_error(base):
     X_C1C2 = invert_pose(truth["X_BC1"]) @ truth["X_BC2"]
     X_C1C2_perturbed = invert_pose(perturbed["X_BC1"]) @ perturbed["X_BC2"]
     np.testing.assert_allclose(X_C1C2_perturbed, X_C1C2, atol=1e-9, err_msg="a rig error must keep X_C1C2")
-    again, _ = apply_calibration_error(truth, error)
-    np.testing.assert_array_equal(again["X_BC1"], perturbed["X_BC1"])
+    # With each camera's own error the stereo geometry changes by about the sampled amounts.
+    full, info = apply_calibration_error(truth, error)
+    X = invert_pose(full["X_BC1"]) @ full["X_BC2"]
+    relative = rotation_angle_deg(X[:3, :3], X_C1C2[:3, :3])
+    own = error["camera_rotation_deg"]
+    assert abs(own[0] - own[1]) - 1e-9 <= relative <= own[0] + own[1] + 1e-9, (relative, own)
+    for k in (1, 2):
+        assert info[f"own_camera{k}_rotation_error_deg"] == pytest.approx(own[k - 1], abs=1e-9)
+        assert info[f"own_camera{k}_centre_shift_m"] == pytest.approx(error["camera_translation_m"][k - 1], abs=1e-12)
+        assert full[f"dist{k}"][0] == pytest.approx(truth[f"dist{k}"][0] + error["k1_error"][k - 1])
+    assert 0 < max(own) <= NOMINAL_RANGES["calibration_camera_rotation_error_deg"][1]
 
 
 def test_true_cameras_are_the_stations_cameras(base):

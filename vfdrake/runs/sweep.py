@@ -14,8 +14,9 @@ Ctrl-C, the summary lines).
 Seeds
 -----
 Trial ``i`` of a sweep started with ``--seed S`` has seed ``S + i``. The seed alone fixes the
-trial: the sampled parameters (``numpy.random.default_rng([seed, 0])``), the calibration error
-(``default_rng([seed, 1])``) and the simulation's image and force noise (``scenario.seed = seed``,
+trial: the sampled parameters (``numpy.random.default_rng([seed, 0])``; the station's
+imperfections from ``default_rng([seed, 2])``, so a seed's geometry does not depend on them), the
+calibration error (``default_rng([seed, 1])``) and the simulation's image and force noise (``scenario.seed = seed``,
 which the station's cameras and F/T sensor seed their noise from). ``vfdrake sweep --trials 1
 --seed <seed>`` (with the same ``--scenario``/``--quick``/``--calibrate``) reruns that trial alone.
 
@@ -45,7 +46,25 @@ Nominal randomization (:data:`NOMINAL_RANGES`; written to the summary)
   trial instead (slower, about 20 s a trial). Measured while choosing the model: independent
   errors of 0.2 degrees per camera break the stereo consistency by up to 2 px, the gate of the
   board-dot matching (:func:`vfdrake.vision.board_dots.stereo_match_coplanar`), and the drawing finds
-  no dots.
+  no dots;
+* each camera's own calibration error on top of the rig's: its centre moved up to 0.5 mm and
+  turned up to 0.03 degrees (up to ~0.6 px of epipolar error between the two), and its k1 off
+  by up to 0.04 (the simulated calibration's k1 came out 0.035 / 0.046 off on the default lab);
+
+The station's imperfections (issue 15; the base scenario's own values are replaced):
+
+* servo transport delay uniform in [0, 30] ms (the robot's sample period, limits and friction
+  stay the base scenario's);
+* kinematic error: each link length [d1, a2, a3, d4, d6] off by up to 1 mm and each joint zero by
+  up to 0.05 degrees (uniform, random signs): 1-3 mm of tool position error, an uncalibrated
+  arm's absolute accuracy;
+* the plant's pen stiffness the controller's nominal k_z times 1 + u, u uniform in [-0.3, 0.3];
+* each camera's lens: k1 in [-0.4, 0], k2 in [-0.1, 0.1], p1 and p2 within +/- 5e-4 (up to ~5 px
+  at the corners), and its capture jitter in [0, 3] ms;
+* the image sensor: read noise in [0, 2] gray levels and full well in [5000, 20000] electrons
+  (shot noise), besides the additive noise above;
+* grasp offset (the pen starting in the gripper, quick mode): up to 1 mm in a random direction
+  and up to 1 degree about the pen's axis.
 
 A draw is kept only if it satisfies the geometric checks of :func:`check_trial_geometry`
 (nothing measured by the controller; the checks choose the experiment): the board's corners
@@ -114,6 +133,22 @@ NOMINAL_RANGES = {
     "calibration_focal_error_pct": (0.0, 0.5),
     "calibration_translation_error_mm": (0.0, 2.0),
     "calibration_rotation_error_deg": (0.0, 0.2),
+    # the station's imperfections (issue 15), drawn from their own stream default_rng([seed, 2])
+    "servo_delay_s": (0.0, 0.03),
+    "link_length_error_m": 0.001,
+    "joint_offset_error_deg": 0.05,
+    "pen_stiffness_error_rel": (-0.3, 0.3),
+    "distortion_k1": (-0.4, 0.0),
+    "distortion_k2": (-0.1, 0.1),
+    "distortion_tangential": 5e-4,
+    "capture_jitter_s": (0.0, 0.003),
+    "image_read_noise_gray": (0.0, 2.0),
+    "image_full_well_electrons": (5000.0, 20000.0),
+    "grasp_offset_m": 0.001,
+    "grasp_offset_deg": 1.0,
+    "calibration_camera_translation_error_mm": (0.0, 0.5),
+    "calibration_camera_rotation_error_deg": (0.0, 0.03),
+    "calibration_k1_error": (0.0, 0.04),
 }
 
 #: Distance range of the two dots in quick mode, m.
@@ -132,6 +167,12 @@ PARAM_COLUMNS = [
     "dot_path_m", "image_noise_sigma_gray", "force_noise_std_N", "camera1_capture_offset_s",
     "camera2_capture_offset_s", "calibration_focal_error_pct", "calibration_translation_error_mm",
     "calibration_rotation_error_deg", "calibration_source", "redraws",
+    "servo_delay_s", "link_length_error_max_mm", "joint_offset_error_max_deg", "pen_stiffness_plant_N_per_m",
+    "pen_stiffness_controller_N_per_m", "pen_stiffness_error_pct", "camera1_distortion", "camera2_distortion",
+    "camera1_capture_jitter_s", "camera2_capture_jitter_s", "image_read_noise_gray", "image_full_well_electrons",
+    "grasp_offset_mm", "grasp_offset_deg", "calibration_camera1_translation_error_mm",
+    "calibration_camera2_translation_error_mm", "calibration_camera1_rotation_error_deg",
+    "calibration_camera2_rotation_error_deg", "calibration_camera1_k1_error", "calibration_camera2_k1_error",
 ]
 
 METRIC_COLUMNS = [
@@ -408,9 +449,10 @@ def sample_trial(seed, base_scenario, quick=False, ranges=None):
         problems = check_trial_geometry(scenario, quick=quick)
         if problems:
             continue
+        scenario, calibration_error, imperfections = _sample_imperfections(seed, scenario, ranges)
         validate_scenario(scenario, f"sweep trial seed {seed}")
-        calibration_error = {"focal_rel": focal_pct / 100.0, "translation_m": translation_mm / 1000.0,
-                             "rotation_deg": float(rotation_deg), "seed": [seed, 1]}
+        calibration_error.update({"focal_rel": focal_pct / 100.0, "translation_m": translation_mm / 1000.0,
+                                  "rotation_deg": float(rotation_deg), "seed": [seed, 1]})
         params = {
             "board_tilt_deg": float(tilt), "board_tilt_azimuth_deg": float(azimuth),
             "board_offset_x_m": float(dx), "board_offset_y_m": float(dy), "board_offset_z_m": float(dz),
@@ -424,25 +466,100 @@ def sample_trial(seed, base_scenario, quick=False, ranges=None):
         }
         for i, c in enumerate(cameras):
             params[f"camera{i + 1}_capture_offset_s"] = c.capture_offset_s
+        params.update(imperfections)
         return scenario, calibration_error, params
     raise ScenarioError(f"sweep trial seed {seed}: no randomized scenario passed the geometric checks in "
                         f"{MAX_DRAWS} draws (last: {'; '.join(problems)}); narrow the ranges")
 
 
+def _sample_imperfections(seed, scenario, ranges):
+    """The station's imperfections of a trial (issue 15), from ``default_rng([seed, 2])`` (so
+    the geometry of a seed does not depend on them): (scenario with them, the per-camera part
+    of the calibration error, flat parameters).
+
+    The plant's pen stiffness is the controller's nominal k_z (``control.pen_stiffness_N_per_m``,
+    else the plant's base value, which then becomes the controller's) times 1 + u; the grasp
+    offset acts only when the pen starts in the gripper (quick mode; the whole task grasps it
+    physically); each camera gets its own lens and its own calibration error on top of the
+    rig's common one (``calibration_error``: ``camera_translation_m``, ``camera_rotation_deg``,
+    ``k1_error``, two values each).
+    """
+    rng = np.random.default_rng([int(seed), 2])
+    r = scenario.robot
+    delay = float(rng.uniform(*ranges["servo_delay_s"]))
+    links = rng.uniform(-1.0, 1.0, 5) * ranges["link_length_error_m"]
+    offsets = rng.uniform(-1.0, 1.0, 6) * ranges["joint_offset_error_deg"]
+    k_control = scenario.control.pen_stiffness_N_per_m or scenario.pen.tip_stiffness_N_per_m
+    u = float(rng.uniform(*ranges["pen_stiffness_error_rel"]))
+    k_plant = k_control * (1.0 + u)
+    cameras, params, k1_errors, translations, rotations = [], {}, [], [], []
+    for i, c in enumerate(scenario.cameras):
+        distortion = [float(rng.uniform(*ranges["distortion_k1"])), float(rng.uniform(*ranges["distortion_k2"])),
+                      *map(float, rng.uniform(-1.0, 1.0, 2) * ranges["distortion_tangential"]), 0.0]
+        jitter = float(rng.uniform(*ranges["capture_jitter_s"]))
+        cameras.append(dc.replace(c, distortion=distortion, capture_jitter_s=min(jitter, 0.45 / c.frame_rate_hz)))
+        k1_errors.append(float(rng.choice([-1.0, 1.0]) * rng.uniform(*ranges["calibration_k1_error"])))
+        translations.append(float(rng.uniform(*ranges["calibration_camera_translation_error_mm"])) / 1000.0)
+        rotations.append(float(rng.uniform(*ranges["calibration_camera_rotation_error_deg"])))
+        params[f"camera{i + 1}_distortion"] = " ".join(f"{v:.5f}" for v in distortion)
+        params[f"camera{i + 1}_capture_jitter_s"] = cameras[-1].capture_jitter_s
+        params[f"calibration_camera{i + 1}_translation_error_mm"] = translations[-1] * 1000.0
+        params[f"calibration_camera{i + 1}_rotation_error_deg"] = rotations[-1]
+        params[f"calibration_camera{i + 1}_k1_error"] = k1_errors[-1]
+    read_noise = float(rng.uniform(*ranges["image_read_noise_gray"]))
+    full_well = float(rng.uniform(*ranges["image_full_well_electrons"]))
+    direction = rng.standard_normal(3)
+    grasp_offset = direction / np.linalg.norm(direction) * rng.uniform(0.0, ranges["grasp_offset_m"])
+    grasp_deg = float(rng.uniform(-1.0, 1.0) * ranges["grasp_offset_deg"])
+    scenario = dc.replace(
+        scenario, cameras=cameras,
+        robot=dc.replace(r, servo_delay_s=delay, link_length_error_m=list(map(float, links)),
+                         joint_offset_error_deg=list(map(float, offsets))),
+        pen=dc.replace(scenario.pen, tip_stiffness_N_per_m=float(k_plant), grasp_offset_m=list(map(float, grasp_offset)),
+                       grasp_offset_deg=grasp_deg),
+        control=dc.replace(scenario.control, pen_stiffness_N_per_m=float(k_control)),
+        image=dc.replace(scenario.image, read_noise_gray=read_noise, full_well_electrons=full_well))
+    params.update({
+        "servo_delay_s": delay, "link_length_error_max_mm": float(np.max(np.abs(links)) * 1000.0),
+        "joint_offset_error_max_deg": float(np.max(np.abs(offsets))), "pen_stiffness_plant_N_per_m": float(k_plant),
+        "pen_stiffness_controller_N_per_m": float(k_control),
+        "pen_stiffness_error_pct": float(abs(k_plant - k_control) / k_plant * 100.0),
+        "image_read_noise_gray": read_noise, "image_full_well_electrons": full_well,
+        "grasp_offset_mm": float(np.linalg.norm(grasp_offset) * 1000.0), "grasp_offset_deg": grasp_deg})
+    error = {"camera_translation_m": translations, "camera_rotation_deg": rotations, "k1_error": k1_errors}
+    return scenario, error, params
+
+
 def apply_calibration_error(calibration, calibration_error):
-    """The calibration the controller gets: ``calibration`` (K1, K2, X_BC1, X_BC2; the truth)
-    with the sampled error, by :func:`vfdrake.runs.grasp_eval.perturb_calibration`
-    (``mode="rig"``: one rigid motion of both cameras; focal signs per camera; the random signs,
-    axis and direction from ``calibration_error["seed"]``)."""
+    """The calibration the controller gets: ``calibration`` (K1, K2, X_BC1, X_BC2, dist1, dist2;
+    the truth) with the sampled error, by :func:`vfdrake.runs.grasp_eval.perturb_calibration`:
+    first one rigid motion of both cameras (``mode="rig"``; focal signs per camera; the random
+    signs, axis and direction from ``calibration_error["seed"]``), then, when the error has them,
+    each camera's own pose error (``camera_translation_m``, ``camera_rotation_deg``: two values,
+    ``mode="independent"``; they break the stereo geometry as a real calibration's residual
+    does) and its own k1 error (``k1_error``, added to ``dist1``/``dist2``)."""
     from .grasp_eval import perturb_calibration
-    out, info = perturb_calibration(calibration, np.random.default_rng(calibration_error["seed"]),
-                                    focal_rel=calibration_error["focal_rel"],
+    rng = np.random.default_rng(calibration_error["seed"])
+    out, info = perturb_calibration(calibration, rng, focal_rel=calibration_error["focal_rel"],
                                     translation_m=calibration_error["translation_m"],
                                     rotation_deg=calibration_error["rotation_deg"], mode="rig")
+    text = ""
+    if "camera_translation_m" in calibration_error:
+        out, own = perturb_calibration(out, rng, focal_rel=0.0, translation_m=calibration_error["camera_translation_m"],
+                                       rotation_deg=calibration_error["camera_rotation_deg"], mode="independent")
+        info.update({f"own_{k}": v for k, v in own.items() if k != "mode"})
+        text = (f"; each camera's own {own['camera1_centre_shift_m'] * 1000:.2f} / "
+                f"{own['camera2_centre_shift_m'] * 1000:.2f} mm, {own['camera1_rotation_error_deg']:.3f} / "
+                f"{own['camera2_rotation_error_deg']:.3f} deg")
+    for k, dk1 in zip((1, 2), calibration_error.get("k1_error", ())):
+        if f"dist{k}" in out:
+            dist = np.array(out[f"dist{k}"], float)
+            dist[0] += dk1
+            out[f"dist{k}"] = dist
     out["source"] = (f"true camera parameters with a sampled calibration error "
                      f"(fx, fy {calibration_error['focal_rel']:.2%}, "
                      f"rig X_BC {calibration_error['translation_m'] * 1000:.2f} mm, "
-                     f"{calibration_error['rotation_deg']:.3f} deg)")
+                     f"{calibration_error['rotation_deg']:.3f} deg{text})")
     return out, info
 
 
