@@ -93,3 +93,43 @@ def test_quick_report_has_the_thesis_rows_and_every_figure(tmp_path):
     assert not absent, f"embedded figures missing on disk: {absent}"
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert "report_missing_sections" in saved and saved["report_thesis_rows"] == len(_table_rows(text))
+
+
+def test_the_imperfection_section_names_the_measured_cause_of_each_difference(tmp_path):
+    """With stand-in ablation runs (no simulation): the table has a row per ablation and every
+    figure beyond 2x of the thesis gets its cause or the statement that none is modelled."""
+    import shutil
+    from pathlib import Path
+
+    (tmp_path / "calibrate").mkdir()
+    shutil.copy(Path(__file__).parent / "data" / "calibration_rendered.yaml", tmp_path / "calibrate" / "calibration.yaml")
+    (tmp_path / "calibrate" / "metrics.json").write_text(json.dumps({"X_BC1_translation_error_mm": 8.0, "rms_px": 0.2}))
+    for name, values in (("grasp", {"grasp_image_error_px": 0.1, "grasp_position_error_x_mm": 0.2,
+                                    "grasp_position_error_y_mm": 0.6, "grasp_position_error_z_mm": 0.5,
+                                    "grasp_rotation_error_deg": 0.1}),
+                         ("draw", {"force_overshoot_N": 2.0, "plane_slope_error_deg": 0.1, "servo_delay_s": 0.014})):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.json").write_text(json.dumps(values))
+
+    def runner(scenario, calibration, truth, kinds, workers, out_dir, on_progress):
+        assert "dist1" in calibration and "calibrate" in kinds
+        return {"servo": {"grasp": {"grasp_position_error_x_mm": 0.19}, "draw": {"force_overshoot_N": 0.5}},
+                "lens": {"grasp": {"grasp_position_error_x_mm": 0.1}, "draw": {"force_overshoot_N": 1.9},
+                         "calibrate": {"X_BC1_translation_error_mm": 7.5, "rms_px": 0.19}}}
+
+    result = report.imperfections_section(tmp_path, quick=False, runner=runner)
+    text = result["markdown"]
+    assert "| without servo |" in text and "| without lens |" in text and "X_BC1 error (mm)" in text
+    assert "servo transport delay 0.014 s" in text
+    rows = {row[0]: row for row in result["thesis_rows"]}
+    overshoot = rows["first-contact force overshoot (N): ours against the thesis"]
+    assert overshoot[1] == "0.6" and "without servo: 0.5" in overshoot[3], overshoot
+    grasp_x = rows["grasp dX (mm): ours against the thesis"]
+    assert "smaller than the thesis" in grasp_x[3] and "end point" in grasp_x[3], grasp_x
+    assert "within 2x" in rows["grasp dY (mm): ours against the thesis"][3]
+    figures = {f["key"]: f for f in result["metrics"]["figures"]}
+    assert figures["force_overshoot_N"]["explained"] and figures["force_overshoot_N"]["cause"] == "servo"
+    quick = report.imperfections_section(tmp_path, quick=True)
+    assert "no ablation was run" in quick["markdown"]
+    assert "cause not measured (--quick)" in dict((r[0], r[3]) for r in quick["thesis_rows"])[
+        "first-contact force overshoot (N): ours against the thesis"]

@@ -40,7 +40,7 @@ from ..runio import RunRecorder, progress, to_jsonable
 __all__ = [
     "THESIS", "build_report", "run_report", "default_sections", "markdown_table", "calibration_rows", "grasp_rows",
     "draw_rows", "subset_tables_markdown", "tables_truth", "station_truth", "calibration_section", "grasp_section",
-    "draw_section", "ensure_calibration", "subset_spread",
+    "draw_section", "ensure_calibration", "subset_spread", "thesis_figures", "imperfections_section",
 ]
 
 # ---------------------------------------------------------------------------------------------
@@ -495,11 +495,118 @@ def draw_section(out_dir, quick):
 
 
 # ---------------------------------------------------------------------------------------------
+# The imperfections: which one causes which figure (issue 15)
+# ---------------------------------------------------------------------------------------------
+def thesis_figures():
+    """(metric key, label, thesis value, the thesis's own explanation) of the figures the
+    imperfection ablations explain."""
+    from ..control.plane_rls import plane_slope_error_deg
+
+    tp_hat, tp_true = THESIS["p_hat"], THESIS["p_true"]
+    slope = plane_slope_error_deg([tp_hat[0], tp_hat[1], tp_hat[3]], [tp_true[0], tp_true[1], tp_true[3]])
+    spec = "image-space errors of almost 2 px in the end point's specification (sec. 3.2, ch. 4)"
+    tx, ty, tz = THESIS["grasp_error_mm"]
+    return [
+        ("grasp_image_error_px", "grasp: mean image error at convergence (px)", THESIS["grasp_image_error_px"], spec),
+        ("grasp_position_error_x_mm", "grasp dX (mm)", tx, spec),
+        ("grasp_position_error_y_mm", "grasp dY (mm)", ty, spec),
+        ("grasp_position_error_z_mm", "grasp dZ (mm)", tz, spec + "; small in depth thanks to the baseline"),
+        ("grasp_rotation_error_deg", "grasp orientation (deg)", THESIS["grasp_rotation_error_deg"], spec),
+        ("force_overshoot_N", "first-contact force overshoot (N)",
+         THESIS["overshoot_reference_error_mm"] * 1e-3 * THESIS["combined_stiffness_N_per_m"],
+         "the plane estimate not yet converged at the first contact: a 1.5 mm reference error (ch. 4)"),
+        ("plane_slope_error_deg", "plane slope error of the final p-hat (deg)", slope,
+         "the final p-hat of sec. 3.4 against the plane measured with the robot"),
+    ]
+
+
+def _section_metrics(out_dir, name):
+    path = Path(out_dir) / name / "metrics.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def imperfections_section(out_dir, quick, runner=None):
+    """Which imperfection causes which figure: each group of the default scenario's
+    imperfections removed in turn (:mod:`vfdrake.runs.ablation`), the grasp and the drawing run
+    again, and every figure that differs from the thesis by more than 2x named with its measured
+    cause. The default's own figures are those of the grasp and draw sections (same scenario,
+    same seeds); ``--quick`` runs no ablation. ``runner`` replaces
+    :func:`vfdrake.runs.ablation.run_imperfection_ablations` (tests)."""
+    from ..scenario import load_scenario
+    from ..station import build_station
+    from .ablation import (CONTROLLER_ABLATIONS, DRAW_FIGURES, GRASP_FIGURES, IMPERFECTION_GROUPS,
+                           explain_differences, run_imperfection_ablations)
+    from .calibration import calibration_from_station
+
+    out_dir = Path(out_dir)
+    scenario = load_scenario(None)
+    calibration = ensure_calibration(out_dir)
+    base = {**(_section_metrics(out_dir, "grasp") or {}), **(_section_metrics(out_dir, "draw") or {})}
+    cal_base = _section_metrics(out_dir, "calibrate") or {}
+    ablations, cal_ablations = {}, {}
+    if not quick:
+        truth = calibration_from_station(build_station(scenario, cameras=False))
+        progress(f"report: imperfection ablations ({len(IMPERFECTION_GROUPS) + len(CONTROLLER_ABLATIONS)} runs of "
+                 f"the grasp and the drawing, 2 workers)")
+        results = (runner or run_imperfection_ablations)(
+            scenario, calibration, truth, kinds=("grasp", "draw", "calibrate"), workers=2,
+            out_dir=out_dir / "ablations", on_progress=progress)
+        for name, runs in results.items():
+            ablations[name] = {**runs.get("grasp", {}), **runs.get("draw", {})}
+            if "calibrate" in runs:
+                cal_ablations[name] = runs["calibrate"]
+    figures = thesis_figures()
+    explained = explain_differences(figures, base, ablations)
+    md = ["The default scenario is the thesis's lab with a real lab's imperfections; each group is removed in "
+          "turn (the plant made equal to the controller's model in that respect) and the grasp and the drawing "
+          "are run again with the same seeds. Two rows change the controller instead: the true camera "
+          "parameters for the rendered-image calibration, and the undistortion switched off.\n"]
+    md.append(f"The default's imperfections as the drawing run measured them: servo transport delay "
+              f"{_fmt(base.get('servo_delay_s'))} s, largest tool position difference between plant and controller "
+              f"model {_fmt(base.get('kinematic_error_max_mm'))} mm, controller k_z "
+              f"{_fmt(base.get('tip_stiffness_error_pct'))} % off the plant's, lens distortion up to "
+              f"{_fmt(base.get('camera_distortion_max_px'))} px, F/T noise {_fmt(base.get('ft_noise_std_N'))} N at "
+              f"the controller's read.\n")
+    if quick:
+        md.append("*Quick mode: no ablation was run; the causes below are not measured.*\n")
+    header = ("run",) + tuple(label for _, label in GRASP_FIGURES + DRAW_FIGURES)
+    keys = [k for k, _ in GRASP_FIGURES + DRAW_FIGURES]
+    table = [["default (thesis conditions)"] + [_fmt(base.get(k)) for k in keys]]
+    for name, values in ablations.items():
+        label = f"without {name}" if name in IMPERFECTION_GROUPS else name
+        table.append([label] + [_fmt(values.get(k)) if "error" not in values else values["error"][:60] for k in keys])
+    md.append(markdown_table(table, header=header))
+    descriptions = {**IMPERFECTION_GROUPS, **CONTROLLER_ABLATIONS}
+    md.append("\n".join(f"- **{name}**: {descriptions[name][0]}" for name in ablations) + "\n")
+    if cal_ablations:
+        rows = [["default (thesis conditions)", _fmt(cal_base.get("X_BC1_translation_error_mm")),
+                 _fmt(cal_base.get("X_BC1_rotation_error_deg")), _fmt(cal_base.get("X_C1C2_translation_error_mm")),
+                 _fmt(cal_base.get("rms_px"))]]
+        rows += [[f"without {name}", _fmt(m.get("X_BC1_translation_error_mm")), _fmt(m.get("X_BC1_rotation_error_deg")),
+                  _fmt(m.get("X_C1C2_translation_error_mm")), _fmt(m.get("rms_px"))] for name, m in cal_ablations.items()]
+        md.append("**The rendered-image calibration without each imperfection that reaches it** (the thesis: "
+                  "pose errors below 1 cm and 1 deg, ch. 4)\n\n" + markdown_table(
+                      rows, header=("calibration", "X_BC1 error (mm)", "X_BC1 error (deg)", "X_C1C2 error (mm)",
+                                    "RMS (px)")))
+    md.append("**Figures beyond 2x of the thesis, and their measured cause**\n\n" + "\n".join(
+        f"- {r['label']}: ours {_fmt(r['ours'])}, thesis {_fmt(r['thesis'])}: {r['text']}" for r in explained) + "\n")
+    thesis_rows = [(f"{r['label']}: ours against the thesis", _fmt(r["thesis"]), _fmt(r["ours"]),
+                    r["text"] if (ablations or not r["differs"]) else "beyond 2x; cause not measured (--quick)")
+                   for r in explained]
+    metrics = {"figures": [{k: r[k] for k in ("key", "thesis", "ours", "ratio", "differs", "cause", "without",
+                                              "explained")} for r in explained],
+               "ablations": ablations, "calibration_ablations": cal_ablations}
+    return {"title": "Which imperfection causes which figure (ablations of the thesis conditions)",
+            "markdown": "\n".join(md), "thesis_rows": thesis_rows, "metrics": metrics}
+
+
+# ---------------------------------------------------------------------------------------------
 # The report
 # ---------------------------------------------------------------------------------------------
 def default_sections():
     """(key, section callable or "module:function") in report order."""
     return [("calibration", calibration_section), ("grasp", grasp_section), ("draw", draw_section),
+            ("imperfections", imperfections_section),
             ("force_loop", "vfdrake.runs.force_loop:report_section"),
             ("stereo_error", "vfdrake.analysis.stereo_error:report_section")]
 

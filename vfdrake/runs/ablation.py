@@ -1,0 +1,245 @@
+"""Which imperfection causes which figure: ablations of the station's imperfections (issue 15).
+
+The default scenario (``models/scenarios/default.yaml``) is the thesis's lab with the
+imperfections a real one has; :data:`IMPERFECTION_GROUPS` names them in groups, and
+:func:`without_imperfection` returns the scenario with one group removed (the plant made equal to
+the controller's model in that respect only). :func:`run_imperfection_ablations` runs the grasp
+(:func:`vfdrake.runs.task.run_grasp`) and the drawing (:func:`vfdrake.runs.task.run_draw`) on
+each, in worker processes, and :func:`explain_differences` names, for each figure that differs
+from the thesis's by more than a factor, the group whose removal moves it most (the measured
+cause), or says that none of the modelled imperfections accounts for the gap. ``vfdrake report``
+uses them (its ``imperfections`` section).
+
+Two ablations are of the controller rather than the plant: ``calibration`` (the true camera
+parameters instead of the rendered-image calibration) and ``undistortion off`` (the lens stays,
+the controller ignores the calibration's lens model; not an imperfection removed, a method removed).
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses as dc
+import math
+import multiprocessing as mp
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["IMPERFECTION_GROUPS", "CONTROLLER_ABLATIONS", "without_imperfection", "ablation_calibration",
+           "run_imperfection_ablations", "explain_differences", "GRASP_FIGURES", "DRAW_FIGURES"]
+
+#: Groups of the station's imperfections: name -> (what is removed, the runs it affects).
+IMPERFECTION_GROUPS = {
+    "servo": ("the servo's transport delay, its 4 ms sample hold, joint speed and acceleration limits and "
+              "joint friction (and the controller's dead time)", ("grasp", "draw")),
+    "kinematics": ("the plant's link-length and joint-offset errors (the controller's nominal kinematics become "
+                   "exact)", ("grasp", "draw", "calibrate")),
+    "pen stiffness": ("the 11 % error of the controller's nominal k_z (it gets the plant's)", ("draw",)),
+    "lens": ("the lens distortion (pinhole cameras; the calibration's lens model zeroed)", ("grasp", "draw", "calibrate")),
+    "image sensor": ("shot and read noise and the capture-time jitter (the additive noise stays)", ("grasp", "draw")),
+    "F/T read": ("reading the 125 Hz-filtered F/T signal at the control instant (averaged over each sample "
+                 "instead, on the sensor's own 30 Hz schedule)", ("draw",)),
+    "grasp offset": ("the pen's offset from the nominal grasp when the drawing starts with it held", ("draw",)),
+}
+
+#: Ablations of the controller: name -> (what changes, the runs it affects).
+CONTROLLER_ABLATIONS = {
+    "calibration": ("the rendered-image calibration (the true camera parameters instead)", ("grasp", "draw")),
+    "undistortion off": ("the controller's undistortion (the lens stays; tracker, IBVS, triangulation and "
+                         "detections use the distorted pixels)", ("grasp", "draw")),
+}
+
+#: Figures of each run the ablations report: (metric key, label).
+GRASP_FIGURES = (("grasp_image_error_px", "grasp image error (px)"),
+                 ("grasp_position_error_x_mm", "grasp dX (mm)"), ("grasp_position_error_y_mm", "grasp dY (mm)"),
+                 ("grasp_position_error_z_mm", "grasp dZ (mm)"), ("grasp_rotation_error_deg", "grasp rotation (deg)"))
+DRAW_FIGURES = (("force_overshoot_N", "first-contact overshoot (N)"),
+                ("plane_slope_error_deg", "plane slope error (deg)"),
+                ("force_rms_error_N", "force RMS error (N)"), ("line_deviation_max_mm", "line deviation max (mm)"))
+
+
+def without_imperfection(scenario, name):
+    """The scenario with one group of :data:`IMPERFECTION_GROUPS` removed (``name``).
+
+    Controller ablations (:data:`CONTROLLER_ABLATIONS`) leave the scenario as it is.
+
+    Raises
+    ------
+    KeyError
+        For an unknown name (the message lists the known ones).
+    """
+    if name in CONTROLLER_ABLATIONS:
+        return scenario
+    if name not in IMPERFECTION_GROUPS:
+        raise KeyError(f"unknown imperfection {name!r}; known: {sorted(IMPERFECTION_GROUPS) + sorted(CONTROLLER_ABLATIONS)}")
+    r, c = scenario.robot, scenario.control
+    if name == "servo":
+        return dc.replace(scenario, robot=dc.replace(r, servo_delay_s=0.0, servo_sample_period_s=0.0,
+                                                     joint_speed_limit_deg_s=[], joint_acceleration_limit_deg_s2=[],
+                                                     joint_coulomb_friction_Nm=[], joint_viscous_friction_Nms=[]),
+                          control=dc.replace(c, servo_dead_time_s=0.0))
+    if name == "kinematics":
+        return dc.replace(scenario, robot=dc.replace(r, link_length_error_m=[], joint_offset_error_deg=[]))
+    if name == "pen stiffness":
+        return dc.replace(scenario, control=dc.replace(c, pen_stiffness_N_per_m=scenario.pen.tip_stiffness_N_per_m))
+    if name == "lens":
+        return dc.replace(scenario, cameras=[dc.replace(cam, distortion=[]) for cam in scenario.cameras])
+    if name == "image sensor":
+        return dc.replace(scenario, cameras=[dc.replace(cam, capture_jitter_s=0.0) for cam in scenario.cameras],
+                          image=dc.replace(scenario.image, full_well_electrons=0.0, read_noise_gray=0.0))
+    if name == "F/T read":
+        return dc.replace(scenario, force_sensor=dc.replace(scenario.force_sensor, average_samples=True,
+                                                            synchronized=False))
+    return dc.replace(scenario, pen=dc.replace(scenario.pen, grasp_offset_m=[], grasp_offset_deg=0.0))
+
+
+def ablation_calibration(name, calibration, true_calibration):
+    """The controller's calibration in ablation ``name``: the truth for ``calibration``, the lens
+    model zeroed for ``lens``, else ``calibration`` itself."""
+    if name == "calibration":
+        return dict(true_calibration)
+    if name == "lens":
+        out = dict(calibration)
+        out["dist1"], out["dist2"] = np.zeros(5), np.zeros(5)
+        return out
+    return calibration
+
+
+def _job(spec):
+    """One ablation run in a worker process: (name, kind, metrics or {"error": text})."""
+    name, kind, scenario, calibration, out_dir = spec
+    try:
+        if kind == "calibrate":
+            import json
+            from pathlib import Path
+            from .calibration import obtain_calibration
+            obtain_calibration(scenario, out_dir)
+            metrics = json.loads((Path(out_dir) / "calibrate" / "metrics.json").read_text())
+            return name, kind, {k: metrics.get(k) for k in ("X_BC1_translation_error_mm", "X_BC1_rotation_error_deg",
+                                                             "X_C1C2_translation_error_mm", "rms_px")}
+        from ..diagrams.draw import DrawOptions
+        from ..diagrams.grasp import GraspOptions
+        from .task import run_draw, run_grasp
+        undistort = name != "undistortion off"
+        if kind == "grasp":
+            run = run_grasp(scenario, calibration, sim_seconds=40.0, options=GraspOptions(undistort=undistort),
+                            progress=lambda *a, **k: None)
+            keys = [k for k, _ in GRASP_FIGURES] + ["grasp_success", "grasp_phase"]
+        else:
+            run = run_draw(scenario, calibration, options=DrawOptions(undistort=undistort),
+                           progress=lambda *a, **k: None)
+            keys = [k for k, _ in DRAW_FIGURES] + ["draw_phase", "contact_lost_s"]
+        return name, kind, {k: run.metrics.get(k) for k in keys}
+    except Exception as error:  # noqa: BLE001 - one failed ablation is reported, the others still run
+        return name, kind, {"error": f"{type(error).__name__}: {error}"}
+
+
+def run_imperfection_ablations(scenario, calibration, true_calibration, names=None, kinds=("grasp", "draw"),
+                               workers=2, out_dir=None, on_progress=None):
+    """Run each ablation's affected runs; ``{name: {"grasp": metrics, "draw": metrics, ...}}``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The default (thesis conditions).
+    calibration, true_calibration : dict
+        The controller's calibration of the default, and the station's true camera parameters.
+    names : sequence of str, optional
+        Default: every group of :data:`IMPERFECTION_GROUPS` and :data:`CONTROLLER_ABLATIONS`.
+    kinds : sequence of str
+        Which runs: ``"grasp"``, ``"draw"``, ``"calibrate"`` (the rendered-image calibration of
+        the ablated scenario, into ``out_dir/<name>/``; needs ``out_dir``).
+    workers : int
+        Worker processes ("spawn": Drake is not fork-safe); 1 runs in this process.
+    """
+    groups = {**IMPERFECTION_GROUPS, **CONTROLLER_ABLATIONS}
+    names = list(groups) if names is None else list(names)
+    specs = []
+    for name in names:
+        affected = groups[name][1]
+        for kind in kinds:
+            if kind not in affected:
+                continue
+            sub = None if out_dir is None else str(Path(out_dir) / name.replace(" ", "_").replace("/", ""))
+            specs.append((name, kind, without_imperfection(scenario, name),
+                          ablation_calibration(name, calibration, true_calibration), sub))
+    results = {name: {} for name in names}
+    if workers <= 1:
+        done = map(_job, specs)
+    else:
+        pool = cf.ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn"))
+        done = pool.map(_job, specs)
+    try:
+        for i, (name, kind, metrics) in enumerate(done):
+            results[name][kind] = metrics
+            if on_progress is not None:
+                on_progress(f"ablation {i + 1}/{len(specs)}: without {name}, {kind}"
+                            + (f": {metrics['error']}" if "error" in metrics else ""))
+    finally:
+        if workers > 1:
+            pool.shutdown()
+    return results
+
+
+def explain_differences(figures, base, ablations, factor=2.0):
+    """For each figure that differs from the thesis by more than ``factor``, its measured cause.
+
+    Parameters
+    ----------
+    figures : sequence of (key, label, thesis value, thesis's own explanation)
+    base : dict
+        The default run's metrics (all keys of ``figures``).
+    ablations : dict
+        {ablation name: {metric key: value}} (the runs' metrics merged per ablation).
+    factor : float
+
+    Returns
+    -------
+    list of dict
+        One per figure: ``key``, ``label``, ``thesis``, ``ours``, ``ratio`` (ours / thesis),
+        ``differs`` (beyond ``factor`` either way), ``cause`` (ours above the thesis: the ablation
+        whose run lowers the figure most; otherwise the one that moves it furthest; None without
+        ablation runs), ``without`` (the figure in that run), ``explained`` (ours above the thesis and that removal closes at least half of the
+        gap on a log scale; always False when ours is below the thesis: removing an imperfection
+        cannot explain doing better) and ``text`` (one line for the report).
+    """
+    rows = []
+    for key, label, thesis, thesis_cause in figures:
+        ours = base.get(key)
+        row = {"key": key, "label": label, "thesis": thesis, "ours": ours, "ratio": None, "differs": False,
+               "cause": None, "without": None, "explained": False, "text": ""}
+        if ours is None or thesis is None or not np.isfinite(ours) or thesis <= 0:
+            row["text"] = "not measured"
+            rows.append(row)
+            continue
+        ratio = abs(ours) / thesis if thesis else math.inf
+        row["ratio"] = ratio
+        row["differs"] = bool(ratio > factor or ratio < 1.0 / factor)
+        effects = {name: m.get(key) for name, m in ablations.items()
+                   if m.get(key) is not None and np.isfinite(m.get(key))}
+        if effects:
+            name = max(effects, key=lambda n: abs(effects[n] - ours))
+            row["cause"], row["without"] = name, effects[name]
+        if not row["differs"]:
+            row["text"] = f"within {factor:g}x of the thesis"
+        elif ratio > factor:
+            lowest = min(effects, key=effects.get) if effects else None
+            if lowest is not None and effects[lowest] < ours:
+                row["cause"], row["without"] = lowest, effects[lowest]
+                gap = math.log(ratio)
+                closed = gap - math.log(max(abs(effects[lowest]), 1e-12) / thesis)
+                row["explained"] = bool(closed >= 0.5 * gap)
+                row["text"] = (f"{ratio:.1f}x the thesis; without {lowest}: {_num(effects[lowest])}"
+                               + ("" if row["explained"] else " (the rest of the gap: none of the modelled imperfections)"))
+            else:
+                row["text"] = f"{ratio:.1f}x the thesis; no removal of a modelled imperfection lowers it"
+        else:
+            largest = (f"; the largest effect of a modelled imperfection: without {row['cause']} "
+                       f"{_num(ours)} -> {_num(row['without'])}") if row["cause"] else ""
+            row["text"] = (f"{1.0 / ratio:.1f}x smaller than the thesis: not from an imperfection we model"
+                           f"{largest}; the thesis's own cause: {thesis_cause}")
+        rows.append(row)
+    return rows
+
+
+def _num(value):
+    return "n/a" if value is None else f"{value:.3g}"
