@@ -215,3 +215,44 @@ def test_joint_space_shortening_reports_the_executed_fraction():
     assert np.abs(result.qdot_reference).max() == pytest.approx(limit, rel=1e-12), result.qdot_reference
     dt, _ = pose_error(arm.fk_tool(result.q_reference), integrate_screw(X, result.scale * screw, PERIOD, "tool"))
     assert dt < 2e-5, f"executed pose {dt * 1e3:.3f} mm from the reported fraction of the screw step"
+
+
+def run_joint_move(q0, goal, limit, h=1.0 / 15.0, ramp=0.4, samples=200):
+    from vfdrake.control.screw_trajectory import joint_move_velocity
+    q, v, path, speeds = np.asarray(q0, float), np.zeros(len(q0)), [], []
+    for _ in range(samples):
+        v = joint_move_velocity(q, v, goal, limit, h, ramp)
+        q = q + h * v
+        path.append(q.copy())
+        speeds.append(v.copy())
+    return np.array(path), np.array(speeds)
+
+
+def test_joint_move_lands_on_the_goal_synchronized_with_bounded_speed_and_acceleration():
+    q0, goal = np.array([0.0, 0.2, -0.1, 0.0, 1.0, 0.0]), np.array([0.5, 0.1, -0.1, -0.8, 0.2, 0.3])
+    limit, h, ramp = np.array([0.9, 0.9, 0.9, 2.2, 2.2, 2.6]), 1.0 / 15.0, 0.4
+    path, speeds = run_joint_move(q0, goal, limit, h, ramp)
+    np.testing.assert_allclose(path[-1], goal, atol=1e-12, err_msg="the move ends exactly on the goal")
+    # Synchronized: every sample lies on the straight joint-space line from q0 to the goal,
+    # never beyond it (no overshoot of the reference).
+    s = (path - q0) @ (goal - q0) / ((goal - q0) @ (goal - q0))
+    np.testing.assert_allclose(path, q0 + s[:, None] * (goal - q0), atol=1e-12)
+    assert np.all(np.diff(s) >= -1e-12) and s.max() <= 1.0 + 1e-12, "monotonic, never past the goal"
+    fraction = np.max(np.abs(speeds) / limit, axis=1)
+    assert fraction.max() <= 1.0 + 1e-12, "no joint above its limit"
+    assert np.isclose(fraction.max(), 1.0), "a long move reaches the speed limit"
+    # Ramps: the speed fraction changes by h / ramp per sample (braking: within 3 %), except
+    # on the last sample, which lands on the goal.
+    moving = np.flatnonzero(fraction > 0)
+    steps = np.abs(np.diff(fraction[:moving[-1]]))
+    assert steps.max() <= 1.03 * h / ramp, f"largest change of the speed fraction {steps.max():.4f} per sample"
+
+
+def test_joint_move_short_move_and_at_the_goal():
+    from vfdrake.control.screw_trajectory import joint_move_velocity
+    limit = np.full(6, 1.0)
+    np.testing.assert_array_equal(joint_move_velocity(np.ones(6), np.zeros(6), np.ones(6), limit, 0.1), np.zeros(6))
+    path, _ = run_joint_move(np.zeros(6), np.full(6, 1e-3), limit, h=0.1, ramp=0.4, samples=20)
+    np.testing.assert_allclose(path[-1], 1e-3, atol=1e-15)
+    with pytest.raises(ValueError, match="speed_limit"):
+        joint_move_velocity(np.zeros(6), np.zeros(6), np.ones(6), np.zeros(6), 0.1)

@@ -136,3 +136,55 @@ def test_ibvs_block_drops_the_camera_whose_feature_is_not_the_image_of_the_point
     assert np.all(np.isnan(checked["lookahead_velocity"]))
     assert true_pair["stereo_residual_px"][0] < 1.0 and not true_pair["rejected_features"].any()
     assert np.all(np.isfinite(true_pair["lookahead_velocity"])) and true_pair["ibvs_status"][3] == 3
+
+
+# ------------------------------------------------------------------- joint moves on the real servo
+def test_joint_move_on_the_thesis_servo_lands_on_the_waypoint_without_undershoot():
+    """The reorient's last leg (0.15 m straight down to the ready pose) on the default
+    scenario's servo (12 ms delay, 4 ms hold, friction, the plant's own kinematics): the tool
+    must not dip below the waypoint (measured: 0.03 mm, settled within 1 mm in 0.77 s). The
+    move closed on the measured joints dipped 35 mm here and 38 mm in sweep seeds 38 and 43,
+    where the pen tip brushed the board's edge under the ready pose."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import LogVectorOutput
+    from vfdrake.diagrams.grasp import MAX_JOINT_SPEED
+    from vfdrake.station import build_station, start_simulation
+    from vfdrake.systems.ibvs import ScrewToJointTrajectory
+    from vfdrake.tool_geometry import R_WG_drawing, tool_pose_for_tip
+    scenario = load_scenario()
+    station = build_station(scenario, cameras=False, check_visibility=False)
+    kin = station.kinematics
+    q_start = np.radians(scenario.robot.q_initial_deg)
+    X_ready = tool_pose_for_tip(np.asarray(scenario.robot.draw_ready_tip_xyz), R_WG_drawing())
+    X_above = X_ready.copy()
+    X_above[2, 3] += 0.15
+    q_above = kin.ik(X_above, q_start)
+    q_ready = kin.ik(X_ready, q_above)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    period = 1.0 / scenario.control.rate_hz
+    trajectory = builder.AddSystem(ScrewToJointTrajectory(kin, period, q_start, max_joint_speed=MAX_JOINT_SPEED))
+    for name in ("joint_position_command", "joint_velocity_command"):
+        builder.Connect(trajectory.GetOutputPort(name), station.diagram.GetInputPort(name))
+    builder.Connect(station.diagram.GetOutputPort("joint_position_measured"),
+                    trajectory.GetInputPort("joint_position_measured"))
+    log = LogVectorOutput(station.diagram.GetOutputPort("joint_position_measured"), builder, 0.01)
+    diagram = builder.Build()
+    simulator, context, _ = start_simulation(diagram, station)
+    trajectory_context = trajectory.GetMyMutableContextFromRoot(context)
+    trajectory.GetInputPort("velocity_screw").FixValue(trajectory_context, np.zeros(6))
+    for q_goal, seconds in ((q_above, 4.0), (q_ready, 3.0)):
+        start = simulator.get_context().get_time()
+        trajectory.GetInputPort("joint_waypoint").FixValue(trajectory_context, np.concatenate([[1.0], q_goal]))
+        simulator.AdvanceTo(start + seconds)
+    data = log.FindLog(context)
+    t, q = data.sample_times(), data.data().T
+    # The tool where the plant has it: the plant's own kinematics differ from the controller's
+    # by < 0.6 mm, so the nominal FK of the measured joints is within that of the truth.
+    z = np.array([kin.fk_tool(qi)[2, 3] for qi in q])
+    last_leg = t >= t[-1] - 3.0
+    undershoot_mm = (X_ready[2, 3] - z[last_leg].min()) * 1000
+    assert undershoot_mm < 0.2, f"the tool dipped {undershoot_mm:.1f} mm below the waypoint"
+    assert np.max(np.abs(q[-1] - q_ready)) < 2e-3, "the arm settles on the waypoint"
+    settle = t[last_leg][np.flatnonzero(np.abs(z[last_leg] - X_ready[2, 3]) > 1e-3)[-1]] - (t[-1] - 3.0)
+    assert settle < 1.0, f"the 0.15 m leg took {settle:.2f} s to settle within 1 mm"

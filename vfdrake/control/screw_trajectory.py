@@ -28,7 +28,7 @@ from ..geometry import check_pose, rotation_from_rotvec
 
 __all__ = [
     "ToolKinematics", "screw_step_transform", "integrate_screw", "JointTrajectoryStep",
-    "ScrewTrajectoryGenerator",
+    "ScrewTrajectoryGenerator", "joint_move_velocity",
 ]
 
 
@@ -256,3 +256,57 @@ class ScrewTrajectoryGenerator:
             message = f"joint speed limit: step scaled to {scale:.3f}"
         qdot = (q_next - q_current) / self.period                       # eq. 2.31
         return JointTrajectoryStep(q_next, qdot, status, message, X_target, float(scale))
+
+
+def joint_move_velocity(q_reference, v_previous, q_goal, speed_limit, period, ramp_seconds=0.4):
+    """One control sample of a joint-space move to ``q_goal``: a synchronized trapezoidal profile.
+
+    The move is planned on the position *reference* (the integral of the velocity references
+    sent so far), not on the measured joints: the servo follows a consistent reference with its
+    lag and no overshoot. Closing the loop on the measured joints at the control rate instead
+    (``v = (q_goal - q) / h``, a gain of 1 / h = 15 / s against the servo's 0.1 s lag and 15 ms
+    dead time) overshot the ready pose by 38 mm at the end of the reorient in sweep seeds 38 and
+    43 (the tip then brushed the board's edge under it). Written here because it is a few lines
+    on the controller's own state; it is a standard trapezoidal velocity profile.
+
+    All joints move along the straight line in joint space (they start and arrive together); the
+    joint with the longest time at its speed limit sets the pace. The speed fraction ``s``
+    (of the limit) rises by ``period / ramp_seconds`` per sample, falls by about as much (the
+    largest fraction that can still brake in such steps within ``D``, the remaining time at
+    full speed), and the last sample lands exactly on ``q_goal``.
+
+    Parameters
+    ----------
+    q_reference : array_like, shape (n,)
+        Where the position reference is at the start of this sample, rad.
+    v_previous : array_like, shape (n,)
+        The velocity reference of the previous sample, rad/s (sets where the ramp-up is).
+    q_goal : array_like, shape (n,)
+        The move's end, rad.
+    speed_limit : array_like, shape (n,)
+        Joint speeds of the move, rad/s (> 0).
+    period : float
+        Control period h, s.
+    ramp_seconds : float
+        Time from rest to the speed limit and back, s.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        The velocity reference for this sample, rad/s (zero at the goal).
+    """
+    q_reference = np.asarray(q_reference, float)
+    error = np.asarray(q_goal, float) - q_reference
+    limit = np.broadcast_to(np.asarray(speed_limit, float), error.shape)
+    h, ramp = float(period), float(ramp_seconds)
+    if not (h > 0.0 and ramp > 0.0 and np.all(limit > 0.0)):
+        raise ValueError(f"period {h}, ramp_seconds {ramp} and speed_limit {limit} must be positive")
+    remaining = float(np.max(np.abs(error) / limit))          # s at full speed, the slowest joint
+    if remaining < 1e-12:
+        return np.zeros_like(error)
+    fraction_before = float(np.max(np.abs(np.asarray(v_previous, float)) / limit))
+    # Braking in steps of h / ramp from fraction f covers h (f^2 ramp / h + f) / 2 of the
+    # remaining time at full speed: the largest f that still stops on the goal.
+    braking = (np.sqrt(0.25 * h * h + 2.0 * ramp * remaining) - 0.5 * h) / ramp
+    fraction = min(1.0, fraction_before + h / ramp, braking, remaining / h)
+    return error / remaining * fraction

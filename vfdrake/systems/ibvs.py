@@ -20,7 +20,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 from ..camera import project_points
 from ..control.ibvs import IBVS_MODES, IbvsController, IbvsResult, saturate_screw
 from ..control.image_jacobian import depths_from_points, stereo_jacobian
-from ..control.screw_trajectory import ScrewTrajectoryGenerator
+from ..control.screw_trajectory import ScrewTrajectoryGenerator, joint_move_velocity
 from ..geometry import transform_points
 from ..vision.kalman import TRACK_GATED, TRACK_MISSED, TRACK_REASONS
 
@@ -30,6 +30,9 @@ __all__ = ["IbvsControllerSystem", "ScrewToJointTrajectory", "SERVO_MODE_CODES",
 SERVO_MODE_CODES = {0: "hold", 6: "6dof", 4: "4dof", 3: "3dof", 2: "plane"}
 #: Codes of the first entry of ``ibvs_status``.
 IBVS_STATUS_CODES = {0: "ok", 1: "saturated", 2: "damped", 3: "hold"}
+#: A joint move restarts its reference from the measured joints when they are further than this
+#: from it, rad (the lag of a move at the wrist's speed is up to 0.3 rad).
+JOINT_MOVE_RESET_RAD = 0.5
 _STATUS_TO_CODE = {v: k for k, v in IBVS_STATUS_CODES.items()}
 _COASTING_CODES = [TRACK_REASONS.index(TRACK_MISSED), TRACK_REASONS.index(TRACK_GATED)]
 
@@ -278,7 +281,9 @@ class ScrewToJointTrajectory(LeafSystem):
         return q.copy() if np.max(np.abs(q_reference - q)) > 0.05 else q_reference
 
     def _joint_move(self, context, q):
-        """Joint-space step toward the waypoint, or None when no waypoint is active."""
+        """(velocity, reference at the segment's start) of a joint-space move toward the
+        waypoint (:func:`~vfdrake.control.screw_trajectory.joint_move_velocity`, at half the
+        joint speed limit), or None when no waypoint is active."""
         port = self.GetInputPort("joint_waypoint")
         if not port.HasValue(context):
             return None
@@ -286,14 +291,22 @@ class ScrewToJointTrajectory(LeafSystem):
         if waypoint[0] <= 0.5:
             return None
         limit = (self._max_speed if self._max_speed is not None else np.full(6, 1.0)) * 0.5
-        dq = np.clip(waypoint[1:] - q, -limit * self._h, limit * self._h)
-        return dq / self._h
+        x = context.get_discrete_state(self._state).get_value()
+        # The move's own reference, kept while the arm lags it (T_rob plus the dead time times
+        # the move's speed: up to 0.3 rad at the wrist); restarted from the arm only when far
+        # from it (after a reset).
+        q_reference = x[20:26] + self._h * x[6:12]
+        if np.max(np.abs(q_reference - q)) > JOINT_MOVE_RESET_RAD:
+            q_reference, v_previous = q.copy(), np.zeros(6)
+        else:
+            v_previous = x[6:12]
+        return joint_move_velocity(q_reference, v_previous, waypoint[1:], limit, self._h), q_reference
 
     def _update(self, context, discrete_state):
         q = self.GetInputPort("joint_position_measured").Eval(context)
-        qdot = self._joint_move(context, q)
-        if qdot is not None:
-            q_reference = self._segment_start(context, q)
+        move = self._joint_move(context, q)
+        if move is not None:
+            qdot, q_reference = move
             discrete_state.get_mutable_vector(self._state).set_value(
                 np.concatenate([q_reference + 0.5 * self._h * qdot, qdot, np.zeros(6), [0.0, 1.0], q_reference]))
             return
