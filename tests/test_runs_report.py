@@ -115,7 +115,8 @@ def test_the_imperfection_section_names_the_measured_cause_of_each_difference(tm
         assert "dist1" in calibration and "calibrate" in kinds
         return {"servo": {"grasp": {"grasp_position_error_x_mm": 0.19}, "draw": {"force_overshoot_N": 0.5}},
                 "lens": {"grasp": {"grasp_position_error_x_mm": 0.1}, "draw": {"force_overshoot_N": 1.9},
-                         "calibrate": {"X_BC1_translation_error_mm": 7.5, "rms_px": 0.19}}}
+                         "calibrate": {"X_BC1_translation_error_mm": 7.5, "rms_px": 0.19,
+                                       "cal_X_C1B_translation_spread_mm": 40.0}}}
 
     result = report.imperfections_section(tmp_path, quick=False, runner=runner)
     text = result["markdown"]
@@ -129,7 +130,23 @@ def test_the_imperfection_section_names_the_measured_cause_of_each_difference(tm
     assert "within 2x" in rows["grasp dY (mm): ours against the thesis"][3]
     figures = {f["key"]: f for f in result["metrics"]["figures"]}
     assert figures["force_overshoot_N"]["explained"] and figures["force_overshoot_N"]["cause"] == "servo"
+    # No corners.npz here: the default's calibration spreads are not measured, and say so.
+    assert rows["Table 3.3: spread of T_b^c1's translation, largest component (mm): ours against the thesis"][3] \
+        == "not measured"
+    assert "| without lens | 7.5 |" in text and "T_b^c1 t spread (mm)" in text
     quick = report.imperfections_section(tmp_path, quick=True)
     assert "no ablation was run" in quick["markdown"]
     assert "cause not measured (--quick)" in dict((r[0], r[3]) for r in quick["thesis_rows"])[
         "first-contact force overshoot (N): ours against the thesis"]
+
+
+def test_calibration_spreads_of_the_thesis_tables_and_of_a_subset_comparison():
+    spreads = report.thesis_calibration_spreads()
+    # Table 3.3: t_x 1.3130 - 1.2577 m; Table 3.4 angles: -2.2894 - (-5.8154) deg; Tables 3.1-3.2
+    # alpha/beta: 828.7196 - 810.3757 px (camera 1 alpha); u0/v0: 154.0182 - 112.3556 px (camera 2 v0).
+    assert spreads["cal_X_C1B_translation_spread_mm"] == pytest.approx(55.3, abs=0.01)
+    assert spreads["cal_X_C1C2_rotation_spread_deg"] == pytest.approx(3.526, abs=1e-3)
+    assert spreads["cal_cam_focal_spread_px"] == pytest.approx(18.3439, abs=1e-3)
+    assert spreads["cal_cam_principal_point_spread_px"] == pytest.approx(41.6626, abs=1e-3)
+    failed = {"images 1-8": {"error": "x"}, "odd images": {"error": "x"}, "even images": {"error": "x"}}
+    assert all(v is None for v in report.calibration_spread_metrics(failed).values())

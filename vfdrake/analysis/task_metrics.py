@@ -245,11 +245,13 @@ def kinematic_error_max_mm(loggers, context, station, truth_poses, phase_codes=N
     return worst * 1000.0
 
 
-def ft_noise_at_rest_N(loggers, context, phase_names=("ready", "detect", "tare")):
-    """The F/T noise at the controller's read (N, one standard deviation), measured while the
-    arm is at rest before the transport: the unfiltered contact force the controller reads
-    (``force_raw``), from its sample-to-sample differences (robust to the tare's offset step:
-    1.4826 MAD(diff) / sqrt(2)). None with fewer than 5 samples."""
+def ft_noise_at_rest_N(loggers, context, phase_names=("ready", "detect", "tare", "transport")):
+    """The F/T noise at the controller's read (N, one standard deviation), measured in free air
+    before the approach (at rest, then the slow transport above the first dot): the unfiltered
+    contact force the controller reads (``force_raw``), from its sample-to-sample differences
+    (robust to the tare's offset step and to the transport's slow inertial forces: 1.4826
+    MAD(diff) / sqrt(2)). None with fewer than 5 samples. (At rest alone, ~13 samples at 15 Hz,
+    two runs of the default scenario read 0.31 and 0.40 N.)"""
     force = loggers["force_raw"].FindLog(context)
     phase = loggers["phase"].FindLog(context).data()[0]
     n = min(len(phase), force.data().shape[1])

@@ -25,17 +25,18 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["IMPERFECTION_GROUPS", "CONTROLLER_ABLATIONS", "without_imperfection", "ablation_calibration",
-           "run_imperfection_ablations", "explain_differences", "GRASP_FIGURES", "DRAW_FIGURES"]
+           "run_imperfection_ablations", "explain_differences", "removal_label", "GRASP_FIGURES", "DRAW_FIGURES"]
 
 #: Groups of the station's imperfections: name -> (what is removed, the runs it affects).
 IMPERFECTION_GROUPS = {
     "servo": ("the servo's transport delay, its 4 ms sample hold, joint speed and acceleration limits and "
-              "joint friction (and the controller's dead time)", ("grasp", "draw")),
+              "joint friction (and the controller's dead time)", ("grasp", "draw", "calibrate")),
     "kinematics": ("the plant's link-length and joint-offset errors (the controller's nominal kinematics become "
                    "exact)", ("grasp", "draw", "calibrate")),
     "pen stiffness": ("the 11 % error of the controller's nominal k_z (it gets the plant's)", ("draw",)),
     "lens": ("the lens distortion (pinhole cameras; the calibration's lens model zeroed)", ("grasp", "draw", "calibrate")),
-    "image sensor": ("shot and read noise and the capture-time jitter (the additive noise stays)", ("grasp", "draw")),
+    "image sensor": ("shot and read noise and the capture-time jitter (the additive noise stays)",
+                     ("grasp", "draw", "calibrate")),
     "F/T read": ("reading the 125 Hz-filtered F/T signal at the control instant (averaged over each sample "
                  "instead, on the sensor's own 30 Hz schedule)", ("draw",)),
     "grasp offset": ("the pen's offset from the nominal grasp when the drawing starts with it held", ("draw",)),
@@ -104,6 +105,16 @@ def ablation_calibration(name, calibration, true_calibration):
     return calibration
 
 
+def removal_label(name):
+    """How a run of ablation ``name`` reads in a sentence: ``without servo``, ``with the true
+    calibration``, ``with undistortion off``."""
+    if name == "calibration":
+        return "with the true calibration"
+    if name in CONTROLLER_ABLATIONS:
+        return f"with {name}"
+    return f"without {name}"
+
+
 def _job(spec):
     """One ablation run in a worker process: (name, kind, metrics or {"error": text})."""
     name, kind, scenario, calibration, out_dir = spec
@@ -112,10 +123,19 @@ def _job(spec):
             import json
             from pathlib import Path
             from .calibration import obtain_calibration
+            from ..calibration.io import load_corners_npz
+            from ..calibration.montecarlo import subset_comparison
+            from .report import calibration_spread_metrics
             obtain_calibration(scenario, out_dir)
-            metrics = json.loads((Path(out_dir) / "calibrate" / "metrics.json").read_text())
-            return name, kind, {k: metrics.get(k) for k in ("X_BC1_translation_error_mm", "X_BC1_rotation_error_deg",
-                                                             "X_C1C2_translation_error_mm", "rms_px")}
+            cal_dir = Path(out_dir) / "calibrate"
+            metrics = json.loads((cal_dir / "metrics.json").read_text())
+            out = {k: metrics.get(k) for k in ("X_BC1_translation_error_mm", "X_BC1_rotation_error_deg",
+                                               "X_C1C2_translation_error_mm", "rms_px")}
+            # Tables 3.1-3.4's spreads over images 1-8 / odd / even, with the calibration's lens model.
+            subsets = subset_comparison(load_corners_npz(cal_dir / "corners.npz"),
+                                        distortion=metrics.get("distortion_model", "none"))
+            out.update(calibration_spread_metrics(subsets))
+            return name, kind, out
         from ..diagrams.draw import DrawOptions
         from ..diagrams.grasp import GraspOptions
         from .task import run_draw, run_grasp
@@ -172,7 +192,7 @@ def run_imperfection_ablations(scenario, calibration, true_calibration, names=No
         for i, (name, kind, metrics) in enumerate(done):
             results[name][kind] = metrics
             if on_progress is not None:
-                on_progress(f"ablation {i + 1}/{len(specs)}: without {name}, {kind}"
+                on_progress(f"ablation {i + 1}/{len(specs)}: {removal_label(name)}, {kind}"
                             + (f": {metrics['error']}" if "error" in metrics else ""))
     finally:
         if workers > 1:
@@ -228,12 +248,12 @@ def explain_differences(figures, base, ablations, factor=2.0):
                 gap = math.log(ratio)
                 closed = gap - math.log(max(abs(effects[lowest]), 1e-12) / thesis)
                 row["explained"] = bool(closed >= 0.5 * gap)
-                row["text"] = (f"{ratio:.1f}x the thesis; without {lowest}: {_num(effects[lowest])}"
+                row["text"] = (f"{ratio:.1f}x the thesis; {removal_label(lowest)}: {_num(effects[lowest])}"
                                + ("" if row["explained"] else " (the rest of the gap: none of the modelled imperfections)"))
             else:
                 row["text"] = f"{ratio:.1f}x the thesis; no removal of a modelled imperfection lowers it"
         else:
-            largest = (f"; the largest effect of a modelled imperfection: without {row['cause']} "
+            largest = (f"; the largest effect of a modelled imperfection: {removal_label(row['cause'])} "
                        f"{_num(ours)} -> {_num(row['without'])}") if row["cause"] else ""
             row["text"] = (f"{1.0 / ratio:.1f}x smaller than the thesis: not from an imperfection we model"
                            f"{largest}; the thesis's own cause: {thesis_cause}")

@@ -41,6 +41,7 @@ __all__ = [
     "THESIS", "build_report", "run_report", "default_sections", "markdown_table", "calibration_rows", "grasp_rows",
     "draw_rows", "subset_tables_markdown", "tables_truth", "station_truth", "calibration_section", "grasp_section",
     "draw_section", "ensure_calibration", "subset_spread", "thesis_figures", "imperfections_section",
+    "calibration_spread_metrics", "thesis_calibration_spreads", "CALIBRATION_SPREAD_FIGURES",
 ]
 
 # ---------------------------------------------------------------------------------------------
@@ -211,6 +212,47 @@ def subset_spread(values_by_subset):
     return tuple(spread)
 
 
+#: Scalar calibration figures the ablations explain: (metric key, label, table, component slice,
+#: scale to the metric's unit).
+CALIBRATION_SPREAD_FIGURES = (
+    ("cal_cam_focal_spread_px", "Tables 3.1-3.2: spread of alpha, beta over images 1-8 / odd / even, larger camera (px)",
+     ("table_3_1", "table_3_2"), slice(0, 2), 1.0),
+    ("cal_cam_principal_point_spread_px", "Tables 3.1-3.2: spread of u0, v0, larger camera (px)",
+     ("table_3_1", "table_3_2"), slice(3, 5), 1.0),
+    ("cal_X_C1B_translation_spread_mm", "Table 3.3: spread of T_b^c1's translation, largest component (mm)",
+     ("table_3_3",), slice(0, 3), 1000.0),
+    ("cal_X_C1B_rotation_spread_deg", "Table 3.3: spread of T_b^c1's Euler angles, largest (deg)",
+     ("table_3_3",), slice(3, 6), 1.0),
+    ("cal_X_C1C2_translation_spread_mm", "Table 3.4: spread of T_c2^c1's translation, largest component (mm)",
+     ("table_3_4",), slice(0, 3), 1000.0),
+    ("cal_X_C1C2_rotation_spread_deg", "Table 3.4: spread of T_c2^c1's Euler angles, largest (deg)",
+     ("table_3_4",), slice(3, 6), 1.0),
+)
+_TABLE_KEYS = {"table_3_1": "cam1", "table_3_2": "cam2", "table_3_3": "T_b^c1", "table_3_4": "T_c2^c1"}
+
+
+def _largest_spread(values_by_table, tables, components, scale):
+    spreads = [subset_spread(values_by_table[t]) for t in tables]
+    if any(sp is None for sp in spreads):
+        return None
+    return float(max(np.max(np.abs(np.asarray(sp)[components])) for sp in spreads) * scale)
+
+
+def calibration_spread_metrics(subsets):
+    """The scalar spreads of :data:`CALIBRATION_SPREAD_FIGURES` of one
+    :func:`~vfdrake.calibration.montecarlo.subset_comparison` ({metric key: value or None})."""
+    values = {table: {name: _subset_values(subsets.get(name, {"error": "missing"}), key) for name in _SUBSETS}
+              for table, key in _TABLE_KEYS.items()}
+    return {key: _largest_spread(values, tables, components, scale)
+            for key, _, tables, components, scale in CALIBRATION_SPREAD_FIGURES}
+
+
+def thesis_calibration_spreads():
+    """The same spreads of the thesis's Tables 3.1-3.4."""
+    return {key: _largest_spread(THESIS, tables, components, scale)
+            for key, _, tables, components, scale in CALIBRATION_SPREAD_FIGURES}
+
+
 def calibration_rows(subsets, truth, montecarlo_metrics, sigma_px):
     """Side-by-side rows for Tables 3.1-3.4 and the chapter-4 Monte Carlo figures.
 
@@ -301,9 +343,10 @@ def calibration_section(out_dir, quick):
     ensure_calibration(out_dir, fresh=True)
     cal_dir = out_dir / "calibrate"
     observations = load_corners_npz(cal_dir / "corners.npz")
-    subsets = subset_comparison(observations)
-    truth = station_truth()
     cal_metrics = json.loads((cal_dir / "metrics.json").read_text())
+    # The subsets with the same lens model as the calibration itself (k1 on the thesis conditions).
+    subsets = subset_comparison(observations, distortion=cal_metrics.get("distortion_model", "none"))
+    truth = station_truth()
 
     sigmas = (0.05, 0.1, 0.5, 1.0) if quick else (0.05, 0.1, 0.2, 0.5, 1.0)
     trials = 2 if quick else THESIS["montecarlo_trials"]
@@ -534,15 +577,21 @@ def imperfections_section(out_dir, quick, runner=None):
     :func:`vfdrake.runs.ablation.run_imperfection_ablations` (tests)."""
     from ..scenario import load_scenario
     from ..station import build_station
+    from ..calibration.io import load_corners_npz
+    from ..calibration.montecarlo import subset_comparison
     from .ablation import (CONTROLLER_ABLATIONS, DRAW_FIGURES, GRASP_FIGURES, IMPERFECTION_GROUPS,
-                           explain_differences, run_imperfection_ablations)
+                           explain_differences, removal_label, run_imperfection_ablations)
     from .calibration import calibration_from_station
 
     out_dir = Path(out_dir)
     scenario = load_scenario(None)
     calibration = ensure_calibration(out_dir)
     base = {**(_section_metrics(out_dir, "grasp") or {}), **(_section_metrics(out_dir, "draw") or {})}
-    cal_base = _section_metrics(out_dir, "calibrate") or {}
+    cal_base = dict(_section_metrics(out_dir, "calibrate") or {})
+    corners = out_dir / "calibrate" / "corners.npz"
+    if corners.is_file():
+        cal_base.update(calibration_spread_metrics(subset_comparison(
+            load_corners_npz(corners), distortion=cal_base.get("distortion_model", "none"))))
     ablations, cal_ablations = {}, {}
     if not quick:
         truth = calibration_from_station(build_station(scenario, cameras=False))
@@ -555,8 +604,15 @@ def imperfections_section(out_dir, quick, runner=None):
             ablations[name] = {**runs.get("grasp", {}), **runs.get("draw", {})}
             if "calibrate" in runs:
                 cal_ablations[name] = runs["calibrate"]
-    figures = thesis_figures()
-    explained = explain_differences(figures, base, ablations)
+    thesis_spreads = thesis_calibration_spreads()
+    views = "the thesis's 8 lab views: how well 4 of them determine each parameter (Tables 3.1-3.4)"
+    figures = thesis_figures() + [(key, label, thesis_spreads[key], views)
+                                  for key, label, *_ in CALIBRATION_SPREAD_FIGURES]
+    spread_keys = [key for key, *_ in CALIBRATION_SPREAD_FIGURES]
+    base_all = {**base, **{k: cal_base.get(k) for k in spread_keys}}
+    ablations_all = {name: {**values, **{k: cal_ablations.get(name, {}).get(k) for k in spread_keys}}
+                     for name, values in ablations.items()}
+    explained = explain_differences(figures, base_all, ablations_all)
     md = ["The default scenario is the thesis's lab with a real lab's imperfections; each group is removed in "
           "turn (the plant made equal to the controller's model in that respect) and the grasp and the drawing "
           "are run again with the same seeds. Two rows change the controller instead: the true camera "
@@ -573,21 +629,26 @@ def imperfections_section(out_dir, quick, runner=None):
     keys = [k for k, _ in GRASP_FIGURES + DRAW_FIGURES]
     table = [["default (thesis conditions)"] + [_fmt(base.get(k)) for k in keys]]
     for name, values in ablations.items():
-        label = f"without {name}" if name in IMPERFECTION_GROUPS else name
+        label = removal_label(name)
         table.append([label] + [_fmt(values.get(k)) if "error" not in values else values["error"][:60] for k in keys])
     md.append(markdown_table(table, header=header))
     descriptions = {**IMPERFECTION_GROUPS, **CONTROLLER_ABLATIONS}
     md.append("\n".join(f"- **{name}**: {descriptions[name][0]}" for name in ablations) + "\n")
     if cal_ablations:
-        rows = [["default (thesis conditions)", _fmt(cal_base.get("X_BC1_translation_error_mm")),
-                 _fmt(cal_base.get("X_BC1_rotation_error_deg")), _fmt(cal_base.get("X_C1C2_translation_error_mm")),
-                 _fmt(cal_base.get("rms_px"))]]
-        rows += [[f"without {name}", _fmt(m.get("X_BC1_translation_error_mm")), _fmt(m.get("X_BC1_rotation_error_deg")),
-                  _fmt(m.get("X_C1C2_translation_error_mm")), _fmt(m.get("rms_px"))] for name, m in cal_ablations.items()]
-        md.append("**The rendered-image calibration without each imperfection that reaches it** (the thesis: "
-                  "pose errors below 1 cm and 1 deg, ch. 4)\n\n" + markdown_table(
+        cal_keys = ["X_BC1_translation_error_mm", "X_BC1_rotation_error_deg", "X_C1C2_translation_error_mm",
+                    "rms_px"] + spread_keys
+        rows = [["thesis (Tables 3.1-3.4; ch. 4: below 1 cm, 1 deg)", "< 10", "< 1", "< 10", "n/a"]
+                + [_fmt(thesis_spreads[k]) for k in spread_keys]]
+        rows.append(["default (thesis conditions)"] + [_fmt(cal_base.get(k)) for k in cal_keys])
+        rows += [[removal_label(name)] + [_fmt(m.get(k)) if "error" not in m else m["error"][:40] for k in cal_keys]
+                 for name, m in cal_ablations.items()]
+        md.append("**The rendered-image calibration without each imperfection that reaches it**, with the "
+                  "spreads of Tables 3.1-3.4 (largest component, over images 1-8 / odd / even, each subset "
+                  "calibrated with the same lens model)\n\n" + markdown_table(
                       rows, header=("calibration", "X_BC1 error (mm)", "X_BC1 error (deg)", "X_C1C2 error (mm)",
-                                    "RMS (px)")))
+                                    "RMS (px)", "alpha, beta spread (px)", "u0, v0 spread (px)",
+                                    "T_b^c1 t spread (mm)", "T_b^c1 angle spread (deg)", "T_c2^c1 t spread (mm)",
+                                    "T_c2^c1 angle spread (deg)")))
     md.append("**Figures beyond 2x of the thesis, and their measured cause**\n\n" + "\n".join(
         f"- {r['label']}: ours {_fmt(r['ours'])}, thesis {_fmt(r['thesis'])}: {r['text']}" for r in explained) + "\n")
     thesis_rows = [(f"{r['label']}: ours against the thesis", _fmt(r["thesis"]), _fmt(r["ours"]),
