@@ -89,3 +89,16 @@ def test_a_figure_above_the_thesis_that_no_removal_lowers_says_so():
     rows = explain_differences(FIGURES[:1], {"a": 10.0}, {"servo": {"a": 11.0}, "lens": {"a": 10.5}})
     assert rows[0]["differs"] and not rows[0]["explained"] and rows[0]["cause"] == "servo"
     assert "no removal of a modelled imperfection lowers it" in rows[0]["text"]
+
+
+def test_a_figure_below_the_thesis_is_explained_by_the_run_that_adds_the_thesis_cause():
+    # ours 0.1 against the thesis's 1.0 (10x below); adding the thesis's own cause gives 0.6:
+    # log gap ln 10, what remains |ln 0.6|: 78 % closed -> explained.
+    rows = explain_differences(FIGURES[1:2], {"b": 0.1},
+                               {"servo": {"b": 0.09}, "thesis end-point error": {"b": 0.6}})
+    b = rows[0]
+    assert b["explained"] and b["cause"] == "thesis end-point error" and b["without"] == 0.6
+    assert "with the thesis's 1.7 px end-point error added: 0.6" in b["text"] and "78 %" in b["text"], b["text"]
+    # A run that moves it only a little toward the thesis does not explain it.
+    rows = explain_differences(FIGURES[1:2], {"b": 0.1}, {"thesis end-point error": {"b": 0.2}})
+    assert not rows[0]["explained"] and "not from an imperfection we model" in rows[0]["text"]

@@ -72,3 +72,12 @@ def test_configuration_errors():
         GraspReference(np.column_stack([OBJECT_XY, np.ones(5)]), GRIPPER_XY)
     with pytest.raises(ValueError, match="K for each"):
         GraspReference(OBJECT_XY, GRIPPER_XY, method="pose")
+
+
+def test_an_injected_specification_error_moves_every_point_by_its_length():
+    exact, _ = evaluate(GraspReference(OBJECT_XY, GRIPPER_XY), image_points(OBJECT_XY))
+    y_r, valid = evaluate(GraspReference(OBJECT_XY, GRIPPER_XY, specification_error_px=1.7), image_points(OBJECT_XY))
+    assert valid.tolist() == [1.0, 1.0]
+    np.testing.assert_allclose(np.linalg.norm(y_r - exact, axis=-1), 1.7, atol=1e-9)
+    again, _ = evaluate(GraspReference(OBJECT_XY, GRIPPER_XY, specification_error_px=1.7), image_points(OBJECT_XY))
+    np.testing.assert_array_equal(again, y_r)

@@ -49,6 +49,9 @@ class GraspOptions:
     #: Undistort the images' features with the calibration's lens model (``dist1``, ``dist2``);
     #: False ignores it (the ablation that shows the undistortion matters).
     undistort: bool = True
+    #: An injected end-point specification error, px on every y_r point (0: none); the report's
+    #: measure of the thesis's own grasp-error cause (its ~1.7-2 px, sec. 3.2).
+    specification_error_px: float = 0.0
 
 
 @dc.dataclass
@@ -135,7 +138,8 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
         model_xy, gripper_O, num_cameras=2, K=[calibration["K1"], calibration["K2"]], method="stereo",
         X_BC=[calibration["X_BC1"], calibration["X_BC2"]], normal_prior_W=[0.0, 0.0, 1.0],
         kinematics=station.kinematics, robot_points_G=gripper_dots_G(),
-        refine_camera_above_px=options.refine_camera_above_px))
+        refine_camera_above_px=options.refine_camera_above_px,
+        specification_error_px=options.specification_error_px))
     reference.set_name("grasp_reference")
     n = len(gripper_dots_G())
     from ..vision.kalman import KalmanParameters

@@ -47,7 +47,14 @@ CONTROLLER_ABLATIONS = {
     "calibration": ("the rendered-image calibration (the true camera parameters instead)", ("grasp", "draw")),
     "undistortion off": ("the controller's undistortion (the lens stays; tracker, IBVS, triangulation and "
                          "detections use the distorted pixels)", ("grasp", "draw")),
+    "thesis end-point error": ("an error added, not removed: a constant 1.7 px on every grasp end point y_r in "
+                               "a seeded direction (the thesis's own cause of its grasp error, 'image-space "
+                               "errors of almost 2 px' in the specification, sec. 3.2)", ("grasp",)),
 }
+
+#: The injected end-point specification error of the ``thesis end-point error`` run, px (the
+#: thesis's mean image error at convergence, sec. 3.2).
+THESIS_SPECIFICATION_ERROR_PX = 1.7
 
 #: Figures of each run the ablations report: (metric key, label).
 GRASP_FIGURES = (("grasp_image_error_px", "grasp image error (px)"),
@@ -110,6 +117,8 @@ def removal_label(name):
     calibration``, ``with undistortion off``."""
     if name == "calibration":
         return "with the true calibration"
+    if name == "thesis end-point error":
+        return "with the thesis's 1.7 px end-point error added"
     if name in CONTROLLER_ABLATIONS:
         return f"with {name}"
     return f"without {name}"
@@ -141,7 +150,9 @@ def _job(spec):
         from .task import run_draw, run_grasp
         undistort = name != "undistortion off"
         if kind == "grasp":
-            run = run_grasp(scenario, calibration, sim_seconds=40.0, options=GraspOptions(undistort=undistort),
+            error_px = THESIS_SPECIFICATION_ERROR_PX if name == "thesis end-point error" else 0.0
+            run = run_grasp(scenario, calibration, sim_seconds=40.0,
+                            options=GraspOptions(undistort=undistort, specification_error_px=error_px),
                             progress=lambda *a, **k: None)
             keys = [k for k, _ in GRASP_FIGURES] + ["grasp_success", "grasp_phase"]
         else:
@@ -218,9 +229,10 @@ def explain_differences(figures, base, ablations, factor=2.0):
         One per figure: ``key``, ``label``, ``thesis``, ``ours``, ``ratio`` (ours / thesis),
         ``differs`` (beyond ``factor`` either way), ``cause`` (ours above the thesis: the ablation
         whose run lowers the figure most; otherwise the one that moves it furthest; None without
-        ablation runs), ``without`` (the figure in that run), ``explained`` (ours above the thesis and that removal closes at least half of the
-        gap on a log scale; always False when ours is below the thesis: removing an imperfection
-        cannot explain doing better) and ``text`` (one line for the report).
+        ablation runs), ``without`` (the figure in that run), ``explained`` (that run closes at
+        least half of the gap on a log scale: ours above the thesis, a removal that lowers it; ours
+        below, a run that adds the thesis's own cause, e.g. ``thesis end-point error``) and
+        ``text`` (one line for the report).
     """
     rows = []
     for key, label, thesis, thesis_cause in figures:
@@ -253,10 +265,22 @@ def explain_differences(figures, base, ablations, factor=2.0):
             else:
                 row["text"] = f"{ratio:.1f}x the thesis; no removal of a modelled imperfection lowers it"
         else:
-            largest = (f"; the largest effect of a modelled imperfection: {removal_label(row['cause'])} "
-                       f"{_num(ours)} -> {_num(row['without'])}") if row["cause"] else ""
-            row["text"] = (f"{1.0 / ratio:.1f}x smaller than the thesis: not from an imperfection we model"
-                           f"{largest}; the thesis's own cause: {thesis_cause}")
+            # Below the thesis: removing an imperfection cannot explain it; a run that adds the
+            # thesis's own cause can (the one that comes closest to the thesis's figure).
+            closest = min(effects, key=lambda n: abs(math.log(max(abs(effects[n]), 1e-12) / thesis))) \
+                if effects else None
+            gap = -math.log(ratio)
+            closed = gap - abs(math.log(max(abs(effects[closest]), 1e-12) / thesis)) if closest else 0.0
+            if closest is not None and effects[closest] > ours and closed >= 0.5 * gap:
+                row["cause"], row["without"], row["explained"] = closest, effects[closest], True
+                row["text"] = (f"{1.0 / ratio:.1f}x smaller than the thesis; {removal_label(closest)}: "
+                               f"{_num(effects[closest])} (measured: the thesis's own cause, {thesis_cause}, closes "
+                               f"{closed / gap * 100:.0f} % of the gap on a log scale)")
+            else:
+                largest = (f"; the largest effect of a modelled imperfection: {removal_label(row['cause'])} "
+                           f"{_num(ours)} -> {_num(row['without'])}") if row["cause"] else ""
+                row["text"] = (f"{1.0 / ratio:.1f}x smaller than the thesis: not from an imperfection we model"
+                               f"{largest}; the thesis's own cause: {thesis_cause}")
         rows.append(row)
     return rows
 

@@ -615,8 +615,9 @@ def imperfections_section(out_dir, quick, runner=None):
     explained = explain_differences(figures, base_all, ablations_all)
     md = ["The default scenario is the thesis's lab with a real lab's imperfections; each group is removed in "
           "turn (the plant made equal to the controller's model in that respect) and the grasp and the drawing "
-          "are run again with the same seeds. Two rows change the controller instead: the true camera "
-          "parameters for the rendered-image calibration, and the undistortion switched off.\n"]
+          "are run again with the same seeds. Three rows change the controller instead: the true camera "
+          "parameters for the rendered-image calibration, the undistortion switched off, and the thesis's own "
+          "cause of its grasp error added (a 1.7 px error on the grasp's end point).\n"]
     md.append(f"The default's imperfections as the drawing run measured them: servo transport delay "
               f"{_fmt(base.get('servo_delay_s'))} s, largest tool position difference between plant and controller "
               f"model {_fmt(base.get('kinematic_error_max_mm'))} mm, controller k_z "

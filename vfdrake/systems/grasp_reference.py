@@ -58,6 +58,12 @@ class GraspReference(LeafSystem):
         Intrinsics per camera; required for ``method="pose"``.
     dist : sequence of distortion tuples, optional
         Radial distortion (k1, k2) per camera for ``method="pose"``.
+    specification_error_px : float
+        Length of an injected constant error on every y_r point, px (default 0: none); used by
+        the report to measure how much of the thesis's grasp error its end-point specification
+        explains.
+    specification_error_seed : int
+        Seed of the error's directions.
     method : {"homography", "pose", "stereo"}, optional
         "homography": the thesis's planar method (gripper points must have z = 0);
         "pose": object pose from the homography and K, then projection of 3-D gripper points;
@@ -85,8 +91,16 @@ class GraspReference(LeafSystem):
 
     def __init__(self, object_model_points, gripper_model_points, num_cameras=2, K=None, dist=None,
                  method=None, X_BC=None, normal_prior_W=None, kinematics=None, robot_points_G=None,
-                 refine_camera_above_px=1.0):
+                 refine_camera_above_px=1.0, specification_error_px=0.0, specification_error_seed=0):
         super().__init__()
+        # An injected end-point specification error (the thesis's grasp error came mostly from
+        # "image-space errors of almost 2 px" in y_r, sec. 3.2): a fixed offset of this length in
+        # a seeded random direction for each point in each camera; 0: none (the default).
+        self._specification_error = None
+        if float(specification_error_px) > 0.0:
+            rng = np.random.default_rng(int(specification_error_seed))
+            angles = rng.uniform(0.0, 2.0 * np.pi, (int(num_cameras), len(gripper_model_points)))
+            self._specification_error = float(specification_error_px) * np.stack([np.cos(angles), np.sin(angles)], -1)
         model = np.asarray(object_model_points, dtype=float)
         if model.ndim != 2 or model.shape[1] not in (2, 3) or model.shape[0] < 4:
             raise ValueError(f"object_model_points must have shape (N >= 4, 2 or 3), got {model.shape}")
@@ -192,6 +206,8 @@ class GraspReference(LeafSystem):
         result = self.compute(positions, valid, robot, q)
         if len(result) == 2:
             result = (*result, np.zeros(self._C))
+        if self._specification_error is not None:
+            result = (result[0] + self._specification_error, *result[1:])
         value.set_value(result)
 
     def specify(self, context):
