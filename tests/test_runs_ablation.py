@@ -99,6 +99,12 @@ def test_a_figure_below_the_thesis_is_explained_by_the_run_that_adds_the_thesis_
     b = rows[0]
     assert b["explained"] and b["cause"] == "thesis end-point error" and b["without"] == 0.6
     assert "with the thesis's 1.7 px end-point error added: 0.6" in b["text"] and "78 %" in b["text"], b["text"]
+    assert "the thesis's own cause, measured: thesis cause b" in b["text"], b["text"]
+    # One of our own ablations that closes the gap (our method's part in doing better) is named,
+    # and the thesis's cause is then said to be not modelled.
+    rows = explain_differences(FIGURES[1:2], {"b": 0.1}, {"undistortion off": {"b": 0.5}})
+    assert rows[0]["explained"] and "with undistortion off: 0.5" in rows[0]["text"]
+    assert "not modelled: thesis cause b" in rows[0]["text"], rows[0]["text"]
     # A run that moves it only a little toward the thesis does not explain it.
     rows = explain_differences(FIGURES[1:2], {"b": 0.1}, {"thesis end-point error": {"b": 0.2}})
     assert not rows[0]["explained"] and "not from an imperfection we model" in rows[0]["text"]

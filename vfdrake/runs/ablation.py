@@ -52,6 +52,9 @@ CONTROLLER_ABLATIONS = {
                                "errors of almost 2 px' in the specification, sec. 3.2)", ("grasp",)),
 }
 
+#: Runs that add the thesis's own cause of a figure instead of removing one of ours.
+ADDED_CAUSES = ("thesis end-point error",)
+
 #: The injected end-point specification error of the ``thesis end-point error`` run, px (the
 #: thesis's mean image error at convergence, sec. 3.2).
 THESIS_SPECIFICATION_ERROR_PX = 1.7
@@ -273,9 +276,11 @@ def explain_differences(figures, base, ablations, factor=2.0):
             closed = gap - abs(math.log(max(abs(effects[closest]), 1e-12) / thesis)) if closest else 0.0
             if closest is not None and effects[closest] > ours and closed >= 0.5 * gap:
                 row["cause"], row["without"], row["explained"] = closest, effects[closest], True
+                own = (f"the thesis's own cause, measured: {thesis_cause}" if closest in ADDED_CAUSES else
+                       f"the thesis's own cause, not modelled: {thesis_cause}")
                 row["text"] = (f"{1.0 / ratio:.1f}x smaller than the thesis; {removal_label(closest)}: "
-                               f"{_num(effects[closest])} (measured: the thesis's own cause, {thesis_cause}, closes "
-                               f"{closed / gap * 100:.0f} % of the gap on a log scale)")
+                               f"{_num(effects[closest])} (closes {closed / gap * 100:.0f} % of the gap on a log "
+                               f"scale); {own}")
             else:
                 largest = (f"; the largest effect of a modelled imperfection: {removal_label(row['cause'])} "
                            f"{_num(ours)} -> {_num(row['without'])}") if row["cause"] else ""
