@@ -13,7 +13,7 @@ from vfdrake.calibration.pipeline import make_synthetic_dataset, synthetic_targe
 from vfdrake.camera import project_points
 from vfdrake.geometry import invert_pose, transform_points
 
-SHARED_IMAGES = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv_stereo"
+REAL_IMAGES = Path(__file__).resolve().parent / "data" / "opencv_stereo"  # OpenCV sample photographs
 
 
 @pytest.fixture(scope="module")
@@ -102,9 +102,8 @@ def test_robot_motion_fixes_random_half_turns_in_both_cameras():
     assert choice[0, 3] == 1 and choice[1, 6] == 1 and choice.sum() == 2
 
 
-@pytest.mark.skipif(not SHARED_IMAGES.is_dir(), reason=f"shared real images not found at {SHARED_IMAGES}")
 def test_real_photograph_corners():
-    image = cv2.imread(str(SHARED_IMAGES / "cam1" / "left01.jpg"), cv2.IMREAD_GRAYSCALE)
+    image = cv2.imread(str(REAL_IMAGES / "cam1" / "left01.jpg"), cv2.IMREAD_GRAYSCALE)
     corners = detect_chessboard_corners(image, (9, 6))
     assert corners is not None and corners.shape == (54, 2)
     grid = corners.reshape(6, 9, 2)

@@ -10,7 +10,7 @@ from vfdrake.calibration.observations import CalibrationError
 from vfdrake.calibration.opencv_reference import opencv_calibrate_camera
 from vfdrake.calibration.pipeline import calibrate, compare_with_truth, make_synthetic_dataset
 
-SHARED_IMAGES = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv_stereo"
+REAL_IMAGES = Path(__file__).resolve().parent / "data" / "opencv_stereo"  # OpenCV sample photographs
 ISSUE_KEYS = [f"cam{k}_{m}" for k in (1, 2) for m in ("alpha_rel_error_pct", "beta_rel_error_pct",
                                                        "gamma_abs_error", "principal_point_error_px")] + [
     f"{p}_{m}" for p in ("X_BC1", "X_C1C2", "X_GT") for m in ("translation_error_mm", "rotation_error_deg")]
@@ -105,9 +105,7 @@ def test_truth_as_dict_and_bad_setup():
 
 @pytest.fixture(scope="module")
 def real_observations():
-    if not SHARED_IMAGES.is_dir():
-        pytest.skip(f"shared real images not found at {SHARED_IMAGES}")
-    observations, report = load_image_folder(SHARED_IMAGES, (9, 6), 1.0)
+    observations, report = load_image_folder(REAL_IMAGES, (9, 6), 1.0)
     return observations
 
 
