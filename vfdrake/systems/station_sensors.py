@@ -7,6 +7,8 @@ rate), never at the 1 kHz plant rate.
 """
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -19,6 +21,21 @@ from ..vision.image_noise import add_image_noise
 from ..vision.lens import apply_lens, lens_remap
 
 __all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
+
+
+@functools.lru_cache(maxsize=4096)
+def _jitter_slot(seed, camera_index, frame, jitter_s, bound_s, resolution_s, slots, nominal_s):
+    """Frame ``frame``'s capture jitter rounded to ``resolution_s`` (an int slot): a truncated
+    normal seeded by (seed, camera, frame), never before t = 0. Memoized: every slot event of a
+    frame asks for it (up to 2 slots + 1 times per frame)."""
+    rng = np.random.default_rng([seed, camera_index, frame, 3])
+    delta = jitter_s * rng.standard_normal()
+    while abs(delta) > bound_s:                            # truncated normal
+        delta = jitter_s * rng.standard_normal()
+    slot = int(np.clip(round(delta / resolution_s), -slots, slots))
+    if nominal_s + slot * resolution_s < -1e-12:           # no capture before t = 0
+        slot = int(np.ceil(-nominal_s / resolution_s - 1e-9))
+    return slot
 
 
 class CameraCapture(LeafSystem):
@@ -111,7 +128,6 @@ class CameraCapture(LeafSystem):
         self._resolution = float(jitter_resolution_s)
         self._jitter_bound = min(3.0 * self._jitter, 0.45 * self._frame_period)
         self._slots = int(np.floor(self._jitter_bound / self._resolution + 1e-9)) if self._jitter > 0 else 0
-        self._slot_cache = {}
         # Frames captured but possibly not yet delivered: enough for the latency plus one.
         capture_period = self._frame_period if self._jitter > 0 else self._period
         self._depth = int(np.ceil(self._latency / capture_period)) + 2
@@ -153,21 +169,10 @@ class CameraCapture(LeafSystem):
 
     def jitter_slot(self, frame):
         """The rounded jitter of ``frame`` in units of ``jitter_resolution_s`` (an int in
-        [-slots, slots]; its capture is at ``t_frame + slot * resolution`` >= 0)."""
-        slot = self._slot_cache.get(frame)
-        if slot is None:
-            rng = np.random.default_rng([self._seed, self._camera_index, int(frame), 3])
-            delta = self._jitter * rng.standard_normal()
-            while abs(delta) > self._jitter_bound:            # truncated normal
-                delta = self._jitter * rng.standard_normal()
-            slot = int(np.clip(round(delta / self._resolution), -self._slots, self._slots))
-            nominal = self._frame_offset + frame * self._frame_period
-            if nominal + slot * self._resolution < -1e-12:     # no capture before t = 0
-                slot = int(np.ceil(-nominal / self._resolution - 1e-9))
-            if len(self._slot_cache) > 4096:
-                self._slot_cache.clear()
-            self._slot_cache[frame] = slot
-        return slot
+        [-slots, slots]; its capture is at ``t_frame + slot * resolution`` >= 0): a pure function
+        of (seed, camera, frame), so nothing of it is state."""
+        return _jitter_slot(self._seed, self._camera_index, int(frame), self._jitter, self._jitter_bound,
+                            self._resolution, self._slots, self._frame_offset + int(frame) * self._frame_period)
 
     def capture_time_of(self, frame):
         """Capture time of frame ``frame`` of the camera's own schedule, s (with its jitter)."""
