@@ -108,3 +108,27 @@ def test_a_figure_below_the_thesis_is_explained_by_the_run_that_adds_the_thesis_
     # A run that moves it only a little toward the thesis does not explain it.
     rows = explain_differences(FIGURES[1:2], {"b": 0.1}, {"thesis end-point error": {"b": 0.2}})
     assert not rows[0]["explained"] and "not from an imperfection we model" in rows[0]["text"]
+
+
+def test_a_single_run_beyond_2x_is_weighed_against_its_noise_draws():
+    # This run 0.1 against the thesis's 1.0 (10x below); the same lab with other noise seeds
+    # gives 0.5, 0.6, 0.7: the median with this run, 0.55, is within 2x -> the draw explains it.
+    rows = explain_differences(FIGURES[1:2], {"b": 0.1}, {"servo": {"b": 0.09}}, spread={"b": [0.5, 0.6, 0.7]})
+    b = rows[0]
+    assert b["explained"] and b["cause"] == "noise draw" and b["without"] == 0.55, b
+    assert "median 0.55" in b["text"] and "within 2x" in b["text"], b["text"]
+    # Draws that stay far below the thesis leave it unexplained and are quoted.
+    rows = explain_differences(FIGURES[1:2], {"b": 0.1}, {"servo": {"b": 0.09}}, spread={"b": [0.12, 0.2]})
+    assert not rows[0]["explained"] and "0.1 to 0.2, median 0.12" in rows[0]["text"], rows[0]["text"]
+    # A figure within 2x is left alone.
+    rows = explain_differences(FIGURES[1:2], {"b": 0.8}, {}, spread={"b": [0.01]})
+    assert not rows[0]["differs"] and rows[0]["text"] == "within 2x of the thesis"
+
+
+def test_mean_of_draws_averages_sizes_and_needs_every_draw_to_succeed():
+    from vfdrake.runs.ablation import mean_of_draws
+    draws = [{"x": 1.0, "y": -3.0, "grasp_success": True, "grasp_phase": "done"},
+             {"x": 3.0, "y": 1.0, "grasp_success": False, "grasp_phase": "failed"}]
+    out = mean_of_draws(draws, ["x", "y", "grasp_success", "grasp_phase"])
+    assert out["x"] == 2.0 and out["y"] == 2.0 and out["x_draws"] == [1.0, 3.0], out
+    assert out["grasp_success"] is False and out["grasp_phase"] == "done"

@@ -111,9 +111,11 @@ def test_the_imperfection_section_names_the_measured_cause_of_each_difference(tm
         (tmp_path / name).mkdir()
         (tmp_path / name / "metrics.json").write_text(json.dumps(values))
 
-    def runner(scenario, calibration, truth, kinds, workers, out_dir, on_progress):
-        assert "dist1" in calibration and "calibrate" in kinds
-        return {"servo": {"grasp": {"grasp_position_error_x_mm": 0.19}, "draw": {"force_overshoot_N": 0.5}},
+    def runner(scenario, calibration, truth, kinds, workers, out_dir, on_progress, noise_seeds):
+        assert "dist1" in calibration and "calibrate" in kinds and len(noise_seeds) == 4
+        return {"noise seed 1": {"draw": {"plane_slope_error_deg": 0.09, "force_overshoot_N": 2.1}},
+                "noise seed 2": {"draw": {"plane_slope_error_deg": 0.12, "force_overshoot_N": 1.9}},
+                "servo": {"grasp": {"grasp_position_error_x_mm": 0.19}, "draw": {"force_overshoot_N": 0.5}},
                 "lens": {"grasp": {"grasp_position_error_x_mm": 0.1}, "draw": {"force_overshoot_N": 1.9},
                          "calibrate": {"X_BC1_translation_error_mm": 7.5, "rms_px": 0.19,
                                        "cal_X_C1B_translation_spread_mm": 40.0}}}
@@ -134,6 +136,10 @@ def test_the_imperfection_section_names_the_measured_cause_of_each_difference(tm
     assert rows["Table 3.3: spread of T_b^c1's translation, largest component (mm): ours against the thesis"][3] \
         == "not measured"
     assert "| without lens | 7.5 |" in text and "T_b^c1 t spread (mm)" in text
+    # The noise draws are rows of their own, not ablations; the slope (0.1 here, 0.09 and 0.12 in
+    # the draws, median 0.1 against the thesis's 0.18) is within 2x and needs no cause.
+    assert "| default, noise seed 1 |" in text and "noise seed 1" not in result["metrics"]["ablations"]
+    assert figures["plane_slope_error_deg"]["differs"] is False
     quick = report.imperfections_section(tmp_path, quick=True)
     assert "no ablation was run" in quick["markdown"]
     assert "cause not measured (--quick)" in dict((r[0], r[3]) for r in quick["thesis_rows"])[

@@ -52,6 +52,8 @@ class GraspOptions:
     #: An injected end-point specification error, px on every y_r point (0: none); the report's
     #: measure of the thesis's own grasp-error cause (its ~1.7-2 px, sec. 3.2).
     specification_error_px: float = 0.0
+    #: Seed of that error's directions (one per point and camera).
+    specification_error_seed: int = 0
 
 
 @dc.dataclass
@@ -139,7 +141,8 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
         X_BC=[calibration["X_BC1"], calibration["X_BC2"]], normal_prior_W=[0.0, 0.0, 1.0],
         kinematics=station.kinematics, robot_points_G=gripper_dots_G(),
         refine_camera_above_px=options.refine_camera_above_px,
-        specification_error_px=options.specification_error_px))
+        specification_error_px=options.specification_error_px,
+        specification_error_seed=options.specification_error_seed))
     reference.set_name("grasp_reference")
     n = len(gripper_dots_G())
     from ..vision.kalman import KalmanParameters

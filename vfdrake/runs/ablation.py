@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["IMPERFECTION_GROUPS", "CONTROLLER_ABLATIONS", "without_imperfection", "ablation_calibration",
-           "run_imperfection_ablations", "explain_differences", "removal_label", "GRASP_FIGURES", "DRAW_FIGURES"]
+           "run_imperfection_ablations", "explain_differences", "removal_label", "GRASP_FIGURES", "DRAW_FIGURES", "mean_of_draws", "with_seed",
+           "NOISE_DRAW", "THESIS_SPECIFICATION_SEEDS"]
 
 #: Groups of the station's imperfections: name -> (what is removed, the runs it affects).
 IMPERFECTION_GROUPS = {
@@ -49,7 +50,9 @@ CONTROLLER_ABLATIONS = {
                          "detections use the distorted pixels)", ("grasp", "draw")),
     "thesis end-point error": ("an error added, not removed: a constant 1.7 px on every grasp end point y_r in "
                                "a seeded direction (the thesis's own cause of its grasp error, 'image-space "
-                               "errors of almost 2 px' in the specification, sec. 3.2)", ("grasp",)),
+                               "errors of almost 2 px' in the specification, sec. 3.2); each figure is the mean "
+                               "of its size over 3 seeds of the directions (one draw's split among the axes is "
+                               "that draw's direction)", ("grasp",)),
 }
 
 #: Runs that add the thesis's own cause of a figure instead of removing one of ours.
@@ -58,6 +61,15 @@ ADDED_CAUSES = ("thesis end-point error",)
 #: The injected end-point specification error of the ``thesis end-point error`` run, px (the
 #: thesis's mean image error at convergence, sec. 3.2).
 THESIS_SPECIFICATION_ERROR_PX = 1.7
+
+#: Seeds of the injected error's directions; the ``thesis end-point error`` figures are the mean
+#: of their sizes over these draws (the thesis's object-frame axes and the direction of its error
+#: are not given, so one direction would decide which axis gets the error).
+THESIS_SPECIFICATION_SEEDS = (0, 1, 2)
+
+#: Prefix of the noise-draw runs: the default scenario with another ``seed`` (the sensors' noise,
+#: jitter and faults only; the plant's imperfections are the scenario's own numbers).
+NOISE_DRAW = "noise seed"
 
 #: Figures of each run the ablations report: (metric key, label).
 GRASP_FIGURES = (("grasp_image_error_px", "grasp image error (px)"),
@@ -122,7 +134,7 @@ def removal_label(name):
         return "with the true calibration"
     if name == "thesis end-point error":
         return "with the thesis's 1.7 px end-point error added"
-    if name in CONTROLLER_ABLATIONS:
+    if name in CONTROLLER_ABLATIONS or name.startswith(NOISE_DRAW):
         return f"with {name}"
     return f"without {name}"
 
@@ -153,11 +165,15 @@ def _job(spec):
         from .task import run_draw, run_grasp
         undistort = name != "undistortion off"
         if kind == "grasp":
-            error_px = THESIS_SPECIFICATION_ERROR_PX if name == "thesis end-point error" else 0.0
-            run = run_grasp(scenario, calibration, sim_seconds=40.0,
-                            options=GraspOptions(undistort=undistort, specification_error_px=error_px),
-                            progress=lambda *a, **k: None)
             keys = [k for k, _ in GRASP_FIGURES] + ["grasp_success", "grasp_phase"]
+            if name == "thesis end-point error":
+                draws = [run_grasp(scenario, calibration, sim_seconds=40.0, progress=lambda *a, **k: None,
+                                   options=GraspOptions(specification_error_px=THESIS_SPECIFICATION_ERROR_PX,
+                                                        specification_error_seed=seed)).metrics
+                         for seed in THESIS_SPECIFICATION_SEEDS]
+                return name, kind, mean_of_draws(draws, keys)
+            run = run_grasp(scenario, calibration, sim_seconds=40.0, options=GraspOptions(undistort=undistort),
+                            progress=lambda *a, **k: None)
         else:
             run = run_draw(scenario, calibration, options=DrawOptions(undistort=undistort),
                            progress=lambda *a, **k: None)
@@ -167,8 +183,37 @@ def _job(spec):
         return name, kind, {"error": f"{type(error).__name__}: {error}"}
 
 
+def mean_of_draws(draws, keys):
+    """One run's metrics from several draws: each numeric figure the mean of its size (the
+    draws' values in ``<key>_draws``), ``grasp_success`` true only when every draw succeeded,
+    other keys from the first draw.
+
+    Parameters
+    ----------
+    draws : sequence of dict
+        The draws' metrics.
+    keys : sequence of str
+    """
+    out = {}
+    for key in keys:
+        values = [d.get(key) for d in draws]
+        if key == "grasp_success":
+            out[key] = all(bool(v) for v in values)
+        elif all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in values):
+            out[key] = float(np.mean(np.abs(values)))
+            out[f"{key}_draws"] = [float(v) for v in values]
+        else:
+            out[key] = values[0]
+    return out
+
+
+def with_seed(scenario, seed):
+    """The scenario with another noise ``seed`` (sensor noise, jitter, faults; nothing else)."""
+    return dc.replace(scenario, seed=int(seed))
+
+
 def run_imperfection_ablations(scenario, calibration, true_calibration, names=None, kinds=("grasp", "draw"),
-                               workers=2, out_dir=None, on_progress=None):
+                               workers=2, out_dir=None, on_progress=None, noise_seeds=()):
     """Run each ablation's affected runs; ``{name: {"grasp": metrics, "draw": metrics, ...}}``.
 
     Parameters
@@ -184,6 +229,10 @@ def run_imperfection_ablations(scenario, calibration, true_calibration, names=No
         the ablated scenario, into ``out_dir/<name>/``; needs ``out_dir``).
     workers : int
         Worker processes ("spawn": Drake is not fork-safe); 1 runs in this process.
+    noise_seeds : sequence of int
+        Extra drawing runs of the unchanged scenario with these noise seeds (:func:`with_seed`),
+        in the same pool: ``results["noise seed <k>"]["draw"]``; the run-to-run spread that
+        :func:`explain_differences` weighs a single run's figure against.
     """
     groups = {**IMPERFECTION_GROUPS, **CONTROLLER_ABLATIONS}
     names = list(groups) if names is None else list(names)
@@ -196,7 +245,10 @@ def run_imperfection_ablations(scenario, calibration, true_calibration, names=No
             sub = None if out_dir is None else str(Path(out_dir) / name.replace(" ", "_").replace("/", ""))
             specs.append((name, kind, without_imperfection(scenario, name),
                           ablation_calibration(name, calibration, true_calibration), sub))
+    for seed in noise_seeds:
+        specs.append((f"{NOISE_DRAW} {int(seed)}", "draw", with_seed(scenario, seed), calibration, None))
     results = {name: {} for name in names}
+    results.update({f"{NOISE_DRAW} {int(seed)}": {} for seed in noise_seeds})
     if workers <= 1:
         done = map(_job, specs)
     else:
@@ -214,7 +266,7 @@ def run_imperfection_ablations(scenario, calibration, true_calibration, names=No
     return results
 
 
-def explain_differences(figures, base, ablations, factor=2.0):
+def explain_differences(figures, base, ablations, factor=2.0, spread=None):
     """For each figure that differs from the thesis by more than ``factor``, its measured cause.
 
     Parameters
@@ -225,6 +277,11 @@ def explain_differences(figures, base, ablations, factor=2.0):
     ablations : dict
         {ablation name: {metric key: value}} (the runs' metrics merged per ablation).
     factor : float
+    spread : dict, optional
+        {metric key: [the figure in other noise draws of the same scenario]}: a figure beyond
+        ``factor`` in this run whose median over this run and the draws is within ``factor`` of
+        the thesis is explained by the draw (``cause`` "noise draw"); otherwise the spread is
+        quoted in the text.
 
     Returns
     -------
@@ -286,6 +343,19 @@ def explain_differences(figures, base, ablations, factor=2.0):
                            f"{_num(ours)} -> {_num(row['without'])}") if row["cause"] else ""
                 row["text"] = (f"{1.0 / ratio:.1f}x smaller than the thesis: not from an imperfection we model"
                                f"{largest}; the thesis's own cause: {thesis_cause}")
+        draws = [v for v in (spread or {}).get(key, []) if v is not None and np.isfinite(v)]
+        if row["differs"] and draws:
+            values = np.abs([ours] + draws)
+            median = float(np.median(values))
+            within = 1.0 / factor <= median / thesis <= factor
+            text = (f"over this run and {len(draws)} other noise seeds of the same lab {_num(values.min())} to "
+                    f"{_num(values.max())}, median {_num(median)}")
+            if within and not row["explained"]:
+                row["cause"], row["without"], row["explained"] = "noise draw", median, True
+                row["text"] = (f"{ratio:.2g}x the thesis in this run; {text}: within {factor:g}x of the thesis "
+                               f"(the difference is this run's noise draw; the thesis reports one run)")
+            else:
+                row["text"] += f" ({text})"
         rows.append(row)
     return rows
 

@@ -568,18 +568,24 @@ def _section_metrics(out_dir, name):
     return json.loads(path.read_text()) if path.is_file() else None
 
 
+#: Noise seeds of the extra drawing runs of the default (the default's own seed is 0): a single
+#: run's plane slope or overshoot is one draw of the sensors' noise, and the thesis reports one run.
+REPORT_NOISE_SEEDS = (1, 2, 3, 4)
+
+
 def imperfections_section(out_dir, quick, runner=None):
     """Which imperfection causes which figure: each group of the default scenario's
     imperfections removed in turn (:mod:`vfdrake.runs.ablation`), the grasp and the drawing run
     again, and every figure that differs from the thesis by more than 2x named with its measured
     cause. The default's own figures are those of the grasp and draw sections (same scenario,
-    same seeds); ``--quick`` runs no ablation. ``runner`` replaces
+    same seeds), and the drawing is run again with :data:`REPORT_NOISE_SEEDS` (the spread of one run's
+    figures, :func:`vfdrake.runs.ablation.explain_differences`); ``--quick`` runs no ablation. ``runner`` replaces
     :func:`vfdrake.runs.ablation.run_imperfection_ablations` (tests)."""
     from ..scenario import load_scenario
     from ..station import build_station
     from ..calibration.io import load_corners_npz
     from ..calibration.montecarlo import subset_comparison
-    from .ablation import (CONTROLLER_ABLATIONS, DRAW_FIGURES, GRASP_FIGURES, IMPERFECTION_GROUPS,
+    from .ablation import (CONTROLLER_ABLATIONS, DRAW_FIGURES, GRASP_FIGURES, IMPERFECTION_GROUPS, NOISE_DRAW,
                            explain_differences, removal_label, run_imperfection_ablations)
     from .calibration import calibration_from_station
 
@@ -592,15 +598,18 @@ def imperfections_section(out_dir, quick, runner=None):
     if corners.is_file():
         cal_base.update(calibration_spread_metrics(subset_comparison(
             load_corners_npz(corners), distortion=cal_base.get("distortion_model", "none"))))
-    ablations, cal_ablations = {}, {}
+    ablations, cal_ablations, noise_draws = {}, {}, {}
     if not quick:
         truth = calibration_from_station(build_station(scenario, cameras=False))
         progress(f"report: imperfection ablations ({len(IMPERFECTION_GROUPS) + len(CONTROLLER_ABLATIONS)} runs of "
-                 f"the grasp and the drawing, 2 workers)")
+                 f"the grasp and the drawing, {len(REPORT_NOISE_SEEDS)} noise draws of the drawing, 2 workers)")
         results = (runner or run_imperfection_ablations)(
             scenario, calibration, truth, kinds=("grasp", "draw", "calibrate"), workers=2,
-            out_dir=out_dir / "ablations", on_progress=progress)
+            out_dir=out_dir / "ablations", on_progress=progress, noise_seeds=REPORT_NOISE_SEEDS)
         for name, runs in results.items():
+            if name.startswith(NOISE_DRAW):
+                noise_draws[name] = runs.get("draw", {})
+                continue
             ablations[name] = {**runs.get("grasp", {}), **runs.get("draw", {})}
             if "calibrate" in runs:
                 cal_ablations[name] = runs["calibrate"]
@@ -612,12 +621,17 @@ def imperfections_section(out_dir, quick, runner=None):
     base_all = {**base, **{k: cal_base.get(k) for k in spread_keys}}
     ablations_all = {name: {**values, **{k: cal_ablations.get(name, {}).get(k) for k in spread_keys}}
                      for name, values in ablations.items()}
-    explained = explain_differences(figures, base_all, ablations_all)
+    spread = {key: [m.get(key) for m in noise_draws.values() if "error" not in m and m.get(key) is not None]
+              for key, _ in DRAW_FIGURES}
+    explained = explain_differences(figures, base_all, ablations_all, spread=spread)
     md = ["The default scenario is the thesis's lab with a real lab's imperfections; each group is removed in "
           "turn (the plant made equal to the controller's model in that respect) and the grasp and the drawing "
           "are run again with the same seeds. Three rows change the controller instead: the true camera "
           "parameters for the rendered-image calibration, the undistortion switched off, and the thesis's own "
-          "cause of its grasp error added (a 1.7 px error on the grasp's end point).\n"]
+          "cause of its grasp error added (a 1.7 px error on the grasp's end point, in 3 seeded directions: "
+          "each figure the mean of its size). The last rows are the default again with other noise seeds "
+          "(the sensors' noise, jitter and faults; the plant is the same): the run-to-run spread a single "
+          "run's figure is weighed against.\n"]
     md.append(f"The default's imperfections as the drawing run measured them: servo transport delay "
               f"{_fmt(base.get('servo_delay_s'))} s, largest tool position difference between plant and controller "
               f"model {_fmt(base.get('kinematic_error_max_mm'))} mm, controller k_z "
@@ -632,6 +646,9 @@ def imperfections_section(out_dir, quick, runner=None):
     for name, values in ablations.items():
         label = removal_label(name)
         table.append([label] + [_fmt(values.get(k)) if "error" not in values else values["error"][:60] for k in keys])
+    for name, values in noise_draws.items():
+        table.append([f"default, {name}"] + [_fmt(values.get(k)) if k in values else
+                                             (values["error"][:60] if "error" in values else "") for k in keys])
     md.append(markdown_table(table, header=header))
     descriptions = {**IMPERFECTION_GROUPS, **CONTROLLER_ABLATIONS}
     md.append("\n".join(f"- **{name}**: {descriptions[name][0]}" for name in ablations) + "\n")
@@ -657,7 +674,7 @@ def imperfections_section(out_dir, quick, runner=None):
                    for r in explained]
     metrics = {"figures": [{k: r[k] for k in ("key", "thesis", "ours", "ratio", "differs", "cause", "without",
                                               "explained")} for r in explained],
-               "ablations": ablations, "calibration_ablations": cal_ablations}
+               "ablations": ablations, "calibration_ablations": cal_ablations, "noise_draws": noise_draws}
     return {"title": "Which imperfection causes which figure (ablations of the thesis conditions)",
             "markdown": "\n".join(md), "thesis_rows": thesis_rows, "metrics": metrics}
 
