@@ -15,6 +15,7 @@ OpenCV agree). ``X_WC`` is the camera pose in the world (or robot base) frame.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from .geometry import invert_pose
@@ -120,37 +121,39 @@ def distort_normalized(xn, dist=None):
 
 
 def undistort_normalized(xd, dist=None, iterations=20):
-    """Invert :func:`distort_normalized` by fixed-point iteration (as ``cv2.undistortPoints``).
+    """Invert :func:`distort_normalized` by fixed-point iteration: ``cv2.undistortPoints`` on
+    normalized coordinates (identity camera matrix; OpenCV's own iteration).
 
     Iterates ``x <- (x_d - tangential(x)) / radial(x)`` from ``x = x_d``; 20 iterations reach
-    1e-12 for the distortions of real lenses inside their image (|k1| <= 0.5 at r <= 0.5).
+    1e-12 for the distortions of real lenses inside their image (|k1| <= 0.5 at r <= 0.5). (OpenCV's
+    C++ loop costs about a twentieth of the same iteration in numpy on the few points of a control
+    sample; the round trip with :func:`distort_normalized` is tested.)
 
     Parameters
     ----------
-    xd : array_like, shape (N, 2)
-        Distorted normalized coordinates.
+    xd : array_like, shape (..., 2)
+        Distorted normalized coordinates (NaN rows stay NaN).
     dist : sequence of float, optional
         [k1, k2, p1, p2, k3] or a prefix; None or empty: no distortion.
     iterations : int
 
     Returns
     -------
-    numpy.ndarray, shape (N, 2)
+    numpy.ndarray, shape (..., 2)
         Ideal (pinhole) normalized coordinates.
     """
     xd = np.asarray(xd, dtype=float)
     if dist is None or len(dist) == 0:
         return xd
-    k1, k2, p1, p2, k3 = distortion_coefficients(dist)
-    x0, y0 = xd[..., 0], xd[..., 1]
-    x, y = x0.copy(), y0.copy()
-    for _ in range(iterations):
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        x, y = (x0 - dx) / radial, (y0 - dy) / radial
-    return np.stack([x, y], axis=-1)
+    if xd.size == 0:
+        return xd.copy()
+    points = np.ascontiguousarray(xd.reshape(-1, 1, 2))
+    x = cv2.undistortPoints(points, _IDENTITY, distortion_coefficients(dist), R=_IDENTITY, P=_IDENTITY,
+                            criteria=(cv2.TERM_CRITERIA_COUNT, int(iterations), 0.0))
+    return x.reshape(xd.shape)
+
+
+_IDENTITY = np.eye(3)
 
 
 def distort_pixels(K, dist, uv):

@@ -9,6 +9,8 @@ Rotation vectors ("angle-axis", thesis eq. 2.26) are 3-vectors ``theta * k_hat``
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -132,12 +134,31 @@ def check_pose(X, name="pose", tol=1e-6, error=ValueError):
         raise error(f"{name}: expected a 4x4 pose of numbers") from None
     if X.shape != (4, 4):
         raise error(f"{name}: expected a 4x4 pose, got shape {X.shape}")
-    if not np.all(np.isfinite(X)):
-        raise error(f"{name}: pose contains NaN or infinite values")
-    check_rotation(X[:3, :3], name, tol=tol, error=error)
-    if np.abs(X[3] - [0, 0, 0, 1]).max() > tol:
+    # The checks run on every control sample (poses from kinematics and the calibration): on
+    # Python floats, a few microseconds; NaN fails every comparison below and is named first.
+    values = X.ravel().tolist()
+    ok_last_row = (abs(values[12]) <= tol and abs(values[13]) <= tol and abs(values[14]) <= tol
+                   and abs(values[15] - 1.0) <= tol)
+    ok_translation = all(abs(v) < math.inf for v in (values[3], values[7], values[11]))
+    if not (ok_last_row and ok_translation and _is_rotation(values[0:3] + values[4:7] + values[8:11], tol)):
+        if not np.all(np.isfinite(X)):
+            raise error(f"{name}: pose contains NaN or infinite values")
+        check_rotation(X[:3, :3], name, tol=tol, error=error)
         raise error(f"{name}: last row must be [0, 0, 0, 1], got {X[3].tolist()}")
     return X
+
+
+def _is_rotation(r, tol):
+    """Whether the 9 row-major floats ``r`` are a rotation (R^T R = I and det R = 1 within tol)."""
+    a, b, c, d, e, f, g, h, i = r
+    columns = ((a, d, g), (b, e, h), (c, f, i))
+    for j in range(3):
+        for k in range(j, 3):
+            dot = columns[j][0] * columns[k][0] + columns[j][1] * columns[k][1] + columns[j][2] * columns[k][2]
+            if not abs(dot - (1.0 if j == k else 0.0)) <= tol:
+                return False
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    return abs(det - 1.0) <= tol
 
 
 def check_rotation(R, name="rotation", tol=1e-6, error=ValueError):
@@ -149,6 +170,8 @@ def check_rotation(R, name="rotation", tol=1e-6, error=ValueError):
     R = np.asarray(R, dtype=float)
     if R.shape != (3, 3):
         raise error(f"{name}: expected a 3x3 rotation, got shape {R.shape}")
+    if _is_rotation(R.ravel().tolist(), tol):
+        return R
     if not np.all(np.isfinite(R)):
         raise error(f"{name}: rotation contains NaN or infinite values")
     deviation = float(np.abs(R.T @ R - np.eye(3)).max())
