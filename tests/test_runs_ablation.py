@@ -20,6 +20,7 @@ def test_the_default_scenario_has_every_imperfection_the_ablations_remove(defaul
     assert default.control.pen_stiffness_N_per_m != default.pen.tip_stiffness_N_per_m
     assert all(c.distortion for c in default.cameras) and default.image.full_well_electrons > 0
     assert not default.force_sensor.average_samples and default.pen.grasp_offset_m
+    assert default.whiteboard.tilt_stiffness_Nm_per_rad > 0
 
 
 def test_each_removal_changes_only_its_own_group(default):
@@ -40,12 +41,14 @@ def test_each_removal_changes_only_its_own_group(default):
     assert ft.force_sensor.average_samples and not ft.force_sensor.synchronized
     grasp = without_imperfection(default, "grasp offset")
     assert not grasp.pen.grasp_offset_m and grasp.pen.grasp_offset_deg == 0.0
+    board = without_imperfection(default, "board flexibility")
+    assert board.whiteboard.tilt_stiffness_Nm_per_rad == 0.0 and board.whiteboard.dots == default.whiteboard.dots
     for name in CONTROLLER_ABLATIONS:
         assert without_imperfection(default, name) is default
     with pytest.raises(KeyError, match="unknown imperfection 'gravity'.*kinematics"):
         without_imperfection(default, "gravity")
     assert set(IMPERFECTION_GROUPS) == {"servo", "kinematics", "pen stiffness", "lens", "image sensor", "F/T read",
-                                        "grasp offset"}
+                                        "grasp offset", "board flexibility"}
 
 
 def test_the_lens_and_calibration_ablations_change_the_controllers_calibration():

@@ -168,6 +168,8 @@ def test_yaml_syntax_error_gives_file_and_line(tmp_path):
     ("robot: {q_initial_deg: [0, 15, 10]}", r"robot\.q_initial_deg", "needs 6 values"),
     ("robot: {q_initial_deg: [0, 0.26, 0.17, 0, 1.13, 0]}", r"robot\.q_initial_deg", r"radians.*64\.7"),
     ("whiteboard: {center_xy: [1.0]}", r"whiteboard\.center_xy", "needs 2 values"),
+    ("whiteboard: {tilt_stiffness_Nm_per_rad: 2}", r"whiteboard\.tilt_stiffness_Nm_per_rad", "tips over"),
+    ("whiteboard: {support_xy: [0.4, 0.0]}", r"whiteboard\.support_xy", "off the board"),
     ("whiteboard: {dots: [{x: 0.0, y: 0.0}, {x: 0.001, y: 0.0}]}", r"whiteboard\.dots\[1\]", "two radii"),
     ("force_sensor: {noise_std_N: -1}", r"force_sensor\.noise_std_N", r"\[0, 100\] N"),
     ("image: {noise_sigma_gray: 300}", r"image\.noise_sigma_gray", "gray levels"),

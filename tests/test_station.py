@@ -523,3 +523,54 @@ def test_station_delays_camera2_by_the_fault_while_rendering_only_the_frames_a_1
     assert np.all((ages[:, 1] >= delay - 1e-5) & (ages[:, 1] <= delay + 1 / 30 + 1e-5)), ages[:, 1]
     image = np.asarray(station.diagram.GetOutputPort("camera2_image").Eval(context).data)
     assert image.std() > 5, "camera 2 delivers rendered frames, not the blank start image"
+
+
+def test_the_flexible_board_rests_in_its_plane_and_tilts_about_its_stand_as_F_r2_over_k():
+    """Thesis 3.4's flexible board: under gravity alone the board rests in the scenario's plane
+    (the stand's springs are preloaded by its weight); a 2 N push into the surface at r from the
+    stand lowers that point by F r^2 / k (both tilt axes have stiffness k)."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.multibody.math import SpatialForce
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlant, ExternallyAppliedSpatialForce, MultibodyPlantConfig
+    from pydrake.multibody.tree import PdControllerGains
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantValueSource
+
+    from vfdrake.scenario import WhiteboardConfig, plane_pose, resolve_model_path
+    from vfdrake.station import _mount_board
+
+    k = 300.0
+    wb = WhiteboardConfig(tilt_stiffness_Nm_per_rad=k, support_xy=[-0.15, 0.0])
+    X_WBoard = plane_pose(wb.p1, wb.p2, wb.p4, wb.center_xy, wb.yaw_deg)
+    p_BoardQ = np.array([0.09, 0.06, 0.0])
+    deflections = []
+    for push_N in (0.0, 2.0):
+        builder = DiagramBuilder()
+        plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=1e-3, discrete_contact_approximation="lagged"),
+                                     builder)
+        board, = Parser(plant).AddModels(str(resolve_model_path(wb.model)))
+        _mount_board(plant, board, wb, X_WBoard)
+        plant.GetJointActuatorByName("board_shift", board).set_controller_gains(PdControllerGains(p=1e7, d=2e4))
+        plant.Finalize()
+        surface = plant.GetBodyByName("board_surface", board)
+        push = ExternallyAppliedSpatialForce()
+        push.body_index, push.p_BoBq_B = surface.index(), p_BoardQ
+        push.F_Bq_W = SpatialForce(np.zeros(3), -push_N * X_WBoard[:3, 2])
+        source = builder.AddSystem(ConstantValueSource(AbstractValue.Make([push])))
+        builder.Connect(source.get_output_port(), plant.get_applied_spatial_force_input_port())
+        diagram = builder.Build()
+        context = diagram.CreateDefaultContext()
+        plant_context = plant.GetMyContextFromRoot(context)
+        plant.get_desired_state_input_port(board).FixValue(plant_context, np.zeros(2))
+        Simulator(diagram, context).AdvanceTo(3.0)
+        X_WS = surface.EvalPoseInWorld(plant_context).GetAsMatrix4()
+        p_WQ = X_WS[:3, :3] @ p_BoardQ + X_WS[:3, 3]
+        p_WQ_rest = X_WBoard[:3, :3] @ p_BoardQ + X_WBoard[:3, 3]
+        deflections.append(float((p_WQ_rest - p_WQ) @ X_WBoard[:3, 2]))
+    r2 = (p_BoardQ[0] - wb.support_xy[0]) ** 2 + (p_BoardQ[1] - wb.support_xy[1]) ** 2
+    assert abs(deflections[0]) < 2e-6, f"the board sags {deflections[0] * 1e3:.3f} mm under its own weight"
+    expected = 2.0 * r2 / k
+    assert deflections[1] == pytest.approx(expected, rel=0.02), \
+        f"2 N at {np.sqrt(r2):.3f} m from the stand: {deflections[1] * 1e3:.3f} mm, F r^2/k = {expected * 1e3:.3f} mm"

@@ -176,6 +176,15 @@ class WhiteboardConfig:
     dot_radius: float = 0.008
     #: Board plate half extents (must match the model file), m.
     half_size: List[float] = dc.field(default_factory=lambda: [0.25, 0.20])
+    #: The board's flexibility (thesis 3.4: "the board is flexible, and is therefore deformed
+    #: slightly by the contact forces"): the board tilts about its support at ``support_xy``
+    #: (board coordinates, m) against this rotational stiffness about each in-plane axis, N m/rad;
+    #: 0 (the default): rigid, welded. A pen force F at distance r from the support tilts it by
+    #: F r / k and lowers the surface under the pen by F r^2 / k.
+    tilt_stiffness_Nm_per_rad: float = 0.0
+    support_xy: List[float] = dc.field(default_factory=lambda: [0.0, 0.0])
+    #: Damping of that tilt, N m s/rad.
+    tilt_damping_Nms_per_rad: float = 4.0
 
 
 @dc.dataclass
@@ -564,6 +573,17 @@ def check_plausible(s: Scenario, path="<scenario>"):
     _check_range(wb.dot_radius, 0.001, 0.05, path, "whiteboard.dot_radius", "m", millimetre_hint(wb.dot_radius, 0.05))
     _check_vector(wb.half_size, 2, path, "whiteboard.half_size", "m", 2.0)
     _check(min(wb.half_size) > 0, path, "whiteboard.half_size", f"must be positive, got {wb.half_size}")
+    _check(math.isfinite(wb.tilt_stiffness_Nm_per_rad) and (wb.tilt_stiffness_Nm_per_rad == 0.0
+                                                           or wb.tilt_stiffness_Nm_per_rad >= 10.0),
+           path, "whiteboard.tilt_stiffness_Nm_per_rad",
+           f"must be 0 (a rigid board) or >= 10 N m/rad (softer tips over under the pen), "
+           f"got {wb.tilt_stiffness_Nm_per_rad:g}")
+    _check(math.isfinite(wb.tilt_damping_Nms_per_rad) and wb.tilt_damping_Nms_per_rad >= 0.0, path,
+           "whiteboard.tilt_damping_Nms_per_rad", f"must be >= 0, got {wb.tilt_damping_Nms_per_rad:g}")
+    _check_vector(wb.support_xy, 2, path, "whiteboard.support_xy", "m", 2.0)
+    _check(abs(wb.support_xy[0]) <= wb.half_size[0] and abs(wb.support_xy[1]) <= wb.half_size[1], path,
+           "whiteboard.support_xy", f"({wb.support_xy[0]:g}, {wb.support_xy[1]:g}) lies off the board "
+           f"(board coordinates are metres from its centre)")
     for j, d in enumerate(wb.dots):
         _check(math.isfinite(d.x) and math.isfinite(d.y), path, f"whiteboard.dots[{j}]", "contains NaN or inf")
         _check(abs(d.x) + wb.dot_radius < wb.half_size[0] and abs(d.y) + wb.dot_radius < wb.half_size[1],

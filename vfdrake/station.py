@@ -51,7 +51,8 @@ from pydrake.geometry import Role
 from pydrake.math import RigidTransform, RotationMatrix, RollPitchYaw
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import PdControllerGains, PrismaticSpring, WeldJoint
+from pydrake.multibody.tree import (FixedOffsetFrame, PdControllerGains, PrismaticSpring, RevoluteJoint,
+                                    RevoluteSpring, SpatialInertia, UnitInertia, WeldJoint)
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.symbolic import MakeVectorVariable, tanh as symbolic_tanh
 from pydrake.systems.primitives import (AffineSystem, Demultiplexer, DiscreteTimeDelay, LinearSystem, MatrixGain,
@@ -298,6 +299,42 @@ def _limited_servo_system(dt, T_v, K_p, q0, speed_limit, acceleration_limit):
     return diagram
 
 
+def _mount_board(plant, board, wb, X_WBoard):
+    """Weld the board to the world, or, with ``wb.tilt_stiffness_Nm_per_rad`` > 0, hang it on two
+    revolute joints about its in-plane axes through the support point ``wb.support_xy`` with a
+    :class:`RevoluteSpring` each (the thesis's flexible board, 3.4). The rest pose is the
+    scenario's plane either way; under the pen's force the board tilts about its support."""
+    mount = plant.GetFrameByName("board_mount", board)
+    if wb.tilt_stiffness_Nm_per_rad <= 0.0:
+        plant.WeldFrames(plant.world_frame(), mount, RigidTransform(X_WBoard))
+        return
+    X_BoardSupport = RigidTransform([wb.support_xy[0], wb.support_xy[1], 0.0])
+    support = plant.AddFrame(FixedOffsetFrame("board_support", plant.world_frame(),
+                                              RigidTransform(X_WBoard) @ X_BoardSupport, board))
+    # A light link between the two joints (its inertia is negligible beside the plate's).
+    link = plant.AddRigidBody("board_tilt_link", board, SpatialInertia(
+        0.01, np.zeros(3), UnitInertia.SolidSphere(0.01)))
+    damping = wb.tilt_damping_Nms_per_rad
+    tilt_x = plant.AddJoint(RevoluteJoint("board_tilt_x", support, link.body_frame(), [1.0, 0.0, 0.0], damping))
+    link_out = plant.AddFrame(FixedOffsetFrame("board_tilt_link_out", link.body_frame(), RigidTransform(), board))
+    mount_on_support = plant.AddFrame(FixedOffsetFrame("board_mount_at_support", mount, X_BoardSupport, board))
+    tilt_y = plant.AddJoint(RevoluteJoint("board_tilt_y", link_out, mount_on_support, [0.0, 1.0, 0.0], damping))
+    # The stand carries the board's weight at the rest pose: each spring's nominal angle is
+    # preloaded by the gravity torque about its axis there (small angles), so that the board
+    # rests in the scenario's plane and only the pen's force tilts it.
+    R_WBoard = np.asarray(X_WBoard)[:3, :3]
+    p_WSupport = (RigidTransform(X_WBoard) @ X_BoardSupport).translation()
+    torque_W = np.zeros(3)
+    for name in ("board_mount", "board_surface"):
+        body = plant.GetBodyByName(name, board)
+        p_WCom = RigidTransform(X_WBoard).multiply(np.asarray(body.default_com()).reshape(3))
+        weight_W = np.array([0.0, 0.0, -9.81 * body.default_mass()])
+        torque_W += np.cross(p_WCom - p_WSupport, weight_W)
+    for joint, axis in ((tilt_x, R_WBoard[:, 0]), (tilt_y, R_WBoard[:, 1])):
+        nominal = -float(torque_W @ axis) / wb.tilt_stiffness_Nm_per_rad
+        plant.AddForceElement(RevoluteSpring(joint, nominal, wb.tilt_stiffness_Nm_per_rad))
+
+
 def _offset_system(offset):
     """Stateless y = u + offset (C++ AffineSystem)."""
     offset = np.asarray(offset, float)
@@ -506,7 +543,7 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     wb = s.whiteboard
     X_WBoard = plane_pose(wb.p1, wb.p2, wb.p4, wb.center_xy, wb.yaw_deg)
     board_body = plant.GetBodyByName("board_surface", board)
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("board_mount", board), RigidTransform(X_WBoard))
+    _mount_board(plant, board, wb, X_WBoard)
     for j, dot in enumerate(wb.dots):
         X = np.eye(4)
         X[:3, 3] = [dot.x, dot.y, 0.0002]

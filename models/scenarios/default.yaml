@@ -77,6 +77,11 @@ scenario:
       - {x: 0.09, y: 0.06}
       - {x: 0.09, y: -0.06}
       - {x: -0.09, y: -0.06}
+    # The board is flexible (thesis 3.4: "deformed slightly by the contact forces"): it rests on
+    # a light stand under its left part, 0.15 m from the dots' centre, and tilts about it. Our
+    # size (the thesis gives none): the pen's 2 N lowers the surface 0.02-0.4 mm over the dots.
+    tilt_stiffness_Nm_per_rad: 300.0
+    support_xy: [-0.15, 0.0]
   pen:
     x: 1.00
     y: 0.15

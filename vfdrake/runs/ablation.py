@@ -41,6 +41,8 @@ IMPERFECTION_GROUPS = {
     "F/T read": ("reading the 125 Hz-filtered F/T signal at the control instant (averaged over each sample "
                  "instead, on the sensor's own 30 Hz schedule)", ("draw",)),
     "grasp offset": ("the pen's offset from the nominal grasp when the drawing starts with it held", ("draw",)),
+    "board flexibility": ("the board's tilt about its stand under the pen's force (a rigid, welded board)",
+                          ("draw",)),
 }
 
 #: Ablations of the controller: name -> (what changes, the runs it affects).
@@ -109,6 +111,8 @@ def without_imperfection(scenario, name):
     if name == "image sensor":
         return dc.replace(scenario, cameras=[dc.replace(cam, capture_jitter_s=0.0) for cam in scenario.cameras],
                           image=dc.replace(scenario.image, full_well_electrons=0.0, read_noise_gray=0.0))
+    if name == "board flexibility":
+        return dc.replace(scenario, whiteboard=dc.replace(scenario.whiteboard, tilt_stiffness_Nm_per_rad=0.0))
     if name == "F/T read":
         return dc.replace(scenario, force_sensor=dc.replace(scenario.force_sensor, average_samples=True,
                                                             synchronized=False))

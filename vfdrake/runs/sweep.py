@@ -149,6 +149,10 @@ NOMINAL_RANGES = {
     "calibration_camera_translation_error_mm": (0.0, 0.5),
     "calibration_camera_rotation_error_deg": (0.0, 0.03),
     "calibration_k1_error": (0.0, 0.04),
+    # the board's flexibility: tilt stiffness about its stand (log-uniform), N m/rad, and the
+    # stand's distance from the board centre, m (a random direction in the board's plane)
+    "board_tilt_stiffness_Nm_per_rad": (150.0, 3000.0),
+    "board_support_offset_m": 0.2,
 }
 
 #: Distance range of the two dots in quick mode, m.
@@ -173,6 +177,7 @@ PARAM_COLUMNS = [
     "grasp_offset_mm", "grasp_offset_deg", "calibration_camera1_translation_error_mm",
     "calibration_camera2_translation_error_mm", "calibration_camera1_rotation_error_deg",
     "calibration_camera2_rotation_error_deg", "calibration_camera1_k1_error", "calibration_camera2_k1_error",
+    "board_tilt_stiffness_Nm_per_rad", "board_support_xy_m",
 ]
 
 METRIC_COLUMNS = [
@@ -511,8 +516,16 @@ def _sample_imperfections(seed, scenario, ranges):
     direction = rng.standard_normal(3)
     grasp_offset = direction / np.linalg.norm(direction) * rng.uniform(0.0, ranges["grasp_offset_m"])
     grasp_deg = float(rng.uniform(-1.0, 1.0) * ranges["grasp_offset_deg"])
+    # Drawn last, so that the draws above (and earlier sweeps' trials) do not move.
+    low, high = ranges["board_tilt_stiffness_Nm_per_rad"]
+    tilt_stiffness = float(np.exp(rng.uniform(np.log(low), np.log(high))))
+    angle, radius = rng.uniform(0.0, 2.0 * np.pi), ranges["board_support_offset_m"] * np.sqrt(rng.uniform())
+    half = np.asarray(scenario.whiteboard.half_size, dtype=float)
+    support = np.clip(radius * np.array([np.cos(angle), np.sin(angle)]), -half, half)
     scenario = dc.replace(
         scenario, cameras=cameras,
+        whiteboard=dc.replace(scenario.whiteboard, tilt_stiffness_Nm_per_rad=tilt_stiffness,
+                              support_xy=list(map(float, support))),
         robot=dc.replace(r, servo_delay_s=delay, link_length_error_m=list(map(float, links)),
                          joint_offset_error_deg=list(map(float, offsets))),
         pen=dc.replace(scenario.pen, tip_stiffness_N_per_m=float(k_plant), grasp_offset_m=list(map(float, grasp_offset)),
@@ -525,7 +538,9 @@ def _sample_imperfections(seed, scenario, ranges):
         "pen_stiffness_controller_N_per_m": float(k_control),
         "pen_stiffness_error_pct": float(abs(k_plant - k_control) / k_plant * 100.0),
         "image_read_noise_gray": read_noise, "image_full_well_electrons": full_well,
-        "grasp_offset_mm": float(np.linalg.norm(grasp_offset) * 1000.0), "grasp_offset_deg": grasp_deg})
+        "grasp_offset_mm": float(np.linalg.norm(grasp_offset) * 1000.0), "grasp_offset_deg": grasp_deg,
+        "board_tilt_stiffness_Nm_per_rad": tilt_stiffness,
+        "board_support_xy_m": " ".join(f"{v:.4f}" for v in support)})
     error = {"camera_translation_m": translations, "camera_rotation_deg": rotations, "k1_error": k1_errors}
     return scenario, error, params
 
