@@ -8,7 +8,8 @@ from vfdrake.vision import bench
 from vfdrake.vision.dots import (DEFAULT_WEIGHTING, DEFAULT_WINDOW, REASON_BAD_IMAGE,
                                  REASON_BAD_PREDICTION, REASON_NO_DARK_PIXEL, REASON_OK,
                                  REASON_TOUCHES_BORDER, REASON_WINDOW_OUTSIDE, REASON_WRONG_SIZE,
-                                 extract_dot, extract_dots)
+                                 REASON_ZERO_WEIGHT, DOT_REASONS, extract_dot, extract_dots,
+                                 extract_dots_per_window)
 
 
 def cv2_dot_image(rng, n_dots=4, shape=(240, 320)):
@@ -154,6 +155,81 @@ def test_extract_dots_mixed_rows():
     assert np.allclose(result.uv[[0, 3]], centres[[0, 2]], atol=0.2)
     bad = extract_dots(np.zeros((0, 0)), np.zeros((2, 2)))
     assert bad.reasons == [REASON_BAD_IMAGE] * 2 and not bad.valid.any()
+
+
+def assert_same_results(batched, reference, context):
+    """The batched extract_dots gives the per-window reference's results (centroids to rounding)."""
+    assert batched.reasons == reference.reasons, f"{context}: reasons differ"
+    assert np.array_equal(batched.valid, reference.valid), f"{context}: validity differs"
+    assert np.array_equal(batched.n_pixels, reference.n_pixels), f"{context}: region sizes differ"
+    assert np.array_equal(np.isnan(batched.uv), np.isnan(reference.uv)), f"{context}: NaN rows differ"
+    worst = np.nanmax(np.abs(batched.uv - reference.uv), initial=0.0)
+    assert worst <= 1e-9, f"{context}: centroids differ by {worst:.3g} px"
+
+
+@pytest.mark.parametrize("weighting", ["darkness", "intensity", "background"])
+def test_batched_extraction_equals_the_per_window_reference(weighting):
+    # Rendered-like images (anti-aliased disks, gradients, noise, black and grey dots) with dots
+    # anywhere, also cut by the image border; predictions near the dots (windows cutting them),
+    # far from any dot (missing dots), outside the image, NaN and infinite.
+    rng = np.random.default_rng(16)
+    seen = set()
+    for trial in range(40):
+        shape = (240, 320) if trial % 2 == 0 else (60, 80)
+        height, width = shape
+        n_dots = int(rng.integers(0, 10))
+        centres = rng.uniform([-5.0, -5.0], [width + 5.0, height + 5.0], (n_dots, 2))
+        image = bench.render_dots(centres, rng.uniform(0.4, 10.0, n_dots), shape,
+                                  background=rng.uniform(120.0, 230.0), dot_level=[0.0, 20.0, 60.0][trial % 3],
+                                  gradient=tuple(rng.uniform(-0.5, 0.5, 2)))
+        if trial % 5 == 0:
+            image = np.clip(image + rng.normal(0.0, 8.0, shape), 0, 255).astype(np.uint8)
+        if trial % 7 == 0:
+            image = image.astype(np.float32)
+        if trial % 11 == 0:
+            image = image[:, ::-1]                                   # a non-contiguous view
+        predictions = np.concatenate([centres + rng.uniform(-8.0, 8.0, centres.shape),
+                                      rng.uniform(-10.0, width + 10.0, (4, 2))])
+        predictions[rng.random(len(predictions)) < 0.1] = np.nan
+        predictions[-1, 1] = np.inf
+        for window, clip, retry in ((15, False, None), (15, False, 31), (15, True, 31), (5, True, None)):
+            batched = extract_dots(image, predictions, window, 100.0, weighting, clip_window=clip,
+                                   border_retry_window=retry)
+            reference = extract_dots_per_window(image, predictions, window, 100.0, weighting, clip_window=clip,
+                                                border_retry_window=retry)
+            assert_same_results(batched, reference, f"trial {trial}, window {window}, clip {clip}, retry {retry}")
+            seen.update(reference.reasons)
+    expected = set(DOT_REASONS) - {REASON_BAD_IMAGE, REASON_WRONG_SIZE}
+    if weighting != "intensity":
+        expected.discard(REASON_ZERO_WEIGHT)          # only intensity weights vanish (on black dots)
+    assert expected <= seen, f"cases not exercised: {expected - seen}"
+
+
+def test_batched_windows_stay_apart_when_a_blob_crosses_two_windows():
+    # A dark bar through two vertically adjacent windows (consecutive in the batch's stack) and two
+    # blobs in one window joined only through the next window: each window sees its own regions.
+    image = np.full((240, 320), 200, np.uint8)
+    image[90:125, 100:103] = 10                           # bar through windows centred at v = 100, 115
+    image[150:158, 150] = 10                              # two blobs in the window at (150, 150) ...
+    image[150:158, 153] = 10
+    image[158:160, 150:154] = 10                          # ... joined below it, inside the next window
+    predictions = [[101, 100], [101, 115], [150, 150], [152, 165], [np.nan, 0], [101, 100]]
+    for retry in (None, 31):
+        batched = extract_dots(image, predictions, border_retry_window=retry)
+        assert_same_results(batched, extract_dots_per_window(image, predictions, border_retry_window=retry),
+                            f"retry {retry}")
+    first = extract_dots(image, predictions)
+    assert first.n_pixels[2] == 8 * 1, f"only the seed's blob in its window: {first.n_pixels[2]} px"
+
+
+def test_extract_dots_validates_like_the_reference():
+    image = bench.render_dots([[100.0, 100.0]], 4.0)
+    assert extract_dots(np.zeros((1, 1), np.uint8), np.zeros((0, 2))).reasons == []
+    with pytest.raises(ValueError, match="exceed"):
+        extract_dots(image, np.zeros((0, 2)), border_retry_window=15)
+    with pytest.raises(ValueError):
+        extract_dots(image, [[1.0, 2.0, 3.0]])
+    assert extract_dots(None, [[1, 2]], border_retry_window=15).reasons == [REASON_BAD_IMAGE]
 
 
 def test_speed_four_dots_against_full_frame():

@@ -4,9 +4,9 @@ numpy/scipy/OpenCV, no Drake import (the benchmarks on rendered station images a
 :mod:`vfdrake.runs.vision_bench`).
 """
 from .dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, DOT_REASONS, DotResult,
-                   DotsResult, extract_dot, extract_dots, REASON_BAD_IMAGE, REASON_BAD_PREDICTION,
-                   REASON_NO_DARK_PIXEL, REASON_OK, REASON_TOUCHES_BORDER, REASON_WINDOW_OUTSIDE, REASON_WRONG_SIZE,
-                   REASON_ZERO_WEIGHT)
+                   DotsResult, extract_dot, extract_dots, extract_dots_per_window, REASON_BAD_IMAGE,
+                   REASON_BAD_PREDICTION, REASON_NO_DARK_PIXEL, REASON_OK, REASON_TOUCHES_BORDER,
+                   REASON_WINDOW_OUTSIDE, REASON_WRONG_SIZE, REASON_ZERO_WEIGHT)
 from .detection import (Blobs, detect_blobs, undistorted_blobs, Match, match_to_predictions,
                         PatternOrder, order_planar_pattern, MATCH_AMBIGUOUS, MATCH_NO_BLOB_IN_GATE,
                         MATCH_NO_PREDICTION, MATCH_OK)
@@ -23,8 +23,8 @@ from .lens import LensRemap, apply_lens, lens_remap, render_intrinsics, render_m
 
 __all__ = [
     "DEFAULT_THRESHOLD", "DEFAULT_WEIGHTING", "DEFAULT_WINDOW", "DOT_REASONS", "DotResult", "DotsResult",
-    "extract_dot", "extract_dots", "REASON_BAD_IMAGE", "REASON_BAD_PREDICTION", "REASON_NO_DARK_PIXEL",
-    "REASON_OK",
+    "extract_dot", "extract_dots", "extract_dots_per_window", "REASON_BAD_IMAGE", "REASON_BAD_PREDICTION",
+    "REASON_NO_DARK_PIXEL", "REASON_OK",
     "REASON_TOUCHES_BORDER", "REASON_WINDOW_OUTSIDE", "REASON_WRONG_SIZE", "REASON_ZERO_WEIGHT",
     "Blobs", "detect_blobs", "undistorted_blobs", "Match", "match_to_predictions", "PatternOrder",
     "order_planar_pattern",

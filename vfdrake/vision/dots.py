@@ -33,6 +33,14 @@ and 0.152 px (background), 0.155 / 0.179 px on the pen dots (darkness / backgrou
 
 ``tests/test_vision_dots.py`` measures the three.
 
+Two implementations of the N-dot call give the same results: :func:`extract_dots` processes all
+windows of a frame at once (one gather of the windows, one ``cv2.connectedComponents`` call over
+the windows stacked with a light row between them, array operations for the seeds, weights and
+moments), :func:`extract_dots_per_window` is the one-window-at-a-time reference (a loop over the
+method of :func:`extract_dot`). Per-window, four 15 x 15 windows cost about 15 us each in Python
+and small-array overhead; batched, the four cost about as much as one (``vfdrake bench vision``
+reports both beside the full-frame OpenCV pass, measured on the same frame in the same run).
+
 Pixel coordinates follow OpenCV: ``(u, v)`` = (column, row), pixel centres at integers.
 
 Bad input never raises: an empty or non-2-D image, an image of the wrong size, a NaN
@@ -50,7 +58,7 @@ import numpy as np
 
 __all__ = [
     "DEFAULT_THRESHOLD", "DEFAULT_WINDOW", "DEFAULT_WEIGHTING", "DotResult", "DotsResult",
-    "extract_dot", "extract_dots",
+    "extract_dot", "extract_dots", "extract_dots_per_window",
     "REASON_OK", "REASON_TOUCHES_BORDER", "REASON_ZERO_WEIGHT", "REASON_BAD_IMAGE",
     "REASON_WRONG_SIZE", "REASON_BAD_PREDICTION", "REASON_WINDOW_OUTSIDE", "REASON_NO_DARK_PIXEL",
     "DOT_REASONS",
@@ -284,9 +292,153 @@ def extract_dot(gray, predicted_uv, window=DEFAULT_WINDOW, threshold=DEFAULT_THR
                                clip_window, _retry_half(border_retry_window, window))
 
 
+# ----------------------------------------------------------------------------- batched path
+# The same method as _extract, for all windows of one image at once (issue 16: the per-window
+# path spends ~15 us per dot in Python and small-array overhead, which ate the point of the
+# thesis's 15 x 15 windows). The windows are gathered into one (M, side^2) array by one `take`,
+# thresholded into a stack of windows with a light separator row between them (4-connectivity
+# cannot cross it) and labelled by ONE cv2.connectedComponents call; the seeds, regions,
+# weights and moments are then array operations over all windows. Labels are 16-bit while
+# they fit (measured 2x faster than 32-bit on these small images).
+_OK, _TOUCHES, _ZERO, _BAD_IMAGE, _WRONG_SIZE, _BAD_PREDICTION, _OUTSIDE, _NO_DARK = range(len(DOT_REASONS))
+_BATCH_CACHE: dict = {}
+_MAX_16U_LABELS = 65535
+
+
+def _batch_tables(side, shape):
+    """Cached tables for ``side x side`` windows in an image of ``shape`` (H, W).
+
+    Returns ``(limits, row_step, offsets, steps, basis_t, region_basis_t)``: the exclusive upper
+    bounds (2,) of ``prediction + 0.5`` for a window inside the image, the flat-index step
+    ``[1, W]`` (2,), the flat offsets (side^2,) of a window's pixels from its top-left pixel, the
+    float steps (side,), the moment basis (side^2, 3) ``[1, u, v]`` and the region basis
+    (side^2, 4) ``[1, on the border ring, u, v]``.
+    """
+    key = (side, shape)
+    tables = _BATCH_CACHE.get(key)
+    if tables is None:
+        height, width = shape
+        half = side // 2
+        _, _, basis, border = _window_tables(side, side)
+        offsets = (np.arange(side)[:, None] * width + np.arange(side)).ravel()
+        region_basis = np.stack([basis[0], border.ravel().astype(float), basis[1], basis[2]])
+        tables = _BATCH_CACHE[key] = (
+            np.array([width - half, height - half], dtype=float), np.array([1, width]), offsets,
+            np.arange(side, dtype=float), np.ascontiguousarray(basis.T), np.ascontiguousarray(region_basis.T))
+    return tables
+
+
+def _extract_windows(gray, predictions, shifted, half, threshold, mode):
+    """:func:`_extract` for M windows that lie inside the image, in array operations.
+
+    Parameters
+    ----------
+    gray : numpy.ndarray, shape (H, W)
+    predictions : numpy.ndarray, shape (M, 2)
+        Finite predictions (u, v), px.
+    shifted : numpy.ndarray, shape (M, 2)
+        ``predictions + 0.5`` (its floor is the pixel nearest to the prediction, the window's
+        centre), each coordinate in ``[half, size - half)``.
+
+    Returns
+    -------
+    uv : (M, 2) px (NaN where invalid), codes : (M,) index into DOT_REASONS, n_pixels : (M,) int
+    """
+    count, side = len(predictions), 2 * half + 1
+    size, centre = side * side, half * side + half
+    _, row_step, offsets, steps, basis_t, region_basis_t = _batch_tables(side, gray.shape)
+    corner = (shifted - half).astype(np.intp)        # top-left pixel (u, v): floor, as shifted >= half
+    windows = gray.ravel().take((corner @ row_step)[:, None] + offsets)          # (M, side^2)
+    stacked = np.zeros((count, (side + 1) * side), dtype=bool)                    # + a light row
+    np.less(windows, threshold, out=stacked[:, :size])
+    ltype = cv2.CV_16U if stacked.size // 2 + 1 < _MAX_16U_LABELS else cv2.CV_32S
+    _, labels = cv2.connectedComponents(stacked.view(np.uint8).reshape(-1, side), connectivity=4, ltype=ltype)
+    labels = labels.reshape(count, (side + 1) * side)[:, :size]
+    # Step 2: the seed is the window's centre pixel (the pixel containing the prediction) when it
+    # is dark (label > 0), else the first minimum of the squared distance in row-major order.
+    seed_label = labels[:, centre]
+    light_centre = None
+    if not seed_label.all():
+        light_centre = np.flatnonzero(seed_label == 0)
+        local = predictions[light_centre] - corner[light_centre]
+        du, dv = steps - local[:, :1], steps - local[:, 1:]
+        dist2 = du[:, None, :] ** 2 + (dv ** 2)[:, :, None]
+        dark = stacked[light_centre, :size].reshape(-1, side, side)
+        seed = np.where(dark, dist2, np.inf).reshape(light_centre.size, size).argmin(axis=1)
+        seed_label = seed_label.copy()
+        seed_label[light_centre] = labels[light_centre, seed]    # still 0 where no pixel is dark
+    # Step 3: the seed's 4-connected region; step 4: its weighted moments (sum w, sum w u, sum w v).
+    region = labels == seed_label[:, None]                                         # (M, side^2)
+    if mode == _DARKNESS:
+        weights = np.zeros((count, size))
+        np.subtract(threshold, windows, out=weights, where=region)
+    elif mode == _INTENSITY:
+        weights = windows * region
+    else:
+        grown_stack = np.zeros((count, (side + 1) * side), dtype=np.uint8)
+        grown_stack[:, :size] = region
+        grown = cv2.dilate(grown_stack.reshape(-1, side), _KERNEL_3X3).reshape(count, -1)[:, :size].view(bool)
+        light = ~(grown | stacked[:, :size])
+        n_light = np.count_nonzero(light, axis=1)
+        level = np.zeros(count)
+        np.divide(np.where(light, windows, 0).sum(axis=1, dtype=float), n_light, out=level, where=n_light > 0)
+        level = np.where(level >= threshold, level, threshold)
+        weights = np.maximum(level[:, None] - windows.astype(float), 0.0) * grown
+    moments = weights @ basis_t                                                   # (M, 3)
+    counts = region @ region_basis_t                  # (M, 4): pixels, border pixels, sum u, sum v
+    codes = (counts[:, 1] > 0.0).astype(np.intp)                                  # _OK or _TOUCHES
+    if not moments[:, 0].min() > 0.0:
+        zero = ~(moments[:, 0] > 0.0)
+        moments[zero] = counts[zero][:, [0, 2, 3]]                     # the unweighted centroid
+        codes[zero] = _ZERO
+    uv = moments[:, 1:] / moments[:, :1] + corner
+    n_pixels = counts[:, 0].astype(int)
+    if light_centre is not None:
+        none = seed_label == 0
+        uv[none], codes[none], n_pixels[none] = np.nan, _NO_DARK, 0
+    return uv, codes, n_pixels
+
+
+def _extract_many(gray, predictions, half, threshold, mode, clip_window):
+    """:func:`_extract` for M predictions (M, 2): (uv (M, 2), codes (M,), n_pixels (M,)).
+
+    Rows that are not finite get ``REASON_BAD_PREDICTION``; windows cut by the image border
+    ``REASON_WINDOW_OUTSIDE`` or, with ``clip_window``, the per-window path's clipped result.
+    """
+    shifted = predictions + 0.5                # floor(shifted): the pixel containing the prediction
+    limits = _batch_tables(2 * half + 1, gray.shape)[0]
+    inside = (shifted >= half) & (shifted < limits)                 # False for NaN too
+    if inside.all():
+        return _extract_windows(gray, predictions, shifted, half, threshold, mode)
+    inside = inside.all(axis=1)
+    count = len(predictions)
+    uv = np.full((count, 2), np.nan)
+    finite = np.isfinite(predictions).all(axis=1)
+    codes = np.where(finite, _OUTSIDE, _BAD_PREDICTION)
+    n_pixels = np.zeros(count, dtype=int)
+    rows = np.flatnonzero(inside)
+    if rows.size:
+        uv[rows], codes[rows], n_pixels[rows] = _extract_windows(gray, predictions[rows], shifted[rows], half,
+                                                                 threshold, mode)
+    if clip_window:
+        for i in np.flatnonzero(finite & ~inside):   # windows cut by the image border: the per-window path
+            result = _extract(gray, float(predictions[i, 0]), float(predictions[i, 1]), half, threshold, mode, True)
+            codes[i] = DOT_REASONS.index(result.reason)
+            if result.valid:
+                uv[i], n_pixels[i] = result.uv, result.n_pixels
+    return uv, codes, n_pixels
+
+
 def extract_dots(gray, predicted_uvs, window=DEFAULT_WINDOW, threshold=DEFAULT_THRESHOLD,
                  weighting=None, expected_shape=None, clip_window=False, border_retry_window=None):
-    """Extract N dots in one image, each in its own window (see :func:`extract_dot`).
+    """Extract N dots in one image, each in its own window (see :func:`extract_dot`), all at once.
+
+    The windows are processed together (one gather, one ``cv2.connectedComponents`` call over the
+    stacked windows, array operations for the seeds, weights and moments); the results are those
+    of :func:`extract_dots_per_window`, the one-window-at-a-time reference: the same validity,
+    reasons and pixel counts, centroids equal to within floating-point rounding (the moments are
+    summed in another order). Windows cut by the image border with ``clip_window=True`` go
+    through the per-window path.
 
     Parameters
     ----------
@@ -305,6 +457,49 @@ def extract_dots(gray, predicted_uvs, window=DEFAULT_WINDOW, threshold=DEFAULT_T
     ------
     ValueError
         If ``predicted_uvs`` cannot be read as an (N, 2) array (a programming error, not data).
+    """
+    weighting = DEFAULT_WEIGHTING if weighting is None else weighting
+    _check_config(window, weighting)
+    predictions = np.asarray(predicted_uvs, dtype=float)
+    if predictions.ndim != 2 or predictions.shape[1] != 2:
+        predictions = predictions.reshape(-1, 2)
+    count = predictions.shape[0]
+    problem = _image_problem(gray, expected_shape)
+    if problem is not None:
+        return DotsResult(np.full((count, 2), np.nan), np.zeros(count, dtype=bool), [problem] * count,
+                          np.zeros(count, dtype=int))
+    retry_half = _retry_half(border_retry_window, window)
+    if count == 0:
+        return DotsResult(np.full((0, 2), np.nan), np.zeros(0, dtype=bool), [], np.zeros(0, dtype=int))
+    half, threshold, mode = int(window) // 2, float(threshold), _WEIGHTINGS.index(weighting)
+    uv, codes, n_pixels = _extract_many(gray, predictions, half, threshold, mode, clip_window)
+    if retry_half and codes.any():
+        again = np.flatnonzero(codes == _TOUCHES)
+        if again.size:
+            uv_retry, codes_retry, n_retry = _extract_many(gray, predictions[again], retry_half, threshold, mode,
+                                                           clip_window)
+            better = codes_retry <= _ZERO                      # the retry found a region: keep it
+            rows = again[better]
+            uv[rows], codes[rows], n_pixels[rows] = uv_retry[better], codes_retry[better], n_retry[better]
+    return DotsResult(uv, codes <= _ZERO, [DOT_REASONS[code] for code in codes.tolist()], n_pixels)
+
+
+def extract_dots_per_window(gray, predicted_uvs, window=DEFAULT_WINDOW, threshold=DEFAULT_THRESHOLD,
+                            weighting=None, expected_shape=None, clip_window=False, border_retry_window=None):
+    """Reference for :func:`extract_dots`: the N dots one window at a time (a loop over :func:`extract_dot`).
+
+    Same parameters, results and errors as :func:`extract_dots` (centroids equal to within floating
+    point rounding, ~1e-12 px: the moments are summed in another order); about 3x slower for four
+    dots. Kept as the readable statement of the method and for the tests that compare the two.
+
+    Parameters
+    ----------
+    gray, predicted_uvs, window, threshold, weighting, expected_shape, clip_window, border_retry_window
+        As in :func:`extract_dots`.
+
+    Returns
+    -------
+    DotsResult
     """
     weighting = DEFAULT_WEIGHTING if weighting is None else weighting
     _check_config(window, weighting)
