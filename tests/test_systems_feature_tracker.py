@@ -6,7 +6,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 
 from vfdrake.systems.feature_tracker import FeatureTracker
-from vfdrake.vision.dots import REASON_WRONG_SIZE, REASON_BAD_IMAGE
+from vfdrake.vision.dots import (REASON_BAD_IMAGE, REASON_TOUCHES_BORDER, REASON_WRONG_SIZE,
+                                 extract_dots_per_window)
 from vfdrake.vision.kalman import (TRACK_GATED, TRACK_LOST, TRACK_MEASURED, TRACK_MISSED,
                                    TRACK_REASONS, TRACK_UNINITIALIZED)
 
@@ -72,6 +73,31 @@ def test_static_dots_are_measured_in_both_cameras():
     assert np.all(out["feature_status"] == TRACK_REASONS.index(TRACK_MEASURED))
     assert np.all((out["feature_covariance"] > 0) & (out["feature_covariance"] < 2.0))
     assert system.feature_reasons(context) == [TRACK_MEASURED] * 8
+
+
+def test_measurements_equal_the_per_window_reference_extraction():
+    # The tracker's batched extraction (all windows of a frame at once) measures what the
+    # per-window reference measures in the same windows: one dot cut by the image border, one
+    # missing, one whose window is cut by the dot (border retry), one plain.
+    start = np.array([[5.0, 100.0], [200.0, 200.0], [100.0, 106.0], [150.3, 60.2]])
+    system = FeatureTracker(4, H, initial_positions=np.stack([start, start]), num_cameras=2)
+    context = system.CreateDefaultContext()
+    gray = draw(np.array([[4.0, 100.0], [100.0, 110.0], [150.0, 60.0]]))
+    for port in ("camera1_image", "camera2_image"):
+        system.GetInputPort(port).FixValue(context, rgba(gray))
+    prediction = system.GetOutputPort("predicted_feature_positions").Eval(context).reshape(2, 4, 2)[0].copy()
+    Simulator(system, context).AdvanceTo(0.5 * H)
+    reference = extract_dots_per_window(cv2.cvtColor(rgba(gray).data, cv2.COLOR_RGBA2GRAY), prediction,
+                                        border_retry_window=31)
+    assert extract_dots_per_window(gray, prediction).reasons[2] == REASON_TOUCHES_BORDER, "no retry exercised"
+    out = outputs(system, context)
+    assert out["feature_valid"][:4].tolist() == reference.valid.astype(float).tolist() == [0, 0, 1, 1], \
+        system.feature_reasons(context)
+    measured = out["feature_positions"].reshape(2, 4, 2)[0]
+    assert np.abs(measured[reference.valid] - reference.uv[reference.valid]).max() < 1e-9
+    reasons = system.feature_reasons(context)[:4]
+    assert [reason in text or reason == "ok" for reason, text in zip(reference.reasons, reasons)] == [True] * 4, \
+        (reference.reasons, reasons)
 
 
 def run_motion(system, context, n_frames, hidden=(), velocity_input=True, speed=85.0):

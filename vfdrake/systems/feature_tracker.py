@@ -3,8 +3,8 @@
 Thin wrapper over :func:`vfdrake.vision.dots.extract_dots` and
 :func:`vfdrake.vision.kalman.tracker_step` (thesis section 2.3, eqs. 2.34-2.39). A periodic
 discrete update at the controller period h reads both images, extracts each feature in a
-window placed at its Kalman prediction and advances the filter with the commanded image
-velocity. Bad images, NaN predictions, missing dots and gated measurements never raise: the
+window placed at its Kalman prediction (all windows of a camera's frame in one batched
+``extract_dots`` call, issue 16) and advances the filter with the commanded image velocity. Bad images, NaN predictions, missing dots and gated measurements never raise: the
 feature is reported invalid (``feature_valid`` = 0) and :meth:`FeatureTracker.feature_reasons`
 says why.
 
@@ -41,6 +41,7 @@ _EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED, _REASON_NO_NEW_FRAME, _REASON_UNIFO
 #: white or black frame, whose dark "dot" would otherwise fill the window at the prediction.
 _UNIFORM_STD = 4.0
 _ALL_DOT_REASONS = DOT_REASONS + _EXTRA_DOT_REASONS
+_DOT_REASON_CODES = {reason: code for code, reason in enumerate(_ALL_DOT_REASONS)}
 
 
 class FeatureTracker(LeafSystem):
@@ -300,8 +301,8 @@ class FeatureTracker(LeafSystem):
                                   border_retry_window=self._retry)
             measured[rows] = result.uv if lens is None else undistort_pixels(*lens, result.uv)
             measured_valid[rows] = result.valid
-            dot_reason[rows] = [_ALL_DOT_REASONS.index(r) for r in result.reasons]
-            dot_reason[rows] = np.where(active[rows], dot_reason[rows], DOT_REASONS.index(REASON_OK))
+            dot_reason[rows] = np.where(active[rows], [_DOT_REASON_CODES[r] for r in result.reasons],
+                                        DOT_REASONS.index(REASON_OK))
         if self._velocity_port.HasValue(context):
             command = np.asarray(self._velocity_port.Eval(context), dtype=float).reshape(P, 2)
         else:
