@@ -36,6 +36,27 @@ def test_opencv_kalman_rejects_a_cross_covariance():
         bt.opencv_kalman_filter(x, cov, params)
 
 
+def test_extraction_is_timed_against_the_full_frame_and_the_per_window_loop_on_the_same_frames():
+    from vfdrake.vision.bench import render_dots
+    centres = np.array([[100.3, 100.7], [140.2, 101.1], [100.9, 141.4], [141.5, 139.8]])
+    grays = [render_dots(centres, 4.0), render_dots(centres + [20.0, -5.0], 4.0)]
+    predicted = np.stack([centres + 0.8, centres + [20.0, -5.0] - 0.7])
+    timing = bt.time_extraction(grays, predicted, repeats=30)
+    assert timing.checks["extraction_windowed_valid"] == timing.checks["extraction_windowed_dots"] == 8
+    assert timing.checks["extraction_batched_vs_per_window_max_px"] < 1e-9, "batched and per-window disagree"
+    assert timing.median_ms > 0 and timing.comparison_median_ms > 0
+    assert timing.checks["extraction_per_window_ms_median"] > 0
+    assert "per-window loop" in timing.what and timing.repeats == timing.comparison_repeats == 30
+
+
+def test_interleaved_median_ms_times_the_functions_in_alternating_blocks():
+    calls = []
+    medians = bt.interleaved_median_ms([lambda: calls.append("a"), lambda: calls.append("b")], 5, warmup=1, block=2)
+    assert "".join(calls) == "ab" + "aabb" * 2 + "ab" and len(medians) == 2 and all(m >= 0 for m in medians)
+    with pytest.raises(ValueError, match="repeats"):
+        bt.interleaved_median_ms([lambda: None], 0)
+
+
 def test_rls_recovers_the_plane_and_equals_the_batch_solution():
     plane = (0.05, -0.03, 0.80)
     samples = bt.plane_rls_samples(200, np.random.default_rng(0), plane=plane)

@@ -56,6 +56,8 @@ def test_quick_run_measures_every_block_and_diagram(quick_run):
         f"Drake IK found another solution ({metrics['ik_drake_vs_closed_form_max_rad']:.3g} rad away)"
     assert metrics["extraction_windowed_valid"] == metrics["extraction_windowed_dots"] == 8, \
         "the windowed extraction did not find the 8 gripper dots in the rendered frames"
+    assert metrics["extraction_batched_vs_per_window_max_px"] < 1e-9, "batched and per-window extraction disagree"
+    assert metrics["extraction_per_window_ms_median"] > 0, "the per-window reference is timed in the same run"
 
 
 def test_quick_run_writes_bench_json_and_the_table(quick_run):

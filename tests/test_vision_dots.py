@@ -233,11 +233,19 @@ def test_extract_dots_validates_like_the_reference():
 
 
 def test_speed_four_dots_against_full_frame():
-    # Loose bound (shared 2-core machine); the benchmark reports the real median.
+    # Loose bounds (shared 2-core machine; measured ~0.04 ms batched, ~0.08 ms per window and
+    # ~0.3-0.45 ms full frame); the benchmark reports the real medians.
     windowed = bench.extract_4dots_median_ms(repeats=300)
     full = bench.fullframe_cc_median_ms(repeats=100)
     assert windowed < 0.5, f"4-dot windowed extraction median {windowed:.3f} ms"
     assert full > windowed, f"full frame {full:.3f} ms not slower than windows {windowed:.3f} ms"
+    speed = bench.extraction_speed(repeats=300, border_retry_window=31)
+    assert speed["extract_4dots_n_valid"] == speed["extract_4dots_n_dots"] == 4
+    assert speed["extract_4dots_batched_vs_per_window_max_px"] < 1e-9
+    assert speed["fullframe_cc_over_extract_4dots_ratio"] > 2.5, \
+        f"batched 4-dot extraction only {speed['fullframe_cc_over_extract_4dots_ratio']:.1f}x the full-frame pass"
+    assert speed["extract_4dots_per_window_over_batched_ratio"] > 1.2, \
+        f"batched not faster than per window: {speed}"
 
 
 WINDOW_CENTRE = np.array([160.0, 120.0])

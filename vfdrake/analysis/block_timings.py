@@ -6,9 +6,10 @@ the comparison on the SAME input in the same call, and returns a :class:`BlockTi
 timing is the median of ``repeats`` wall-clock measurements (``time.perf_counter``) after one
 untimed warm-up call.
 
-* dot extraction (2.3): :func:`~vfdrake.vision.dots.extract_dots`, 4 dots x 2 cameras in 15 x 15
-  windows, vs full-frame OpenCV detection (threshold + ``cv2.connectedComponentsWithStats`` of
-  both frames);
+* dot extraction (2.3): :func:`~vfdrake.vision.dots.extract_dots` (batched), 4 dots x 2 cameras in
+  15 x 15 windows, vs full-frame OpenCV detection (threshold + ``cv2.connectedComponentsWithStats``
+  of both frames), interleaved with the per-window reference
+  :func:`~vfdrake.vision.dots.extract_dots_per_window` (:func:`interleaved_median_ms`);
 * Kalman tracking (2.37-2.39): :func:`~vfdrake.vision.kalman.tracker_step`, 8 points, vs
   ``cv2.KalmanFilter`` (one block-diagonal filter, correct + predict, :func:`opencv_kalman_filter`);
 * IBVS Jacobian and solve (2.18-2.25): :meth:`~vfdrake.control.ibvs.IbvsController.step` in 4-DOF
@@ -44,8 +45,8 @@ import cv2
 import numpy as np
 
 __all__ = [
-    "BlockTiming", "median_ms", "time_extraction", "time_tracking", "opencv_kalman_filter", "time_ibvs",
-    "time_ik", "time_drake_ik", "plane_rls_samples", "time_rls", "time_calibration", "time_render",
+    "BlockTiming", "median_ms", "interleaved_median_ms", "time_extraction", "time_tracking", "opencv_kalman_filter",
+    "time_ibvs", "time_ik", "time_drake_ik", "plane_rls_samples", "time_rls", "time_calibration", "time_render",
     "block_table", "flat_metrics",
 ]
 
@@ -106,6 +107,15 @@ def median_ms(function, repeats, warmup=1):
     return float(np.median(times) * 1e3)
 
 
+def interleaved_median_ms(functions, repeats, warmup=1, block=50):
+    """Median wall times (ms) of several functions measured in alternating blocks of calls.
+
+    See :func:`vfdrake.vision.bench.interleaved_median_ms` (this is that function).
+    """
+    from ..vision.bench import interleaved_median_ms as interleaved
+    return interleaved(functions, repeats, warmup=warmup, block=block)
+
+
 # ----------------------------------------------------------------------------- vision
 
 def time_extraction(grays, predicted_uv, repeats=1000, window=None, threshold=None, weighting=None):
@@ -123,9 +133,13 @@ def time_extraction(grays, predicted_uv, repeats=1000, window=None, threshold=No
     -------
     BlockTiming
         ``checks``: ``extraction_windowed_valid`` (dots found), ``extraction_fullframe_components``
-        (connected components of the last frame, background included).
+        (connected components of the last frame, background included),
+        ``extraction_per_window_ms_median`` (the per-window reference, timed in the same rounds)
+        and ``extraction_batched_vs_per_window_max_px`` (largest centroid difference of the two
+        paths; infinite if their validity or reasons differ).
     """
-    from ..vision.dots import DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, extract_dots
+    from ..vision.dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, extract_dots,
+                               extract_dots_per_window)
     window = DEFAULT_WINDOW if window is None else window
     threshold = DEFAULT_THRESHOLD if threshold is None else threshold
     weighting = DEFAULT_WEIGHTING if weighting is None else weighting
@@ -133,9 +147,12 @@ def time_extraction(grays, predicted_uv, repeats=1000, window=None, threshold=No
     if len(grays) != predicted_uv.shape[0]:
         raise ValueError(f"{len(grays)} frames but predictions for {predicted_uv.shape[0]} cameras")
 
-    def windowed():
-        return [extract_dots(g, p, window, threshold, weighting, border_retry_window=2 * window + 1)
+    def windowed(extract=extract_dots):
+        return [extract(g, p, window, threshold, weighting, border_retry_window=2 * window + 1)
                 for g, p in zip(grays, predicted_uv)]
+
+    def per_window():
+        return windowed(extract_dots_per_window)
 
     def fullframe():
         return [cv2.connectedComponentsWithStats((g < threshold).view(np.uint8), connectivity=4)
@@ -143,14 +160,25 @@ def time_extraction(grays, predicted_uv, repeats=1000, window=None, threshold=No
 
     n_points = predicted_uv.shape[0] * predicted_uv.shape[1]
     h, w = grays[0].shape
+    batched_ms, per_window_ms, fullframe_ms = interleaved_median_ms((windowed, per_window, fullframe), repeats)
     timing = BlockTiming(
-        "extraction_windowed", "dot extraction (2.3)", median_ms(windowed, repeats), repeats,
-        f"extract_dots: {n_points} dots in {window}x{window} windows, {len(grays)} frames {w}x{h}",
+        "extraction_windowed", "dot extraction (2.3)", batched_ms, repeats,
+        f"extract_dots, windows batched: {n_points} dots in {window}x{window} windows, {len(grays)} frames {w}x{h}; "
+        f"the per-window loop {per_window_ms:.3g} ms in the same rounds",
         "extraction_fullframe_opencv", "full-frame OpenCV: threshold + connectedComponentsWithStats",
-        median_ms(fullframe, repeats), repeats)
-    timing.checks["extraction_windowed_valid"] = int(sum(int(r.valid.sum()) for r in windowed()))
+        fullframe_ms, repeats)
+    batched, reference = windowed(), per_window()
+    difference = 0.0
+    for a, b in zip(batched, reference):
+        if a.reasons != b.reasons or not np.array_equal(a.valid, b.valid):
+            difference = math.inf
+        elif a.valid.any():
+            difference = max(difference, float(np.abs(a.uv[a.valid] - b.uv[b.valid]).max()))
+    timing.checks["extraction_windowed_valid"] = int(sum(int(r.valid.sum()) for r in batched))
     timing.checks["extraction_windowed_dots"] = int(n_points)
     timing.checks["extraction_fullframe_components"] = int(fullframe()[-1][0])
+    timing.checks["extraction_per_window_ms_median"] = per_window_ms
+    timing.checks["extraction_batched_vs_per_window_max_px"] = difference
     return timing
 
 

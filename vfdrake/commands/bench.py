@@ -4,9 +4,10 @@
 station's cameras and writes ``metrics.json`` and the resolved ``scenario.yaml``. The work is
 done by :func:`vfdrake.runs.vision_bench.run_rendered_vision_benchmarks`; the keys:
 
-* ``extract_4dots_median_ms``, ``fullframe_cc_median_ms``, ``fullframe_cc_over_extract_4dots_ratio``
-  (windowed extraction of the gripper's four dots vs one full-frame connected-components pass, on
-  a rendered 320 x 240 frame);
+* ``extract_4dots_median_ms``, ``extract_4dots_per_window_median_ms``, ``fullframe_cc_median_ms``,
+  ``fullframe_cc_over_extract_4dots_ratio`` (windowed extraction of the gripper's four dots, batched
+  and one window at a time, vs one full-frame connected-components pass, interleaved on the same
+  rendered 320 x 240 frame in the same run);
 * ``centroid_rms_px_noise_free``, ``centroid_rms_px_noise2`` (every visible gripper, pen and board
   dot in both cameras over varied arm and pen poses, against the true projected centre; also per
   weighting and per dot group);

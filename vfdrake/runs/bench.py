@@ -148,8 +148,9 @@ def run_vision_bench(scenario=None, out="out/bench_vision", *, poses=12, seed=0,
                                                   progress=lambda message: progress(f"bench vision: {message}")))
     metrics["wall_seconds"] = time.perf_counter() - start
     m = metrics
-    progress(f"bench vision: extract 4 dots {m['extract_4dots_median_ms']:.3f} ms "
-             f"(full frame {m['fullframe_cc_median_ms']:.3f} ms); centroid RMS "
+    progress(f"bench vision: extract 4 dots {m['extract_4dots_median_ms']:.4f} ms batched (per window "
+             f"{m['extract_4dots_per_window_median_ms']:.4f} ms), full frame {m['fullframe_cc_median_ms']:.4f} ms "
+             f"on the same frame: {m['fullframe_cc_over_extract_4dots_ratio']:.1f}x; centroid RMS "
              f"{m['centroid_rms_px_noise_free']:.3f} / {m['centroid_rms_px_noise2']:.3f} px; Kalman "
              f"{m['kalman_prediction_rms_px']:.2f} px vs previous {m['previous_position_prediction_rms_px']:.2f}"
              f" px at 15 Hz; y_r {m['grasp_reference_error_px_noise_free']:.2f} / "

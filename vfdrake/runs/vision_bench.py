@@ -9,9 +9,10 @@ centres) comes from the plant's body poses projected with the TRUE camera parame
 
 Figures (keys of :func:`run_rendered_vision_benchmarks`):
 
-* speed - :func:`vfdrake.vision.bench.extract_4dots_median_ms` and
-  :func:`~vfdrake.vision.bench.fullframe_cc_median_ms` on a rendered 320 x 240 frame (the
-  gripper's four dots);
+* speed - :func:`vfdrake.vision.bench.extraction_speed` on a rendered 320 x 240 frame (camera 1,
+  arm at home, the scenario's noise; the gripper's four dots, windows within +-2 px of the true
+  centres, the tracker's settings): the batched extraction, the per-window reference and the
+  full-frame OpenCV pass, interleaved on that same frame in this run;
 * centroid accuracy - :func:`centroid_errors_rendered`: every visible gripper, pen and board dot
   in both cameras over varied arm (and pen) poses, noise-free and with gray-level noise
   sigma = 2 added the way the station's camera capture adds it
@@ -629,15 +630,16 @@ def run_rendered_vision_benchmarks(scenario=None, n_poses=12, repeats=1000, seed
     q_home = np.radians(scenario.robot.q_initial_deg)
 
     # --- speed, on camera 1's frame at home with the scenario's noise --------------------------
-    say("speed: windowed extraction of the four gripper dots vs full-frame connected components")
+    say("speed: windowed extraction of the four gripper dots (batched and per window) vs full-frame "
+        "connected components, interleaved on one rendered frame")
     scene.set_arm(q_home)
     truth = scene.visible_dots(0)["gripper"][0]
     frame = add_image_noise(scene.gray(0), float(scenario.image.noise_sigma_gray), rng, fast=True)
     windows = truth + rng.uniform(-2.0, 2.0, truth.shape)
-    metrics["extract_4dots_median_ms"] = bench.extract_4dots_median_ms(frame, windows, repeats, weighting=weighting)
-    metrics["fullframe_cc_median_ms"] = bench.fullframe_cc_median_ms(frame, repeats)
-    metrics["fullframe_cc_over_extract_4dots_ratio"] = (metrics["fullframe_cc_median_ms"]
-                                                        / metrics["extract_4dots_median_ms"])
+    metrics.update(bench.extraction_speed(frame, windows, repeats, weighting=weighting,
+                                          border_retry_window=2 * DEFAULT_WINDOW + 1))
+    metrics["extraction_speed_input"] = (f"camera 1 rendered at home, {frame.shape[1]}x{frame.shape[0]}, noise "
+                                         f"sigma {scenario.image.noise_sigma_gray:g}, {len(windows)} gripper dots")
 
     # --- centroid accuracy over varied poses ---------------------------------------------------
     arm_poses = np.vstack([q_home, random_tool_poses(scene.station, n_poses - 1, rng)])

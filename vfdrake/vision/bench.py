@@ -26,7 +26,7 @@ import numpy as np
 
 from ..camera import make_K, project_points
 from ..geometry import invert_pose, make_pose, rotation_from_rotvec
-from .dots import DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, extract_dots
+from .dots import DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, extract_dots, extract_dots_per_window
 from .grasp_spec import grasp_reference_from_pose, grasp_reference_planar
 from .image_noise import add_image_noise
 from .kalman import ImageFeatureKalman, KalmanParameters
@@ -34,7 +34,8 @@ from .kalman import ImageFeatureKalman, KalmanParameters
 __all__ = [
     "render_dots", "render_planar_dots", "synthetic_dot_image", "synthetic_tracking_sequence",
     "GraspScene", "synthetic_grasp_scene", "look_at_pose",
-    "extract_4dots_median_ms", "fullframe_cc_median_ms", "centroid_errors_px",
+    "interleaved_median_ms", "extract_4dots_median_ms", "fullframe_cc_median_ms", "extraction_speed",
+    "centroid_errors_px",
     "centroid_rms_px_noise_free", "centroid_rms_px_noise2", "tracking_prediction_errors",
     "kalman_prediction_rms_px", "previous_position_prediction_rms_px", "grasp_reference_errors_px",
     "grasp_reference_error_px_noise_free", "grasp_reference_error_px_noisy", "run_vision_benchmarks",
@@ -189,13 +190,60 @@ def _median_ms(function, repeats):
     return float(np.median(times) * 1e3)
 
 
+def interleaved_median_ms(functions, repeats, warmup=1, block=50):
+    """Median wall times (ms) of several functions measured in alternating blocks of calls.
+
+    The functions take turns: ``block`` timed calls of the first, ``block`` of the second, ...,
+    then the first again, until each has ``repeats`` timed calls. A change of machine load
+    during the measurement so affects them alike (their ratio is a same-run, same-input figure
+    even on a busy machine), while each is timed with its own data in the caches, as in a loop
+    of its own (a 0.05 ms call timed right after a full-frame pass measured twice as long).
+
+    Parameters
+    ----------
+    functions : sequence of callable
+    repeats : int
+        Timed calls of each function.
+    warmup : int
+        Untimed calls of each function first.
+    block : int
+        Consecutive calls of one function.
+
+    Returns
+    -------
+    list of float
+        One median (ms) per function.
+    """
+    repeats, block = int(repeats), int(block)
+    if repeats < 1 or block < 1:
+        raise ValueError(f"repeats and block must be at least 1, got {repeats} and {block}")
+    for function in functions:
+        for _ in range(warmup):
+            function()
+    times = np.empty((len(functions), repeats))
+    clock = time.perf_counter
+    for first in range(0, repeats, block):
+        for j, function in enumerate(functions):
+            for i in range(first, min(first + block, repeats)):
+                start = clock()
+                function()
+                times[j, i] = clock() - start
+    return [float(m) for m in np.median(times, axis=1) * 1e3]
+
+
 def extract_4dots_median_ms(gray=None, predicted_uvs=None, repeats=1000, window=DEFAULT_WINDOW,
-                            threshold=DEFAULT_THRESHOLD, weighting=None):
-    """Median wall time (ms) of :func:`extract_dots` for the dots of one frame (default: 4 dots, 320x240)."""
+                            threshold=DEFAULT_THRESHOLD, weighting=None, border_retry_window=None,
+                            per_window=False):
+    """Median wall time (ms) of :func:`extract_dots` for the dots of one frame (default: 4 dots, 320x240).
+
+    ``per_window=True`` times the per-window reference :func:`extract_dots_per_window` instead.
+    """
     if gray is None:
         gray, predicted_uvs = _default_four_dot_frame()
-    extract_dots(gray, predicted_uvs, window, threshold, weighting)  # warm caches
-    return _median_ms(lambda: extract_dots(gray, predicted_uvs, window, threshold, weighting), repeats)
+    extract = extract_dots_per_window if per_window else extract_dots
+    extract(gray, predicted_uvs, window, threshold, weighting, border_retry_window=border_retry_window)  # warm caches
+    return _median_ms(lambda: extract(gray, predicted_uvs, window, threshold, weighting,
+                                      border_retry_window=border_retry_window), repeats)
 
 
 def fullframe_cc_median_ms(gray=None, repeats=1000, threshold=DEFAULT_THRESHOLD):
@@ -208,6 +256,76 @@ def fullframe_cc_median_ms(gray=None, repeats=1000, threshold=DEFAULT_THRESHOLD)
         cv2.connectedComponentsWithStats(dark, connectivity=4)
 
     return _median_ms(run, repeats)
+
+
+def extraction_speed(gray=None, predicted_uvs=None, repeats=1000, window=DEFAULT_WINDOW, threshold=DEFAULT_THRESHOLD,
+                     weighting=None, border_retry_window=None):
+    """The windowed extraction against the full-frame pass, interleaved on ONE frame in one run.
+
+    Times on the same frame, in alternating blocks of 50 calls (:func:`interleaved_median_ms`):
+    the batched :func:`extract_dots`, the per-window reference :func:`extract_dots_per_window`
+    (same arguments) and the full-frame OpenCV pass (threshold +
+    ``cv2.connectedComponentsWithStats``, 4-connectivity). Then the batched call once more,
+    each time right after an (untimed) full-frame pass, i.e. with the frame-sized arrays of
+    that pass in the caches, as in the tracker, where the extraction follows the frame's
+    colour conversion.
+
+    Parameters
+    ----------
+    gray : numpy.ndarray, shape (H, W), optional
+        The frame (default: four synthetic dots in 320 x 240).
+    predicted_uvs : array_like, shape (N, 2), optional
+        Window centres, px (with ``gray``).
+    repeats : int
+        Timed rounds (after one untimed warm-up round).
+    window, threshold, weighting, border_retry_window
+        Extraction settings (:func:`~vfdrake.vision.dots.extract_dots`); the tracker's are
+        ``border_retry_window = 2 window + 1``.
+
+    Returns
+    -------
+    dict
+        ``extract_4dots_median_ms`` (batched), ``extract_4dots_per_window_median_ms``,
+        ``fullframe_cc_median_ms``, ``fullframe_cc_over_extract_4dots_ratio`` and
+        ``extract_4dots_per_window_over_batched_ratio`` (ratios of the medians),
+        ``extract_4dots_after_fullframe_median_ms`` (batched, right after a full-frame pass),
+        ``extract_4dots_n_dots`` / ``extract_4dots_n_valid`` (windows / dots found) and
+        ``extract_4dots_batched_vs_per_window_max_px`` (largest centroid difference of the two
+        paths on this frame; they must agree).
+    """
+    if gray is None:
+        gray, predicted_uvs = _default_four_dot_frame()
+    predicted_uvs = np.asarray(predicted_uvs, dtype=float)
+    repeats = int(repeats)
+    if repeats < 1:
+        raise ValueError(f"repeats must be at least 1, got {repeats}")
+    settings = dict(window=window, threshold=threshold, weighting=weighting, border_retry_window=border_retry_window)
+
+    def fullframe():
+        return cv2.connectedComponentsWithStats((gray < threshold).view(np.uint8), connectivity=4)
+
+    functions = (lambda: extract_dots(gray, predicted_uvs, **settings),
+                 lambda: extract_dots_per_window(gray, predicted_uvs, **settings), fullframe)
+    batched, per_window, full = interleaved_median_ms(functions, repeats)
+    after_fullframe = np.empty(repeats)
+    clock = time.perf_counter
+    for i in range(repeats):
+        fullframe()
+        start = clock()
+        functions[0]()
+        after_fullframe[i] = clock() - start
+    result, reference = functions[0](), functions[1]()
+    agree = result.valid & reference.valid
+    difference = np.abs(result.uv[agree] - reference.uv[agree])
+    if not (result.reasons == reference.reasons and np.array_equal(result.valid, reference.valid)):
+        difference = np.array([np.inf])
+    return {"extract_4dots_median_ms": batched, "extract_4dots_per_window_median_ms": per_window,
+            "fullframe_cc_median_ms": full, "fullframe_cc_over_extract_4dots_ratio": full / batched,
+            "extract_4dots_per_window_over_batched_ratio": per_window / batched,
+            "extract_4dots_after_fullframe_median_ms": float(np.median(after_fullframe) * 1e3),
+            "extract_4dots_n_dots": int(len(predicted_uvs)), "extract_4dots_n_valid": int(result.valid.sum()),
+            "extract_4dots_batched_vs_per_window_max_px": float(difference.max(initial=0.0)),
+            "extract_4dots_repeats": repeats}
 
 
 # ----------------------------------------------------------------------------- centroid accuracy
@@ -473,7 +591,8 @@ def run_vision_benchmarks(centroid_source=None, tracking_source=None, grasp_sour
     centroid_source, tracking_source, grasp_source : callable, optional
         Image sources (see the module docstring); synthetic by default.
     speed_frame : (gray, predicted_uvs), optional
-        Frame and window positions for the speed figures; default four dots in 320 x 240.
+        Frame and window positions for the speed figures (:func:`extraction_speed`, with the
+        tracker's border retry window); default four dots in 320 x 240.
     repeats : int
         Timing repeats.
     seed : int
@@ -482,13 +601,9 @@ def run_vision_benchmarks(centroid_source=None, tracking_source=None, grasp_sour
     """
     weighting = DEFAULT_WEIGHTING if weighting is None else weighting
     gray, predicted = speed_frame if speed_frame is not None else _default_four_dot_frame()
-    metrics = {
-        "centroid_weighting": weighting,
-        "extract_4dots_median_ms": extract_4dots_median_ms(gray, predicted, repeats, weighting=weighting),
-        "fullframe_cc_median_ms": fullframe_cc_median_ms(gray, repeats),
-    }
-    metrics["fullframe_cc_over_extract_4dots_ratio"] = (metrics["fullframe_cc_median_ms"]
-                                                        / metrics["extract_4dots_median_ms"])
+    metrics = {"centroid_weighting": weighting}
+    metrics.update(extraction_speed(gray, predicted, repeats, weighting=weighting,
+                                    border_retry_window=2 * DEFAULT_WINDOW + 1))
     metrics["centroid_rms_px_noise_free"] = centroid_rms_px_noise_free(centroid_source, seed=seed,
                                                                        weighting=weighting)
     metrics["centroid_rms_px_noise2"] = centroid_rms_px_noise2(centroid_source, seed=seed,
