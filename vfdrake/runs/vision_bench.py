@@ -443,11 +443,13 @@ def tracking_rendered(scenario=None, rates_hz=(15.0, 30.0), speed=0.2, legs=DEFA
     gripper_base = plant.GetBodyByName("gripper_base", station.gripper)
     simulator.Initialize()
 
-    # Event grid: every capture (record the truth there) and every tracker update (read after).
+    # Event grid: every capture (record the truth there, at the capture's jittered time when the
+    # scenario gives the camera a capture jitter) and every tracker update (read after).
+    captures = [station.diagram.GetSubsystemByName(f"{c.name}_capture") for c in scenario.cameras]
     events = []
     for c in range(num_cameras):
-        for t in np.arange(capture_offsets[c], duration, frame_periods[c]):
-            events.append((float(t), "capture", c))
+        for frame in range(len(np.arange(capture_offsets[c], duration, frame_periods[c]))):
+            events.append((float(captures[c].capture_time_of(frame)), "capture", c))
     for key, (_, rate) in trackers.items():
         for t in np.arange(tracker_offset_s, duration, 1.0 / rate):
             events.append((float(t) + 1e-4, "update", key))
