@@ -37,9 +37,11 @@ Two implementations of the N-dot call give the same results: :func:`extract_dots
 windows of a frame at once (one gather of the windows, one ``cv2.connectedComponents`` call over
 the windows stacked with a light row between them, array operations for the seeds, weights and
 moments), :func:`extract_dots_per_window` is the one-window-at-a-time reference (a loop over the
-method of :func:`extract_dot`). Per-window, four 15 x 15 windows cost about 15 us each in Python
-and small-array overhead; batched, the four cost about as much as one (``vfdrake bench vision``
-reports both beside the full-frame OpenCV pass, measured on the same frame in the same run).
+method of :func:`extract_dot`). Per window, each 15 x 15 window costs ~14 us, nearly all of it
+Python and small-array overhead; batched, the four gripper dots of a rendered frame cost about
+as much as two per-window dots (``vfdrake bench vision`` measured 0.033 ms batched, 0.056 ms per
+window and 0.43 ms for the full-frame OpenCV pass, on the same frame in the same run, on a busy
+2-core machine).
 
 Pixel coordinates follow OpenCV: ``(u, v)`` = (column, row), pixel centres at integers.
 
@@ -294,7 +296,7 @@ def extract_dot(gray, predicted_uv, window=DEFAULT_WINDOW, threshold=DEFAULT_THR
 
 # ----------------------------------------------------------------------------- batched path
 # The same method as _extract, for all windows of one image at once (issue 16: the per-window
-# path spends ~15 us per dot in Python and small-array overhead, which ate the point of the
+# path spends ~14 us per dot in Python and small-array overhead, which ate the point of the
 # thesis's 15 x 15 windows). The windows are gathered into one (M, side^2) array by one `take`,
 # thresholded into a stack of windows with a light separator row between them (4-connectivity
 # cannot cross it) and labelled by ONE cv2.connectedComponents call; the seeds, regions,
@@ -309,7 +311,7 @@ def _batch_tables(side, shape):
     """Cached tables for ``side x side`` windows in an image of ``shape`` (H, W).
 
     Returns ``(limits, row_step, offsets, steps, basis_t, region_basis_t)``: the exclusive upper
-    bounds (2,) of ``prediction + 0.5`` for a window inside the image, the flat-index step
+    bounds (u, v) of ``prediction + 0.5`` for a window inside the image (a tuple), the flat-index step
     ``[1, W]`` (2,), the flat offsets (side^2,) of a window's pixels from its top-left pixel, the
     float steps (side,), the moment basis (side^2, 3) ``[1, u, v]`` and the region basis
     (side^2, 4) ``[1, on the border ring, u, v]``.
@@ -323,7 +325,7 @@ def _batch_tables(side, shape):
         offsets = (np.arange(side)[:, None] * width + np.arange(side)).ravel()
         region_basis = np.stack([basis[0], border.ravel().astype(float), basis[1], basis[2]])
         tables = _BATCH_CACHE[key] = (
-            np.array([width - half, height - half], dtype=float), np.array([1, width]), offsets,
+            (float(width - half), float(height - half)), np.array([1, width]), offsets,
             np.arange(side, dtype=float), np.ascontiguousarray(basis.T), np.ascontiguousarray(region_basis.T))
     return tables
 
@@ -358,7 +360,7 @@ def _extract_windows(gray, predictions, shifted, half, threshold, mode):
     # is dark (label > 0), else the first minimum of the squared distance in row-major order.
     seed_label = labels[:, centre]
     light_centre = None
-    if not seed_label.all():
+    if 0 in seed_label.tolist():              # (Python scans of these few values beat numpy's reductions)
         light_centre = np.flatnonzero(seed_label == 0)
         local = predictions[light_centre] - corner[light_centre]
         du, dv = steps - local[:, :1], steps - local[:, 1:]
@@ -387,7 +389,7 @@ def _extract_windows(gray, predictions, shifted, half, threshold, mode):
     moments = weights @ basis_t                                                   # (M, 3)
     counts = region @ region_basis_t                  # (M, 4): pixels, border pixels, sum u, sum v
     codes = (counts[:, 1] > 0.0).astype(np.intp)                                  # _OK or _TOUCHES
-    if not moments[:, 0].min() > 0.0:
+    if not all(weight > 0.0 for weight in moments[:, 0].tolist()):
         zero = ~(moments[:, 0] > 0.0)
         moments[zero] = counts[zero][:, [0, 2, 3]]                     # the unweighted centroid
         codes[zero] = _ZERO
@@ -406,11 +408,10 @@ def _extract_many(gray, predictions, half, threshold, mode, clip_window):
     ``REASON_WINDOW_OUTSIDE`` or, with ``clip_window``, the per-window path's clipped result.
     """
     shifted = predictions + 0.5                # floor(shifted): the pixel containing the prediction
-    limits = _batch_tables(2 * half + 1, gray.shape)[0]
-    inside = (shifted >= half) & (shifted < limits)                 # False for NaN too
-    if inside.all():
+    limit_u, limit_v = _batch_tables(2 * half + 1, gray.shape)[0]
+    if all(half <= u < limit_u and half <= v < limit_v for u, v in shifted.tolist()):      # False for NaN
         return _extract_windows(gray, predictions, shifted, half, threshold, mode)
-    inside = inside.all(axis=1)
+    inside = ((shifted >= half) & (shifted < (limit_u, limit_v))).all(axis=1)
     count = len(predictions)
     uv = np.full((count, 2), np.nan)
     finite = np.isfinite(predictions).all(axis=1)
@@ -473,15 +474,16 @@ def extract_dots(gray, predicted_uvs, window=DEFAULT_WINDOW, threshold=DEFAULT_T
         return DotsResult(np.full((0, 2), np.nan), np.zeros(0, dtype=bool), [], np.zeros(0, dtype=int))
     half, threshold, mode = int(window) // 2, float(threshold), _WEIGHTINGS.index(weighting)
     uv, codes, n_pixels = _extract_many(gray, predictions, half, threshold, mode, clip_window)
-    if retry_half and codes.any():
+    code_list = codes.tolist()
+    if retry_half and _TOUCHES in code_list:
         again = np.flatnonzero(codes == _TOUCHES)
-        if again.size:
-            uv_retry, codes_retry, n_retry = _extract_many(gray, predictions[again], retry_half, threshold, mode,
-                                                           clip_window)
-            better = codes_retry <= _ZERO                      # the retry found a region: keep it
-            rows = again[better]
-            uv[rows], codes[rows], n_pixels[rows] = uv_retry[better], codes_retry[better], n_retry[better]
-    return DotsResult(uv, codes <= _ZERO, [DOT_REASONS[code] for code in codes.tolist()], n_pixels)
+        uv_retry, codes_retry, n_retry = _extract_many(gray, predictions[again], retry_half, threshold, mode,
+                                                       clip_window)
+        better = codes_retry <= _ZERO                          # the retry found a region: keep it
+        rows = again[better]
+        uv[rows], codes[rows], n_pixels[rows] = uv_retry[better], codes_retry[better], n_retry[better]
+        code_list = codes.tolist()
+    return DotsResult(uv, codes <= _ZERO, [DOT_REASONS[code] for code in code_list], n_pixels)
 
 
 def extract_dots_per_window(gray, predicted_uvs, window=DEFAULT_WINDOW, threshold=DEFAULT_THRESHOLD,
