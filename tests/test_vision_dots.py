@@ -234,7 +234,7 @@ def test_extract_dots_validates_like_the_reference():
 
 def test_speed_four_dots_against_full_frame():
     # Loose bounds (shared 2-core machine; measured ~0.04 ms batched, ~0.08 ms per window and
-    # ~0.3-0.45 ms full frame); the benchmark reports the real medians.
+    # ~0.3-0.5 ms full frame); the benchmark reports the real medians.
     windowed = bench.extract_4dots_median_ms(repeats=300)
     full = bench.fullframe_cc_median_ms(repeats=100)
     assert windowed < 0.5, f"4-dot windowed extraction median {windowed:.3f} ms"

@@ -7,7 +7,8 @@ done by :func:`vfdrake.runs.vision_bench.run_rendered_vision_benchmarks`; the ke
 * ``extract_4dots_median_ms``, ``extract_4dots_per_window_median_ms``, ``fullframe_cc_median_ms``,
   ``fullframe_cc_over_extract_4dots_ratio`` (windowed extraction of the gripper's four dots, batched
   and one window at a time, vs one full-frame connected-components pass, interleaved on the same
-  rendered 320 x 240 frame in the same run);
+  rendered 320 x 240 frame in the same run; ``extract_4dots_after_fullframe_median_ms``: batched,
+  each call right after a full-frame pass, i.e. with cold caches);
 * ``centroid_rms_px_noise_free``, ``centroid_rms_px_noise2`` (every visible gripper, pen and board
   dot in both cameras over varied arm and pen poses, against the true projected centre; also per
   weighting and per dot group);

@@ -37,11 +37,11 @@ Two implementations of the N-dot call give the same results: :func:`extract_dots
 windows of a frame at once (one gather of the windows, one ``cv2.connectedComponents`` call over
 the windows stacked with a light row between them, array operations for the seeds, weights and
 moments), :func:`extract_dots_per_window` is the one-window-at-a-time reference (a loop over the
-method of :func:`extract_dot`). Per window, each 15 x 15 window costs ~14 us, nearly all of it
+method of :func:`extract_dot`). Per window, each 15 x 15 window costs ~15-20 us, nearly all of it
 Python and small-array overhead; batched, the four gripper dots of a rendered frame cost about
-as much as two per-window dots (``vfdrake bench vision`` measured 0.033 ms batched, 0.056 ms per
-window and 0.43 ms for the full-frame OpenCV pass, on the same frame in the same run, on a busy
-2-core machine).
+as much as two per-window dots (``vfdrake bench vision``, medians of 3 runs on a busy 2-core
+machine: 0.038 ms batched, 0.076 ms per window, 0.48 ms for the full-frame OpenCV pass, on the
+same frame in the same run).
 
 Pixel coordinates follow OpenCV: ``(u, v)`` = (column, row), pixel centres at integers.
 
@@ -296,7 +296,7 @@ def extract_dot(gray, predicted_uv, window=DEFAULT_WINDOW, threshold=DEFAULT_THR
 
 # ----------------------------------------------------------------------------- batched path
 # The same method as _extract, for all windows of one image at once (issue 16: the per-window
-# path spends ~14 us per dot in Python and small-array overhead, which ate the point of the
+# path spends ~15-20 us per dot in Python and small-array overhead, which ate the point of the
 # thesis's 15 x 15 windows). The windows are gathered into one (M, side^2) array by one `take`,
 # thresholded into a stack of windows with a light separator row between them (4-connectivity
 # cannot cross it) and labelled by ONE cv2.connectedComponents call; the seeds, regions,
