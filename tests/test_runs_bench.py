@@ -11,7 +11,7 @@ from vfdrake.runs.bench import run_all_blocks
 TIMING_KEYS = [
     "render", "extraction_windowed", "extraction_fullframe_opencv", "tracking_kalman", "tracking_opencv_kalman",
     "ibvs_jacobian_solve", "ik", "ik_drake_numerical", "rls_update", "rls_batch_lstsq", "calibration_joint",
-    "calibration_pipeline", "calibration_opencv",
+    "calibration_pipeline", "calibration_opencv", "python_control_per_sample",
 ]
 DIAGRAMS = ["plant_servo", "station_cameras_30hz", "grasp", "draw"]
 TABLE_ROWS = [
@@ -58,6 +58,10 @@ def test_quick_run_measures_every_block_and_diagram(quick_run):
         "the windowed extraction did not find the 8 gripper dots in the rendered frames"
     assert metrics["extraction_batched_vs_per_window_max_px"] < 1e-9, "batched and per-window extraction disagree"
     assert metrics["extraction_per_window_ms_median"] > 0, "the per-window reference is timed in the same run"
+    # The whole task's Python cost: every 15 Hz sample of the (1 s quick) task is metered.
+    assert metrics["task_control_samples"] >= 14, metrics["task_control_samples"]
+    assert metrics["task_realtime_factor"] > 0 and "draw_ibvs" in metrics["task_python_blocks"] or \
+        "grasp_ibvs" in metrics["task_python_blocks"], metrics["task_python_blocks"]
 
 
 def test_quick_run_writes_bench_json_and_the_table(quick_run):

@@ -31,7 +31,7 @@ from ..scenario import Scenario, load_scenario
 
 __all__ = [
     "ALL_BLOCKS_SETTINGS", "DIAGRAMS", "machine_info", "realtime_factor", "run_all_blocks", "run_calibration_bench",
-    "run_station_bench", "run_vision_bench",
+    "run_station_bench", "run_vision_bench", "task_cost",
 ]
 
 
@@ -161,10 +161,55 @@ def run_vision_bench(scenario=None, out="out/bench_vision", *, poses=12, seed=0,
 #: Repeats and simulated windows (s) of ``vfdrake bench`` and ``vfdrake bench --quick``.
 ALL_BLOCKS_SETTINGS = {
     "full": {"render": 30, "fast": 1000, "drake_ik": 50, "rls_samples": 900, "rls_batch": 200, "calibration": 10,
-             "windows": {"plant_servo": 4.0, "station_cameras_30hz": 4.0, "grasp": 3.0, "draw": 4.0}},
+             "windows": {"plant_servo": 4.0, "station_cameras_30hz": 4.0, "grasp": 3.0, "draw": 4.0},
+             "task_seconds": 130.0},
     "quick": {"render": 3, "fast": 30, "drake_ik": 3, "rls_samples": 30, "rls_batch": 10, "calibration": 1,
-              "windows": {"plant_servo": 0.5, "station_cameras_30hz": 0.3, "grasp": 0.4, "draw": 0.5}},
+              "windows": {"plant_servo": 0.5, "station_cameras_30hz": 0.3, "grasp": 0.4, "draw": 0.5},
+              "task_seconds": 1.0},
 }
+
+
+def task_cost(scenario, calibration, sim_seconds=130.0, progress_lines=None):
+    """The whole task in one simulation with its Python LeafSystems metered
+    (:class:`vfdrake.runs.python_cost.PythonCostMeter`): what the controller's Python costs per
+    control sample in the closed loop, and the task's real-time factor.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    calibration : dict
+        The controller's calibration (K1, K2, X_BC1, X_BC2, dist1, dist2).
+    sim_seconds : float
+        Longest simulated time, s (the task ends earlier when it is done).
+    progress_lines : callable, optional
+        Receives the task's phase lines.
+
+    Returns
+    -------
+    dict
+        ``control_ms_median``, ``control_ms_p90``, ``control_ms_mean``, ``control_samples``, the
+        same for ``sensors`` and ``truth``, ``blocks`` ([name, group, total ms, calls], most
+        expensive first), ``realtime_factor``, ``sim_seconds``, ``wall_seconds``, ``task_phase``.
+    """
+    from ..diagrams.task import build_task_diagram
+    from ..systems.task_sequencer import task_phase_name
+    from .python_cost import PythonCostMeter
+    from .task import simulate_until
+
+    meter = PythonCostMeter(1.0 / scenario.control.rate_hz)
+    with meter:
+        task = build_task_diagram(scenario, calibration)
+    port = task.diagram.GetOutputPort("task_phase")
+    simulator, wall = simulate_until(task.diagram, lambda c: task_phase_name(port.Eval(c)[0]), float(sim_seconds),
+                                     "task", progress=progress_lines or (lambda *a, **k: None))
+    t_end = simulator.get_context().get_time()
+    out = {"realtime_factor": t_end / wall if wall > 0 else float("nan"), "sim_seconds": t_end, "wall_seconds": wall,
+           "task_phase": task_phase_name(port.Eval(simulator.get_context())[0])}
+    for group, figures in meter.summary().items():
+        out.update({f"{group}_ms_median": figures["median_ms"], f"{group}_ms_p90": figures["p90_ms"],
+                    f"{group}_ms_mean": figures["mean_ms"], f"{group}_samples": figures["samples"]})
+    out["blocks"] = [[name, group, round(ms, 1), calls] for name, group, ms, calls in meter.by_block_ms()]
+    return out
 
 
 def machine_info():
@@ -370,7 +415,30 @@ def run_all_blocks(scenario=None, out="out/bench", *, quick=False, metrics=None)
         block("calibration", "calibration_joint", lambda: bt.time_calibration(
             make_synthetic_dataset(8, 0.1, seed=5)[0], settings["calibration"]))
 
+        def control_cost():
+            cost = task_cost(scenario, calibration, settings["task_seconds"])
+            state["task_cost"] = cost
+            for key, value in cost.items():
+                if key != "blocks":
+                    metrics[f"task_{key}"] = value
+            metrics["task_python_blocks"] = json.dumps(cost["blocks"][:12])
+            say(f"the whole task ({cost['sim_seconds']:.1f} s simulated, phase {cost['task_phase']}): "
+                f"{cost['realtime_factor']:.2f}x real time; Python per 15 Hz sample: controller "
+                f"{cost['control_ms_median']:.2f} ms median (p90 {cost['control_ms_p90']:.2f}), station sensors "
+                f"{cost['sensors_ms_median']:.2f} ms, truth loggers {cost['truth_ms_median']:.2f} ms; most expensive: "
+                + ", ".join(f"{name} {ms / max(cost['control_samples'], 1):.2f} ms" for name, _, ms, _ in
+                            cost["blocks"][:4]))
+            return bt.BlockTiming(
+                "python_control_per_sample", "Python control blocks per control sample (whole task, closed loop)",
+                cost["control_ms_median"], cost["control_samples"],
+                "median over the task's control samples of the exclusive wall time of every controller "
+                "LeafSystem callback (vfdrake.runs.python_cost)",
+                checks={"python_control_per_sample_ms_p90": cost["control_ms_p90"],
+                        "python_sensors_per_sample_ms_median": cost["sensors_ms_median"],
+                        "python_truth_per_sample_ms_median": cost["truth_ms_median"],
+                        "task_realtime_factor": cost["realtime_factor"]})
         say("grasp and draw controllers use the station's true camera parameters (the --ideal calibration)")
+        block("Python control cost", "python_control_per_sample", control_cost)
         metrics["realtime_factor_calibration"] = calibration["source"]
         for n, (key, seconds) in enumerate(settings["windows"].items()):
             def diagram(key=key, seconds=seconds, first=n == 0):

@@ -113,14 +113,21 @@ class IbvsControllerSystem(LeafSystem):
         self.DeclareVectorInputPort("speed_limit", 1)
         self.DeclareVectorInputPort("feature_status", 2 * n)
         self.DeclareVectorInputPort("lookahead_reference", 4 * n)
-        # One solve per sample serves every output: a cache entry in the Context.
+        # The geometry of the measured joints (tool pose, depths, the model points' images) and
+        # one solve per sample serve every output: cache entries in the Context.
+        joints = self.GetInputPort("joint_position_measured").ticket()
+        self._geometry_cache = self.DeclareCacheEntry("ibvs geometry", ValueProducer(
+            allocate=lambda: AbstractValue.Make(None), calc=lambda context, value: value.set_value(
+                self._calc_geometry(context))), {joints})
         self._solve = self.DeclareCacheEntry("ibvs solve", ValueProducer(
             allocate=lambda: AbstractValue.Make(None), calc=lambda context, value: value.set_value(
-                self._result(context))), {self.all_input_ports_ticket()})
+                self._result(context))), {self.all_input_ports_ticket(), self._geometry_cache.ticket()})
         after = {self._solve.ticket()}
         self.DeclareVectorOutputPort("velocity_screw", 6, self._calc_screw, prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("predicted_image_velocity", 4 * n, self._calc_predicted,
-                                     prerequisites_of_calc={self.all_input_ports_ticket()})
+                                     prerequisites_of_calc={self.GetInputPort("commanded_screw").ticket(),
+                                                            self.GetInputPort("feature_positions").ticket(),
+                                                            self._geometry_cache.ticket()})
         self.DeclareVectorOutputPort("ibvs_status", 4, self._calc_status, prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("image_error_px", 1, lambda context, output: output.SetAtIndex(
             0, self._status(context)[2] if self._status(context)[0] != 3 else np.nan), prerequisites_of_calc=after)
@@ -128,16 +135,20 @@ class IbvsControllerSystem(LeafSystem):
         self.DeclareVectorOutputPort("stereo_residual_px", n, self._calc_stereo_residual, prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("rejected_features", 2 * n, self._calc_rejected, prerequisites_of_calc=after)
 
-    def _geometry(self, context, predicted=False):
+    def _calc_geometry(self, context):
         q = self.GetInputPort("joint_position_measured").Eval(context)
         X_BG = self._kin.fk_tool(q)
         p_B = transform_points(X_BG, self._points)
-        geometry = (X_BG, depths_from_points(p_B, self._X_BC1), depths_from_points(p_B, self._X_BC2))
-        if predicted:
-            # Where the model points should appear (forward kinematics through the calibration):
-            # the stereo check's tie-break between the cameras.
-            geometry += ((project_points(self._K1, self._X_BC1, p_B), project_points(self._K2, self._X_BC2, p_B)),)
-        return geometry
+        # Where the model points should appear (forward kinematics through the calibration):
+        # the stereo check's tie-break between the cameras.
+        predicted = (project_points(self._K1, self._X_BC1, p_B), project_points(self._K2, self._X_BC2, p_B))
+        return X_BG, depths_from_points(p_B, self._X_BC1), depths_from_points(p_B, self._X_BC2), predicted
+
+    def _geometry(self, context, predicted=False):
+        """(X_BG, depths camera 1, depths camera 2[, the model points' predicted images]) of the
+        measured joints (a cache entry: one forward kinematics per sample)."""
+        geometry = self._geometry_cache.Eval(context)
+        return geometry if predicted else geometry[:3]
 
     def result(self, context):
         """The :class:`vfdrake.control.ibvs.IbvsResult` for the current inputs (cached in the
