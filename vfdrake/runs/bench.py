@@ -425,9 +425,10 @@ def run_all_blocks(scenario=None, out="out/bench", *, quick=False, metrics=None)
             say(f"the whole task ({cost['sim_seconds']:.1f} s simulated, phase {cost['task_phase']}): "
                 f"{cost['realtime_factor']:.2f}x real time; Python per 15 Hz sample: controller "
                 f"{cost['control_ms_median']:.2f} ms median (p90 {cost['control_ms_p90']:.2f}), station sensors "
-                f"{cost['sensors_ms_median']:.2f} ms, truth loggers {cost['truth_ms_median']:.2f} ms; most expensive: "
-                + ", ".join(f"{name} {ms / max(cost['control_samples'], 1):.2f} ms" for name, _, ms, _ in
-                            cost["blocks"][:4]))
+                f"{cost['sensors_ms_median']:.2f} ms, truth loggers {cost['truth_ms_median']:.2f} ms; most expensive controller "
+                "blocks (mean per sample): " + ", ".join(
+                    f"{name} {ms / max(cost['control_samples'], 1):.2f} ms"
+                    for name, group, ms, _ in [b for b in cost["blocks"] if b[1] == "control"][:4]))
             return bt.BlockTiming(
                 "python_control_per_sample", "Python control blocks per control sample (whole task, closed loop)",
                 cost["control_ms_median"], cost["control_samples"],
