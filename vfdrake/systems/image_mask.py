@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageGrey8U
 
 __all__ = ["StaticDotMask"]
@@ -30,8 +30,14 @@ class StaticDotMask(LeafSystem):
         self._w, self._h, self._max = int(width), int(height), int(max_dots)
         self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageGrey8U(self._w, self._h)))
         self.DeclareVectorInputPort("dots", 3 * self._max)
+        # Which pixels each dot paints and which ring gives its background: a cache entry that
+        # changes only with the dots (set once by the detection), not with every image.
+        self._plan = self.DeclareCacheEntry("mask plan", ValueProducer(
+            allocate=lambda: AbstractValue.Make(()), calc=lambda context, value: value.set_value(
+                self._calc_plan(context))), {self.GetInputPort("dots").ticket()})
         self.DeclareAbstractOutputPort("masked_image", lambda: AbstractValue.Make(ImageGrey8U(self._w, self._h)),
-                                       self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
+                                       self._calc, prerequisites_of_calc={self.all_input_ports_ticket(),
+                                                                          self._plan.ticket()})
 
     @staticmethod
     def dots_vector(uv, radius_px, max_dots=16):
@@ -43,21 +49,28 @@ class StaticDotMask(LeafSystem):
         x[:3 * n] = np.column_stack([uv[:n], radius[:n]]).ravel()
         return x
 
-    def _calc(self, context, output):
-        image = self.get_input_port(0).Eval(context)
-        gray = np.array(np.asarray(image.data)[:, :, 0])
+    def _calc_plan(self, context):
+        """Per known dot: (row slice, column slice, inside mask, ring mask) of its patch."""
         port = self.GetInputPort("dots")
         dots = (port.Eval(context) if port.HasValue(context) else np.full(3 * self._max, np.nan)).reshape(-1, 3)
+        plan = []
         for u, v, r in dots[np.isfinite(dots[:, 0])]:
             x0, x1 = max(int(u - r - 3), 0), min(int(u + r + 4), self._w)
             y0, y1 = max(int(v - r - 3), 0), min(int(v + r + 4), self._h)
             if x1 <= x0 or y1 <= y0:
                 continue
-            patch = gray[y0:y1, x0:x1]
             yy, xx = np.mgrid[y0:y1, x0:x1]
             inside = (xx - u) ** 2 + (yy - v) ** 2 <= r * r
             ring = ~inside & ((xx - u) ** 2 + (yy - v) ** 2 <= (r + 2.5) ** 2)
             if ring.any():
-                patch[inside] = np.uint8(np.median(patch[ring]) if np.median(patch[ring]) > 120 else 200)
-        out = output.get_mutable_value()
-        out.mutable_data[:, :, 0] = gray
+                plan.append((slice(y0, y1), slice(x0, x1), inside, ring))
+        return tuple(plan)
+
+    def _calc(self, context, output):
+        out = output.get_mutable_value().mutable_data
+        out[:, :, 0] = np.asarray(self.get_input_port(0).Eval(context).data)[:, :, 0]
+        gray = out[:, :, 0]
+        for rows, columns, inside, ring in self._plan.Eval(context):
+            patch = gray[rows, columns]
+            level = np.median(patch[ring])
+            patch[inside] = np.uint8(level if level > 120 else 200)
