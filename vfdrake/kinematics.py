@@ -322,6 +322,13 @@ class ArmKinematics:
         q6 = float(np.arctan2(R_36[0, 1], R_36[0, 2]))
         return [(q4, q5, q6), (q4 + np.pi, -q5, q6 + np.pi)]
 
+    def _candidates(self, q):
+        """Every 2*pi equivalent of each angle of the rows ``q`` (k, 6): (values (k, 6, 5), within
+        the joint's limits (k, 6, 5) bool); :meth:`_candidate_values` for all at once."""
+        base = _wrap(q)[..., None] + _TWO_PI * np.arange(-2, 3)
+        within = (base >= self.q_lower[:, None] - 1e-12) & (base <= self.q_upper[:, None] + 1e-12)
+        return base, within
+
     def _candidate_values(self, joint, angle):
         """All 2*pi equivalents of ``angle`` within the limits of ``joint`` (may be empty)."""
         low, high = self.q_lower[joint], self.q_upper[joint]
@@ -364,8 +371,7 @@ class ArmKinematics:
             for q4, q5, q6 in self._wrist_solutions(R_B3.T @ R_B6, q_reference[3]):
                 rows.append((q1, q2, q3, q4, q5, q6))
         q = _wrap(np.array(rows, dtype=float).reshape(-1, 6))
-        within = np.array([all(self._candidate_values(j, row[j]) for j in range(6)) for row in q],
-                          dtype=bool)
+        within = self._candidates(q)[1].any(axis=2).all(axis=1)
         return IkSolutions(q, within)
 
     def ik(self, X_BT, q_reference, X_FT=None):
@@ -414,19 +420,17 @@ class ArmKinematics:
             raise UnreachableError(
                 f"target out of reach: the wrist centre would be {distance:.4f} m from the "
                 f"shoulder (joint 2), closer than the minimum reach of {self.min_wrist_reach:.4f} m")
-        best_q, best_distance = None, np.inf
-        for row in solutions.q:
-            options = [self._candidate_values(j, row[j]) for j in range(6)]
-            if not all(options):
-                continue
-            chosen = np.array([min(values, key=lambda v, j=j: abs(v - q_reference[j]))
-                               for j, values in enumerate(options)])
-            distance = float(np.linalg.norm(chosen - q_reference))
-            if distance < best_distance:
-                best_q, best_distance = chosen, distance
-        if best_q is None:
+        # For each branch, each joint's 2*pi equivalent within limits nearest the reference;
+        # then the branch nearest the reference (all at once: this runs every control sample).
+        values, within = self._candidates(solutions.q)
+        gap = np.where(within, np.abs(values - q_reference[:, None]), np.inf)
+        pick = np.argmin(gap, axis=2)
+        chosen = np.take_along_axis(values, pick[..., None], axis=2)[..., 0]
+        usable = within.any(axis=2).all(axis=1)
+        if not usable.any():
             raise UnreachableError(self._limit_message(solutions.q))
-        return best_q
+        distance = np.where(usable, np.linalg.norm(chosen - q_reference, axis=1), np.inf)
+        return chosen[int(np.argmin(distance))]
 
     def _limit_message(self, q_solutions):
         """Describe the joint-limit violations of the solution closest to the limits."""
