@@ -136,9 +136,10 @@ class ForceReferenceSweep(LeafSystem):
         self.DeclareVectorInputPort("phase", 2)
         self._state = self.DeclareDiscreteState([np.nan])
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("force_reference", 1, self._calc)
+        self.DeclareVectorOutputPort("force_reference", 1, self._calc,
+                                     prerequisites_of_calc={self.xd_ticket(), self.time_ticket()})
         self.DeclareVectorOutputPort("sweep_start_time", 1, lambda c, o: o.SetFromVector(
-            c.get_discrete_state(self._state).get_value()))
+            c.get_discrete_state(self._state).get_value()), prerequisites_of_calc={self.xd_ticket()})
 
     def excitation(self, t_since_start):
         """The added multisine (N) at times since the sweep's start (the window included)."""

@@ -57,9 +57,11 @@ def ForcePipeline_(T):
             self.DeclareVectorInputPort("force_axis_S", 3)
             self._state = self.DeclareDiscreteState(2)      # filtered [measuring axis, pen axis]
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-            self.DeclareVectorOutputPort("contact_force", 1, self._calc_filtered)
-            self.DeclareVectorOutputPort("raw_contact_force", 1, self._calc_raw)
-            self.DeclareVectorOutputPort("pen_axis_force", 1, self._calc_pen_axis)
+            after = {self.xd_ticket(), self.all_input_ports_ticket()}
+            self.DeclareVectorOutputPort("contact_force", 1, self._calc_filtered, prerequisites_of_calc=after)
+            self.DeclareVectorOutputPort("raw_contact_force", 1, self._calc_raw,
+                                         prerequisites_of_calc={self.all_input_ports_ticket()})
+            self.DeclareVectorOutputPort("pen_axis_force", 1, self._calc_pen_axis, prerequisites_of_calc=after)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other._period, other._axis, other._cutoff, other._pen_cutoff, converter=converter)
@@ -126,7 +128,8 @@ class BoardNormalInSensorFrame(LeafSystem):
         self._kin, self._R_GS = kinematics, np.asarray(R_GS, float)
         self.DeclareVectorInputPort("plane_estimate", 3)
         self.DeclareVectorInputPort("joint_position_measured", 6)
-        self.DeclareVectorOutputPort("force_axis_S", 3, self._calc)
+        self.DeclareVectorOutputPort("force_axis_S", 3, self._calc,
+                                     prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
         p_hat = self.GetInputPort("plane_estimate").Eval(context)
