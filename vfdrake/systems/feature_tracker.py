@@ -248,7 +248,7 @@ class FeatureTracker(LeafSystem):
                 gray = cv2.cvtColor(data, cv2.COLOR_RGBA2GRAY)
             else:
                 gray = np.ascontiguousarray(data[:, :, 0])
-            if gray[::4, ::4].std() < _UNIFORM_STD:
+            if cv2.meanStdDev(gray[::4, ::4])[1][0, 0] < _UNIFORM_STD:     # OpenCV: a third of numpy's std
                 return None, _REASON_UNIFORM
             return gray, REASON_OK
         except Exception:  # noqa: BLE001 - any malformed image is reported, not raised
