@@ -523,3 +523,46 @@ def test_station_delays_camera2_by_the_fault_while_rendering_only_the_frames_a_1
     assert np.all((ages[:, 1] >= delay - 1e-5) & (ages[:, 1] <= delay + 1 / 30 + 1e-5)), ages[:, 1]
     image = np.asarray(station.diagram.GetOutputPort("camera2_image").Eval(context).data)
     assert image.std() > 5, "camera 2 delivers rendered frames, not the blank start image"
+
+
+def windowed_and_full_frames(s, windows, t=0.05):
+    """Images and rendered boxes at ``t`` of two stations at rest: one whose cameras render the
+    fixed ``windows`` (per camera [u_min, v_min, u_max, v_max]), one rendering full frames."""
+    frames = []
+    for request in (windows, None):
+        station, simulator, context = station_at_rest(s)
+        for i, window in enumerate(windows, start=1):
+            port = station.diagram.GetInputPort(f"camera{i}_render_window")
+            port.FixValue(context, np.concatenate([[1.0], window]) if request is not None else np.zeros(5))
+        simulator.AdvanceTo(t)
+        frames.append([(np.asarray(station.diagram.GetOutputPort(f"camera{i}_image").Eval(context).data)[:, :, 0].copy(),
+                        station.diagram.GetOutputPort(f"camera{i}_rendered_window").Eval(context).astype(int))
+                       for i in (1, 2)])
+    return station, frames
+
+
+@pytest.mark.parametrize("blur_sigma_px", [0.0, 1.0])
+def test_a_windowed_frame_equals_the_full_frame_inside_its_window_and_is_white_outside(blur_sigma_px):
+    s = load_scenario()         # a lens, shot, read and additive noise, capture jitter
+    s = dc.replace(s, image=dc.replace(s.image, blur_sigma_px=blur_sigma_px))
+    station, simulator, context = station_at_rest(s)
+    points = feature_points_W(station, context)["gripper"]
+    windows = []
+    for K, X_WC, dist in zip(station.camera_K, station.camera_poses, [c.distortion for c in s.cameras]):
+        uv = project_points(K, X_WC, points, dist)
+        windows.append(np.concatenate([uv.min(axis=0) - 18.0, uv.max(axis=0) + 18.0]))
+    station, (windowed, full) = windowed_and_full_frames(s, windows)
+    for camera, ((image_w, box_w), (image_f, box_f), window) in enumerate(zip(windowed, full, windows), start=1):
+        u0, v0, u1, v1 = box_w
+        assert list(box_f) == [0, 0, 320, 240], f"camera{camera}: a full frame reports the whole image"
+        assert u0 <= window[0] and v0 <= window[1] and u1 > window[2] and v1 > window[3], \
+            f"camera{camera}: the rendered box {box_w} does not contain the requested window {window}"
+        assert (u1 - u0) * (v1 - v0) < 0.3 * 320 * 240, f"camera{camera}: window {box_w} is not small"
+        inside = np.abs(image_w[v0:v1, u0:u1].astype(int) - image_f[v0:v1, u0:u1])
+        assert inside.max() <= 1, f"camera{camera}: windowed and full frames differ by up to {inside.max()} " \
+                                  f"gray levels inside the window ({np.count_nonzero(inside)} pixels)"
+        assert np.count_nonzero(inside) <= 5, f"camera{camera}: {np.count_nonzero(inside)} pixels differ"
+        outside = np.ones_like(image_w, bool)
+        outside[v0:v1, u0:u1] = False
+        assert np.all(image_w[outside] == 255), f"camera{camera}: the pixels outside the window are not white"
+        assert image_f[v0:v1, u0:u1].min() < 80, f"camera{camera}: the window shows no dark dot"

@@ -120,6 +120,11 @@ class ImageConfig:
     #: sqrt(electrons); 0: no shot noise) and the read noise, gray levels; then 8-bit quantization.
     full_well_electrons: float = 0.0
     read_noise_gray: float = 0.0
+    #: Simulation only: while features are tracked, each camera renders only a window around
+    #: them (the pixels the tracker reads, identical to the full render's) and full frames when
+    #: a detection needs them (:mod:`vfdrake.vision.render_window`); False: every frame is a
+    #: full render.
+    windowed_rendering: bool = True
 
 
 @dc.dataclass

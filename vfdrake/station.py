@@ -8,11 +8,17 @@ Inputs
     trajectory references of the IRB's cascaded joint servo (thesis Fig. 1.2, eq. 2.31).
     ``gripper_command`` (1): 0 = open, 1 = closed (position-controlled jaws squeeze the object).
     ``ft_tare_request`` (1, optional): > 0.5 at a sensor sample tares the F/T sensor.
+    ``camera1_render_window``, ``camera2_render_window`` (5, optional): ``[use_window, u_min,
+    v_min, u_max, v_max]`` px: while ``use_window`` > 0.5 the camera renders only that window
+    (``image.windowed_rendering``; :class:`vfdrake.systems.RenderWindowRequests` combines the
+    trackers' and detectors' requests); unconnected: full frames.
 Outputs
     ``joint_position_measured`` (6, rad), ``joint_velocity_measured`` (6, rad/s),
     ``gripper_width_measured`` (1, m, distance between the pads),
     ``camera1_image``, ``camera2_image`` (ImageGrey8U, noisy, captured at the camera's frame
     rate with its own offset) and ``camera1_capture_time``, ``camera2_capture_time`` (s),
+    ``camera1_rendered_window``, ``camera2_rendered_window`` (4, px: [u0, v0, u1, v1], exclusive
+    ends, the rendered pixels of the delivered frame; the rest is white, ``NOT_RENDERED_GRAY``),
     ``ft_wrench`` (6: [Fx Fy Fz Mx My Mz] in the sensor frame S, N and N m; the wrench the
     environment exerts on the tool, after the tare),
 Ground truth (evaluation only, never for control)
@@ -636,8 +642,9 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
         mx, my = render_margin_px(K, c.distortion, (c.width, c.height)) if c.distortion else (0, 0)
         info = CameraInfo(c.width + 2 * mx, c.height + 2 * my, c.fx, c.fy, u0 + 0.5 + mx, v0 + 0.5 + my)
         core = RenderCameraCore("vtk", info, ClippingRange(0.05, 10.0), RigidTransform())
+        color_camera = ColorRenderCamera(core, False)
         sensor = builder.AddSystem(RgbdSensor(
-            render_scene_graph.world_frame_id(), RigidTransform(X_WC), ColorRenderCamera(core, False),
+            render_scene_graph.world_frame_id(), RigidTransform(X_WC), color_camera,
             DepthRenderCamera(core, DepthRange(0.06, 10.0))))
         sensor.set_name(f"{c.name}_sensor")
         builder.Connect(render_scene_graph.get_query_output_port(), sensor.query_object_input_port())
@@ -654,11 +661,19 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
             K=K, distortion=c.distortion, full_well_electrons=s.image.full_well_electrons,
             read_noise_gray=s.image.read_noise_gray, capture_jitter_s=c.capture_jitter_s,
             jitter_resolution_s=s.time_step, frame_period=1.0 / c.frame_rate_hz, frame_offset=c.capture_offset_s,
-            reader_period=reader_period, render_margin_px=(mx, my)))
+            reader_period=reader_period, render_margin_px=(mx, my),
+            # Windowed rendering: the capture renders the requested windows itself, with the
+            # sensor's camera and pose (the RgbdSensor keeps the full frames and the truth port).
+            render_camera=(color_camera, render_scene_graph.world_frame_id(), RigidTransform(X_WC))
+            if s.image.windowed_rendering else None))
         capture.set_name(f"{c.name}_capture")
         builder.Connect(sensor.color_image_output_port(), capture.get_input_port(0))
+        if s.image.windowed_rendering:
+            builder.Connect(render_scene_graph.get_query_output_port(), capture.GetInputPort("geometry_query"))
+        builder.ExportInput(capture.GetInputPort("render_window"), f"camera{i + 1}_render_window")
         builder.ExportOutput(capture.GetOutputPort("image"), f"camera{i + 1}_image")
         builder.ExportOutput(capture.GetOutputPort("capture_time"), f"camera{i + 1}_capture_time")
+        builder.ExportOutput(capture.GetOutputPort("rendered_window"), f"camera{i + 1}_rendered_window")
         builder.ExportOutput(sensor.color_image_output_port(), f"truth_camera{i + 1}_color")
         captures.append(capture)
     if check_visibility:

@@ -19,6 +19,7 @@ from ..camera import has_distortion
 from ..sensor_models import ForceTorqueSensorModel
 from ..vision.image_noise import add_image_noise
 from ..vision.lens import apply_lens, lens_remap
+from ..vision.render_window import NOT_RENDERED_GRAY, render_region
 
 __all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
 
@@ -85,19 +86,39 @@ class CameraCapture(LeafSystem):
     is honoured the same way (without jitter the station gives such a reader a schedule of only
     the used frames, :func:`vfdrake.station.used_frame_schedule`).
 
+    Windowed rendering (``render_camera`` given; :mod:`vfdrake.vision.render_window`): while
+    the ``render_window`` input asks for a window, a frame renders only the region of the
+    render that the window's output pixels are computed from (through the lens table, the
+    blur's support and an edge pad, containing the principal point), with a
+    ``ColorRenderCamera`` whose ``CameraInfo`` is that region, from the ``geometry_query``
+    input; the RgbdSensor's full render is then not evaluated. The region is placed in a
+    render-sized image and the frame goes through the same lens, blur and noise (same seeds)
+    as a full frame, so inside the window it equals the full frame's pixels (the renderer's
+    edge effects stay in the pad); outside the window the frame is ``NOT_RENDERED_GRAY``
+    (white) and ``rendered_window`` tells the delivered box. Without a request, with the flag
+    at 0, or without ``render_camera``, every frame is a full render as before.
+
     Ports
     -----
     color_image (input, ImageRgba8U): the RgbdSensor's color output, (width + 2 mx) x
         (height + 2 my) with ``render_margin_px`` = (mx, my).
+    render_window (input, optional 5-vector): ``[use_window, u_min, v_min, u_max, v_max]``, px
+        in the output image: the pixel centres the frame must deliver when ``use_window`` > 0.5
+        (e.g. from :class:`vfdrake.systems.RenderWindowRequests`). Unconnected: full frames.
+    geometry_query (input, QueryObject; only with ``render_camera``): the render SceneGraph's
+        query output, for the window renders.
     image (output, ImageGrey8U): the last delivered grayscale frame (uint8; white before the first).
     capture_time (output, 1-vector, s): capture time of that frame (with jitter the jittered
         time; NaN before the first).
+    rendered_window (output, 4-vector, px): ``[u0, v0, u1, v1]`` (exclusive ends) of the pixels
+        of that frame that were rendered: ``[0, 0, width, height]`` for a full frame (and before
+        the first); outside it the image is ``NOT_RENDERED_GRAY``.
     """
 
     def __init__(self, width, height, period, offset, noise_sigma=0.0, blur_sigma=0.0, seed=0,
                  camera_index=0, faults=None, latency=0.0, *, K=None, distortion=None, render_margin_px=(0, 0),
                  full_well_electrons=0.0, read_noise_gray=0.0, capture_jitter_s=0.0, jitter_resolution_s=1e-3,
-                 frame_period=None, frame_offset=None, reader_period=None):
+                 frame_period=None, frame_offset=None, reader_period=None, render_camera=None):
         super().__init__()
         if latency < 0:
             raise ValueError(f"CameraCapture: latency must be >= 0 s, got {latency}")
@@ -132,8 +153,23 @@ class CameraCapture(LeafSystem):
         capture_period = self._frame_period if self._jitter > 0 else self._period
         self._depth = int(np.ceil(self._latency / capture_period)) + 2
         render_size = (self._width + 2 * self._margin[0], self._height + 2 * self._margin[1])
+        self._render_size = render_size
+        self._full_box = (0, 0, self._width, self._height)
         self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(*render_size)))
-        # Captured frames, oldest first: tuples (capture time, gray image (H, W) uint8).
+        self._window_port = self.DeclareVectorInputPort("render_window", 5)
+        self._render_camera = None
+        if render_camera is not None:
+            # (ColorRenderCamera of the full render, parent FrameId, X_PB): what the RgbdSensor renders.
+            camera, parent_frame, X_PB = render_camera
+            intrinsics = camera.core().intrinsics()
+            if (intrinsics.width(), intrinsics.height()) != render_size:
+                raise ValueError(f"CameraCapture: render_camera is {intrinsics.width()}x{intrinsics.height()}, "
+                                 f"expected the render size {render_size[0]}x{render_size[1]}")
+            self._render_camera = (camera, parent_frame, X_PB)
+            from pydrake.geometry import QueryObject
+            self._query_port = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
+        # Captured frames, oldest first: tuples (capture time, gray image (H, W) uint8, rendered
+        # box (u0, v0, u1, v1)).
         self._queue_index = self.DeclareAbstractState(AbstractValue.Make(()))
         self._time_index = self.DeclareDiscreteState(np.array([-1.0]))  # index of the last capture event
         self._reads_index = self.DeclareAbstractParameter(AbstractValue.Make(np.zeros(0)))
@@ -148,6 +184,7 @@ class CameraCapture(LeafSystem):
             "image", lambda: AbstractValue.Make(ImageGrey8U(self._width, self._height)), self._output_image,
             prerequisites_of_calc=tickets)
         self.DeclareVectorOutputPort("capture_time", 1, self._output_time, prerequisites_of_calc=tickets)
+        self.DeclareVectorOutputPort("rendered_window", 4, self._output_window, prerequisites_of_calc=tickets)
 
     # ------------------------------------------------------------------ capture events
     def _capture(self, context, state):
@@ -195,14 +232,80 @@ class CameraCapture(LeafSystem):
             return EventStatus.Succeeded()                    # no reader sees this frame
         if not len(reads) and self._jitter > 0 and self._reader_period and not self._read_periodic(t, t_next):
             return EventStatus.Succeeded()
+        box = self._full_box
         if self._faults is not None and self._faults.blinded(t):
             gray = np.full((self._height, self._width), self._faults.blind_level, np.uint8)
         else:
-            gray = self._process(self.get_input_port(0).Eval(context), frame)
+            window = self.requested_window(context)
+            if window is None:
+                gray = self._process(self.get_input_port(0).Eval(context), frame)
+            else:
+                gray, box = self._process_window(context, window, frame)
         gray.setflags(write=False)
         queue = context.get_abstract_state(self._queue_index).get_value()
-        state.get_mutable_abstract_state(self._queue_index).set_value((queue + ((t, gray),))[-self._depth:])
+        state.get_mutable_abstract_state(self._queue_index).set_value((queue + ((t, gray, box),))[-self._depth:])
         return EventStatus.Succeeded()
+
+    @property
+    def renders_windows(self):
+        """Whether the capture can render windows (it was given a ``render_camera``)."""
+        return self._render_camera is not None
+
+    @property
+    def image_size(self):
+        """(width, height) of the output image, px."""
+        return self._width, self._height
+
+    # ------------------------------------------------------------------ image pipeline
+    def requested_window(self, context):
+        """The window ``[u_min, v_min, u_max, v_max]`` (px) the next frame renders in ``context``,
+        or None for a full frame (no render camera, no request, flag 0, or a non-finite window)."""
+        if self._render_camera is None or not self._window_port.HasValue(context):
+            return None
+        request = np.asarray(self._window_port.Eval(context), dtype=float)
+        if not request[0] > 0.5 or not np.all(np.isfinite(request[1:])) or np.any(request[3:] < request[1:3]):
+            return None
+        if not self._query_port.HasValue(context):
+            raise RuntimeError(f"CameraCapture {self.get_name()!r}: a render window was requested but the "
+                               f"geometry_query input is not connected")
+        return request[1:]
+
+    def window_boxes(self, window):
+        """(output box, render box) of a requested window (:func:`vfdrake.vision.render_window.render_region`)."""
+        camera = self._render_camera[0]
+        intrinsics = camera.core().intrinsics()
+        return render_region(window, (self._width, self._height), self._render_size,
+                             (intrinsics.center_x(), intrinsics.center_y()), self._margin, self._lens,
+                             self._blur_sigma)
+
+    def render_window_image(self, context, render_box):
+        """The render (RGBA, (y1 - y0, x1 - x0, 4) uint8) of ``render_box`` = (x0, y0, x1, y1):
+        the full render's camera with the image size of the box and the principal point shifted
+        into it."""
+        from pydrake.geometry import ColorRenderCamera, RenderCameraCore
+        from pydrake.systems.sensors import CameraInfo
+        camera, parent_frame, X_PB = self._render_camera
+        core, intrinsics = camera.core(), camera.core().intrinsics()
+        x0, y0, x1, y1 = render_box
+        info = CameraInfo(x1 - x0, y1 - y0, intrinsics.focal_x(), intrinsics.focal_y(),
+                          intrinsics.center_x() - x0, intrinsics.center_y() - y0)
+        window_camera = ColorRenderCamera(RenderCameraCore(core.renderer_name(), info, core.clipping(),
+                                                           core.sensor_pose_in_camera_body()), False)
+        image = self._query_port.Eval(context).RenderColorImage(window_camera, parent_frame, X_PB)
+        return np.asarray(image.data)
+
+    def _process_window(self, context, window, frame):
+        """(gray frame (H, W) uint8, output box) of a windowed frame: the window's render region
+        pasted into a render-sized image, the full pipeline, and NOT_RENDERED_GRAY outside the box."""
+        output_box, render_box = self.window_boxes(window)
+        x0, y0, x1, y1 = render_box
+        gray_render = np.full((self._render_size[1], self._render_size[0]), NOT_RENDERED_GRAY, np.uint8)
+        gray_render[y0:y1, x0:x1] = cv2.cvtColor(self.render_window_image(context, render_box), cv2.COLOR_RGBA2GRAY)
+        processed = self._sensor_image(gray_render, frame)
+        u0, v0, u1, v1 = output_box
+        gray = np.full((self._height, self._width), NOT_RENDERED_GRAY, np.uint8)
+        gray[v0:v1, u0:u1] = processed[v0:v1, u0:u1]
+        return gray, output_box
 
     def _process(self, color, frame):
         """The gray frame (H, W) uint8 of a render: lens, blur, sensor noise, quantization."""
@@ -211,7 +314,10 @@ class CameraCapture(LeafSystem):
         if rgba.shape[:2] != expected:
             raise RuntimeError(f"CameraCapture: rendered image is {rgba.shape[1]}x{rgba.shape[0]}, "
                                f"expected {expected[1]}x{expected[0]}")
-        gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
+        return self._sensor_image(cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY), frame)
+
+    def _sensor_image(self, gray, frame):
+        """Lens, blur, sensor noise and quantization of a gray render (render size) uint8."""
         if self._lens is not None:
             gray = apply_lens(gray.astype(np.float32), self._lens)     # unrounded until the sensor
         elif self._margin != (0, 0):
@@ -249,11 +355,11 @@ class CameraCapture(LeafSystem):
 
     # ------------------------------------------------------------------ outputs
     def _delivered(self, context):
-        """(capture time, gray image) of the newest frame delivered by now, or None."""
+        """(capture time, gray image, rendered box) of the newest frame delivered by now, or None."""
         t = context.get_time()
-        for capture_time, gray in reversed(context.get_abstract_state(self._queue_index).get_value()):
-            if capture_time + self._latency <= t + 1e-9:
-                return capture_time, gray
+        for entry in reversed(context.get_abstract_state(self._queue_index).get_value()):
+            if entry[0] + self._latency <= t + 1e-9:
+                return entry
         return None
 
     def _output_image(self, context, output):
@@ -264,6 +370,10 @@ class CameraCapture(LeafSystem):
     def _output_time(self, context, output):
         frame = self._delivered(context)
         output.SetAtIndex(0, np.nan if frame is None else frame[0])
+
+    def _output_window(self, context, output):
+        frame = self._delivered(context)
+        output.SetFromVector(np.asarray(self._full_box if frame is None else frame[2], dtype=float))
 
 
 class ForceTorqueSensor(LeafSystem):
