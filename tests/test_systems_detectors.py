@@ -9,16 +9,31 @@ from vfdrake.geometry import transform_points
 from vfdrake.scenario import load_scenario
 
 
-@pytest.fixture(scope="module")
-def draw_after_detection():
+def full_frames(scenario):
+    """The scenario without windowed rendering: the mask tests look at the whole raw frame after
+    the detection, of which windowed rendering renders only the pen marker's window."""
+    import dataclasses as dc
+    return dc.replace(scenario, image=dc.replace(scenario.image, windowed_rendering=False))
+
+
+def draw_at(scenario, t=0.45):
     from vfdrake.diagrams.draw import build_draw_diagram
     from vfdrake.runs.calibration import calibration_from_station
     from vfdrake.station import build_station
-    scenario = load_scenario()
     draw = build_draw_diagram(scenario, calibration_from_station(build_station(scenario, cameras=False)))
     simulator = Simulator(draw.diagram)
-    simulator.AdvanceTo(0.45)                   # ready (0.3 s), detection at 1/3 s, plan at 0.4 s
+    simulator.AdvanceTo(t)                      # ready (0.3 s), request at 1/3 s, detection and plan at 0.4 s
     return draw, simulator.get_context()
+
+
+@pytest.fixture(scope="module")
+def draw_after_detection():
+    return draw_at(load_scenario())
+
+
+@pytest.fixture(scope="module")
+def draw_after_detection_full_frames():
+    return draw_at(full_frames(load_scenario()))
 
 
 def test_board_dots_are_found_triangulated_and_ordered_from_one_rendered_frame(draw_after_detection):
@@ -47,8 +62,21 @@ def test_board_dots_are_found_triangulated_and_ordered_from_one_rendered_frame(d
     assert np.all(np.isfinite(dots.marker_uv)), "the pen's marker is found in both cameras"
 
 
-def test_the_dot_mask_paints_exactly_the_detected_dots(draw_after_detection):
+def test_the_detection_sees_full_frames_and_the_frames_after_it_are_windows_around_the_marker(draw_after_detection):
     draw, context = draw_after_detection
+    detector = draw.blocks.detector
+    detector_context = detector.GetMyContextFromRoot(context)
+    (request, time, problems), = detector.history(detector_context)
+    assert request == 1 and abs(time - 0.4) < 1e-6 and not problems, detector.history(detector_context)
+    assert detector.GetOutputPort("full_frame_request").Eval(detector_context)[0] == 0.0, "answered: no full frames"
+    station_context = draw.station.diagram.GetMyContextFromRoot(context)
+    windows = [draw.station.diagram.GetOutputPort(f"camera{k}_rendered_window").Eval(station_context) for k in (1, 2)]
+    assert any((w[2] - w[0]) * (w[3] - w[1]) < 0.2 * 320 * 240 for w in windows), \
+        f"tracking the marker, a camera renders only a window: {windows}"
+
+
+def test_the_dot_mask_paints_exactly_the_detected_dots(draw_after_detection_full_frames):
+    draw, context = draw_after_detection_full_frames
     detector_context = draw.blocks.detector.GetMyContextFromRoot(context)
     dots = draw.blocks.detector.result(detector_context)[1]
     for k, mask in enumerate(draw.blocks.masks):
@@ -100,7 +128,7 @@ def draw_with_lens():
     from vfdrake.diagrams.draw import DrawOptions, build_draw_diagram
     from vfdrake.runs.calibration import calibration_from_station
     from vfdrake.station import build_station
-    scenario = distorted_scenario(STRONG_LENS)
+    scenario = full_frames(distorted_scenario(STRONG_LENS))     # the mask test reads the whole raw frame
     calibration = calibration_from_station(build_station(scenario, cameras=False))
     runs = {}
     for undistort in (True, False):
@@ -167,3 +195,32 @@ def test_with_a_lens_the_pen_detector_reports_ideal_pixels():
     error = np.linalg.norm(detection.gripper_uv - ideal, axis=2)
     assert error.max() < 0.3, f"gripper dots {error.round(3)} px from their ideal (pinhole) projection"
     assert np.all(np.isfinite(detection.pen_uv)), "the pen's pattern is found in both cameras"
+
+
+def test_a_detection_waits_for_full_frames_and_asks_for_them_meanwhile():
+    from vfdrake.diagrams.grasp import grasp_model_points
+    from vfdrake.runs.calibration import calibration_from_station
+    from vfdrake.station import build_station
+    from vfdrake.systems.detectors import PenDetector
+    from vfdrake.tool_geometry import gripper_dots_G
+    from pydrake.systems.sensors import ImageGrey8U
+    station = build_station(load_scenario(), cameras=False)
+    detector = PenDetector(calibration_from_station(station), station.kinematics, gripper_dots_G(),
+                           grasp_model_points()[0], 1 / 15, (320, 240))
+    context = detector.CreateDefaultContext()
+    blank = ImageGrey8U(320, 240)
+    blank.mutable_data[:] = 200
+    for k in (1, 2):
+        detector.GetInputPort(f"camera{k}_image").FixValue(context, blank)
+    detector.GetInputPort("joint_position_measured").FixValue(context, np.radians(station.scenario.robot.q_initial_deg))
+    detector.GetInputPort("detect_request").FixValue(context, [1.0])
+    detector.GetInputPort("camera1_rendered_window").FixValue(context, [0.0, 0.0, 320.0, 240.0])
+    detector.GetInputPort("camera2_rendered_window").FixValue(context, [100.0, 80.0, 180.0, 140.0])
+    simulator = Simulator(detector, context)
+    simulator.AdvanceTo(0.2)
+    assert detector.result(context)[0] == 0, "no detection on a windowed frame"
+    assert detector.GetOutputPort("full_frame_request").Eval(context)[0] == 1.0, "it asks for full frames"
+    detector.GetInputPort("camera2_rendered_window").FixValue(context, [0.0, 0.0, 320.0, 240.0])
+    simulator.AdvanceTo(0.3)
+    assert detector.result(context)[0] == 1, "the request is answered at the first sample with full frames"
+    assert detector.GetOutputPort("full_frame_request").Eval(context)[0] == 0.0

@@ -52,12 +52,12 @@ def test_port_names_and_sizes():
     system, _ = make()
     assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
         "camera1_image", "camera2_image", "predicted_image_velocity", "track_initialization",
-        "camera1_capture_time", "camera2_capture_time"]
+        "camera1_capture_time", "camera2_capture_time", "camera1_rendered_window", "camera2_rendered_window"]
     assert system.GetInputPort("predicted_image_velocity").size() == 16
     sizes = {system.get_output_port(i).get_name(): system.get_output_port(i).size()
              for i in range(system.num_output_ports())}
     assert sizes == {"feature_positions": 16, "feature_valid": 8, "feature_covariance": 16,
-                     "predicted_feature_positions": 16, "feature_status": 8}
+                     "predicted_feature_positions": 16, "feature_status": 8, "render_window_request": 10}
 
 
 def test_static_dots_are_measured_in_both_cameras():
@@ -280,3 +280,38 @@ def test_a_lens_model_needs_one_distortion_and_a_K_per_camera():
         FeatureTracker(4, H, dist=[[-0.2], [-0.2]])
     # Zero coefficients are no lens: no K needed, and today's behaviour.
     FeatureTracker(4, H, dist=[np.zeros(5), []])
+
+
+def test_the_render_window_request_covers_the_next_search_windows_and_is_off_without_tracks():
+    system, context = make()
+    system.GetInputPort("camera1_image").FixValue(context, rgba(draw(BASE)))
+    system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2)))
+    Simulator(system, context).AdvanceTo(3.5 * H)
+    request = system.GetOutputPort("render_window_request").Eval(context).reshape(2, 5)
+    predicted = system.GetOutputPort("predicted_feature_positions").Eval(context).reshape(2, 4, 2)
+    half = 31 // 2 + 1                                  # the border retry's window around the rounded prediction
+    for camera in range(2):
+        assert request[camera, 0] == 1.0
+        u_min, v_min, u_max, v_max = request[camera, 1:]
+        assert u_min <= predicted[camera, :, 0].min() - half and v_min <= predicted[camera, :, 1].min() - half
+        assert u_max >= predicted[camera, :, 0].max() + half and v_max >= predicted[camera, :, 1].max() + half
+        assert u_max - u_min < 41.5 + 2 * half + 20, f"camera {camera + 1}: the window {request[camera]} is tight"
+    idle, idle_context = make(initial=False)
+    np.testing.assert_array_equal(idle.GetOutputPort("render_window_request").Eval(idle_context), np.zeros(10))
+
+
+def test_a_windowed_frame_is_measured_inside_its_window_and_a_feature_outside_it_is_a_miss():
+    system, context = make()
+    gray = draw(BASE)
+    windowed = np.full_like(gray, 255)
+    box = (70, 70, 175, 125)                    # u0, v0, u1, v1: the top two dots' windows only
+    windowed[box[1]:box[3], box[0]:box[2]] = gray[box[1]:box[3], box[0]:box[2]]
+    system.GetInputPort("camera1_image").FixValue(context, rgba(windowed))
+    system.GetInputPort("camera1_rendered_window").FixValue(context, np.array(box, float))
+    system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2)))
+    Simulator(system, context).AdvanceTo(0.5 * H)
+    valid = system.GetOutputPort("feature_valid").Eval(context)
+    assert list(valid[:4]) == [1, 1, 0, 0], f"camera 1: the top dots are measured, the bottom ones missed: {valid}"
+    reasons = system.feature_reasons(context)
+    assert all("search window not rendered" in r for r in reasons[2:4]), reasons[2:4]
+    assert valid[4:].all(), "camera 2 (full frames) measures every dot"

@@ -4,9 +4,33 @@ from __future__ import annotations
 
 from pydrake.systems.primitives import LogVectorOutput
 
+from ..systems.render_windows import RenderWindowRequests
 from ..systems.truth import TruthBodyPoses
 
-__all__ = ["servo_loggers", "add_truth_pose_logger", "export_truth_ports", "check_block_ports", "wire_servo"]
+__all__ = ["servo_loggers", "add_truth_pose_logger", "export_truth_ports", "check_block_ports", "wire_servo",
+           "wire_render_windows"]
+
+
+def wire_render_windows(builder, station, trackers, detectors):
+    """Windowed rendering: the trackers' window requests and the detectors' full-frame requests
+    -> one :class:`~vfdrake.systems.RenderWindowRequests` -> the station's
+    ``camera<k>_render_window`` inputs; the station's ``camera<k>_rendered_window`` -> every
+    tracker and detector (a tracker's uniform test and search windows, a detection's wait for
+    full frames). Returns the RenderWindowRequests system."""
+    sd = station.diagram
+    cameras = len(station.names)
+    requests = builder.AddSystem(RenderWindowRequests(cameras, len(trackers), len(detectors)))
+    requests.set_name("render_window_requests")
+    for j, tracker in enumerate(trackers, start=1):
+        builder.Connect(tracker.GetOutputPort("render_window_request"), requests.GetInputPort(f"tracker{j}_request"))
+    for m, detector in enumerate(detectors, start=1):
+        builder.Connect(detector.GetOutputPort("full_frame_request"), requests.GetInputPort(f"full_frame_request{m}"))
+    for k in range(1, cameras + 1):
+        builder.Connect(requests.GetOutputPort(f"camera{k}_render_window"), sd.GetInputPort(f"camera{k}_render_window"))
+        for system in list(trackers) + list(detectors):
+            builder.Connect(sd.GetOutputPort(f"camera{k}_rendered_window"),
+                            system.GetInputPort(f"camera{k}_rendered_window"))
+    return requests
 
 
 def wire_servo(builder, station, tracker, ibvs, supervisor, trajectory):

@@ -31,7 +31,8 @@ from ..systems.image_mask import StaticDotMask
 from ..systems.plane_estimator import PlaneEstimator
 from ..tool_geometry import (R_WG_drawing, X_PG_grasp, features, gripper_dots_G, marker_in_tool_frame,
                              marker_offset_while_pressing, pen_dots_P, tip_in_tool_frame, tool_pose_for_tip)
-from .common import add_truth_pose_logger, check_block_ports, export_truth_ports, servo_loggers, wire_servo
+from .common import (add_truth_pose_logger, check_block_ports, export_truth_ports, servo_loggers, wire_render_windows,
+                     wire_servo)
 from .grasp import add_trajectory_block
 
 __all__ = ["DrawOptions", "DrawBlocks", "DrawDiagram", "build_draw_diagram", "add_draw_blocks", "ready_pose",
@@ -342,6 +343,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None, force_
     sd = station.diagram
     trajectory = add_trajectory_block(builder, station, h)
     blocks = add_draw_blocks(builder, station, calibration, trajectory, options, h, force_law, plane_estimator)
+    wire_render_windows(builder, station, [blocks.tracker], [blocks.detector])
     builder.Connect(blocks.force_law.GetOutputPort("velocity_screw"), trajectory.GetInputPort("velocity_screw"))
     builder.Connect(blocks.supervisor.GetOutputPort("joint_waypoint"), trajectory.GetInputPort("joint_waypoint"))
     gripper_closed = builder.AddSystem(ConstantVectorSource([1.0]))

@@ -26,7 +26,7 @@ from ..systems.grasp_reference import GraspReference
 from ..systems.grasp_supervisor import CLEAR_VIEW_MOVES, GRASP_PHASES, GraspSupervisor
 from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
-from .common import add_truth_pose_logger, export_truth_ports, servo_loggers, wire_servo
+from .common import add_truth_pose_logger, export_truth_ports, servo_loggers, wire_render_windows, wire_servo
 
 __all__ = ["GraspOptions", "GraspBlocks", "GraspDiagram", "build_grasp_diagram", "add_grasp_blocks",
            "add_trajectory_block", "grasp_model_points", "PREGRASP_HEIGHT", "GRASP_PHASES"]
@@ -202,6 +202,7 @@ def build_grasp_diagram(scenario, calibration, options=None, meshcat=None):
     sd = station.diagram
     trajectory = add_trajectory_block(builder, station, h)
     blocks = add_grasp_blocks(builder, station, calibration, trajectory, options, h)
+    wire_render_windows(builder, station, [blocks.tracker], [blocks.detector])
     supervisor = blocks.supervisor
     builder.Connect(supervisor.GetOutputPort("velocity_screw"), trajectory.GetInputPort("velocity_screw"))
     builder.Connect(supervisor.GetOutputPort("joint_waypoint"), trajectory.GetInputPort("joint_waypoint"))

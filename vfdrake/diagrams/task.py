@@ -4,7 +4,9 @@
     GraspSupervisor] -> [draw: BoardDotDetector, DrawingPlanner, StaticDotMasks, pen-marker
     FeatureTracker, 3-DOF / plane IBVS, ForcePipeline, ForceLaw, PlaneEstimator,
     DrawSupervisor] -> PortSwitch (screw, joint waypoint: the active supervisor's) ->
-    ScrewToJointTrajectory -> station;  TaskSequencer: the grasp, then the drawing.
+    ScrewToJointTrajectory -> station;  TaskSequencer: the grasp, then the drawing;
+    both trackers' window requests and both detectors' full-frame requests ->
+    RenderWindowRequests -> the station's cameras (windowed rendering).
 
 Wiring only: :func:`vfdrake.diagrams.grasp.add_grasp_blocks` and
 :func:`vfdrake.diagrams.draw.add_draw_blocks` add the two sub-tasks' systems, which are the
@@ -24,7 +26,7 @@ from pydrake.systems.primitives import LogVectorOutput, PortSwitch
 
 from ..station import build_station
 from ..systems.task_sequencer import TASK_PHASES, TaskSequencer
-from .common import add_truth_pose_logger, export_truth_ports, servo_loggers
+from .common import add_truth_pose_logger, export_truth_ports, servo_loggers, wire_render_windows
 from .draw import DrawOptions, add_draw_blocks, draw_loggers
 from .grasp import GraspOptions, add_grasp_blocks, add_trajectory_block
 
@@ -101,6 +103,7 @@ def build_task_diagram(scenario, calibration, *, grasp_options=None, draw_option
     trajectory = add_trajectory_block(builder, station, h)
     grasp = add_grasp_blocks(builder, station, calibration, trajectory, grasp_options, h)
     draw = add_draw_blocks(builder, station, calibration, trajectory, draw_options, h, force_law, plane_estimator)
+    wire_render_windows(builder, station, [grasp.tracker, draw.tracker], [grasp.detector, draw.detector])
     sequencer = builder.AddSystem(TaskSequencer())
     sequencer.set_name("task_sequencer")
     C(grasp.supervisor.GetOutputPort("phase"), sequencer.GetInputPort("grasp_phase"))

@@ -4,6 +4,7 @@
 thesis block                   system (module)
 =============================  ==========================================================
 cameras, F/T sensor (1.2)      CameraCapture, ForceTorqueSensor (:mod:`.station_sensors`)
+windowed rendering (2.3)       RenderWindowRequests (:mod:`.render_windows`)
 full-frame detection (2.3)     PenDetector, BoardDotDetector (:mod:`.detectors`)
 grasp end point (2.32-2.33)    GraspReference (:mod:`.grasp_reference`)
 dot extraction + Kalman (2.3)  FeatureTracker (:mod:`.feature_tracker`), StaticDotMask
@@ -28,11 +29,13 @@ from .grasp_supervisor import GRASP_PHASES, GraspSupervisor
 from .ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from .image_mask import StaticDotMask
 from .plane_estimator import PlaneEstimator
+from .render_windows import RenderWindowRequests
 from .task_sequencer import TASK_PHASES, TaskSequencer
 from .truth import TruthBodyPoses
 
 __all__ = ["BoardDotDetector", "PenDetector", "DRAW_PHASES", "DrawSupervisor", "DrawingPlanner", "FeatureTracker",
            "FORCE_LAW_INPUTS", "FORCE_LAW_OUTPUTS", "ForceLaw", "ForceLaw_", "BoardNormalInSensorFrame",
            "ForcePipeline", "ForcePipeline_", "GraspReference", "GRASP_PHASES", "GraspSupervisor",
-           "IbvsControllerSystem", "ScrewToJointTrajectory", "StaticDotMask", "PlaneEstimator", "TASK_PHASES",
+           "IbvsControllerSystem", "ScrewToJointTrajectory", "StaticDotMask", "PlaneEstimator", "RenderWindowRequests",
+           "TASK_PHASES",
            "TaskSequencer", "TruthBodyPoses"]

@@ -9,6 +9,12 @@ and the supervisor see the result at that sample). The outputs are functions of 
 only (cached until the next detection). Problems (what was not found, by camera) stay in the
 Context too: :meth:`problems`.
 
+A detection needs full frames (windowed rendering, :class:`vfdrake.systems.station_sensors.CameraCapture`):
+``full_frame_request`` is 1 while a request waits for its answer (the cameras then render full
+frames), and with the ``camera<k>_rendered_window`` inputs connected a detection waits for the
+first sample at which both images are full frames (one captured before the request may be a
+window).
+
 Lens distortion (``dist``, per camera the calibration's [k1, k2, p1, p2, k3]): the blob centroids
 are undistorted before matching and triangulation, so the pixel outputs are ideal-pinhole pixels
 (those the tracker, the grasp reference and the IBVS use), except the dot masks, which paint the
@@ -50,6 +56,8 @@ class _Detector(LeafSystem):
         w, h = int(image_size[0]), int(image_size[1])
         self._images = [self.DeclareAbstractInputPort(f"camera{c + 1}_image", AbstractValue.Make(ImageGrey8U(w, h)))
                         for c in range(num_cameras)]
+        self._image_size = (w, h)
+        self._rendered = [self.DeclareVectorInputPort(f"camera{c + 1}_rendered_window", 4) for c in range(num_cameras)]
         self.DeclareVectorInputPort("joint_position_measured", 6)
         self.DeclareVectorInputPort("detect_request", 1)
         # (answered request id, result or None, joint positions at the detection (6,),
@@ -57,6 +65,22 @@ class _Detector(LeafSystem):
         self._result = self.DeclareAbstractState(AbstractValue.Make((0, None, np.full(6, np.nan), ())))
         self.DeclarePeriodicUnrestrictedUpdateEvent(float(period), 0.0, self._update)
         self._ticket = {self.abstract_state_ticket(self._result)}
+        self.DeclareVectorOutputPort(
+            "full_frame_request", 1, lambda context, output: output.SetAtIndex(0, float(self.pending(context))),
+            prerequisites_of_calc={self.abstract_state_ticket(self._result),
+                                   self.input_port_ticket(self.GetInputPort("detect_request").get_index())})
+
+    def pending(self, context):
+        """Whether a detection request waits for its answer in ``context``."""
+        request = self.GetInputPort("detect_request")
+        if not request.HasValue(context):
+            return False
+        return int(round(request.Eval(context)[0])) > context.get_abstract_state(self._result).get_value()[0]
+
+    def _full_frames(self, context):
+        """Whether every image is a full frame (unconnected ``rendered_window``: assumed so)."""
+        full = np.array([0.0, 0.0, self._image_size[0], self._image_size[1]])
+        return all(not port.HasValue(context) or np.array_equal(port.Eval(context), full) for port in self._rendered)
 
     def _update(self, context, state):
         request = self.GetInputPort("detect_request")
@@ -64,7 +88,7 @@ class _Detector(LeafSystem):
             return EventStatus.DidNothing()
         wanted = int(round(request.Eval(context)[0]))
         served, _, _, history = context.get_abstract_state(self._result).get_value()
-        if wanted <= served:
+        if wanted <= served or not self._full_frames(context):
             return EventStatus.DidNothing()
         images = [_grey(port.Eval(context)) for port in self._images]
         q = np.array(self.GetInputPort("joint_position_measured").Eval(context), float)

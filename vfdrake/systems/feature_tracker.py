@@ -16,6 +16,11 @@ in the raw images are undistorted (:func:`vfdrake.camera.undistort_pixels`) befo
 filter, so every position, prediction and the IBVS live in ideal-pinhole pixels (those of the
 image Jacobian and of the calibration's K); the windows for the next frame are placed at the
 distorted prediction. Without them (or with zero coefficients) nothing is converted.
+
+Windowed rendering (:mod:`vfdrake.vision.render_window`): ``render_window_request`` tells the
+cameras which raw-image window the next update's search windows lie in, so that they render
+only that (the thesis's 15x15 windows, sec. 2.3, moved into the renderer); the
+``camera<k>_rendered_window`` inputs tell the tracker which pixels of a frame were rendered.
 """
 from __future__ import annotations
 
@@ -30,13 +35,15 @@ from ..vision.dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW,
                            REASON_BAD_IMAGE, REASON_OK, REASON_WRONG_SIZE, extract_dots)
 from ..vision.kalman import (KalmanParameters, TRACK_LOST, TRACK_MEASURED, TRACK_REASONS,
                              TRACK_UNINITIALIZED, initial_state, tracker_step)
+from ..vision.render_window import box_contains, tracking_window
 
 __all__ = ["FeatureTracker"]
 
 _REASON_NOT_CONNECTED = "image input is not connected"
 _REASON_NO_NEW_FRAME = "no new frame (same capture time as the last one used)"
 _REASON_UNIFORM = "uniform image (blinded, saturated or covered camera)"
-_EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED, _REASON_NO_NEW_FRAME, _REASON_UNIFORM)
+_REASON_NOT_RENDERED = "search window not rendered (a windowed frame around other predictions)"
+_EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED, _REASON_NO_NEW_FRAME, _REASON_UNIFORM, _REASON_NOT_RENDERED)
 #: A gray-level standard deviation below this (on a 4x subsampled image) is no scene: a saturated
 #: white or black frame, whose dark "dot" would otherwise fill the window at the prediction.
 _UNIFORM_STD = 4.0
@@ -63,6 +70,11 @@ class FeatureTracker(LeafSystem):
         whose capture time equals the one used at the previous update (a dropped frame the
         grabber reports again) is not new data: that camera's features coast on the Kalman
         prediction (a miss) instead of measuring the old image as if it were current.
+    camera1_rendered_window, camera2_rendered_window, ... : vector, size 4, px
+        Optional: ``[u0, v0, u1, v1]`` (exclusive ends) of the pixels of the image that were
+        rendered (a windowed frame, :class:`vfdrake.systems.station_sensors.CameraCapture`). The uniform-image
+        test then looks only there, and a feature whose search window leaves the box is a miss
+        (reason "search window not rendered"). Unconnected: the whole image.
 
     Output ports
     ------------
@@ -77,6 +89,14 @@ class FeatureTracker(LeafSystem):
         Kalman prediction xhat(k+1 | k): where the next windows go.
     feature_status : vector, size F * C
         Track status code, index into ``vfdrake.vision.kalman.TRACK_REASONS``.
+    render_window_request : vector, size 5 C, px
+        Per camera ``[use_window, u_min, v_min, u_max, v_max]`` in its raw image: the bounding
+        box of the next update's search windows (the border retry's, at the distorted
+        predictions) padded by one period of predicted motion, three standard deviations of
+        the prediction and 2 px (:func:`vfdrake.vision.render_window.tracking_window`), from the
+        state only. ``use_window`` is 0 for a camera with no active track (all uninitialised or
+        lost): the tracker then needs nothing of that camera (a lost track is not searched
+        again; re-acquiring it is a detection's job, which asks for full frames itself).
 
     Parameters
     ----------
@@ -158,6 +178,8 @@ class FeatureTracker(LeafSystem):
         self._init_port = self.DeclareVectorInputPort("track_initialization", 1 + 2 * P)
         self._capture_ports = [self.DeclareVectorInputPort(f"camera{c + 1}_capture_time", 1)
                                for c in range(self._C)]
+        self._rendered_ports = [self.DeclareVectorInputPort(f"camera{c + 1}_rendered_window", 4)
+                                for c in range(self._C)]
         self.DeclarePeriodicDiscreteUpdateEvent(float(period), float(offset), self._update)
         ticket = {self.xd_ticket()}
         for name, size, part in (("feature_positions", 2 * P, "positions"), ("feature_valid", P, "valid"),
@@ -166,6 +188,8 @@ class FeatureTracker(LeafSystem):
                                  ("feature_status", P, "status")):
             self.DeclareVectorOutputPort(name, size, self._make_calc(name, part),
                                          prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("render_window_request", 5 * self._C, self._calc_render_window,
+                                     prerequisites_of_calc=ticket)
 
     def _camera_lenses(self, K, dist):
         """Per camera (K (3, 3), dist (5,)) or None where there is no distortion."""
@@ -218,6 +242,59 @@ class FeatureTracker(LeafSystem):
                 output.SetFromVector(vector[self._slices["x"]].reshape(self._P, 2, 2)[:, :, 0].ravel())
         return calc
 
+    def _calc_render_window(self, context, output):
+        output.SetFromVector(self.render_window_request(context))
+
+    def render_window_request(self, context):
+        """The ``render_window_request`` output's value (5 C,) from the state in ``context``."""
+        vector = context.get_discrete_state(self._state_index).get_value()
+        x, cov, _, status = self._unpack(vector)
+        active = (status != TRACK_REASONS.index(TRACK_UNINITIALIZED)) & (status != TRACK_REASONS.index(TRACK_LOST))
+        period = self._params.period
+        # Reach of the largest search window (the border retry's) around the rounded prediction.
+        half = self._retry // 2 + 1.0
+        sigma = np.sqrt(np.maximum(cov[:, :, 0, 0], 0.0)).max(axis=1) + \
+            period * np.sqrt(np.maximum(cov[:, :, 1, 1], 0.0)).max(axis=1)
+        speed = np.linalg.norm(x[:, :, 1], axis=1)
+        request = np.zeros(5 * self._C)
+        for camera in range(self._C):
+            rows = slice(camera * self._F, (camera + 1) * self._F)
+            uv = np.where(active[rows, None], x[rows, :, 0], np.nan)
+            if self._lenses[camera] is not None:
+                uv = distort_pixels(*self._lenses[camera], uv)
+            window = tracking_window(uv, self._image_size, half, speed[rows], period, sigma[rows])
+            if window is not None:
+                request[5 * camera:5 * camera + 5] = np.concatenate([[1.0], window])
+        return request
+
+    def _rendered_box(self, context, camera):
+        """(u0, v0, u1, v1) of the rendered pixels of the camera's image (the whole image when
+        the ``rendered_window`` input is unconnected)."""
+        port = self._rendered_ports[camera]
+        full = (0, 0, self._image_size[0], self._image_size[1])
+        if not port.HasValue(context):
+            return full
+        box = np.asarray(port.Eval(context), dtype=float)
+        if not np.all(np.isfinite(box)):
+            return full
+        return tuple(int(b) for b in box)
+
+    def _unrendered(self, windows, box):
+        """Per row of ``windows`` (raw predictions, (F, 2) px), whether the largest search window
+        at it (clipped to the image) leaves the rendered ``box``."""
+        width, height = self._image_size
+        if tuple(box) == (0, 0, width, height):
+            return np.zeros(len(windows), dtype=bool)
+        half = self._retry // 2
+        outside = np.zeros(len(windows), dtype=bool)
+        for i, (u, v) in enumerate(windows):
+            if not (np.isfinite(u) and np.isfinite(v)):
+                continue
+            iu, iv = int(np.floor(u + 0.5)), int(np.floor(v + 0.5))
+            search = (max(iu - half, 0), max(iv - half, 0), min(iu + half + 1, width), min(iv + half + 1, height))
+            outside[i] = search[2] > search[0] and search[3] > search[1] and not box_contains(box, search)
+        return outside
+
     def feature_reasons(self, context):
         """Per feature (camera-major) a string: the track status and, if not ok, the dot reason."""
         vector = context.get_discrete_state(self._state_index).get_value()
@@ -231,8 +308,9 @@ class FeatureTracker(LeafSystem):
         return reasons
 
     # ------------------------------------------------------------------ update
-    def _gray(self, context, camera):
-        """(gray image or None, reason) for one camera; never raises."""
+    def _gray(self, context, camera, box=None):
+        """(gray image or None, reason) for one camera, its uniform test over ``box`` (u0, v0,
+        u1, v1; default the whole image); never raises."""
         port = self._image_ports[camera]
         if not port.HasValue(context):
             return None, _REASON_NOT_CONNECTED
@@ -247,7 +325,8 @@ class FeatureTracker(LeafSystem):
                 gray = cv2.cvtColor(data, cv2.COLOR_RGBA2GRAY)
             else:
                 gray = np.ascontiguousarray(data[:, :, 0])
-            if gray[::4, ::4].std() < _UNIFORM_STD:
+            u0, v0, u1, v1 = box if box is not None else (0, 0, gray.shape[1], gray.shape[0])
+            if gray[v0:v1:4, u0:u1:4].std() < _UNIFORM_STD:
                 return None, _REASON_UNIFORM
             return gray, REASON_OK
         except Exception:  # noqa: BLE001 - any malformed image is reported, not raised
@@ -287,7 +366,8 @@ class FeatureTracker(LeafSystem):
                     dot_reason[rows] = _ALL_DOT_REASONS.index(_REASON_NO_NEW_FRAME)
                     continue
                 last_capture[camera] = capture_time
-            gray, problem = self._gray(context, camera)
+            box = self._rendered_box(context, camera)
+            gray, problem = self._gray(context, camera, box)
             if gray is None:
                 dot_reason[rows] = _ALL_DOT_REASONS.index(problem)
                 continue
@@ -295,12 +375,15 @@ class FeatureTracker(LeafSystem):
             lens = self._lenses[camera]
             if lens is not None:
                 windows = distort_pixels(*lens, windows)          # the prediction in the raw image
+            unrendered = self._unrendered(windows, box)
+            windows[unrendered] = np.nan                          # a miss, not a search in white
             result = extract_dots(gray, windows, self._window, self._threshold, self._weighting,
                                   expected_shape=(self._image_size[1], self._image_size[0]),
                                   border_retry_window=self._retry)
             measured[rows] = result.uv if lens is None else undistort_pixels(*lens, result.uv)
             measured_valid[rows] = result.valid
             dot_reason[rows] = [_ALL_DOT_REASONS.index(r) for r in result.reasons]
+            dot_reason[rows] = np.where(unrendered, _ALL_DOT_REASONS.index(_REASON_NOT_RENDERED), dot_reason[rows])
             dot_reason[rows] = np.where(active[rows], dot_reason[rows], DOT_REASONS.index(REASON_OK))
         if self._velocity_port.HasValue(context):
             command = np.asarray(self._velocity_port.Eval(context), dtype=float).reshape(P, 2)
