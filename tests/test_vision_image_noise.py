@@ -104,3 +104,17 @@ def test_a_float_image_is_quantized_once_and_clipped():
     assert add_image_noise(image, 0.0, 0).tolist() == [[0, 0, 1, 255, 255]]
     dark = add_image_noise(np.zeros((100, 100), np.float32), 0.0, 1, full_well_electrons=500.0)
     assert dark.max() == 0, "no shot noise without signal"
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_a_crop_gets_the_noise_the_full_image_gets_there(fast):
+    image = np.random.default_rng(3).uniform(20, 230, (60, 80)).astype(np.float32)
+    settings = dict(blur_sigma_px=1.0, fast=fast, full_well_electrons=5000.0, read_noise_gray=1.0)
+    full = add_image_noise(image, 1.5, np.random.default_rng([7, 1, 4]), **settings)
+    rows, cols = slice(10, 45), slice(0, 50)          # touching the full image's left border
+    crop = add_image_noise(image[rows, cols], 1.5, np.random.default_rng([7, 1, 4]), crop_of=(10, 0, 60, 80),
+                           **settings)
+    support = 5                                       # the blur's: exact away from the crop's inner edges
+    np.testing.assert_array_equal(crop[support:-support, :-support], full[10 + support:45 - support, 0:50 - support])
+    with pytest.raises(ValueError, match="crop_of"):
+        add_image_noise(image[:30, :30], 1.0, 0, crop_of=(40, 0, 60, 80))

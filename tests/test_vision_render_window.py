@@ -31,12 +31,21 @@ def test_the_union_is_the_bounding_box_of_the_requests():
 
 def test_without_a_lens_the_region_is_the_window_shifted_by_the_margin_padded_and_holding_the_principal_point():
     output_box, render_box = render_region([100.2, 50.0, 130.0, 70.5], (320, 240), (326, 246), (163.0, 123.0),
-                                           margin_px=(3, 3))
+                                           margin_px=(3, 3), size_quantum_px=1)
     assert output_box == (100, 50, 131, 72)
     x0, y0, x1, y1 = render_box
     assert (x0, y0) == (100 + 3 - EDGE_PAD_PX, 50 + 3 - EDGE_PAD_PX)
     assert x1 == 164 and y1 == 124, "the region grows to hold the principal point (163.0, 123.0) strictly inside"
     assert x0 < 163.0 < x1 and y0 < 123.0 < y1
+
+
+def test_the_render_box_size_is_rounded_up_to_the_quantum_inside_the_render():
+    for window in ([100.2, 50.0, 130.0, 70.5], [101.0, 52.0, 131.0, 75.0], [290.0, 200.0, 319.0, 239.0]):
+        _, (x0, y0, x1, y1) = render_region(window, (320, 240), (326, 246), (163.0, 123.0), margin_px=(3, 3))
+        _, exact = render_region(window, (320, 240), (326, 246), (163.0, 123.0), margin_px=(3, 3), size_quantum_px=1)
+        assert (x1 - x0) % 16 == 0 and (y1 - y0) % 16 == 0, (x0, y0, x1, y1)
+        assert x0 <= exact[0] and y0 <= exact[1] and x1 >= exact[2] and y1 >= exact[3], "it holds the exact box"
+        assert x1 <= 326 and y1 <= 246 and x0 >= 0 and y0 >= 0
 
 
 def test_with_a_lens_and_blur_the_region_holds_every_sample_the_window_pixels_need():

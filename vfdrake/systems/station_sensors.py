@@ -19,7 +19,7 @@ from ..camera import has_distortion
 from ..sensor_models import ForceTorqueSensorModel
 from ..vision.image_noise import add_image_noise
 from ..vision.lens import apply_lens, lens_remap
-from ..vision.render_window import NOT_RENDERED_GRAY, render_region
+from ..vision.render_window import NOT_RENDERED_GRAY, blur_support_px, render_region
 
 __all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
 
@@ -92,9 +92,10 @@ class CameraCapture(LeafSystem):
     blur's support and an edge pad, containing the principal point), with a
     ``ColorRenderCamera`` whose ``CameraInfo`` is that region, from the ``geometry_query``
     input; the RgbdSensor's full render is then not evaluated. The region is placed in a
-    render-sized image and the frame goes through the same lens, blur and noise (same seeds)
-    as a full frame, so inside the window it equals the full frame's pixels (the renderer's
-    edge effects stay in the pad); outside the window the frame is ``NOT_RENDERED_GRAY``
+    frame's pixels the window depends on go through the same lens table, blur and noise (the
+    same draws, :func:`vfdrake.vision.image_noise.add_image_noise` ``crop_of``) as a full
+    frame, so inside the window it equals the full frame's pixels (the renderer's edge effects
+    stay in the pad); outside the window the frame is ``NOT_RENDERED_GRAY``
     (white) and ``rendered_window`` tells the delivered box. Without a request, with the flag
     at 0, or without ``render_camera``, every frame is a full render as before.
 
@@ -295,16 +296,33 @@ class CameraCapture(LeafSystem):
         return np.asarray(image.data)
 
     def _process_window(self, context, window, frame):
-        """(gray frame (H, W) uint8, output box) of a windowed frame: the window's render region
-        pasted into a render-sized image, the full pipeline, and NOT_RENDERED_GRAY outside the box."""
+        """(gray frame (H, W) uint8, output box) of a windowed frame: only the pixels the output
+        box depends on (the box plus the blur's support) go through the lens table, the blur and
+        the noise, with the full frame's draws; NOT_RENDERED_GRAY outside the box."""
         output_box, render_box = self.window_boxes(window)
         x0, y0, x1, y1 = render_box
-        gray_render = np.full((self._render_size[1], self._render_size[0]), NOT_RENDERED_GRAY, np.uint8)
-        gray_render[y0:y1, x0:x1] = cv2.cvtColor(self.render_window_image(context, render_box), cv2.COLOR_RGBA2GRAY)
-        processed = self._sensor_image(gray_render, frame)
         u0, v0, u1, v1 = output_box
+        support = blur_support_px(self._blur_sigma)
+        bu0, bv0 = max(u0 - support, 0), max(v0 - support, 0)
+        bu1, bv1 = min(u1 + support, self._width), min(v1 + support, self._height)
+        gray_window = cv2.cvtColor(self.render_window_image(context, render_box), cv2.COLOR_RGBA2GRAY)
+        if self._lens is not None:
+            # The table's samples of the support, shifted into the window render (all inside it,
+            # or at the full render's own border, which the window's border then is).
+            map_x = self._lens.map_x[bv0:bv1, bu0:bu1] - np.float32(x0)
+            map_y = self._lens.map_y[bv0:bv1, bu0:bu1] - np.float32(y0)
+            part = cv2.remap(gray_window.astype(np.float32), map_x, map_y, interpolation=cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_REPLICATE)
+        else:
+            mx, my = self._margin
+            part = np.ascontiguousarray(gray_window[bv0 + my - y0:bv1 + my - y0, bu0 + mx - x0:bu1 + mx - x0])
+        rng = np.random.default_rng([self._seed, self._camera_index, frame])
+        if self._noise_sigma > 0 or self._blur_sigma > 0 or self._sensor or part.dtype != np.uint8:
+            part = add_image_noise(part, self._noise_sigma, rng, self._blur_sigma, fast=True,
+                                   full_well_electrons=self._full_well, read_noise_gray=self._read_noise,
+                                   crop_of=(bv0, bu0, self._height, self._width))
         gray = np.full((self._height, self._width), NOT_RENDERED_GRAY, np.uint8)
-        gray[v0:v1, u0:u1] = processed[v0:v1, u0:u1]
+        gray[v0:v1, u0:u1] = part[v0 - bv0:v1 - bv0, u0 - bu0:u1 - bu0]
         return gray, output_box
 
     def _process(self, color, frame):

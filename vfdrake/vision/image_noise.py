@@ -21,19 +21,26 @@ __all__ = ["add_image_noise"]
 _NOISE_BANK = {}
 
 
-def _noise_field(shape, rng, bank_size=32, bank_seed=12345):
+def _noise_field(shape, rng, bank_size=32, bank_seed=12345, crop=None):
     """A unit-variance Gaussian noise field: one of a bank of precomputed fields, rolled by a
-    random 2-D offset (a fresh 320x240 field costs ~1 ms per frame; this ~0.1 ms)."""
+    random 2-D offset (a fresh 320x240 field costs ~1 ms per frame; this ~0.1 ms). ``crop``
+    (row0, col0, rows, cols): only that part of the field (the same draws)."""
     key = tuple(shape)
     if key not in _NOISE_BANK:
         _NOISE_BANK[key] = np.random.default_rng(bank_seed).standard_normal((bank_size,) + key, dtype=np.float32)
     bank = _NOISE_BANK[key]
     i, dy, dx = rng.integers(len(bank)), rng.integers(shape[0]), rng.integers(shape[1])
-    return np.roll(bank[i], (int(dy), int(dx)), axis=(0, 1))
+    if crop is None:
+        return np.roll(bank[i], (int(dy), int(dx)), axis=(0, 1))
+    row0, col0, rows, cols = crop
+    # roll(field, (dy, dx))[r, c] = field[(r - dy) % H, (c - dx) % W]
+    r = (np.arange(row0, row0 + rows) - int(dy)) % shape[0]
+    c = (np.arange(col0, col0 + cols) - int(dx)) % shape[1]
+    return bank[i][np.ix_(r, c)]
 
 
 def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False, full_well_electrons=0.0,
-                    read_noise_gray=0.0):
+                    read_noise_gray=0.0, crop_of=None):
     """Return a noisy uint8 copy of ``image`` (blur, shot noise, read + additive noise, quantization).
 
     Parameters
@@ -55,6 +62,11 @@ def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False, full_
         gray levels^2 at gray level I (0: no shot noise).
     read_noise_gray : float
         Read noise, gray levels (standard deviation; 0: none).
+    crop_of : (int, int, int, int), optional
+        (row0, col0, height, width): ``image`` is the crop at (row0, col0) of a (height, width)
+        image, and gets the noise that image would get there, from the same draws of ``rng``
+        (so a windowed frame's pixels equal the full frame's; the blur is the crop's, exact
+        where its support stays inside the crop or reaches the full image's border).
 
     Returns
     -------
@@ -88,15 +100,28 @@ def add_image_noise(image, sigma_gray, rng, blur_sigma_px=0.0, fast=False, full_
     # Read noise and the additive noise: one Gaussian (with no read noise exactly the additive one).
     sigma = float(np.hypot(sigma_gray, read_noise_gray)) if read_noise_gray > 0 else float(sigma_gray)
     signal = result
+    if crop_of is None:
+        full_shape, crop = result.shape, None
+    else:
+        row0, col0 = int(crop_of[0]), int(crop_of[1])
+        full_shape = (int(crop_of[2]), int(crop_of[3])) + result.shape[2:]
+        crop = (row0, col0, result.shape[0], result.shape[1])
+        if row0 < 0 or col0 < 0 or row0 + crop[2] > full_shape[0] or col0 + crop[3] > full_shape[1]:
+            raise ValueError(f"crop_of: a {crop[2]}x{crop[3]} crop at ({row0}, {col0}) leaves the "
+                             f"{full_shape[0]}x{full_shape[1]} image")
+
+    def cropped(field):
+        return field if crop is None else field[crop[0]:crop[0] + crop[2], crop[1]:crop[1] + crop[3]]
+
     if sigma > 0 and fast:
-        result = result + _noise_field(result.shape, rng) * np.float32(sigma)
+        result = result + _noise_field(full_shape, rng, crop=crop) * np.float32(sigma)
     elif sigma > 0:
-        result = result + rng.normal(0.0, sigma, size=result.shape).astype(np.float32)
+        result = result + cropped(rng.normal(0.0, sigma, size=full_shape).astype(np.float32))
     if full_well_electrons > 0:
         # Shot noise, std sqrt(I 255 / N_fw) gray levels at gray level I (of the blurred signal).
         shot_std = np.sqrt(np.maximum(signal, 0.0) * np.float32(255.0 / full_well_electrons))
-        unit = (_noise_field(result.shape, rng) if fast
-                else rng.standard_normal(size=result.shape, dtype=np.float32))
+        unit = (_noise_field(full_shape, rng, crop=crop) if fast
+                else cropped(rng.standard_normal(size=full_shape, dtype=np.float32)))
         result = result + shot_std * unit
     noisy = np.clip(np.rint(result), 0, 255).astype(np.uint8)
     if color:

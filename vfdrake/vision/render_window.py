@@ -17,7 +17,8 @@ Three steps, each a pure function here (no Drake):
    widened by the blur's support and by :data:`EDGE_PAD_PX` (the renderer's FXAA smooths edges
    within a few pixels of the window border, so those pixels differ from the full render's),
    and containing the principal point (Drake's ``CameraInfo`` requires
-   ``0 < center_x < width``, ``0 < center_y < height``).
+   ``0 < center_x < width``, ``0 < center_y < height``), its size rounded up to a multiple of
+   :data:`SIZE_QUANTUM_PX`.
 
 Outside the delivered rectangle a windowed frame is :data:`NOT_RENDERED_GRAY` (white: no dark
 blob for a dot detector); the camera reports the rectangle with the frame.
@@ -32,7 +33,7 @@ import math
 
 import numpy as np
 
-__all__ = ["NOT_RENDERED_GRAY", "EDGE_PAD_PX", "tracking_window", "merge_windows", "render_region",
+__all__ = ["NOT_RENDERED_GRAY", "EDGE_PAD_PX", "SIZE_QUANTUM_PX", "tracking_window", "merge_windows", "render_region",
            "blur_support_px", "box_contains"]
 
 #: Gray level of the pixels a windowed frame did not render (white: no dark blob).
@@ -41,6 +42,9 @@ NOT_RENDERED_GRAY = 255
 #: measured in the station's scene, 4 px left differences up to 10 gray levels, 8 px one gray
 #: level, 12 px none.
 EDGE_PAD_PX = 12
+#: Render boxes have widths and heights in multiples of this, px: the renderer reallocates its
+#: buffers when the image size changes (measured: ~1 ms more per render than a repeated size).
+SIZE_QUANTUM_PX = 16
 
 
 def tracking_window(uv, image_size, half_px, speed_px_per_s=0.0, period_s=0.0, sigma_px=0.0, slack_px=2.0):
@@ -112,8 +116,16 @@ def box_contains(outer, inner):
     return outer[0] <= inner[0] and outer[1] <= inner[1] and inner[2] <= outer[2] and inner[3] <= outer[3]
 
 
+def _grow_to_quantum(lo, hi, quantum, limit):
+    """(lo, hi) widened to a multiple of ``quantum`` (toward ``limit``, then back from it)."""
+    size = hi - lo
+    wanted = min(-(-size // quantum) * quantum, limit)
+    hi = min(lo + wanted, limit)
+    return max(hi - wanted, 0), hi
+
+
 def render_region(window, image_size, render_size, principal_point, margin_px=(0, 0), remap=None,
-                  blur_sigma_px=0.0, pad_px=EDGE_PAD_PX):
+                  blur_sigma_px=0.0, pad_px=EDGE_PAD_PX, size_quantum_px=SIZE_QUANTUM_PX):
     """The output box a windowed frame delivers and the render box it is computed from.
 
     Parameters
@@ -135,6 +147,9 @@ def render_region(window, image_size, render_size, principal_point, margin_px=(0
         The optics' blur applied to the output image (its support widens the region).
     pad_px : int
         Render pixels added on each side against edge effects (:data:`EDGE_PAD_PX`).
+    size_quantum_px : int
+        The render box's width and height are rounded up to multiples of this
+        (:data:`SIZE_QUANTUM_PX`; 1: none), so that consecutive windows mostly keep their size.
 
     Returns
     -------
@@ -171,4 +186,9 @@ def render_region(window, image_size, render_size, principal_point, margin_px=(0
     x0, x1 = min(x0, int(math.ceil(cx)) - 1), max(x1, int(math.floor(cx)) + 1)
     y0, y1 = min(y0, int(math.ceil(cy)) - 1), max(y1, int(math.floor(cy)) + 1)
     x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, render_w), min(y1, render_h)
+    quantum = int(size_quantum_px)
+    if quantum < 1:
+        raise ValueError(f"render_region: size_quantum_px must be >= 1, got {size_quantum_px!r}")
+    x0, x1 = _grow_to_quantum(x0, x1, quantum, render_w)
+    y0, y1 = _grow_to_quantum(y0, y1, quantum, render_h)
     return (u0, v0, u1, v1), (x0, y0, x1, y1)
