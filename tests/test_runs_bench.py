@@ -11,11 +11,11 @@ from vfdrake.runs.bench import run_all_blocks
 TIMING_KEYS = [
     "render", "extraction_windowed", "extraction_fullframe_opencv", "tracking_kalman", "tracking_opencv_kalman",
     "ibvs_jacobian_solve", "ik", "ik_drake_numerical", "rls_update", "rls_batch_lstsq", "calibration_joint",
-    "calibration_pipeline", "calibration_opencv",
+    "calibration_pipeline", "calibration_opencv", "render_window", "render_full",
 ]
 DIAGRAMS = ["plant_servo", "station_cameras_30hz", "grasp", "draw"]
 TABLE_ROWS = [
-    "render, both cameras", "dot extraction", "Kalman tracking", "IBVS Jacobian + solve", "inverse kinematics",
+    "render, both cameras", "render: windows around the tracked dots, both cameras", "dot extraction", "Kalman tracking", "IBVS Jacobian + solve", "inverse kinematics",
     "plane RLS update", "calibration: joint least squares", "calibration: closed form + joint",
     "real-time factor: plant + joint servo alone", "real-time factor: station, both cameras at 30 Hz",
     "real-time factor: grasp diagram", "real-time factor: draw diagram",
@@ -56,6 +56,10 @@ def test_quick_run_measures_every_block_and_diagram(quick_run):
         f"Drake IK found another solution ({metrics['ik_drake_vs_closed_form_max_rad']:.3g} rad away)"
     assert metrics["extraction_windowed_valid"] == metrics["extraction_windowed_dots"] == 8, \
         "the windowed extraction did not find the 8 gripper dots in the rendered frames"
+    assert metrics["render_window_vs_render_full_ratio"] > 1.2, \
+        f"a window render is not cheaper than a full frame: {metrics['render_window_ms_median']:.3g} ms " \
+        f"against {metrics['render_full_ms_median']:.3g} ms"
+    assert metrics["render_window_pixels_camera1"] < 0.2 * 320 * 240, "the gripper dots' window is small"
 
 
 def test_quick_run_writes_bench_json_and_the_table(quick_run):

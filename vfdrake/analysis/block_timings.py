@@ -23,6 +23,8 @@ untimed warm-up call.
   (:func:`~vfdrake.calibration.opencv_reference.opencv_reference_calibration`: calibrateCamera per
   camera, stereoCalibrate, calibrateRobotWorldHandEye);
 * render: both ``RgbdSensor`` cameras of the station (:func:`time_render`); no comparison;
+* windowed render (:func:`time_render_window`): the window a tracker of the gripper dots asks
+  for, rendered as the station's cameras do, vs the full frames, in the same run;
 * the real-time factors of the diagrams are measured by :func:`vfdrake.runs.bench.realtime_factor`
   (it runs them); :func:`block_table` and :func:`flat_metrics` report them with the timings.
 
@@ -46,6 +48,7 @@ import numpy as np
 __all__ = [
     "BlockTiming", "median_ms", "time_extraction", "time_tracking", "opencv_kalman_filter", "time_ibvs",
     "time_ik", "time_drake_ik", "plane_rls_samples", "time_rls", "time_calibration", "time_render",
+    "time_render_window",
     "block_table", "flat_metrics",
 ]
 
@@ -490,6 +493,75 @@ def time_render(scene, q, repeats=30, step_rad=1e-4):
     image = render()[0]
     timing = BlockTiming("render", "render, both cameras (RgbdSensor, VTK)", median_ms(render, repeats), repeats,
                          f"{scene.num_cameras} x RgbdSensor colour {image.width()}x{image.height()}")
+    scene.set_arm(q)
+    return timing
+
+
+def time_render_window(scene, q, uv, repeats=30, step_rad=1e-4, half_px=16.0):
+    """Windowed rendering against full frames, both cameras, in the same run and scene.
+
+    Each repetition moves joint 1 by +-``step_rad`` (so the time includes the scene graph's pose
+    update, as in :func:`time_render`) and renders every camera once: the window a tracker of the
+    features ``uv`` would request (:func:`vfdrake.vision.render_window.tracking_window` with the
+    border retry's half window, 1 px of prediction noise), rendered as the station's
+    ``CameraCapture`` does (its render region through the lens table, the edge pad, the
+    principal point), against the RgbdSensor's full frame.
+
+    Parameters
+    ----------
+    scene : vfdrake.runs.vision_bench.RenderedScene
+        Built from a scenario with ``image.windowed_rendering`` on.
+    q : array_like, shape (6,)
+        Arm configuration, rad.
+    uv : array_like, shape (C, n, 2)
+        The tracked features in each camera's raw image, px.
+
+    Returns
+    -------
+    BlockTiming
+        ``render_window`` against ``render_full``; ``checks``: the window and render-region
+        sizes (``render_window_pixels_camera<k>``, ``render_window_region_pixels_camera<k>``).
+    """
+    from ..vision.render_window import tracking_window
+
+    q = np.asarray(q, dtype=float)
+    captures = scene.station.captures
+    if not captures or not all(capture.renders_windows for capture in captures):
+        raise ValueError("time_render_window: the scene's cameras do not render windows "
+                         "(scenario.image.windowed_rendering is off)")
+    contexts = [capture.GetMyContextFromRoot(scene.context) for capture in captures]
+    boxes, checks = [], {}
+    for k, (capture, points) in enumerate(zip(captures, np.asarray(uv, float)), start=1):
+        window = tracking_window(points, capture.image_size, half_px, sigma_px=1.0)
+        output_box, render_box = capture.window_boxes(window)
+        boxes.append(render_box)
+        checks[f"render_window_pixels_camera{k}"] = (output_box[2] - output_box[0]) * (output_box[3] - output_box[1])
+        checks[f"render_window_region_pixels_camera{k}"] = \
+            (render_box[2] - render_box[0]) * (render_box[3] - render_box[1])
+    ports = [scene.station.diagram.GetOutputPort(f"truth_camera{c + 1}_color") for c in range(scene.num_cameras)]
+    state = {"k": 0}
+
+    def move():
+        state["k"] += 1
+        scene.set_arm(q + np.array([step_rad * (state["k"] % 2), 0, 0, 0, 0, 0]))
+
+    def windows():
+        move()
+        return [capture.render_window_image(context, box) for capture, context, box in zip(captures, contexts, boxes)]
+
+    def full():
+        move()
+        return [port.Eval(scene.context) for port in ports]
+
+    window_ms = median_ms(windows, repeats)
+    full_ms = median_ms(full, repeats)
+    sizes = ", ".join(f"{b[2] - b[0]}x{b[3] - b[1]}" for b in boxes)
+    image = full()[0]
+    timing = BlockTiming("render_window", "render: windows around the tracked dots, both cameras", window_ms,
+                         repeats, f"{len(boxes)} x window render ({sizes} px, QueryObject.RenderColorImage)",
+                         "render_full", f"{len(ports)} x full frame {image.width()}x{image.height()} (RgbdSensor)",
+                         full_ms, repeats)
+    timing.checks.update(checks)
     scene.set_arm(q)
     return timing
 
