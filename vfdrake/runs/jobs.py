@@ -95,6 +95,7 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
         progress("demo: the task (grasp the pen, draw on the board) in one simulation"
                  + ("" if undistort else " (ablation: no undistortion)"))
         rec.metrics["undistort"] = bool(undistort)
+        rec.metrics["windowed_rendering"] = bool(scenario.image.windowed_rendering)
         run = run_task(scenario, calibration, meshcat=meshcat, sim_seconds=sim_seconds,
                        grasp_options=GraspOptions(undistort=bool(undistort)),
                        draw_options=DrawOptions(undistort=bool(undistort)))
