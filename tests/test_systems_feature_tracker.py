@@ -235,6 +235,8 @@ def test_configuration_errors_raise_at_construction():
         FeatureTracker(4, H, image_type="bgr")
     with pytest.raises(ValueError, match="num_features"):
         FeatureTracker(0, H)
+    with pytest.raises(ValueError, match="render_lead_periods"):
+        FeatureTracker(4, H, render_lead_periods=-1.0)
 
 
 def test_with_a_lens_model_positions_are_undistorted_and_windows_sit_at_the_distorted_prediction():

@@ -92,11 +92,12 @@ class FeatureTracker(LeafSystem):
     render_window_request : vector, size 5 C, px
         Per camera ``[use_window, u_min, v_min, u_max, v_max]`` in its raw image: the bounding
         box of the next update's search windows (the border retry's, at the distorted
-        predictions) padded by one period of predicted motion, three standard deviations of
-        the prediction and 2 px (:func:`vfdrake.vision.render_window.tracking_window`), from the
-        state only. ``use_window`` is 0 for a camera with no active track (all uninitialised or
-        lost): the tracker then needs nothing of that camera (a lost track is not searched
-        again; re-acquiring it is a detection's job, which asks for full frames itself).
+        predictions) padded by the predicted motion, three standard deviations of the
+        prediction and 2 px (:func:`vfdrake.vision.render_window.tracking_window`; the motion
+        and the velocity's uncertainty over ``render_lead_periods``), from the state only.
+        ``use_window`` is 0 for a camera with no active track (all uninitialised or lost):
+        the tracker then needs nothing of that camera (a lost track is not searched again;
+        re-acquiring it is a detection's job, which asks for full frames itself).
 
     Parameters
     ----------
@@ -126,12 +127,16 @@ class FeatureTracker(LeafSystem):
         Per camera the lens distortion [k1, k2, p1, p2, k3] (or a prefix; empty or zeros: none).
         With a distortion every position port and ``initial_positions`` / ``track_initialization``
         are in ideal-pinhole pixels; the image windows are placed in the raw image.
+    render_lead_periods : float
+        How many control periods of predicted motion (and of the velocity's uncertainty) pad
+        ``render_window_request``: a frame may be captured that much before the update that
+        reads it (a late camera, a dropped frame). Default 2.
     """
 
     def __init__(self, num_features, period, initial_positions=None, num_cameras=2,
                  image_size=(320, 240), image_type="rgba", window=DEFAULT_WINDOW,
                  threshold=DEFAULT_THRESHOLD, weighting=None, kalman=None, offset=0.0,
-                 border_retry_window=None, K=None, dist=None):
+                 border_retry_window=None, K=None, dist=None, render_lead_periods=2.0):
         super().__init__()
         if int(num_features) != num_features or num_features < 1:
             raise ValueError(f"num_features must be a positive integer, got {num_features!r}")
@@ -150,6 +155,9 @@ class FeatureTracker(LeafSystem):
         self._image_type = image_type
         self._window, self._threshold, self._weighting = int(window), float(threshold), weighting
         self._retry = 2 * int(window) + 1 if border_retry_window is None else border_retry_window
+        if not (np.isfinite(render_lead_periods) and render_lead_periods >= 0):
+            raise ValueError(f"render_lead_periods must be >= 0 (control periods), got {render_lead_periods!r}")
+        self._lead = float(render_lead_periods)
         extract_dots(np.zeros((1, 1), np.uint8), np.zeros((0, 2)), self._window, self._threshold,
                      weighting, border_retry_window=self._retry)  # validates the settings
         P = self._P
@@ -250,7 +258,7 @@ class FeatureTracker(LeafSystem):
         vector = context.get_discrete_state(self._state_index).get_value()
         x, cov, _, status = self._unpack(vector)
         active = (status != TRACK_REASONS.index(TRACK_UNINITIALIZED)) & (status != TRACK_REASONS.index(TRACK_LOST))
-        period = self._params.period
+        period = self._params.period * self._lead
         # Reach of the largest search window (the border retry's) around the rounded prediction.
         half = self._retry // 2 + 1.0
         sigma = np.sqrt(np.maximum(cov[:, :, 0, 0], 0.0)).max(axis=1) + \
