@@ -91,12 +91,13 @@ class CameraCapture(LeafSystem):
     render that the window's output pixels are computed from (through the lens table, the
     blur's support and an edge pad, containing the principal point), with a
     ``ColorRenderCamera`` whose ``CameraInfo`` is that region, from the ``geometry_query``
-    input; the RgbdSensor's full render is then not evaluated. The region is placed in a
-    frame's pixels the window depends on go through the same lens table, blur and noise (the
-    same draws, :func:`vfdrake.vision.image_noise.add_image_noise` ``crop_of``) as a full
-    frame, so inside the window it equals the full frame's pixels (the renderer's edge effects
-    stay in the pad); outside the window the frame is ``NOT_RENDERED_GRAY``
-    (white) and ``rendered_window`` tells the delivered box. Without a request, with the flag
+    input; the RgbdSensor's full render is then not evaluated. The frame's pixels the window
+    depends on go through the same lens table, blur and noise (the same draws,
+    :func:`vfdrake.vision.image_noise.add_image_noise` ``crop_of``) as a full frame's, so
+    inside the window it equals the full frame (the renderer's edge effects stay in the pad;
+    measured: bit-identical in the default scenario, a pixel or two one gray level off with a
+    blur); outside the window the frame is ``NOT_RENDERED_GRAY`` (white) and
+    ``rendered_window`` tells the delivered box. Without a request, with the flag
     at 0, or without ``render_camera``, every frame is a full render as before.
 
     Ports
