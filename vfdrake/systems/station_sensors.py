@@ -95,8 +95,8 @@ class CameraCapture(LeafSystem):
     depends on go through the same lens table, blur and noise (the same draws,
     :func:`vfdrake.vision.image_noise.add_image_noise` ``crop_of``) as a full frame's, so
     inside the window it equals the full frame (the renderer's edge effects stay in the pad;
-    measured: bit-identical in the default scenario, a pixel or two one gray level off with a
-    blur); outside the window the frame is ``NOT_RENDERED_GRAY`` (white) and
+    measured: in the default scenario bit-identical in most frames, otherwise a pixel or two one
+    gray level off); outside the window the frame is ``NOT_RENDERED_GRAY`` (white) and
     ``rendered_window`` tells the delivered box. Without a request, with the flag
     at 0, or without ``render_camera``, every frame is a full render as before.
 
