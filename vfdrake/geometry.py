@@ -47,9 +47,19 @@ def make_pose(R=None, p=None):
     return X
 
 
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+
+
 def invert_pose(X_AB):
     """Return X_BA for a rigid pose X_AB, shape (4, 4) or (N, 4, 4)."""
     X_AB = np.asarray(X_AB, dtype=float)
+    if X_AB.shape == (4, 4):                     # the common case, without einsum's overhead
+        X_BA = np.empty((4, 4))
+        Rt = X_AB[:3, :3].T
+        X_BA[:3, :3] = Rt
+        X_BA[:3, 3] = -(Rt @ X_AB[:3, 3])
+        X_BA[3] = _LAST_ROW
+        return X_BA
     R = X_AB[..., :3, :3]
     p = X_AB[..., :3, 3]
     Rt = np.swapaxes(R, -1, -2)
