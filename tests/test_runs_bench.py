@@ -13,11 +13,12 @@ TIMING_KEYS = [
     "ibvs_jacobian_solve", "ik", "ik_drake_numerical", "rls_update", "rls_batch_lstsq", "calibration_joint",
     "calibration_pipeline", "calibration_opencv", "python_control_per_sample", "render_window", "render_full",
 ]
-DIAGRAMS = ["plant_servo", "station_cameras_30hz", "grasp", "draw"]
+DIAGRAMS = ["plant_servo", "plant_servo_2ms", "station_cameras_30hz", "grasp", "draw"]
 TABLE_ROWS = [
     "render, both cameras", "render: windows around the tracked dots, both cameras", "dot extraction", "Kalman tracking", "IBVS Jacobian + solve", "inverse kinematics",
     "plane RLS update", "calibration: joint least squares", "calibration: closed form + joint",
-    "real-time factor: plant + joint servo alone", "real-time factor: station, both cameras at 30 Hz",
+    "real-time factor: plant + joint servo alone", "real-time factor: plant + joint servo alone at a 2 ms plant step",
+    "real-time factor: station, both cameras at 30 Hz",
     "real-time factor: grasp diagram", "real-time factor: draw diagram",
 ]
 

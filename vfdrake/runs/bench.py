@@ -161,10 +161,12 @@ def run_vision_bench(scenario=None, out="out/bench_vision", *, poses=12, seed=0,
 #: Repeats and simulated windows (s) of ``vfdrake bench`` and ``vfdrake bench --quick``.
 ALL_BLOCKS_SETTINGS = {
     "full": {"render": 30, "fast": 1000, "drake_ik": 50, "rls_samples": 900, "rls_batch": 200, "calibration": 10,
-             "windows": {"plant_servo": 4.0, "station_cameras_30hz": 4.0, "grasp": 3.0, "draw": 4.0},
+             "windows": {"plant_servo": 4.0, "plant_servo_2ms": 4.0, "station_cameras_30hz": 4.0, "grasp": 3.0,
+                         "draw": 4.0},
              "task_seconds": 130.0},
     "quick": {"render": 3, "fast": 30, "drake_ik": 3, "rls_samples": 30, "rls_batch": 10, "calibration": 1,
-              "windows": {"plant_servo": 0.5, "station_cameras_30hz": 0.3, "grasp": 0.4, "draw": 0.5},
+              "windows": {"plant_servo": 0.5, "plant_servo_2ms": 0.5, "station_cameras_30hz": 0.3, "grasp": 0.4,
+                          "draw": 0.5},
               "task_seconds": 1.0},
 }
 
@@ -234,6 +236,7 @@ def machine_info():
 #: The diagrams of :func:`realtime_factor`: key -> (label, what the window covers).
 DIAGRAMS = {
     "plant_servo": ("plant + joint servo alone", "scripted joint motion"),
+    "plant_servo_2ms": ("plant + joint servo alone at a 2 ms plant step", "scripted joint motion"),
     "station_cameras_30hz": ("station, both cameras at 30 Hz", "scripted joint motion"),
     "grasp": ("grasp diagram (IBVS, 15 Hz)", "pen detection and approach"),
     "draw": ("draw diagram (force + IBVS + RLS, 15 Hz)", "tare, board-dot detection and transport"),
@@ -246,7 +249,7 @@ def realtime_factor(scenario, diagram, sim_seconds, calibration=None, warm_up=Tr
     Parameters
     ----------
     scenario : Scenario
-    diagram : {"plant_servo", "station_cameras_30hz", "grasp", "draw"}
+    diagram : {"plant_servo", "plant_servo_2ms", "station_cameras_30hz", "grasp", "draw"}
         Plant + servo and the station with both cameras run
         :func:`vfdrake.runs.scene.simulate_scene` (the scripted motion; ``warm_up`` first runs
         0.5 s of plant + servo untimed, the first-use initialisation); the grasp runs
@@ -265,11 +268,13 @@ def realtime_factor(scenario, diagram, sim_seconds, calibration=None, warm_up=Tr
     if diagram not in DIAGRAMS:
         raise ValueError(f"diagram must be one of {sorted(DIAGRAMS)}, got {diagram!r}")
     label, what = DIAGRAMS[diagram]
-    if diagram in ("plant_servo", "station_cameras_30hz"):
+    if diagram in ("plant_servo", "plant_servo_2ms", "station_cameras_30hz"):
         from .scene import simulate_scene
         if warm_up:
             simulate_scene(scenario, 0.5, cameras=False)
-        metrics, _, _ = simulate_scene(scenario, float(sim_seconds), cameras=diagram != "plant_servo")
+        if diagram == "plant_servo_2ms":
+            scenario = dataclasses.replace(scenario, time_step=0.002)
+        metrics, _, _ = simulate_scene(scenario, float(sim_seconds), cameras=diagram == "station_cameras_30hz")
     else:
         if calibration is None:
             raise ValueError(f"the {diagram} diagram needs a calibration (K1, K2, X_BC1, X_BC2)")
