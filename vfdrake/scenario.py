@@ -21,7 +21,7 @@ __all__ = [
     "RobotConfig", "CameraConfig", "ImageConfig", "ForceSensorConfig", "WhiteboardConfig",
     "PenConfig", "TableConfig", "CalibrationTargetConfig", "ControlConfig", "FaultConfig", "Scenario",
     "ScenarioError", "load_scenario", "save_scenario", "default_scenario_path", "models_dir",
-    "plane_pose", "camera_pose", "camera_intrinsics_and_pose",
+    "plane_pose", "camera_pose", "camera_intrinsics_and_pose", "IMAGE_FEATURES", "with_features",
 ]
 
 
@@ -110,6 +110,10 @@ class CameraConfig:
     distortion: List[float] = dc.field(default_factory=list)
 
 
+#: The values of ``image.features``.
+IMAGE_FEATURES = ("rendered", "projected")
+
+
 @dc.dataclass
 class ImageConfig:
     """Image realism added to the rendered images."""
@@ -120,6 +124,23 @@ class ImageConfig:
     #: sqrt(electrons); 0: no shot noise) and the read noise, gray levels; then 8-bit quantization.
     full_well_electrons: float = 0.0
     read_noise_gray: float = 0.0
+    #: How the cameras make their measurements: "rendered" (the default: images rendered by
+    #: Drake's VTK renderer through the lens and sensor models, dots extracted from the pixels) or
+    #: "projected" (no rendering: the known dots projected through each camera's true model, with
+    #: the centroid noise below and the same frame schedule, latency, drops and blinding; the
+    #: tracker and the detectors take the projected centroids instead of extracting them;
+    #: ``vfdrake demo --features projected``; :mod:`vfdrake.vision.projected_features`).
+    features: str = "rendered"
+    #: Projected mode: white centroid noise per image axis, px. Default 0.10 px: the windowed
+    #: extraction's centroid error measured on rendered station images with the scenario's image
+    #: noise, 0.14 px RMS of the 2-D error (README, `vfdrake bench vision`, ``centroid_rms_px``),
+    #: i.e. 0.14 / sqrt(2) per axis.
+    projected_centroid_sigma_px: float = 0.10
+    #: Projected mode: free pixels required between a dot's image disk and the image border.
+    projected_edge_margin_px: float = 2.0
+    #: Projected mode: largest angle between a dot's outward normal and the line of sight, deg (the
+    #: full-frame detection accepts blobs up to an axis ratio of 3, a disk seen at ~70 deg).
+    projected_max_view_angle_deg: float = 75.0
 
 
 @dc.dataclass
@@ -446,6 +467,12 @@ def validate_scenario(s: Scenario, path="<scenario>"):
         _check(0 <= c.capture_offset_s < 1.0 / c.frame_rate_hz, path, f + ".capture_offset_s",
                "must be within one frame period")
     _check(s.image.noise_sigma_gray >= 0, path, "image.noise_sigma_gray", "must be >= 0")
+    _check(s.image.features in IMAGE_FEATURES, path, "image.features",
+           f"must be one of {', '.join(IMAGE_FEATURES)}, got '{s.image.features}'")
+    _check(s.image.projected_centroid_sigma_px >= 0, path, "image.projected_centroid_sigma_px", "must be >= 0 px")
+    _check(s.image.projected_edge_margin_px >= 0, path, "image.projected_edge_margin_px", "must be >= 0 px")
+    _check(0 < s.image.projected_max_view_angle_deg <= 90, path, "image.projected_max_view_angle_deg",
+           "must be in (0, 90] deg")
     fs = s.force_sensor
     _check(len(fs.bias) == 6, path, "force_sensor.bias", "needs 6 values [Fx Fy Fz Mx My Mz]")
     _check(fs.lowpass_cutoff_hz > 0, path, "force_sensor.lowpass_cutoff_hz", "must be > 0 Hz")
@@ -732,6 +759,15 @@ def save_scenario(scenario: Scenario, path):
     from pydrake.common.yaml import yaml_dump_typed
     text = yaml_dump_typed(scenario, child_name="scenario")
     Path(path).write_text(text)
+
+
+def with_features(scenario, features):
+    """The scenario with ``image.features`` set (``"rendered"`` or ``"projected"``); None: as it is."""
+    if features is None:
+        return scenario
+    if features not in IMAGE_FEATURES:
+        raise ScenarioError(f"image.features must be one of {', '.join(IMAGE_FEATURES)}, got '{features}'")
+    return dc.replace(scenario, image=dc.replace(scenario.image, features=str(features)))
 
 
 def plane_pose(p1, p2, p4, center_xy, yaw_deg=0.0):

@@ -51,7 +51,7 @@ from pydrake.geometry import Role
 from pydrake.math import RigidTransform, RotationMatrix, RollPitchYaw
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import PdControllerGains, PrismaticSpring, WeldJoint
+from pydrake.multibody.tree import BodyIndex, PdControllerGains, PrismaticSpring, WeldJoint
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.symbolic import MakeVectorVariable, tanh as symbolic_tanh
 from pydrake.systems.primitives import (AffineSystem, Demultiplexer, DiscreteTimeDelay, LinearSystem, MatrixGain,
@@ -65,9 +65,10 @@ from .sensor_models import CameraFaultModel, ForceTorqueSensorModel
 from .tool_geometry import X_PG_grasp, features as load_features
 from .vision.lens import render_margin_px
 from .systems.render_scene import add_render_scene_graph
-from .systems.station_sensors import CameraCapture, ForceTorqueSensor, PenSlipForce, TipContactForce
+from .systems.station_sensors import (CameraCapture, ForceTorqueSensor, PenSlipForce, ProjectedFeatureCapture,
+                                      TipContactForce)
 
-__all__ = ["Station", "build_station", "tool_kinematics", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
+__all__ = ["Station", "build_station", "KnownFeaturePoints", "known_feature_points", "KNOWN_FEATURE_PREFIXES", "tool_kinematics", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
            "add_joint_trajectory_source", "start_simulation", "used_frame_schedule", "ARM_JOINTS"]
 
 ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
@@ -92,6 +93,15 @@ class Station:
     ft_sensor: object
     captures: list
     names: list                    # camera names
+    #: How the cameras measure: "rendered" (ports ``cameraN_image``), "projected" (ports
+    #: ``cameraN_features``: :class:`KnownFeaturePoints` projected) or "none" (no cameras).
+    features: str = "rendered"
+    known_features: object = None  # KnownFeaturePoints in projected mode
+
+    @property
+    def num_feature_points(self):
+        """Known points per camera in projected mode (``cameraN_features`` has 3 x this), else 0."""
+        return 0 if self.known_features is None else len(self.known_features.names)
 
     # A default context holds the scenario's initial state (the plant's and the servo's defaults).
 
@@ -619,7 +629,9 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     # --- cameras ---
     camera_poses, camera_K, captures = [], [], []
     render_scene_graph = None
-    if cameras:
+    projected = cameras and s.image.features == "projected"
+    known = known_feature_points(plant, scene_graph) if projected else None
+    if cameras and not projected:
         # The cameras look into a render-only SceneGraph posed on demand (systems/render_scene.py):
         # a renderer in the plant's SceneGraph would be re-posed at every 1 ms contact query.
         render_scene_graph, _ = add_render_scene_graph(builder, scene_graph, plant.get_geometry_pose_output_port(),
@@ -631,6 +643,32 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
         camera_K.append(K)
         if not cameras:
             continue
+        period, offset = 1.0 / c.frame_rate_hz, c.capture_offset_s
+        latency = s.faults.camera_delay_s if c.name == s.faults.delayed_camera else 0.0
+        if reader_period is not None:
+            # Render only the frames the reader uses: those delivered (captured + latency) last
+            # before each of its samples.
+            period, offset = used_frame_schedule(period, offset + latency, reader_period)
+            offset = (offset - latency) % period
+        schedule = dict(period=period, offset=offset, seed=s.seed, camera_index=i, faults=_camera_faults(s, i),
+                        latency=latency, capture_jitter_s=c.capture_jitter_s, jitter_resolution_s=s.time_step,
+                        frame_period=1.0 / c.frame_rate_hz, frame_offset=c.capture_offset_s,
+                        reader_period=reader_period)
+        if projected:
+            # No rendering: the known dots projected through the camera's true model (the
+            # sensor's simulation), measured with the extraction's centroid noise.
+            capture = builder.AddSystem(ProjectedFeatureCapture(
+                plant.get_body_poses_output_port().Allocate(), known.body_indices, known.p_BF, known.n_BF,
+                known.radius_m, K=K, X_WC=X_WC, distortion=c.distortion, image_size=(c.width, c.height),
+                centroid_sigma_px=s.image.projected_centroid_sigma_px,
+                edge_margin_px=s.image.projected_edge_margin_px,
+                max_view_angle_deg=s.image.projected_max_view_angle_deg, **schedule))
+            capture.set_name(f"{c.name}_projected_features")
+            builder.Connect(plant.get_body_poses_output_port(), capture.GetInputPort("body_poses"))
+            builder.ExportOutput(capture.GetOutputPort("features"), f"camera{i + 1}_features")
+            builder.ExportOutput(capture.GetOutputPort("capture_time"), f"camera{i + 1}_capture_time")
+            captures.append(capture)
+            continue
         # With a lens, render a margin around the image so that the distortion's remap samples
         # real scene at the edges (vfdrake/vision/lens.py).
         mx, my = render_margin_px(K, c.distortion, (c.width, c.height)) if c.distortion else (0, 0)
@@ -641,20 +679,10 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
             DepthRenderCamera(core, DepthRange(0.06, 10.0))))
         sensor.set_name(f"{c.name}_sensor")
         builder.Connect(render_scene_graph.get_query_output_port(), sensor.query_object_input_port())
-        period, offset = 1.0 / c.frame_rate_hz, c.capture_offset_s
-        latency = s.faults.camera_delay_s if c.name == s.faults.delayed_camera else 0.0
-        if reader_period is not None:
-            # Render only the frames the reader uses: those delivered (captured + latency) last
-            # before each of its samples.
-            period, offset = used_frame_schedule(period, offset + latency, reader_period)
-            offset = (offset - latency) % period
         capture = builder.AddSystem(CameraCapture(
-            c.width, c.height, period, offset, s.image.noise_sigma_gray,
-            s.image.blur_sigma_px, seed=s.seed, camera_index=i, faults=_camera_faults(s, i), latency=latency,
+            c.width, c.height, noise_sigma=s.image.noise_sigma_gray, blur_sigma=s.image.blur_sigma_px,
             K=K, distortion=c.distortion, full_well_electrons=s.image.full_well_electrons,
-            read_noise_gray=s.image.read_noise_gray, capture_jitter_s=c.capture_jitter_s,
-            jitter_resolution_s=s.time_step, frame_period=1.0 / c.frame_rate_hz, frame_offset=c.capture_offset_s,
-            reader_period=reader_period, render_margin_px=(mx, my)))
+            read_noise_gray=s.image.read_noise_gray, render_margin_px=(mx, my), **schedule))
         capture.set_name(f"{c.name}_capture")
         builder.Connect(sensor.color_image_output_port(), capture.get_input_port(0))
         builder.ExportOutput(capture.GetOutputPort("image"), f"camera{i + 1}_image")
@@ -675,9 +703,56 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     station = Station(diagram=diagram, plant=plant, scene_graph=scene_graph, scenario=s, arm=arm,
                       gripper=gripper, pen=pen, kinematics=kinematics, X_FG=X_FG,
                       X_WBoard=X_WBoard, camera_poses=camera_poses, camera_K=camera_K, servo=servo,
-                      ft_sensor=ft, captures=captures, names=[c.name for c in s.cameras])
+                      ft_sensor=ft, captures=captures, names=[c.name for c in s.cameras],
+                      features=s.image.features if cameras else "none", known_features=known)
     station.visualizer = visualizer
     return station
+
+
+#: The visual geometries that are the cameras' known feature points in projected mode (name
+#: prefixes of the models' and the board's dots), with the sign of the outward normal along the
+#: geometry's z axis: the pen's tracking marker sits on the pen's bottom face with its disk's axis
+#: pointing into the pen. Spheres (the pen tip) have no normal.
+KNOWN_FEATURE_PREFIXES = {"gripper_dot_": 1.0, "pen_dot_": 1.0, "pen_tracking_marker": -1.0, "pen_tip_visual": 0.0,
+                          "board_dot_": 1.0}
+
+
+@dc.dataclass
+class KnownFeaturePoints:
+    """The dots a projected camera images: per point its name, body, centre and outward normal in
+    the body frame (m; NaN normal for a sphere) and radius (m). Read from the plant's visual
+    geometries (:data:`KNOWN_FEATURE_PREFIXES`), so they are the dots the renderer would draw."""
+    names: list
+    body_indices: np.ndarray     # (N,) int
+    p_BF: np.ndarray             # (N, 3)
+    n_BF: np.ndarray             # (N, 3)
+    radius_m: np.ndarray         # (N,)
+
+
+def known_feature_points(plant, scene_graph):
+    """The :class:`KnownFeaturePoints` of a finalized plant (its visual dots, markers and tip)."""
+    from pydrake.geometry import Cylinder as CylinderShape, Sphere
+    inspector = scene_graph.model_inspector()
+    names, bodies, points, normals, radii = [], [], [], [], []
+    for index in range(plant.num_bodies()):
+        body = plant.get_body(BodyIndex(index))
+        for geometry in plant.GetVisualGeometriesForBody(body):
+            name = inspector.GetName(geometry).split("::")[-1]
+            sign = next((v for k, v in KNOWN_FEATURE_PREFIXES.items() if name.startswith(k)), None)
+            shape = inspector.GetShape(geometry)
+            if sign is None or not isinstance(shape, (CylinderShape, Sphere)):
+                continue
+            X_BG = inspector.GetPoseInFrame(geometry)
+            names.append(name)
+            bodies.append(int(body.index()))
+            points.append(X_BG.translation())
+            normals.append(sign * X_BG.rotation().col(2) if isinstance(shape, CylinderShape) and sign
+                           else np.full(3, np.nan))
+            radii.append(shape.radius())
+    if not names:
+        raise ScenarioError("projected features: the models have no known dots (visual geometries named "
+                            + ", ".join(KNOWN_FEATURE_PREFIXES) + ")")
+    return KnownFeaturePoints(names, np.array(bodies, int), np.array(points), np.array(normals), np.array(radii))
 
 
 def tool_kinematics():

@@ -25,9 +25,13 @@ def register(subparsers):
     p.add_argument("--no-undistort", action="store_true",
                    help="ablation: the controller ignores the calibration's lens model (tracker, IBVS, "
                         "triangulation and detections use the distorted pixels)")
+    p.add_argument("--features", choices=("rendered", "projected"), default=None,
+                   help="how the cameras measure: rendered images (the scenario's default) or the known "
+                        "dots projected through the true camera models, without rendering (fast)")
     p.set_defaults(func=run)
 
 
 def run(args):
     from ..runs.jobs import run_demo
-    return run_demo(args.scenario, args.out, seed=args.seed, replay=not args.no_replay, undistort=not args.no_undistort)
+    return run_demo(args.scenario, args.out, seed=args.seed, replay=not args.no_replay, undistort=not args.no_undistort,
+                    features=args.features)

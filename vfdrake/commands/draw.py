@@ -29,10 +29,14 @@ def register(subparsers):
     p.add_argument("--no-replay", action="store_true", help="no Meshcat replay.html")
     p.add_argument("--rate", type=float, choices=[15.0, 30.0], default=None, help="controller rate, Hz")
     p.add_argument("--compare", action="store_true", help="run the ablations and write one table")
+    p.add_argument("--features", choices=("rendered", "projected"), default=None,
+                   help="how the cameras measure: rendered images (the scenario's default) or the known "
+                        "dots projected through the true camera models, without rendering (fast)")
     p.set_defaults(func=run)
 
 
 def run(args):
     from ..runs.jobs import run_draw_job
     return run_draw_job(args.scenario, args.out, seed=args.seed, rate_hz=args.rate, ideal=args.ideal,
-                        calibration_path=args.calibration, replay=not args.no_replay, compare=args.compare)
+                        calibration_path=args.calibration, replay=not args.no_replay, compare=args.compare,
+                        features=args.features)

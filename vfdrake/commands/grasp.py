@@ -26,10 +26,14 @@ def register(subparsers):
     p.add_argument("--sim-seconds", type=float, default=30.0, help="time limit, s (default 30)")
     p.add_argument("--out", type=Path, default=Path("out/grasp"), help="output folder (default out/grasp)")
     p.add_argument("--no-replay", action="store_true", help="no Meshcat replay.html")
+    p.add_argument("--features", choices=("rendered", "projected"), default=None,
+                   help="how the cameras measure: rendered images (the scenario's default) or the known "
+                        "dots projected through the true camera models, without rendering (fast)")
     p.set_defaults(func=run)
 
 
 def run(args):
     from ..runs.jobs import run_grasp_job
     return run_grasp_job(args.scenario, args.out, seed=args.seed, ideal=args.ideal,
-                         calibration_path=args.calibration, sim_seconds=args.sim_seconds, replay=not args.no_replay)
+                         calibration_path=args.calibration, sim_seconds=args.sim_seconds, replay=not args.no_replay,
+                         features=args.features)

@@ -48,6 +48,9 @@ def register(subparsers):
     p.add_argument("--engine", choices=("local", "dask"), default="local",
                    help="local process pool (default) or dask.distributed")
     p.add_argument("--scheduler", default=None, help="dask scheduler address (default: a local cluster of WORKERS)")
+    p.add_argument("--features", choices=("rendered", "projected"), default=None,
+                   help="how the cameras measure: rendered images (the scenario's default) or the known "
+                        "dots projected through the true camera models, without rendering (fast)")
     p.set_defaults(func=run)
 
 
@@ -63,4 +66,5 @@ def run(args):
     command_line = "vfdrake " + " ".join(sys.argv[1:]) if sys.argv and "vfdrake" in sys.argv[0] else None
     return run_sweep_job(args.trials, out=args.out, first_seed=args.seed, workers=args.workers,
                          scenario_path=args.scenario, quick=args.quick, calibrate=args.calibrate,
-                         engine=args.engine, scheduler=args.scheduler, command_line=command_line)
+                         engine=args.engine, scheduler=args.scheduler, command_line=command_line,
+                         features=args.features)

@@ -6,7 +6,27 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from ..systems.truth import TruthBodyPoses
 
-__all__ = ["servo_loggers", "add_truth_pose_logger", "export_truth_ports", "check_block_ports", "wire_servo"]
+__all__ = ["servo_loggers", "add_truth_pose_logger", "export_truth_ports", "check_block_ports", "wire_servo",
+           "camera_port", "tracker_measurement", "detector_measurement"]
+
+
+def camera_port(station, i):
+    """Name of camera ``i``'s (1-based) measurement port, on the station and on its consumers:
+    ``camera{i}_image`` (rendered images) or ``camera{i}_features`` (projected dots,
+    ``scenario.image.features: projected``)."""
+    return f"camera{i}_features" if station.features == "projected" else f"camera{i}_image"
+
+
+def tracker_measurement(station):
+    """The FeatureTracker keyword arguments for the station's cameras (none for images)."""
+    if station.features == "projected":
+        return dict(measurement="points", num_points=station.num_feature_points)
+    return {}
+
+
+def detector_measurement(station):
+    """The detectors' keyword arguments for the station's cameras (none for images)."""
+    return dict(num_points=station.num_feature_points) if station.features == "projected" else {}
 
 
 def wire_servo(builder, station, tracker, ibvs, supervisor, trajectory):

@@ -1,6 +1,6 @@
 """The drawing diagram (thesis 2.4, 3.3-3.4): lines between the board dots at 2 N.
 
-    cameras -> BoardDotDetector (full frame, on request) -> DrawingPlanner (targets, plane
+    cameras (rendered images, or projected dots: ``image.features``) -> BoardDotDetector (full frame, on request) -> DrawingPlanner (targets, plane
     prior) -> DrawSupervisor;  cameras -> StaticDotMask -> FeatureTracker (pen marker, 15x15
     window + Kalman) -> IbvsControllerSystem (3-DOF / plane-constrained, eqs. 2.21-2.25) ->
     ForceLaw (eqs. 2.47-2.49) -> ScrewToJointTrajectory (2.26-2.31) -> station;
@@ -27,11 +27,12 @@ from ..systems.feature_tracker import FeatureTracker
 from ..systems.force_law import FORCE_LAW_INPUTS, FORCE_LAW_OUTPUTS, ForceLaw
 from ..systems.force_sensing import BoardNormalInSensorFrame, ForcePipeline
 from ..systems.ibvs import IbvsControllerSystem
-from ..systems.image_mask import StaticDotMask
+from ..systems.image_mask import StaticDotMask, StaticFeatureMask
 from ..systems.plane_estimator import PlaneEstimator
 from ..tool_geometry import (R_WG_drawing, X_PG_grasp, features, gripper_dots_G, marker_in_tool_frame,
                              marker_offset_while_pressing, pen_dots_P, tip_in_tool_frame, tool_pose_for_tip)
-from .common import add_truth_pose_logger, check_block_ports, export_truth_ports, servo_loggers, wire_servo
+from .common import (add_truth_pose_logger, camera_port, check_block_ports, detector_measurement, export_truth_ports,
+                     servo_loggers, tracker_measurement, wire_servo)
 from .grasp import add_trajectory_block
 
 __all__ = ["DrawOptions", "DrawBlocks", "DrawDiagram", "build_draw_diagram", "add_draw_blocks", "ready_pose",
@@ -186,7 +187,8 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
     detector = builder.AddSystem(BoardDotDetector(
         calibration, station.kinematics, tool_dots_in_tool_frame(gripper_dots_G(), pen_dots_P(), X_PG_grasp()), tip_G,
         marker_G, (s.table.height - 0.05, s.table.height + 0.6), period, size, threshold=options.dark_threshold,
-        dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None))
+        dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None,
+        **detector_measurement(station)))
     detector.set_name("board_dot_detector")
     use_plan = options.estimate_plane and options.lookahead_rows and options.plan_rows
     planner = builder.AddSystem(DrawingPlanner(
@@ -200,7 +202,7 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
                                                                        robot_time_constant=s.control.T_rob_s),
                                                K=[calibration["K1"], calibration["K2"]],
                                                dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)]
-                                               if options.undistort else None))
+                                               if options.undistort else None, **tracker_measurement(station)))
     tracker.set_name("pen_marker_tracker")
     ibvs = builder.AddSystem(IbvsControllerSystem(calibration, station.kinematics, marker_G[None, :],
                                                   gain=options.vision_gain, max_translational_speed=0.1,
@@ -242,13 +244,19 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
 
     q = sd.GetOutputPort("joint_position_measured")
     masks = []
+    projected = station.features == "projected"
     for i in (1, 2):
-        C(sd.GetOutputPort(f"camera{i}_image"), detector.GetInputPort(f"camera{i}_image"))
-        mask = builder.AddSystem(StaticDotMask(cam.width, cam.height, max_dots=detector.max_dots))
+        camera = camera_port(station, i)
+        C(sd.GetOutputPort(camera), detector.GetInputPort(camera))
+        if projected:
+            mask = builder.AddSystem(StaticFeatureMask(station.num_feature_points, max_dots=detector.max_dots))
+            C(sd.GetOutputPort(camera), mask.GetInputPort("features"))
+        else:
+            mask = builder.AddSystem(StaticDotMask(cam.width, cam.height, max_dots=detector.max_dots))
+            C(sd.GetOutputPort(camera), mask.GetInputPort("image"))
         mask.set_name(f"camera{i}_board_dot_mask")
-        C(sd.GetOutputPort(f"camera{i}_image"), mask.GetInputPort("image"))
         C(detector.GetOutputPort(f"camera{i}_dot_mask"), mask.GetInputPort("dots"))
-        C(mask.GetOutputPort("masked_image"), tracker.GetInputPort(f"camera{i}_image"))
+        C(mask.GetOutputPort("masked_features" if projected else "masked_image"), tracker.GetInputPort(camera))
         # A repeated frame (dropped by the grabber) is no new data: the tracker coasts on it.
         C(sd.GetOutputPort(f"camera{i}_capture_time"), tracker.GetInputPort(f"camera{i}_capture_time"))
         masks.append(mask)

@@ -1,6 +1,6 @@
 """The grasp diagram (thesis 2.3, 3.2): look, detect the pen, specify y_r, 4-DOF IBVS, close, lift.
 
-    station cameras -> PenDetector (full frame, on request) -> GraspReference (y_r, eqs.
+    station cameras (rendered images, or projected dots: ``image.features``) -> PenDetector (full frame, on request) -> GraspReference (y_r, eqs.
     2.32-2.33) -> GraspSupervisor;  cameras -> FeatureTracker (15x15 windows + Kalman) ->
     IbvsControllerSystem (4-DOF stereo Jacobian, eqs. 2.18-2.25) -> GraspSupervisor ->
     ScrewToJointTrajectory (2.26-2.31) -> station joint servo -> plant
@@ -26,7 +26,8 @@ from ..systems.grasp_reference import GraspReference
 from ..systems.grasp_supervisor import CLEAR_VIEW_MOVES, GRASP_PHASES, GraspSupervisor
 from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
-from .common import add_truth_pose_logger, export_truth_ports, servo_loggers, wire_servo
+from .common import (add_truth_pose_logger, camera_port, detector_measurement, export_truth_ports, servo_loggers,
+                     tracker_measurement, wire_servo)
 
 __all__ = ["GraspOptions", "GraspBlocks", "GraspDiagram", "build_grasp_diagram", "add_grasp_blocks",
            "add_trajectory_block", "grasp_model_points", "PREGRASP_HEIGHT", "GRASP_PHASES"]
@@ -132,7 +133,8 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
     detector = builder.AddSystem(PenDetector(
         calibration, station.kinematics, gripper_dots_G(), model_xy, period, size,
         threshold=options.detection_threshold,
-        dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None))
+        dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None,
+        **detector_measurement(station)))
     detector.set_name("pen_detector")
     reference = builder.AddSystem(GraspReference(
         model_xy, gripper_O, num_cameras=2, K=[calibration["K1"], calibration["K2"]], method="stereo",
@@ -146,7 +148,8 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
     tracker = builder.AddSystem(FeatureTracker(
         n, period, image_size=size, image_type="grey", K=[calibration["K1"], calibration["K2"]],
         kalman=KalmanParameters(period=period, robot_time_constant=station.scenario.control.T_rob_s),
-        dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None))
+        dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None,
+        **tracker_measurement(station)))
     tracker.set_name("gripper_dot_tracker")
     ibvs = builder.AddSystem(IbvsControllerSystem(calibration, station.kinematics, gripper_dots_G(), gain=options.gain,
                                                   max_translational_speed=options.max_speed,
@@ -157,8 +160,8 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
     supervisor.set_name("grasp_supervisor")
     C = builder.Connect
     for i in (1, 2):
-        C(sd.GetOutputPort(f"camera{i}_image"), detector.GetInputPort(f"camera{i}_image"))
-        C(sd.GetOutputPort(f"camera{i}_image"), tracker.GetInputPort(f"camera{i}_image"))
+        C(sd.GetOutputPort(camera_port(station, i)), detector.GetInputPort(camera_port(station, i)))
+        C(sd.GetOutputPort(camera_port(station, i)), tracker.GetInputPort(camera_port(station, i)))
     C(sd.GetOutputPort("joint_position_measured"), detector.GetInputPort("joint_position_measured"))
     C(supervisor.GetOutputPort("detect_request"), detector.GetInputPort("detect_request"))
     C(detector.GetOutputPort("pen_features"), reference.GetInputPort("object_feature_positions"))

@@ -50,7 +50,7 @@ from ..camera import project_points
 from ..errors import BadInputError
 from ..geometry import transform_points
 from ..runio import progress as print_progress, to_jsonable
-from ..scenario import Scenario, load_scenario
+from ..scenario import Scenario, load_scenario, with_features
 
 __all__ = [
     "HOLD_SECONDS", "MAX_JOINT_SPEED", "simulate_views", "SimulatedCalibration", "simulated_calibration",
@@ -193,7 +193,9 @@ def simulated_calibration(scenario, num_poses=8, sigma_px=0.0, skew=True, distor
     say = progress or (lambda message: None)
     metrics = {} if metrics is None else metrics
     start = time.perf_counter()
-    scenario = calibration_scenario(scenario)
+    # The calibration reads the chessboard's corners from rendered images, whatever the run's
+    # ``image.features`` (projected dots have no chessboard).
+    scenario = with_features(calibration_scenario(scenario), "rendered")
     seed = scenario.seed if seed is None else int(seed)
     pattern, square = target_features(scenario)
     object_points = chessboard_object_points(pattern, square)

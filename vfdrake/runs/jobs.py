@@ -17,7 +17,7 @@ from ..diagrams.draw import DrawOptions
 from ..diagrams.grasp import GraspOptions
 from ..errors import check_count, check_positive
 from ..runio import RunRecorder, progress, to_jsonable
-from ..scenario import load_scenario, save_scenario
+from ..scenario import load_scenario, save_scenario, with_features
 from .calibration import obtain_calibration
 from .task import run_draw, run_grasp, run_task
 
@@ -40,9 +40,10 @@ def start_meshcat():
     return Meshcat(MeshcatParams(host="localhost"))
 
 
-def scenario_for_run(scenario_path=None, seed=None, rate_hz=None, ideal_images=False):
+def scenario_for_run(scenario_path=None, seed=None, rate_hz=None, ideal_images=False, features=None):
     """The scenario of a run: loaded (None: the built-in default), with the command's overrides
-    (``--seed`` must be a non-negative integer: a numpy seed)."""
+    (``--seed`` must be a non-negative integer: a numpy seed; ``--features`` sets
+    ``image.features``, "rendered" or "projected")."""
     if seed is not None:
         check_count(seed, "--seed", 0)
     scenario = load_scenario(scenario_path)
@@ -52,7 +53,7 @@ def scenario_for_run(scenario_path=None, seed=None, rate_hz=None, ideal_images=F
         scenario = dc.replace(scenario, control=dc.replace(scenario.control, rate_hz=float(rate_hz)))
     if ideal_images:
         scenario = dc.replace(scenario, image=dc.replace(scenario.image, noise_sigma_gray=0.0, blur_sigma_px=0.0))
-    return scenario
+    return with_features(scenario, features)
 
 
 def _write_metrics(path, metrics):
@@ -68,12 +69,16 @@ def add_ink_to_meshcat(meshcat, station, truth_poses, loggers, context):
     meshcat.SetLine("ink", ink.T + np.array([[0.0], [0.0], [0.0005]]), 3.0, Rgba(0.1, 0.1, 0.8, 1.0))
 
 
-def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_seconds=120.0, undistort=True):
+def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_seconds=120.0, undistort=True,
+             features=None):
     """The whole task on a scenario: calibrate the rig from rendered images (``calibrate/``), then
     grasp and draw in one simulation of the task diagram (``grasp/`` and ``draw/`` plots and
     metrics, ``replay.html``); top-level ``metrics.json`` with each stage's figures, the
     real-time factor over all simulated time and ``task_success``. ``undistort=False`` is the
     ablation of the lens model: the controller uses the distorted pixels as they are.
+    ``features="projected"``: the task's cameras project the known dots instead of rendering
+    (``image.features``; the calibration still renders its chessboard images); ``rendering`` in
+    ``metrics.json`` says which, ``realtime_factor_task`` is the task simulation's own.
 
     Returns
     -------
@@ -81,8 +86,9 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
         0 when the task succeeded, 1 otherwise.
     """
     with RunRecorder(out, "demo") as rec:
-        scenario = scenario_for_run(scenario_path, seed)
+        scenario = scenario_for_run(scenario_path, seed, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
+        rec.metrics["rendering"] = scenario.image.features == "rendered"
         calibration = obtain_calibration(scenario, rec.out, scenario_path=scenario_path)
         cal_metrics = json.loads((rec.out / "calibrate" / "metrics.json").read_text())
         for key in ("X_BC1_translation_error_mm", "X_BC1_rotation_error_deg", "X_C1C2_translation_error_mm",
@@ -129,15 +135,16 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
 
 
 def run_grasp_job(scenario_path=None, out="out/grasp", *, seed=None, ideal=False, calibration_path=None,
-                  sim_seconds=30.0, replay=True):
-    """``vfdrake grasp``: the grasp alone; metrics, the plots of thesis Figs. 3.6-3.9, replay.
+                  sim_seconds=30.0, replay=True, features=None):
+    """``vfdrake grasp``: the grasp alone; metrics, the plots of thesis Figs. 3.6-3.9, replay
+    (``features``: the cameras' ``image.features``, None: the scenario's).
 
     Without ``ideal`` or ``calibration_path``, the rig is calibrated first (into ``out/calibrate``),
     as ``vfdrake draw`` does. Returns 0 when the pen was grasped and lifted, else 1.
     """
     with RunRecorder(out, "grasp") as rec:
         check_positive(sim_seconds, "--sim-seconds", "s")
-        scenario = scenario_for_run(scenario_path, seed, ideal_images=ideal)
+        scenario = scenario_for_run(scenario_path, seed, ideal_images=ideal, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
         calibration = obtain_calibration(scenario, rec.out, ideal=ideal, calibration_path=calibration_path,
                                          scenario_path=scenario_path)
@@ -161,12 +168,13 @@ def _draw_outputs(run, out, meshcat=None):
 
 
 def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None, ideal=False, calibration_path=None,
-                 replay=True, compare=False, sim_seconds=90.0):
+                 replay=True, compare=False, sim_seconds=90.0, features=None):
     """``vfdrake draw``: the drawing alone, the pen held at the ready pose; metrics, the plots of
-    thesis Figs. 3.10-3.15, replay; with ``compare`` the ablations instead (:func:`run_draw_compare`).
+    thesis Figs. 3.10-3.15, replay; with ``compare`` the ablations instead (:func:`run_draw_compare`);
+    ``features``: the cameras' ``image.features`` (None: the scenario's).
     Returns 0 when the drawing reached done, else 1."""
     with RunRecorder(out, "draw") as rec:
-        scenario = scenario_for_run(scenario_path, seed, rate_hz)
+        scenario = scenario_for_run(scenario_path, seed, rate_hz, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
         calibration = obtain_calibration(scenario, rec.out, ideal=ideal, calibration_path=calibration_path,
                                          scenario_path=scenario_path)

@@ -569,7 +569,7 @@ def trial_seeds(first_seed, trials):
     return [int(first_seed) + i for i in range(int(trials))]
 
 
-def rerun_command(seed, scenario_path=None, quick=False, calibrate=False):
+def rerun_command(seed, scenario_path=None, quick=False, calibrate=False, features=None):
     """The command that reruns one trial alone (into ``out/sweep_rerun_<seed>``)."""
     parts = ["vfdrake sweep --trials 1 --seed", str(seed)]
     if scenario_path:
@@ -578,15 +578,18 @@ def rerun_command(seed, scenario_path=None, quick=False, calibrate=False):
         parts.append("--quick")
     if calibrate:
         parts.append("--calibrate")
+    if features:
+        parts += ["--features", str(features)]
     parts += ["--out", f"out/sweep_rerun_{seed}"]        # not over the sweep's own outputs
     return " ".join(parts)
 
 
-def make_spec(seed, out_dir, scenario_path=None, quick=False, calibrate=False, ranges=None):
-    """What a worker needs for one trial (a plain, picklable dict)."""
+def make_spec(seed, out_dir, scenario_path=None, quick=False, calibrate=False, ranges=None, features=None):
+    """What a worker needs for one trial (a plain, picklable dict); ``features``: the cameras'
+    ``image.features`` ("rendered" or "projected"; None: the scenario's)."""
     return {"seed": int(seed), "out_dir": str(out_dir), "scenario_path": str(scenario_path) if scenario_path else None,
             "quick": bool(quick), "calibrate": bool(calibrate), "ranges": dict(ranges or {}),
-            "rerun": rerun_command(seed, scenario_path, quick, calibrate)}
+            "features": features, "rerun": rerun_command(seed, scenario_path, quick, calibrate, features)}
 
 
 def failed_row(spec, error, wall_seconds=float("nan")):
@@ -726,8 +729,8 @@ def run_trial(spec):
     failure = None
     try:
         with _output_to(trial_dir / "log.txt"):
-            from ..scenario import load_scenario, save_scenario
-            base = load_scenario(spec.get("scenario_path"))
+            from ..scenario import load_scenario, save_scenario, with_features
+            base = with_features(load_scenario(spec.get("scenario_path")), spec.get("features"))
             scenario, calibration_error, params = sample_trial(seed, base, quick=spec["quick"],
                                                                ranges=spec.get("ranges"))
             row.update(params)
@@ -919,7 +922,8 @@ def summarize(rows, ranges=None, info=None):
 def _summary_markdown(summary):
     lines = [f"# vfdrake sweep: {summary['successes']}/{summary['trials']} trials succeeded "
              f"({100 * (summary['success_rate'] or 0):.1f} %)", ""]
-    for key in ("engine", "workers", "wall_seconds", "first_seed", "quick", "calibrate", "scenario"):
+    for key in ("engine", "workers", "wall_seconds", "first_seed", "quick", "calibrate", "scenario", "features",
+                "rendering"):
         if key in summary:
             lines.append(f"- {key}: {summary[key]}")
     lines.append(f"- largest true contact force: {summary['force_max_N_max']} N; trials above 10 N: "
@@ -991,7 +995,7 @@ class SweepWriter:
 
 # ----------------------------------------------------------------------------------- the run
 def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, scenario_path=None, quick=False,
-                  calibrate=False, engine="local", scheduler=None, command_line=None):
+                  calibrate=False, engine="local", scheduler=None, command_line=None, features=None):
     """``vfdrake sweep``: ``trials`` randomized trials in parallel, their outputs in ``out``.
 
     Loads the base scenario (a bad file fails here, naming the file and the field), makes one
@@ -1020,6 +1024,9 @@ def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, sce
         Address of a dask scheduler.
     command_line : str, optional
         The command line, written to the summary.
+    features : {"rendered", "projected"}, optional
+        The cameras' ``image.features`` of every trial (None: the base scenario's); projected
+        features need no rendering (the trials' ``rendering`` is False).
 
     Returns
     -------
@@ -1033,9 +1040,11 @@ def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, sce
     workers = workers or os.cpu_count() or 1
     seeds = trial_seeds(first_seed, trials)
     out = Path(out)
-    specs = [make_spec(seed, out.resolve(), scenario_path, quick, calibrate) for seed in seeds]
+    specs = [make_spec(seed, out.resolve(), scenario_path, quick, calibrate, features=features) for seed in seeds]
+    features = features or load_scenario(scenario_path).image.features
     info = {"engine": engine, "workers": workers, "first_seed": first_seed, "quick": quick,
-            "calibrate": calibrate, "scenario": str(scenario_path or "default"), "command_line": command_line}
+            "calibrate": calibrate, "scenario": str(scenario_path or "default"), "command_line": command_line,
+            "features": features, "rendering": features == "rendered"}
     if scheduler:
         info["scheduler"] = scheduler
     writer = SweepWriter(out, info=info)

@@ -83,9 +83,12 @@ def simulate_until(diagram, phase_of, sim_seconds, label, stop_phases=("done",),
     return simulator, wall
 
 
-def _timing(metrics, simulator, wall):
+def _timing(metrics, simulator, wall, station):
+    """The run's timing and how its cameras measured (``rendering``: True for rendered images,
+    False for projected dots, ``image.features``)."""
     t = float(simulator.get_context().get_time())
-    metrics.update({"sim_seconds": t, "simulation_wall_seconds": wall, "realtime_factor": t / wall if wall else None})
+    metrics.update({"sim_seconds": t, "simulation_wall_seconds": wall, "realtime_factor": t / wall if wall else None,
+                    "rendering": station.features == "rendered"})
     return metrics
 
 
@@ -99,7 +102,8 @@ def run_task(scenario, calibration, *, sim_seconds=120.0, grasp_options=None, dr
         ``metrics``: every grasp metric (``grasp_*``, :func:`~vfdrake.analysis.task_metrics.grasp_metrics`),
         every drawing metric (:func:`~vfdrake.analysis.task_metrics.draw_metrics`), ``task_phase``,
         ``task_success`` (the grasp succeeded and the drawing reached done), ``sim_seconds``,
-        ``simulation_wall_seconds`` and ``realtime_factor``.
+        ``simulation_wall_seconds``, ``realtime_factor`` and ``rendering`` (False with projected
+        features, ``scenario.image.features``).
     """
     task = build_task_diagram(scenario, calibration, grasp_options=grasp_options, draw_options=draw_options,
                               force_law=force_law, plane_estimator=plane_estimator, meshcat=meshcat)
@@ -113,7 +117,7 @@ def run_task(scenario, calibration, *, sim_seconds=120.0, grasp_options=None, dr
     metrics.update(imperfection_metrics(scenario, controller_pen_stiffness(scenario, task.draw_options), task.loggers,
                                         context, task.station, task.truth_poses))
     metrics["task_success"] = bool(metrics["grasp_success"] and metrics["draw_phase"] == "done")
-    return Run(_timing(metrics, simulator, wall), task, simulator)
+    return Run(_timing(metrics, simulator, wall, task.station), task, simulator)
 
 
 def run_grasp(scenario, calibration, *, sim_seconds=30.0, options=None, meshcat=None, progress=default_progress):
@@ -124,7 +128,7 @@ def run_grasp(scenario, calibration, *, sim_seconds=30.0, options=None, meshcat=
                                      stop_phases=("done", "abort"), progress=progress,
                                      visualizer=grasp.station.visualizer)
     metrics = grasp_metrics(grasp.blocks, grasp.loggers, simulator.get_context(), grasp.station, grasp.truth_poses)
-    return Run(_timing(metrics, simulator, wall), grasp, simulator)
+    return Run(_timing(metrics, simulator, wall, grasp.station), grasp, simulator)
 
 
 def run_draw(scenario, calibration, *, sim_seconds=90.0, options=None, force_law=None, plane_estimator=None,
@@ -139,4 +143,4 @@ def run_draw(scenario, calibration, *, sim_seconds=90.0, options=None, force_law
     metrics.update(imperfection_metrics(draw.station.scenario, controller_pen_stiffness(draw.station.scenario,
                                                                                         draw.options),
                                         draw.loggers, context, draw.station, draw.truth_poses))
-    return Run(_timing(metrics, simulator, wall), draw, simulator)
+    return Run(_timing(metrics, simulator, wall, draw.station), draw, simulator)

@@ -3,10 +3,12 @@
 =============================  ==========================================================
 thesis block                   system (module)
 =============================  ==========================================================
-cameras, F/T sensor (1.2)      CameraCapture, ForceTorqueSensor (:mod:`.station_sensors`)
+cameras, F/T sensor (1.2)      CameraCapture, ProjectedFeatureCapture, ForceTorqueSensor
+                               (:mod:`.station_sensors`)
 full-frame detection (2.3)     PenDetector, BoardDotDetector (:mod:`.detectors`)
 grasp end point (2.32-2.33)    GraspReference (:mod:`.grasp_reference`)
-dot extraction + Kalman (2.3)  FeatureTracker (:mod:`.feature_tracker`), StaticDotMask
+dot extraction + Kalman (2.3)  FeatureTracker (:mod:`.feature_tracker`), StaticDotMask,
+                               StaticFeatureMask (:mod:`.image_mask`)
 IBVS (2.16-2.25)               IbvsControllerSystem (:mod:`.ibvs`)
 screw -> joints (2.26-2.31)    ScrewToJointTrajectory (:mod:`.ibvs`)
 force sensing (2.4)            ForcePipeline, BoardNormalInSensorFrame (:mod:`.force_sensing`)
@@ -26,7 +28,8 @@ from .force_sensing import BoardNormalInSensorFrame, ForcePipeline, ForcePipelin
 from .grasp_reference import GraspReference
 from .grasp_supervisor import GRASP_PHASES, GraspSupervisor
 from .ibvs import IbvsControllerSystem, ScrewToJointTrajectory
-from .image_mask import StaticDotMask
+from .station_sensors import CameraCapture, ProjectedFeatureCapture
+from .image_mask import StaticDotMask, StaticFeatureMask
 from .plane_estimator import PlaneEstimator
 from .task_sequencer import TASK_PHASES, TaskSequencer
 from .truth import TruthBodyPoses
@@ -34,5 +37,6 @@ from .truth import TruthBodyPoses
 __all__ = ["BoardDotDetector", "PenDetector", "DRAW_PHASES", "DrawSupervisor", "DrawingPlanner", "FeatureTracker",
            "FORCE_LAW_INPUTS", "FORCE_LAW_OUTPUTS", "ForceLaw", "ForceLaw_", "BoardNormalInSensorFrame",
            "ForcePipeline", "ForcePipeline_", "GraspReference", "GRASP_PHASES", "GraspSupervisor",
-           "IbvsControllerSystem", "ScrewToJointTrajectory", "StaticDotMask", "PlaneEstimator", "TASK_PHASES",
-           "TaskSequencer", "TruthBodyPoses"]
+           "IbvsControllerSystem", "ScrewToJointTrajectory", "StaticDotMask", "StaticFeatureMask",
+           "PlaneEstimator", "TASK_PHASES", "TaskSequencer", "TruthBodyPoses", "CameraCapture",
+           "ProjectedFeatureCapture"]

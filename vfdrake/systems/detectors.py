@@ -25,6 +25,7 @@ from ..camera import distort_pixels, has_distortion
 from ..geometry import invert_pose, transform_points
 from ..vision.board_dots import detect_board_dots, held_pen_in_tool_frame
 from ..vision.pen_detection import detect_gripper_and_pen
+from ..vision.projected_features import blobs_from_points
 
 __all__ = ["PenDetector", "BoardDotDetector", "tool_dots_in_tool_frame"]
 
@@ -45,11 +46,21 @@ def _distortions(dist, num_cameras=2):
 class _Detector(LeafSystem):
     """Shared ports and the request/answer logic (a subclass implements :meth:`_detect`)."""
 
-    def __init__(self, period, image_size, num_cameras=2):
+    def __init__(self, period, image_size, num_cameras=2, num_points=None):
         super().__init__()
         w, h = int(image_size[0]), int(image_size[1])
-        self._images = [self.DeclareAbstractInputPort(f"camera{c + 1}_image", AbstractValue.Make(ImageGrey8U(w, h)))
-                        for c in range(num_cameras)]
+        self._image_size = (w, h)
+        self._points = num_points is not None
+        if self._points:
+            # A projected camera's measurement instead of an image: its dots are the blobs.
+            if int(num_points) < 1:
+                raise ValueError(f"num_points must be >= 1 (the known points per camera), got {num_points}")
+            self._images = [self.DeclareVectorInputPort(f"camera{c + 1}_features", 3 * int(num_points))
+                            for c in range(num_cameras)]
+        else:
+            self._images = [self.DeclareAbstractInputPort(f"camera{c + 1}_image",
+                                                          AbstractValue.Make(ImageGrey8U(w, h)))
+                            for c in range(num_cameras)]
         self.DeclareVectorInputPort("joint_position_measured", 6)
         self.DeclareVectorInputPort("detect_request", 1)
         # (answered request id, result or None, joint positions at the detection (6,),
@@ -66,7 +77,10 @@ class _Detector(LeafSystem):
         served, _, _, history = context.get_abstract_state(self._result).get_value()
         if wanted <= served:
             return EventStatus.DidNothing()
-        images = [_grey(port.Eval(context)) for port in self._images]
+        if self._points:
+            images = [blobs_from_points(port.Eval(context)) for port in self._images]
+        else:
+            images = [_grey(port.Eval(context)) for port in self._images]
         q = np.array(self.GetInputPort("joint_position_measured").Eval(context), float)
         q.setflags(write=False)
         detection = self._detect(images, q)
@@ -109,11 +123,15 @@ class PenDetector(_Detector):
     dist : sequence of 2 sequences of float, optional
         Per camera the lens distortion [k1, k2, p1, p2, k3] to undistort with (None, empty or
         zeros: none).
+    num_points : int, optional
+        Projected cameras: the inputs are ``camera1_features``, ``camera2_features`` (3 N: the
+        N known points' [u, v, radius], raw px, NaN where not visible) instead of images, and
+        their points are the blobs of the detection.
 
     Input ports
     -----------
-    camera1_image, camera2_image (ImageGrey8U), joint_position_measured (6, rad),
-    detect_request (1: request id).
+    camera1_image, camera2_image (ImageGrey8U) or camera1_features, camera2_features (3 N),
+    joint_position_measured (6, rad), detect_request (1: request id).
 
     Output ports
     ------------
@@ -125,8 +143,8 @@ class PenDetector(_Detector):
     """
 
     def __init__(self, calibration, kinematics, gripper_dots_G, pen_model_xy, period, image_size=(320, 240),
-                 threshold=100.0, dist=None):
-        super().__init__(period, image_size)
+                 threshold=100.0, dist=None, num_points=None):
+        super().__init__(period, image_size, num_points=num_points)
         self._dists = _distortions(dist)
         self._Ks = (np.asarray(calibration["K1"], float), np.asarray(calibration["K2"], float))
         self._Xs = (np.asarray(calibration["X_BC1"], float), np.asarray(calibration["X_BC2"], float))
@@ -197,10 +215,13 @@ class BoardDotDetector(_Detector):
     dist : sequence of 2 sequences of float, optional
         Per camera the lens distortion [k1, k2, p1, p2, k3] to undistort with (None, empty or
         zeros: none).
+    num_points : int, optional
+        Projected cameras (as for :class:`PenDetector`).
 
     Input ports
     -----------
-    camera1_image, camera2_image (ImageGrey8U), joint_position_measured (6), detect_request (1).
+    camera1_image, camera2_image (ImageGrey8U) or camera1_features, camera2_features (3 N),
+    joint_position_measured (6), detect_request (1).
 
     Output ports
     ------------
@@ -217,8 +238,8 @@ class BoardDotDetector(_Detector):
     """
 
     def __init__(self, calibration, kinematics, tool_dots_G, tip_G, marker_G, z_range, period, image_size=(320, 240),
-                 threshold=70.0, max_dots=16, dist=None):
-        super().__init__(period, image_size)
+                 threshold=70.0, max_dots=16, dist=None, num_points=None):
+        super().__init__(period, image_size, num_points=num_points)
         self._dists = _distortions(dist)
         self._Ks = (np.asarray(calibration["K1"], float), np.asarray(calibration["K2"], float))
         self._Xs = (np.asarray(calibration["X_BC1"], float), np.asarray(calibration["X_BC2"], float))
@@ -243,7 +264,7 @@ class BoardDotDetector(_Detector):
         return detect_board_dots(images, self._Ks, self._Xs, transform_points(X_BG, self._tool_G),
                                  transform_points(X_BG, self._tip_G[None, :])[0],
                                  transform_points(X_BG, self._marker_G[None, :])[0], self._z_range,
-                                 threshold=self._threshold, dists=self._dists)
+                                 threshold=self._threshold, dists=self._dists, image_size=self._image_size)
 
     def _calc_dots(self, context, output):
         served, dots, _ = self.result(context)

@@ -28,6 +28,7 @@ from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 from ..camera import distort_pixels, has_distortion, undistort_pixels
 from ..vision.dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, DOT_REASONS,
                            REASON_BAD_IMAGE, REASON_OK, REASON_WRONG_SIZE, extract_dots)
+from ..vision.projected_features import POINT_REASON_NONE_IN_WINDOW, points_in_windows
 from ..vision.kalman import (KalmanParameters, TRACK_LOST, TRACK_MEASURED, TRACK_REASONS,
                              TRACK_UNINITIALIZED, initial_state, tracker_step)
 
@@ -36,7 +37,9 @@ __all__ = ["FeatureTracker"]
 _REASON_NOT_CONNECTED = "image input is not connected"
 _REASON_NO_NEW_FRAME = "no new frame (same capture time as the last one used)"
 _REASON_UNIFORM = "uniform image (blinded, saturated or covered camera)"
-_EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED, _REASON_NO_NEW_FRAME, _REASON_UNIFORM)
+_REASON_NOTHING_VISIBLE = "no projected dot visible (blinded camera, or none in view)"
+_EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED, _REASON_NO_NEW_FRAME, _REASON_UNIFORM, _REASON_NOTHING_VISIBLE,
+                      POINT_REASON_NONE_IN_WINDOW)
 #: A gray-level standard deviation below this (on a 4x subsampled image) is no scene: a saturated
 #: white or black frame, whose dark "dot" would otherwise fill the window at the prediction.
 _UNIFORM_STD = 4.0
@@ -50,6 +53,11 @@ class FeatureTracker(LeafSystem):
     -----------
     camera1_image, camera2_image, ... : Abstract ``ImageRgba8U`` (default) or ``ImageGrey8U``
         Colour images are converted with ``cv2.cvtColor(..., cv2.COLOR_RGBA2GRAY)``.
+    camera1_features, camera2_features, ... : vector, size 3 N (``measurement="points"`` instead)
+        A projected camera's measurement (:class:`vfdrake.systems.ProjectedFeatureCapture`):
+        ``[u, v, radius]`` of the N known points, raw px, NaN where not visible. The windowed
+        extraction is then :func:`vfdrake.vision.projected_features.points_in_windows` (the point
+        nearest the prediction inside the window); everything after it is the same.
     predicted_image_velocity : vector, size 2 * num_features * num_cameras, px/s
         ``J'' rdot(k)``: the image velocity the commanded velocity screw would give (thesis eq.
         2.35 input). Optional: unconnected or NaN entries count as 0.
@@ -106,13 +114,23 @@ class FeatureTracker(LeafSystem):
         Per camera the lens distortion [k1, k2, p1, p2, k3] (or a prefix; empty or zeros: none).
         With a distortion every position port and ``initial_positions`` / ``track_initialization``
         are in ideal-pinhole pixels; the image windows are placed in the raw image.
+    measurement : {"image", "points"}
+        What the camera ports carry: images (the extraction from pixels) or projected points.
+    num_points : int, optional
+        With ``measurement="points"``: the known points N of each camera's measurement.
     """
 
     def __init__(self, num_features, period, initial_positions=None, num_cameras=2,
                  image_size=(320, 240), image_type="rgba", window=DEFAULT_WINDOW,
                  threshold=DEFAULT_THRESHOLD, weighting=None, kalman=None, offset=0.0,
-                 border_retry_window=None, K=None, dist=None):
+                 border_retry_window=None, K=None, dist=None, measurement="image", num_points=None):
         super().__init__()
+        if measurement not in ("image", "points"):
+            raise ValueError(f"measurement must be 'image' or 'points', got {measurement!r}")
+        if measurement == "points" and (num_points is None or int(num_points) < 1):
+            raise ValueError(f"measurement 'points' needs num_points >= 1 (the known points per camera), "
+                             f"got {num_points!r}")
+        self._measurement = measurement
         if int(num_features) != num_features or num_features < 1:
             raise ValueError(f"num_features must be a positive integer, got {num_features!r}")
         if int(num_cameras) != num_cameras or num_cameras < 1:
@@ -151,9 +169,13 @@ class FeatureTracker(LeafSystem):
                                 np.arange(P))
         self._state_index = self.DeclareDiscreteState(initial)
 
-        model = ImageRgba8U(*self._image_size) if image_type == "rgba" else ImageGrey8U(*self._image_size)
-        self._image_ports = [self.DeclareAbstractInputPort(f"camera{c + 1}_image", AbstractValue.Make(model))
-                             for c in range(self._C)]
+        if measurement == "image":
+            model = ImageRgba8U(*self._image_size) if image_type == "rgba" else ImageGrey8U(*self._image_size)
+            self._image_ports = [self.DeclareAbstractInputPort(f"camera{c + 1}_image", AbstractValue.Make(model))
+                                 for c in range(self._C)]
+        else:
+            self._image_ports = [self.DeclareVectorInputPort(f"camera{c + 1}_features", 3 * int(num_points))
+                                 for c in range(self._C)]
         self._velocity_port = self.DeclareVectorInputPort("predicted_image_velocity", 2 * P)
         self._init_port = self.DeclareVectorInputPort("track_initialization", 1 + 2 * P)
         self._capture_ports = [self.DeclareVectorInputPort(f"camera{c + 1}_capture_time", 1)
@@ -253,6 +275,16 @@ class FeatureTracker(LeafSystem):
         except Exception:  # noqa: BLE001 - any malformed image is reported, not raised
             return None, REASON_BAD_IMAGE
 
+    def _points(self, context, camera):
+        """(projected measurement (N, 3) or None, reason) for one camera; never raises."""
+        port = self._image_ports[camera]
+        if not port.HasValue(context):
+            return None, _REASON_NOT_CONNECTED
+        points = np.asarray(port.Eval(context), dtype=float).reshape(-1, 3)
+        if not np.isfinite(points).any():
+            return None, _REASON_NOTHING_VISIBLE
+        return points, REASON_OK
+
     def _initialized(self, context, vector):
         """The state vector with the tracks of a new ``track_initialization`` written in."""
         if not self._init_port.HasValue(context):
@@ -287,7 +319,10 @@ class FeatureTracker(LeafSystem):
                     dot_reason[rows] = _ALL_DOT_REASONS.index(_REASON_NO_NEW_FRAME)
                     continue
                 last_capture[camera] = capture_time
-            gray, problem = self._gray(context, camera)
+            if self._measurement == "image":
+                gray, problem = self._gray(context, camera)
+            else:
+                gray, problem = self._points(context, camera)
             if gray is None:
                 dot_reason[rows] = _ALL_DOT_REASONS.index(problem)
                 continue
@@ -295,9 +330,12 @@ class FeatureTracker(LeafSystem):
             lens = self._lenses[camera]
             if lens is not None:
                 windows = distort_pixels(*lens, windows)          # the prediction in the raw image
-            result = extract_dots(gray, windows, self._window, self._threshold, self._weighting,
-                                  expected_shape=(self._image_size[1], self._image_size[0]),
-                                  border_retry_window=self._retry)
+            if self._measurement == "image":
+                result = extract_dots(gray, windows, self._window, self._threshold, self._weighting,
+                                      expected_shape=(self._image_size[1], self._image_size[0]),
+                                      border_retry_window=self._retry)
+            else:
+                result = points_in_windows(gray, windows, self._window)
             measured[rows] = result.uv if lens is None else undistort_pixels(*lens, result.uv)
             measured_valid[rows] = result.valid
             dot_reason[rows] = [_ALL_DOT_REASONS.index(r) for r in result.reasons]

@@ -14,7 +14,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageGrey8U
 
-__all__ = ["StaticDotMask"]
+__all__ = ["StaticDotMask", "StaticFeatureMask"]
 
 
 class StaticDotMask(LeafSystem):
@@ -61,3 +61,33 @@ class StaticDotMask(LeafSystem):
                 patch[inside] = np.uint8(np.median(patch[ring]) if np.median(patch[ring]) > 120 else 200)
         out = output.get_mutable_value()
         out.mutable_data[:, :, 0] = gray
+
+
+class StaticFeatureMask(LeafSystem):
+    """:class:`StaticDotMask` for a projected camera: input ``features`` (3 N: [u, v, radius] px of
+    the known points, NaN where not visible, :class:`~vfdrake.systems.ProjectedFeatureCapture`)
+    -> output ``masked_features`` with every point whose centre lies in a known static dot's
+    painted disk (the ``dots`` radius, as the image mask paints) set to NaN: the tracker then coasts
+    where, in an image, it would see the masked dot or too little of its own. Input ``dots`` as for
+    :class:`StaticDotMask`; unconnected or all NaN: the points pass through unchanged.
+    """
+
+    def __init__(self, num_points, max_dots=16):
+        super().__init__()
+        self._n, self._max = int(num_points), int(max_dots)
+        self.DeclareVectorInputPort("features", 3 * self._n)
+        self.DeclareVectorInputPort("dots", 3 * self._max)
+        self.DeclareVectorOutputPort("masked_features", 3 * self._n, self._calc,
+                                     prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _calc(self, context, output):
+        points = np.array(self.GetInputPort("features").Eval(context), dtype=float).reshape(-1, 3)
+        port = self.GetInputPort("dots")
+        dots = (port.Eval(context) if port.HasValue(context) else np.full(3 * self._max, np.nan)).reshape(-1, 3)
+        dots = dots[np.isfinite(dots).all(axis=1)]
+        if len(dots):
+            d = np.linalg.norm(points[:, None, :2] - dots[None, :, :2], axis=2)
+            with np.errstate(invalid="ignore"):
+                hidden = (d <= dots[None, :, 2]).any(axis=1)
+            points[hidden] = np.nan
+        output.SetFromVector(points.ravel())

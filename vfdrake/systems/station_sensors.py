@@ -19,8 +19,9 @@ from ..camera import has_distortion
 from ..sensor_models import ForceTorqueSensorModel
 from ..vision.image_noise import add_image_noise
 from ..vision.lens import apply_lens, lens_remap
+from ..vision.projected_features import noisy_measurement, project_features
 
-__all__ = ["CameraCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
+__all__ = ["CameraCapture", "ProjectedFeatureCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
 
 
 @functools.lru_cache(maxsize=4096)
@@ -38,7 +39,150 @@ def _jitter_slot(seed, camera_index, frame, jitter_s, bound_s, resolution_s, slo
     return slot
 
 
-class CameraCapture(LeafSystem):
+class _FrameCapture(LeafSystem):
+    """The frame schedule shared by the station's cameras (:class:`CameraCapture`, rendered images,
+    and :class:`ProjectedFeatureCapture`, projected dots): periodic captures with an offset,
+    capture jitter, latency, dropped and blinded frames, and the frames a known reader uses. A
+    subclass declares its ports and implements ``_frame(context, frame)`` (the payload of a new
+    frame, a numpy array) and ``_blinded_frame()``. The behaviour is that documented on
+    :class:`CameraCapture`."""
+
+    def _init_schedule(self, who, period, offset, seed, camera_index, faults, latency, capture_jitter_s,
+                       jitter_resolution_s, frame_period, frame_offset, reader_period):
+        """State, parameter and capture events of the schedule (call first in ``__init__``)."""
+        if latency < 0:
+            raise ValueError(f"{who}: latency must be >= 0 s, got {latency}")
+        if not (np.isfinite(capture_jitter_s) and capture_jitter_s >= 0):
+            raise ValueError(f"{who}: capture_jitter_s must be >= 0 s, got {capture_jitter_s}")
+        if not jitter_resolution_s > 0:
+            raise ValueError(f"{who}: jitter_resolution_s must be > 0 s, got {jitter_resolution_s}")
+        self._seed, self._camera_index = int(seed), int(camera_index)
+        self._period, self._offset = float(period), float(offset)
+        self._faults, self._latency = faults, float(latency)
+        # Capture jitter: the camera's own schedule and one event per rounded offset m * resolution.
+        self._jitter = float(capture_jitter_s)
+        self._frame_period = float(frame_period) if frame_period is not None else self._period
+        self._frame_offset = float(frame_offset) if frame_offset is not None else self._offset
+        self._reader_period = float(reader_period) if reader_period else None
+        self._resolution = float(jitter_resolution_s)
+        self._jitter_bound = min(3.0 * self._jitter, 0.45 * self._frame_period)
+        self._slots = int(np.floor(self._jitter_bound / self._resolution + 1e-9)) if self._jitter > 0 else 0
+        # Frames captured but possibly not yet delivered: enough for the latency plus one.
+        capture_period = self._frame_period if self._jitter > 0 else self._period
+        self._depth = int(np.ceil(self._latency / capture_period)) + 2
+        # Captured frames, oldest first: tuples (capture time, payload array).
+        self._queue_index = self.DeclareAbstractState(AbstractValue.Make(()))
+        self._time_index = self.DeclareDiscreteState(np.array([-1.0]))  # index of the last capture event
+        self._reads_index = self.DeclareAbstractParameter(AbstractValue.Make(np.zeros(0)))
+        if self._jitter > 0:
+            for m in range(-self._slots, self._slots + 1):
+                slot_offset = (self._frame_offset + m * self._resolution) % self._frame_period
+                self.DeclarePeriodicUnrestrictedUpdateEvent(self._frame_period, slot_offset, self._make_slot_event(m))
+        else:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, self._offset, self._capture)
+
+    def _frame_tickets(self):
+        """Prerequisites of an output of the delivered frame: the queue and the time."""
+        return {self.abstract_state_ticket(self._queue_index), self.time_ticket()}
+
+    def _declare_capture_time_output(self):
+        self.DeclareVectorOutputPort("capture_time", 1, self._output_time, prerequisites_of_calc=self._frame_tickets())
+
+    # ------------------------------------------------------------------ capture events
+    def _capture(self, context, state):
+        """The capture event without jitter: frame = the count of these events."""
+        frame = int(context.get_discrete_state(self._time_index).get_value()[0]) + 1
+        state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([frame])
+        t = context.get_time()
+        return self._take(context, state, frame, t, t + self._period)
+
+    def _make_slot_event(self, m):
+        def event(context, state):
+            t = context.get_time()
+            frame = int(round((t - m * self._resolution - self._frame_offset) / self._frame_period))
+            if frame < 0 or self.jitter_slot(frame) != m:
+                return EventStatus.DidNothing()           # another slot captures this frame
+            state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([frame])
+            return self._take(context, state, frame, t, self._next_capture_time(frame))
+        return event
+
+    def jitter_slot(self, frame):
+        """The rounded jitter of ``frame`` in units of ``jitter_resolution_s`` (an int in
+        [-slots, slots]; its capture is at ``t_frame + slot * resolution`` >= 0): a pure function
+        of (seed, camera, frame), so nothing of it is state."""
+        return _jitter_slot(self._seed, self._camera_index, int(frame), self._jitter, self._jitter_bound,
+                            self._resolution, self._slots, self._frame_offset + int(frame) * self._frame_period)
+
+    def capture_time_of(self, frame):
+        """Capture time of frame ``frame`` of the camera's own schedule, s (with its jitter)."""
+        nominal = self._frame_offset + int(frame) * self._frame_period
+        return nominal + (self.jitter_slot(frame) * self._resolution if self._jitter > 0 else 0.0)
+
+    def _next_capture_time(self, frame):
+        """Capture time of the next frame after ``frame`` that is not dropped, s."""
+        following = frame + 1
+        while self._faults is not None and self._faults.dropped(following) and following < frame + 1000:
+            following += 1
+        return self.capture_time_of(following)
+
+    def _take(self, context, state, frame, t, t_next):
+        """Take (render and process, or project) and queue frame ``frame`` captured at ``t`` (the next
+        one at ``t_next``)."""
+        if self._faults is not None and self._faults.dropped(frame):
+            return EventStatus.Succeeded()                    # no new frame: nothing rendered
+        reads = context.get_abstract_parameter(self._reads_index).get_value()
+        if len(reads) and not self._read(t, reads, t_next):
+            return EventStatus.Succeeded()                    # no reader sees this frame
+        if not len(reads) and self._jitter > 0 and self._reader_period and not self._read_periodic(t, t_next):
+            return EventStatus.Succeeded()
+        if self._faults is not None and self._faults.blinded(t):
+            payload = self._blinded_frame()
+        else:
+            payload = self._frame(context, frame)
+        payload.setflags(write=False)
+        queue = context.get_abstract_state(self._queue_index).get_value()
+        state.get_mutable_abstract_state(self._queue_index).set_value((queue + ((t, payload),))[-self._depth:])
+        return EventStatus.Succeeded()
+
+    # ------------------------------------------------------------------ which frames are rendered
+    def set_read_times(self, context, times):
+        """Render only the frames read at ``times`` (s) in the simulation of the ROOT ``context``;
+        empty: every frame."""
+        times = np.sort(np.asarray(times, dtype=float).ravel())
+        if not np.all(np.isfinite(times)):
+            raise ValueError(f"CameraCapture.set_read_times: read times must be finite, got {times}")
+        self.GetMyMutableContextFromRoot(context).get_mutable_abstract_parameter(self._reads_index).set_value(times)
+
+    def _read(self, t, reads, t_next=None):
+        """Whether some read falls between the delivery of the frame captured at ``t`` and that of
+        the next frame (captured at ``t_next``; default one period later): the frame that read
+        sees, or its neighbour at a frame instant."""
+        t_next = t + self._period if t_next is None else t_next
+        delivered = t + self._latency
+        k = np.searchsorted(reads, delivered - 1e-9)
+        return k < len(reads) and reads[k] <= t_next + self._latency + 1e-9
+
+    def _read_periodic(self, t, t_next):
+        """:meth:`_read` for a reader sampling at every multiple of ``reader_period``."""
+        h = self._reader_period
+        n = np.ceil((t + self._latency - 1e-9) / h)
+        return n * h <= t_next + self._latency + 1e-9
+
+    # ------------------------------------------------------------------ outputs
+    def _delivered(self, context):
+        """(capture time, frame payload) of the newest frame delivered by now, or None."""
+        t = context.get_time()
+        for capture_time, gray in reversed(context.get_abstract_state(self._queue_index).get_value()):
+            if capture_time + self._latency <= t + 1e-9:
+                return capture_time, gray
+        return None
+
+    def _output_time(self, context, output):
+        frame = self._delivered(context)
+        output.SetAtIndex(0, np.nan if frame is None else frame[0])
+
+
+class CameraCapture(_FrameCapture):
     """Samples a rendered color image at the camera's frame rate and outputs it in grayscale.
 
     Rendering happens only here, once per frame (the RgbdSensor renders on demand). Each frame
@@ -99,18 +243,11 @@ class CameraCapture(LeafSystem):
                  full_well_electrons=0.0, read_noise_gray=0.0, capture_jitter_s=0.0, jitter_resolution_s=1e-3,
                  frame_period=None, frame_offset=None, reader_period=None):
         super().__init__()
-        if latency < 0:
-            raise ValueError(f"CameraCapture: latency must be >= 0 s, got {latency}")
-        if not (np.isfinite(capture_jitter_s) and capture_jitter_s >= 0):
-            raise ValueError(f"CameraCapture: capture_jitter_s must be >= 0 s, got {capture_jitter_s}")
-        if not jitter_resolution_s > 0:
-            raise ValueError(f"CameraCapture: jitter_resolution_s must be > 0 s, got {jitter_resolution_s}")
+        self._init_schedule("CameraCapture", period, offset, seed, camera_index, faults, latency, capture_jitter_s,
+                            jitter_resolution_s, frame_period, frame_offset, reader_period)
         self._width, self._height = int(width), int(height)
         self._noise_sigma, self._blur_sigma = float(noise_sigma), float(blur_sigma)
         self._full_well, self._read_noise = float(full_well_electrons), float(read_noise_gray)
-        self._seed, self._camera_index = int(seed), int(camera_index)
-        self._period, self._offset = float(period), float(offset)
-        self._faults, self._latency = faults, float(latency)
         self._margin = (int(render_margin_px[0]), int(render_margin_px[1]))
         if min(self._margin) < 0:
             raise ValueError(f"CameraCapture: render_margin_px must be >= 0, got {render_margin_px}")
@@ -120,89 +257,18 @@ class CameraCapture(LeafSystem):
                 raise ValueError("CameraCapture: a lens distortion needs the camera's K (3, 3)")
             self._lens = lens_remap(K, distortion, (self._width, self._height), self._margin)
         self._sensor = self._full_well > 0 or self._read_noise > 0
-        # Capture jitter: the camera's own schedule and one event per rounded offset m * resolution.
-        self._jitter = float(capture_jitter_s)
-        self._frame_period = float(frame_period) if frame_period is not None else self._period
-        self._frame_offset = float(frame_offset) if frame_offset is not None else self._offset
-        self._reader_period = float(reader_period) if reader_period else None
-        self._resolution = float(jitter_resolution_s)
-        self._jitter_bound = min(3.0 * self._jitter, 0.45 * self._frame_period)
-        self._slots = int(np.floor(self._jitter_bound / self._resolution + 1e-9)) if self._jitter > 0 else 0
-        # Frames captured but possibly not yet delivered: enough for the latency plus one.
-        capture_period = self._frame_period if self._jitter > 0 else self._period
-        self._depth = int(np.ceil(self._latency / capture_period)) + 2
         render_size = (self._width + 2 * self._margin[0], self._height + 2 * self._margin[1])
         self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(*render_size)))
-        # Captured frames, oldest first: tuples (capture time, gray image (H, W) uint8).
-        self._queue_index = self.DeclareAbstractState(AbstractValue.Make(()))
-        self._time_index = self.DeclareDiscreteState(np.array([-1.0]))  # index of the last capture event
-        self._reads_index = self.DeclareAbstractParameter(AbstractValue.Make(np.zeros(0)))
-        if self._jitter > 0:
-            for m in range(-self._slots, self._slots + 1):
-                slot_offset = (self._frame_offset + m * self._resolution) % self._frame_period
-                self.DeclarePeriodicUnrestrictedUpdateEvent(self._frame_period, slot_offset, self._make_slot_event(m))
-        else:
-            self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, self._offset, self._capture)
-        tickets = {self.abstract_state_ticket(self._queue_index), self.time_ticket()}
         self.DeclareAbstractOutputPort(
             "image", lambda: AbstractValue.Make(ImageGrey8U(self._width, self._height)), self._output_image,
-            prerequisites_of_calc=tickets)
-        self.DeclareVectorOutputPort("capture_time", 1, self._output_time, prerequisites_of_calc=tickets)
+            prerequisites_of_calc=self._frame_tickets())
+        self._declare_capture_time_output()
 
-    # ------------------------------------------------------------------ capture events
-    def _capture(self, context, state):
-        """The capture event without jitter: frame = the count of these events."""
-        frame = int(context.get_discrete_state(self._time_index).get_value()[0]) + 1
-        state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([frame])
-        t = context.get_time()
-        return self._take(context, state, frame, t, t + self._period)
+    def _frame(self, context, frame):
+        return self._process(self.get_input_port(0).Eval(context), frame)
 
-    def _make_slot_event(self, m):
-        def event(context, state):
-            t = context.get_time()
-            frame = int(round((t - m * self._resolution - self._frame_offset) / self._frame_period))
-            if frame < 0 or self.jitter_slot(frame) != m:
-                return EventStatus.DidNothing()           # another slot captures this frame
-            state.get_mutable_discrete_state().get_mutable_vector(self._time_index).set_value([frame])
-            return self._take(context, state, frame, t, self._next_capture_time(frame))
-        return event
-
-    def jitter_slot(self, frame):
-        """The rounded jitter of ``frame`` in units of ``jitter_resolution_s`` (an int in
-        [-slots, slots]; its capture is at ``t_frame + slot * resolution`` >= 0): a pure function
-        of (seed, camera, frame), so nothing of it is state."""
-        return _jitter_slot(self._seed, self._camera_index, int(frame), self._jitter, self._jitter_bound,
-                            self._resolution, self._slots, self._frame_offset + int(frame) * self._frame_period)
-
-    def capture_time_of(self, frame):
-        """Capture time of frame ``frame`` of the camera's own schedule, s (with its jitter)."""
-        nominal = self._frame_offset + int(frame) * self._frame_period
-        return nominal + (self.jitter_slot(frame) * self._resolution if self._jitter > 0 else 0.0)
-
-    def _next_capture_time(self, frame):
-        """Capture time of the next frame after ``frame`` that is not dropped, s."""
-        following = frame + 1
-        while self._faults is not None and self._faults.dropped(following) and following < frame + 1000:
-            following += 1
-        return self.capture_time_of(following)
-
-    def _take(self, context, state, frame, t, t_next):
-        """Render, process and queue frame ``frame`` captured at ``t`` (the next one at ``t_next``)."""
-        if self._faults is not None and self._faults.dropped(frame):
-            return EventStatus.Succeeded()                    # no new frame: nothing rendered
-        reads = context.get_abstract_parameter(self._reads_index).get_value()
-        if len(reads) and not self._read(t, reads, t_next):
-            return EventStatus.Succeeded()                    # no reader sees this frame
-        if not len(reads) and self._jitter > 0 and self._reader_period and not self._read_periodic(t, t_next):
-            return EventStatus.Succeeded()
-        if self._faults is not None and self._faults.blinded(t):
-            gray = np.full((self._height, self._width), self._faults.blind_level, np.uint8)
-        else:
-            gray = self._process(self.get_input_port(0).Eval(context), frame)
-        gray.setflags(write=False)
-        queue = context.get_abstract_state(self._queue_index).get_value()
-        state.get_mutable_abstract_state(self._queue_index).set_value((queue + ((t, gray),))[-self._depth:])
-        return EventStatus.Succeeded()
+    def _blinded_frame(self):
+        return np.full((self._height, self._width), self._faults.blind_level, np.uint8)
 
     def _process(self, color, frame):
         """The gray frame (H, W) uint8 of a render: lens, blur, sensor noise, quantization."""
@@ -223,47 +289,107 @@ class CameraCapture(LeafSystem):
                                    full_well_electrons=self._full_well, read_noise_gray=self._read_noise)
         return gray
 
-    # ------------------------------------------------------------------ which frames are rendered
-    def set_read_times(self, context, times):
-        """Render only the frames read at ``times`` (s) in the simulation of the ROOT ``context``;
-        empty: every frame."""
-        times = np.sort(np.asarray(times, dtype=float).ravel())
-        if not np.all(np.isfinite(times)):
-            raise ValueError(f"CameraCapture.set_read_times: read times must be finite, got {times}")
-        self.GetMyMutableContextFromRoot(context).get_mutable_abstract_parameter(self._reads_index).set_value(times)
-
-    def _read(self, t, reads, t_next=None):
-        """Whether some read falls between the delivery of the frame captured at ``t`` and that of
-        the next frame (captured at ``t_next``; default one period later): the frame that read
-        sees, or its neighbour at a frame instant."""
-        t_next = t + self._period if t_next is None else t_next
-        delivered = t + self._latency
-        k = np.searchsorted(reads, delivered - 1e-9)
-        return k < len(reads) and reads[k] <= t_next + self._latency + 1e-9
-
-    def _read_periodic(self, t, t_next):
-        """:meth:`_read` for a reader sampling at every multiple of ``reader_period``."""
-        h = self._reader_period
-        n = np.ceil((t + self._latency - 1e-9) / h)
-        return n * h <= t_next + self._latency + 1e-9
-
-    # ------------------------------------------------------------------ outputs
-    def _delivered(self, context):
-        """(capture time, gray image) of the newest frame delivered by now, or None."""
-        t = context.get_time()
-        for capture_time, gray in reversed(context.get_abstract_state(self._queue_index).get_value()):
-            if capture_time + self._latency <= t + 1e-9:
-                return capture_time, gray
-        return None
-
     def _output_image(self, context, output):
         image = output.get_mutable_value()
         frame = self._delivered(context)
         image.mutable_data[:, :, 0] = 255 if frame is None else frame[1]
 
-    def _output_time(self, context, output):
+
+class ProjectedFeatureCapture(_FrameCapture):
+    """A camera that projects the known dots instead of rendering (``image.features: projected``).
+
+    At each frame of the camera's schedule (the same schedule, capture jitter, latency, dropped
+    and blinded frames as :class:`CameraCapture`, whose documentation applies) the known feature
+    points are placed by the plant's body poses, projected through the camera's TRUE model (``K``,
+    ``X_WC``, ``distortion``: this is the sensor's simulation, not the controller's knowledge),
+    tested for visibility and given white centroid noise of ``centroid_sigma_px`` per axis,
+    seeded by (seed, camera_index, frame) (:mod:`vfdrake.vision.projected_features`). A dropped
+    frame keeps the previous measurement and its capture time; a blinded frame is a new frame in
+    which nothing is visible.
+
+    Parameters
+    ----------
+    body_poses_model : AbstractValue
+        The plant's ``body_poses`` output value (``plant.get_body_poses_output_port().Allocate()``).
+    body_indices : sequence of int, shape (N,)
+        The body of each known point (index into the body poses).
+    p_BF : array_like, shape (N, 3)
+        Point centres in their bodies' frames, m.
+    n_BF : array_like, shape (N, 3)
+        Unit outward normals in the bodies' frames (NaN rows: no normal, e.g. a sphere).
+    radius_m : array_like, shape (N,)
+        Dot radii, m.
+    K, X_WC, distortion, image_size
+        The camera's true model: (3, 3) intrinsics (OpenCV convention), (4, 4) pose in the world,
+        [k1, k2, p1, p2, k3] (or a prefix; empty: none), (width, height) px.
+    period, offset, seed, camera_index, faults, latency, capture_jitter_s, jitter_resolution_s,
+    frame_period, frame_offset, reader_period
+        The frame schedule, as for :class:`CameraCapture`.
+    centroid_sigma_px : float
+        Centroid noise per axis, px.
+    edge_margin_px, max_view_angle_deg : float
+        Visibility test (:func:`vfdrake.vision.projected_features.project_features`).
+
+    Ports
+    -----
+    body_poses (input, abstract std::vector<RigidTransform>): the plant's body poses.
+    features (output, 3 N): ``[u, v, radius]`` per known point of the last delivered frame, raw
+        (distorted) image px, NaN where not visible (all NaN before the first frame).
+    capture_time (output, 1, s): capture time of that frame (NaN before the first).
+    """
+
+    def __init__(self, body_poses_model, body_indices, p_BF, n_BF, radius_m, *, K, X_WC, distortion, image_size,
+                 period, offset, seed=0, camera_index=0, faults=None, latency=0.0, capture_jitter_s=0.0,
+                 jitter_resolution_s=1e-3, frame_period=None, frame_offset=None, reader_period=None,
+                 centroid_sigma_px=0.0, edge_margin_px=2.0, max_view_angle_deg=75.0):
+        super().__init__()
+        self._init_schedule("ProjectedFeatureCapture", period, offset, seed, camera_index, faults, latency,
+                            capture_jitter_s, jitter_resolution_s, frame_period, frame_offset, reader_period)
+        self._bodies = np.asarray(body_indices, dtype=int).ravel()
+        n = len(self._bodies)
+        self._p_BF = np.asarray(p_BF, dtype=float).reshape(n, 3)
+        self._n_BF = np.asarray(n_BF, dtype=float).reshape(n, 3)
+        self._radius = np.broadcast_to(np.asarray(radius_m, dtype=float), (n,)).copy()
+        self._K, self._X_WC = np.asarray(K, dtype=float), np.asarray(X_WC, dtype=float)
+        if self._K.shape != (3, 3) or self._X_WC.shape != (4, 4):
+            raise ValueError(f"ProjectedFeatureCapture: K must be (3, 3) and X_WC (4, 4), got {self._K.shape} "
+                             f"and {self._X_WC.shape}")
+        self._dist = list(distortion) if distortion else None
+        self._size = (int(image_size[0]), int(image_size[1]))
+        if not (np.isfinite(centroid_sigma_px) and centroid_sigma_px >= 0):
+            raise ValueError(f"ProjectedFeatureCapture: centroid_sigma_px must be >= 0 px, got {centroid_sigma_px}")
+        self._sigma = float(centroid_sigma_px)
+        self._margin, self._max_angle = float(edge_margin_px), float(max_view_angle_deg)
+        self.DeclareAbstractInputPort("body_poses", body_poses_model)
+        self.DeclareVectorOutputPort("features", 3 * n, self._output_features, prerequisites_of_calc=self._frame_tickets())
+        self._declare_capture_time_output()
+
+    @property
+    def num_points(self):
+        """Number of known points N (the ``features`` port has 3 N entries)."""
+        return len(self._bodies)
+
+    def project(self, body_poses, frame):
+        """The measurement (N, 3) of frame ``frame`` for the given body poses (a sequence of
+        RigidTransform, indexed by body index)."""
+        R = np.array([body_poses[int(b)].rotation().matrix() for b in self._bodies])
+        t = np.array([body_poses[int(b)].translation() for b in self._bodies])
+        p_W = np.einsum("nij,nj->ni", R, self._p_BF) + t
+        n_W = np.einsum("nij,nj->ni", R, self._n_BF)
+        uv, radius_px, _ = project_features(self._K, self._dist, self._X_WC, p_W, n_W, self._radius, self._size,
+                                            self._margin, self._max_angle)
+        rng = np.random.default_rng([self._seed, self._camera_index, int(frame), 4])
+        return noisy_measurement(uv, radius_px, self._sigma, rng)
+
+    def _frame(self, context, frame):
+        return self.project(self.get_input_port(0).Eval(context), frame)
+
+    def _blinded_frame(self):
+        return np.full((len(self._bodies), 3), np.nan)
+
+    def _output_features(self, context, output):
         frame = self._delivered(context)
-        output.SetAtIndex(0, np.nan if frame is None else frame[0])
+        output.SetFromVector(np.full(3 * len(self._bodies), np.nan) if frame is None else frame[1].ravel())
 
 
 class ForceTorqueSensor(LeafSystem):

@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..camera import project_points
-from .detection import detect_blobs, match_to_predictions, undistorted_blobs
+from .detection import Blobs, blobs_in, match_to_predictions, undistorted_blobs
 from .triangulation import triangulate_points
 
 __all__ = ["BoardDots", "detect_board_dots", "stereo_match_coplanar", "held_pen_in_tool_frame"]
@@ -122,13 +122,15 @@ def held_pen_in_tool_frame(X_BG, held_pen_B, tip_G, marker_G, gate_m=HELD_PEN_GA
     return tip_G + shift, marker_G + shift, shift
 
 
-def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range, threshold=70.0, dists=None):
+def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range, threshold=70.0, dists=None,
+                      image_size=None):
     """Board dots from the images of both cameras (see the module docstring).
 
     Parameters
     ----------
-    images : sequence of 2 numpy.ndarray, shape (H, W)
-        Grayscale frames, camera 1 then 2.
+    images : sequence of 2 numpy.ndarray, shape (H, W), or of 2 Blobs
+        Grayscale frames, camera 1 then 2 (or their dots already extracted: a projected camera's,
+        raw image px; then ``image_size`` is needed).
     Ks, X_BCs : sequences of 2 (3, 3) and (4, 4) arrays
         The calibration.
     tool_points_B : array_like, shape (m, 3)
@@ -141,6 +143,8 @@ def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range
         Dark threshold of the blob detection, gray levels.
     dists : sequence of 2 sequences of float, optional
         Per camera the lens distortion [k1, k2, p1, p2, k3] (or a prefix; None, empty or zeros: none).
+    image_size : (int, int), optional
+        (width, height) px; default the images' own.
 
     Returns
     -------
@@ -150,7 +154,7 @@ def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range
     tip_B = np.asarray(tip_B, float).reshape(1, 3)
     marker_B = np.asarray(marker_B, float).reshape(1, 3)
     problems, marker_uv, tip_uv, candidates = [], np.full((2, 2), np.nan), np.full((2, 2), np.nan), []
-    raw_blobs = [detect_blobs(image, threshold=threshold) for image in images]
+    raw_blobs = [blobs_in(image, threshold=threshold) for image in images]
     all_blobs = [undistorted_blobs(blobs, Ks[k], None if dists is None else dists[k])
                  for k, blobs in enumerate(raw_blobs)]
     for k, blobs in enumerate(all_blobs):
@@ -168,7 +172,12 @@ def detect_board_dots(images, Ks, X_BCs, tool_points_B, tip_B, marker_B, z_range
         # Blobs of the tool itself (gripper dots, pen dots, tip) are not board dots, nor are blobs
         # cut by the image border (a dark part of the arm at the edge; a board dot is whole).
         tool_uv = project_points(Ks[k], X_BCs[k], np.vstack([tool_points_B, tip_B]))
-        height, width = np.asarray(images[k]).shape[:2]
+        if image_size is not None:
+            width, height = int(image_size[0]), int(image_size[1])
+        elif isinstance(images[k], Blobs):
+            raise ValueError("detect_board_dots: dots given without an image need image_size (width, height)")
+        else:
+            height, width = np.asarray(images[k]).shape[:2]
         radius = np.sqrt(np.asarray(blobs.area, float) / np.pi)
         raw = raw_blobs[k].uv                                # the border is the raw image's
         border = np.minimum.reduce([raw[:, 0], raw[:, 1], width - 1 - raw[:, 0],

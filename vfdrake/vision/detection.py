@@ -36,7 +36,7 @@ from .dots import DEFAULT_THRESHOLD
 from .grasp_spec import fit_homography_batch
 
 __all__ = [
-    "Blobs", "detect_blobs", "undistorted_blobs", "Match", "match_to_predictions", "PatternOrder",
+    "Blobs", "detect_blobs", "blobs_in", "undistorted_blobs", "Match", "match_to_predictions", "PatternOrder",
     "order_planar_pattern", "MATCH_OK", "MATCH_NO_PREDICTION", "MATCH_NO_BLOB_IN_GATE", "MATCH_AMBIGUOUS",
 ]
 
@@ -139,6 +139,15 @@ def detect_blobs(gray, threshold=DEFAULT_THRESHOLD, min_area=9, max_area=1000, m
                  stats[keep][:, [cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
                                  cv2.CC_STAT_HEIGHT]].astype(int),
                  elongation[keep], fill[keep])
+
+
+def blobs_in(frame, threshold=DEFAULT_THRESHOLD):
+    """The dark blobs of a frame: :func:`detect_blobs` of an image (H, W), or ``frame`` itself when it
+    is already a :class:`Blobs` (a projected camera's dots,
+    :func:`vfdrake.vision.projected_features.blobs_from_points`)."""
+    if isinstance(frame, Blobs):
+        return frame
+    return detect_blobs(frame, threshold=threshold)
 
 
 def undistorted_blobs(blobs, K, dist):

@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..camera import project_points
-from .detection import detect_blobs, match_to_predictions, order_planar_pattern, undistorted_blobs
+from .detection import blobs_in, match_to_predictions, order_planar_pattern, undistorted_blobs
 
 __all__ = ["PenDetection", "detect_gripper_and_pen", "find_pen_pattern", "resolve_with_other_camera",
            "refine_camera"]
@@ -60,8 +60,9 @@ def detect_gripper_and_pen(images, Ks, X_BCs, p_B_gripper_dots, pen_model_xy, th
 
     Parameters
     ----------
-    images : sequence of numpy.ndarray, each shape (H, W)
-        Grayscale frames of one look, camera 1 first.
+    images : sequence of numpy.ndarray, each shape (H, W), or of Blobs
+        Grayscale frames of one look, camera 1 first (or their dots already extracted: a
+        projected camera's, raw image px).
     Ks, X_BCs : sequences of (3, 3) and (4, 4) arrays
         The calibration: intrinsics (OpenCV convention) and camera poses in the base frame.
     p_B_gripper_dots : array_like, shape (4, 3)
@@ -87,7 +88,7 @@ def detect_gripper_and_pen(images, Ks, X_BCs, p_B_gripper_dots, pen_model_xy, th
     pen_uv = np.full((C, len(model_xy), 2), np.nan)
     problems, reasons, ties = [], [None] * C, [[] for _ in range(C)]
     for k, image in enumerate(images):
-        blobs = undistorted_blobs(detect_blobs(image, threshold=threshold), Ks[k],
+        blobs = undistorted_blobs(blobs_in(image, threshold=threshold), Ks[k],
                                   None if dists is None else dists[k])
         predicted = project_points(Ks[k], X_BCs[k], p_B)
         match = match_to_predictions(blobs.uv, predicted, gate_px=5.0, search_radius_px=40.0)
