@@ -125,6 +125,7 @@ def test_bad_calibration_file_for_the_servo(tmp_path, capsys, stereo_calibration
     (["calibrate", "--simulate", "--poses", "2"], "calibrate", ["--poses", "at least 3"]),
     (["grasp", "--ideal", "--sim-seconds", "0"], "grasp", ["--sim-seconds", "> 0"]),
     (["draw", "--ideal", "--seed", "-1"], "draw", ["--seed", "at least 0"]),
+    (["grasp", "--ideal", "--features", "projected", "--sim-seconds", "0"], "grasp", ["--sim-seconds", "> 0"]),
     (["bench", "vision", "--poses", "1"], "bench vision", ["--poses", "at least 2"]),
 ])
 def test_bad_options_exit_2_and_record_the_error(tmp_path, capsys, argv, command, fragments):

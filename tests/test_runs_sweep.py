@@ -270,6 +270,19 @@ def test_a_trial_that_raises_becomes_a_failed_row(tmp_path, monkeypatch):
     assert (tmp_path / "trials" / "11" / "scenario.yaml").is_file()
 
 
+def test_a_projected_features_trial_runs_its_task_without_rendering(tmp_path, monkeypatch):
+    seen = {}
+
+    def task(scenario, calibration, quick, metrics):
+        seen["features"] = scenario.image.features
+        return ""
+    monkeypatch.setattr(sweep, "_run_task", task)
+    row = run_trial(make_spec(11, tmp_path, quick=True, features="projected"))
+    assert seen["features"] == "projected", "the trial's scenario must have the sweep's --features"
+    assert row["rerun"] == "vfdrake sweep --trials 1 --seed 11 --quick --features projected --out out/sweep_rerun_11"
+    assert "features: projected" in (tmp_path / "trials" / "11" / "scenario.yaml").read_text()
+
+
 def test_worker_error_is_a_row_and_the_sweep_writes_its_outputs(tmp_path):
     """Through the spawned process pool: a bad base scenario fails the trial, not the sweep."""
     missing = tmp_path / "no_such_scenario.yaml"

@@ -237,6 +237,34 @@ def test_bad_fault_values_are_named(tmp_path, faults, message):
         load_scenario(path)
 
 
+@pytest.mark.parametrize("image, message", [
+    ("features: projectd", r"image\.features: must be one of rendered, projected, got 'projectd'"),
+    ("projected_centroid_sigma_px: -0.1", r"image\.projected_centroid_sigma_px: must be >= 0"),
+    ("projected_max_view_angle_deg: 95.0", r"image\.projected_max_view_angle_deg"),
+])
+def test_bad_projected_feature_settings_are_named(tmp_path, image, message):
+    path = write(tmp_path, f"""
+        scenario:
+          image:
+            {image}
+        """)
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(path)
+
+
+def test_the_cameras_render_by_default_and_projected_features_are_a_scenario_field(tmp_path):
+    from vfdrake.scenario import save_scenario, with_features
+    s = load_scenario()
+    assert s.image.features == "rendered" and s.image.projected_centroid_sigma_px == pytest.approx(0.10)
+    projected = with_features(s, "projected")
+    save_scenario(projected, tmp_path / "resolved.yaml")
+    assert load_scenario(tmp_path / "resolved.yaml").image.features == "projected", \
+        "the resolved scenario must say that the features were projected"
+    assert with_features(s, None) is s
+    with pytest.raises(ScenarioError, match="image.features"):
+        with_features(s, "drawn")
+
+
 def test_camera_intrinsics_and_pose_in_the_opencv_convention():
     camera = CameraConfig(width=320, height=240, fx=816.0, fy=854.0)
     K, X_WC = camera_intrinsics_and_pose(camera)

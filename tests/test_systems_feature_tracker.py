@@ -280,3 +280,31 @@ def test_a_lens_model_needs_one_distortion_and_a_K_per_camera():
         FeatureTracker(4, H, dist=[[-0.2], [-0.2]])
     # Zero coefficients are no lens: no K needed, and today's behaviour.
     FeatureTracker(4, H, dist=[np.zeros(5), []])
+
+
+def test_with_projected_points_the_tracker_follows_them_and_misses_the_hidden():
+    """measurement="points": the windowed extraction is the nearest projected point in the window."""
+    start = np.stack([BASE, BASE + OFFSET_CAM2])
+    tracker = FeatureTracker(4, H, initial_positions=start, measurement="points", num_points=6)
+    simulator = Simulator(tracker)
+    context = simulator.get_mutable_context()
+    shift = np.array([1.5, -1.0])
+    for camera, offset in ((1, 0.0), (2, OFFSET_CAM2)):
+        points = np.full((6, 3), np.nan)
+        points[:4, :2] = BASE + offset + shift
+        points[:4, 2] = 4.0
+        points[4, :2] = [10.0, 10.0]                 # a dot no track is near
+        if camera == 2:
+            points[3] = np.nan                       # not visible in camera 2
+        tracker.GetInputPort(f"camera{camera}_features").FixValue(context, points.ravel())
+    simulator.AdvanceTo(1.5 * H)
+    valid = tracker.GetOutputPort("feature_valid").Eval(context)
+    np.testing.assert_array_equal(valid, [1, 1, 1, 1, 1, 1, 1, 0], err_msg="the hidden dot must be a miss")
+    positions = tracker.GetOutputPort("feature_positions").Eval(context).reshape(8, 2)
+    np.testing.assert_allclose(positions[:4], BASE + shift, err_msg="camera 1's tracks are not at the points")
+    assert "no projected dot in the search window" in tracker.feature_reasons(context)[7]
+
+
+def test_points_mode_needs_the_number_of_points():
+    with pytest.raises(ValueError, match="num_points"):
+        FeatureTracker(4, H, measurement="points")

@@ -205,3 +205,120 @@ def test_bad_jitter_settings_raise():
         CameraCapture(32, 24, 1 / 30, 0.0, capture_jitter_s=-0.001)
     with pytest.raises(ValueError, match="jitter_resolution_s"):
         CameraCapture(32, 24, 1 / 30, 0.0, capture_jitter_s=0.001, jitter_resolution_s=0.0)
+
+
+# --------------------------------------------------------------------------- ProjectedFeatureCapture
+def _projector_rig(p_BF, n_BF, X_WB, sigma_px=0.0, faults=None, period=1 / 30, distortion=DIST):
+    """A plant with one body welded at X_WB and a ProjectedFeatureCapture of its points, camera at
+    the world origin looking along +z (X_WC = I). Returns (diagram, projector, plant)."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import SpatialInertia
+    from vfdrake.systems.station_sensors import ProjectedFeatureCapture
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(MultibodyPlant(0.0))
+    body = plant.AddRigidBody("dots", SpatialInertia.SolidSphereWithMass(0.1, 0.01))
+    plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform(X_WB))
+    plant.Finalize()
+    n = len(p_BF)
+    projector = builder.AddSystem(ProjectedFeatureCapture(
+        plant.get_body_poses_output_port().Allocate(), [int(body.index())] * n, p_BF, n_BF, [0.008] * n,
+        K=K, X_WC=np.eye(4), distortion=distortion, image_size=(W, H), period=period, offset=0.0, seed=3,
+        faults=faults, centroid_sigma_px=sigma_px))
+    builder.Connect(plant.get_body_poses_output_port(), projector.GetInputPort("body_poses"))
+    return builder.Build(), projector, plant
+
+
+def _features_at(diagram, projector, t):
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(t)
+    context = projector.GetMyContextFromRoot(simulator.get_context())
+    return (projector.GetOutputPort("features").Eval(context).reshape(-1, 3),
+            projector.GetOutputPort("capture_time").Eval(context)[0])
+
+
+def _rotated_pose():
+    from pydrake.math import RollPitchYaw
+    X = np.eye(4)
+    X[:3, :3] = RollPitchYaw(0.2, -0.3, 0.1).ToRotationMatrix().matrix()
+    X[:3, 3] = [0.05, -0.03, 1.6]
+    return X
+
+
+def test_a_known_point_projects_where_opencv_puts_it_with_the_lens():
+    X_WB = _rotated_pose()
+    p_BF = np.array([[0.0, 0.0, 0.0], [0.12, 0.08, 0.0], [-0.15, -0.1, 0.02], [0.18, -0.11, -0.01]])
+    n_BF = np.tile(X_WB[:3, :3].T @ [0.0, 0.0, -1.0], (len(p_BF), 1))        # facing the camera
+    diagram, projector, _ = _projector_rig(p_BF, n_BF, X_WB)
+    features, capture_time = _features_at(diagram, projector, 0.05)
+    p_C = p_BF @ X_WB[:3, :3].T + X_WB[:3, 3]
+    expected, _ = cv2.projectPoints(p_C, np.zeros(3), np.zeros(3), K, np.array(DIST + [0.0]))
+    np.testing.assert_allclose(features[:, :2], expected.reshape(-1, 2), atol=1e-6,
+                               err_msg="the projected dots are not where OpenCV projects them through the lens")
+    np.testing.assert_allclose(features[:, 2], 0.5 * (K[0, 0] + K[1, 1]) * 0.008 / p_C[:, 2], rtol=1e-9)
+    assert capture_time == pytest.approx(1 / 30), "the capture time is not the last frame's"
+
+
+def test_the_projected_centroid_noise_has_the_scenario_sigma():
+    X_WB = _rotated_pose()
+    p_BF = np.array([[0.0, 0.0, 0.0], [0.1, 0.05, 0.0]])
+    n_BF = np.full((2, 3), np.nan)
+    diagram, projector, plant = _projector_rig(p_BF, n_BF, X_WB, sigma_px=0.1)
+    context = diagram.CreateDefaultContext()
+    poses = plant.get_body_poses_output_port().Eval(plant.GetMyContextFromRoot(context))
+    clean = _projector_rig(p_BF, n_BF, X_WB)[1].project(poses, 0)[:, :2]
+    errors = np.array([projector.project(poses, k)[:, :2] - clean for k in range(4000)]).reshape(-1, 2)
+    assert np.all(np.abs(errors.mean(axis=0)) < 0.005), f"biased centroid noise: mean {errors.mean(axis=0)} px"
+    np.testing.assert_allclose(errors.std(axis=0), 0.1, rtol=0.05,
+                               err_msg="the centroid noise's std per axis is not the 0.1 px asked for")
+    assert abs(np.corrcoef(errors.T)[0, 1]) < 0.05, "u and v noise are correlated"
+    np.testing.assert_array_equal(projector.project(poses, 7), projector.project(poses, 7),
+                                  err_msg="frame k's noise is not a function of (seed, camera, k)")
+
+
+def test_a_dropped_frame_keeps_the_previous_measurement_and_its_capture_time():
+    from vfdrake.sensor_models import CameraFaultModel
+    faults = CameraFaultModel(drop_probability=0.4, seed=3)
+    frame = next(k for k in range(2, 100) if faults.dropped(k) and not faults.dropped(k - 1))
+    X_WB = _rotated_pose()
+    p_BF = np.array([[0.0, 0.0, 0.0], [0.1, 0.05, 0.0]])
+    diagram, projector, plant = _projector_rig(p_BF, np.full((2, 3), np.nan), X_WB, sigma_px=0.2, faults=faults)
+    features, capture_time = _features_at(diagram, projector, frame / 30 + 0.01)
+    assert capture_time == pytest.approx((frame - 1) / 30), (
+        f"frame {frame} was dropped: the capture time must stay frame {frame - 1}'s")
+    poses = plant.get_body_poses_output_port().Eval(plant.GetMyContextFromRoot(diagram.CreateDefaultContext()))
+    np.testing.assert_array_equal(features, projector.project(poses, frame - 1),
+                                  err_msg="a dropped frame must keep the previous measurement")
+
+
+def test_a_blinded_frame_is_new_and_sees_nothing():
+    from vfdrake.sensor_models import CameraFaultModel
+    faults = CameraFaultModel(blind_start=0.1, blind_duration=0.2)
+    diagram, projector, _ = _projector_rig(np.zeros((1, 3)), np.full((1, 3), np.nan), _rotated_pose(), faults=faults)
+    features, capture_time = _features_at(diagram, projector, 0.21)
+    assert capture_time == pytest.approx(0.2) and np.isnan(features).all(), \
+        f"blinded: expected a new frame with nothing visible, got t {capture_time}, {features}"
+    features, _ = _features_at(diagram, projector, 0.35)
+    assert np.isfinite(features).all(), "after the blinding the dot must be visible again"
+
+
+def test_points_behind_outside_turned_away_or_at_the_edge_are_invalid():
+    X_WB = np.eye(4)
+    p_W = np.array([[0.0, 0.0, 1.5],          # visible
+                    [0.0, 0.0, -1.5],         # behind the camera
+                    [1.2, 0.0, 1.5],          # outside the image
+                    [0.02, 0.01, 1.5],        # turned away (normal along +z, away from the camera)
+                    [-0.0, 0.0, 0.03],        # in front but nearer than the clipping plane
+                    [0.285, 0.0, 1.5],        # inside, but its disk reaches into the edge margin (u ~ 314 px)
+                    [0.01, 0.01, 1.5]])       # a sphere (no normal): always facing
+    n_W = np.array([[0, 0, -1], [0, 0, 1], [0, 0, -1], [0, 0, 1], [0, 0, -1], [0, 0, -1], [np.nan] * 3], float)
+    diagram, projector, _ = _projector_rig(p_W, n_W, X_WB, distortion=[])
+    features, _ = _features_at(diagram, projector, 0.05)
+    valid = np.isfinite(features).all(axis=1)
+    np.testing.assert_array_equal(valid, [True, False, False, False, False, False, True],
+                                  err_msg="visibility: in front, inside with the margin, facing the camera")
+
+
+def test_bad_projector_settings_raise():
+    with pytest.raises(ValueError, match="centroid_sigma_px"):
+        _projector_rig(np.zeros((1, 3)), np.full((1, 3), np.nan), _rotated_pose(), sigma_px=-1.0)

@@ -39,6 +39,19 @@ def _jitter_slot(seed, camera_index, frame, jitter_s, bound_s, resolution_s, slo
     return slot
 
 
+class _FrameQueue(tuple):
+    """A camera's captured frames, oldest first: ``(capture time, payload)`` with read-only payload
+    arrays. Immutable, so a copy of the state shares it: Drake copies a system's state before each
+    of its unrestricted updates (with capture jitter up to 13 slot events per frame and camera),
+    and a deep copy of a queue of images costs more than the event itself."""
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+
 class _FrameCapture(LeafSystem):
     """The frame schedule shared by the station's cameras (:class:`CameraCapture`, rendered images,
     and :class:`ProjectedFeatureCapture`, projected dots): periodic captures with an offset,
@@ -71,7 +84,7 @@ class _FrameCapture(LeafSystem):
         capture_period = self._frame_period if self._jitter > 0 else self._period
         self._depth = int(np.ceil(self._latency / capture_period)) + 2
         # Captured frames, oldest first: tuples (capture time, payload array).
-        self._queue_index = self.DeclareAbstractState(AbstractValue.Make(()))
+        self._queue_index = self.DeclareAbstractState(AbstractValue.Make(_FrameQueue()))
         self._time_index = self.DeclareDiscreteState(np.array([-1.0]))  # index of the last capture event
         self._reads_index = self.DeclareAbstractParameter(AbstractValue.Make(np.zeros(0)))
         if self._jitter > 0:
@@ -141,7 +154,8 @@ class _FrameCapture(LeafSystem):
             payload = self._frame(context, frame)
         payload.setflags(write=False)
         queue = context.get_abstract_state(self._queue_index).get_value()
-        state.get_mutable_abstract_state(self._queue_index).set_value((queue + ((t, payload),))[-self._depth:])
+        state.get_mutable_abstract_state(self._queue_index).set_value(
+            _FrameQueue((queue + ((t, payload),))[-self._depth:]))
         return EventStatus.Succeeded()
 
     # ------------------------------------------------------------------ which frames are rendered
