@@ -44,3 +44,28 @@ def test_the_noisy_measurement_keeps_invisible_points_invalid():
     m = noisy_measurement(uv, [3.0, np.nan], 0.1, np.random.default_rng(0))
     assert np.isfinite(m[0]).all() and np.isnan(m[1]).all()
     assert m[0, 2] == pytest.approx(3.0)
+
+
+def _occluders(kind, size, xyz):
+    from vfdrake.vision.projected_features import Occluders
+    X = np.eye(4)
+    X[:3, 3] = xyz
+    return Occluders(X[None], np.array([kind]), np.array([size], float))
+
+
+@pytest.mark.parametrize("kind, size", [(0, [0.05, 0.05, 0.01]), (1, [0.05, 0.05, 0.01]), (2, [0.05, 0.0, 0.0])])
+def test_a_shape_between_the_dot_and_the_camera_hides_it(kind, size):
+    from vfdrake.vision.projected_features import occluded
+    p_W = np.array([[0.0, 0.0, 1.5], [0.3, 0.0, 1.5], [0.0, 0.0, 0.5]])   # behind, beside, in front of the shape
+    blocked = occluded(p_W, [0.0, 0.0, 0.0], _occluders(kind, size, [0.0, 0.0, 1.0]))
+    np.testing.assert_array_equal(blocked, [True, False, False], err_msg=f"shape kind {kind}")
+
+
+def test_a_dot_on_its_own_carrier_is_not_hidden_by_it():
+    from vfdrake.vision.projected_features import occluded
+    box = _occluders(0, [0.05, 0.05, 0.01], [0.0, 0.0, 1.51])       # the dot lies on its face z = 1.5
+    p_W = np.array([[0.0, 0.0, 1.5]])
+    assert not occluded(p_W, [0.3, 0.0, 0.0], box)[0], "the carrier hid its own dot"
+    uv, _, visible = project_features(K, None, np.eye(4), p_W, [[0.0, 0.0, -1.0]], 0.008, (320, 240),
+                                      occluders=_occluders(2, [0.02, 0, 0], [0.0, 0.0, 1.0]))
+    assert not visible[0] and np.isnan(uv).all(), "project_features ignores an occluder"

@@ -64,11 +64,12 @@ from .scenario import Scenario, ScenarioError, camera_intrinsics_and_pose, plane
 from .sensor_models import CameraFaultModel, ForceTorqueSensorModel
 from .tool_geometry import X_PG_grasp, features as load_features
 from .vision.lens import render_margin_px
+from .vision.projected_features import BOX, CYLINDER, SPHERE
 from .systems.render_scene import add_render_scene_graph
 from .systems.station_sensors import (CameraCapture, ForceTorqueSensor, PenSlipForce, ProjectedFeatureCapture,
                                       TipContactForce)
 
-__all__ = ["Station", "build_station", "KnownFeaturePoints", "known_feature_points", "KNOWN_FEATURE_PREFIXES", "tool_kinematics", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
+__all__ = ["Station", "build_station", "KnownFeaturePoints", "FeatureOccluders", "known_feature_points", "KNOWN_FEATURE_PREFIXES", "tool_kinematics", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
            "add_joint_trajectory_source", "start_simulation", "used_frame_schedule", "ARM_JOINTS"]
 
 ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
@@ -662,7 +663,7 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
                 known.radius_m, K=K, X_WC=X_WC, distortion=c.distortion, image_size=(c.width, c.height),
                 centroid_sigma_px=s.image.projected_centroid_sigma_px,
                 edge_margin_px=s.image.projected_edge_margin_px,
-                max_view_angle_deg=s.image.projected_max_view_angle_deg, **schedule))
+                max_view_angle_deg=s.image.projected_max_view_angle_deg, occluders=known.occluders, **schedule))
             capture.set_name(f"{c.name}_projected_features")
             builder.Connect(plant.get_body_poses_output_port(), capture.GetInputPort("body_poses"))
             builder.ExportOutput(capture.GetOutputPort("features"), f"camera{i + 1}_features")
@@ -727,22 +728,49 @@ class KnownFeaturePoints:
     p_BF: np.ndarray             # (N, 3)
     n_BF: np.ndarray             # (N, 3)
     radius_m: np.ndarray         # (N,)
+    occluders: object = None     # FeatureOccluders
+
+
+@dc.dataclass
+class FeatureOccluders:
+    """The shapes that can hide a known point from a projected camera: the models' other visual
+    boxes, cylinders and spheres (``vfdrake.vision.projected_features.Occluders`` once posed)."""
+    body_indices: np.ndarray     # (M,) int
+    X_BS: np.ndarray             # (M, 4, 4) shape frame in its body
+    kind: np.ndarray             # (M,) BOX, CYLINDER or SPHERE
+    size: np.ndarray             # (M, 3) half extents / (radius, radius, half length) / (radius, 0, 0), m
 
 
 def known_feature_points(plant, scene_graph):
-    """The :class:`KnownFeaturePoints` of a finalized plant (its visual dots, markers and tip)."""
-    from pydrake.geometry import Cylinder as CylinderShape, Sphere
+    """The :class:`KnownFeaturePoints` of a finalized plant (its visual dots, markers and tip) and
+    the :class:`FeatureOccluders` (every other visual box, cylinder and sphere)."""
+    from pydrake.geometry import Box, Cylinder as CylinderShape, Sphere
     inspector = scene_graph.model_inspector()
     names, bodies, points, normals, radii = [], [], [], [], []
+    occluder_bodies, X_BS, kinds, sizes = [], [], [], []
     for index in range(plant.num_bodies()):
         body = plant.get_body(BodyIndex(index))
         for geometry in plant.GetVisualGeometriesForBody(body):
             name = inspector.GetName(geometry).split("::")[-1]
             sign = next((v for k, v in KNOWN_FEATURE_PREFIXES.items() if name.startswith(k)), None)
             shape = inspector.GetShape(geometry)
-            if sign is None or not isinstance(shape, (CylinderShape, Sphere)):
-                continue
             X_BG = inspector.GetPoseInFrame(geometry)
+            if sign is None:
+                if isinstance(shape, Box):
+                    kind, size = BOX, 0.5 * np.array([shape.width(), shape.depth(), shape.height()])
+                elif isinstance(shape, CylinderShape):
+                    kind, size = CYLINDER, np.array([shape.radius(), shape.radius(), 0.5 * shape.length()])
+                elif isinstance(shape, Sphere):
+                    kind, size = SPHERE, np.array([shape.radius(), 0.0, 0.0])
+                else:
+                    continue                     # meshes and other shapes hide nothing (not modelled)
+                occluder_bodies.append(int(body.index()))
+                X_BS.append(X_BG.GetAsMatrix4())
+                kinds.append(kind)
+                sizes.append(size)
+                continue
+            if not isinstance(shape, (CylinderShape, Sphere)):
+                continue
             names.append(name)
             bodies.append(int(body.index()))
             points.append(X_BG.translation())
@@ -752,7 +780,10 @@ def known_feature_points(plant, scene_graph):
     if not names:
         raise ScenarioError("projected features: the models have no known dots (visual geometries named "
                             + ", ".join(KNOWN_FEATURE_PREFIXES) + ")")
-    return KnownFeaturePoints(names, np.array(bodies, int), np.array(points), np.array(normals), np.array(radii))
+    occluders = FeatureOccluders(np.array(occluder_bodies, int), np.array(X_BS).reshape(-1, 4, 4),
+                                 np.array(kinds, int), np.array(sizes).reshape(-1, 3))
+    return KnownFeaturePoints(names, np.array(bodies, int), np.array(points), np.array(normals), np.array(radii),
+                              occluders)
 
 
 def tool_kinematics():

@@ -19,7 +19,7 @@ from ..camera import has_distortion
 from ..sensor_models import ForceTorqueSensorModel
 from ..vision.image_noise import add_image_noise
 from ..vision.lens import apply_lens, lens_remap
-from ..vision.projected_features import noisy_measurement, project_features
+from ..vision.projected_features import Occluders, noisy_measurement, project_features
 
 __all__ = ["CameraCapture", "ProjectedFeatureCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
 
@@ -343,6 +343,10 @@ class ProjectedFeatureCapture(_FrameCapture):
         Centroid noise per axis, px.
     edge_margin_px, max_view_angle_deg : float
         Visibility test (:func:`vfdrake.vision.projected_features.project_features`).
+    occluders : optional
+        Shapes that hide a point whose line of sight they cut, attached to bodies: an object with
+        ``body_indices`` (M,), ``X_BS`` (M, 4, 4), ``kind`` (M,) and ``size`` (M, 3)
+        (:class:`vfdrake.station.FeatureOccluders`); None: no occlusion.
 
     Ports
     -----
@@ -355,7 +359,7 @@ class ProjectedFeatureCapture(_FrameCapture):
     def __init__(self, body_poses_model, body_indices, p_BF, n_BF, radius_m, *, K, X_WC, distortion, image_size,
                  period, offset, seed=0, camera_index=0, faults=None, latency=0.0, capture_jitter_s=0.0,
                  jitter_resolution_s=1e-3, frame_period=None, frame_offset=None, reader_period=None,
-                 centroid_sigma_px=0.0, edge_margin_px=2.0, max_view_angle_deg=75.0):
+                 centroid_sigma_px=0.0, edge_margin_px=2.0, max_view_angle_deg=75.0, occluders=None):
         super().__init__()
         self._init_schedule("ProjectedFeatureCapture", period, offset, seed, camera_index, faults, latency,
                             capture_jitter_s, jitter_resolution_s, frame_period, frame_offset, reader_period)
@@ -374,6 +378,10 @@ class ProjectedFeatureCapture(_FrameCapture):
             raise ValueError(f"ProjectedFeatureCapture: centroid_sigma_px must be >= 0 px, got {centroid_sigma_px}")
         self._sigma = float(centroid_sigma_px)
         self._margin, self._max_angle = float(edge_margin_px), float(max_view_angle_deg)
+        self._occluders = occluders if occluders is not None and len(occluders.kind) else None
+        self._unique_bodies = sorted(set(self._bodies.tolist()))
+        self._occluder_bodies = [] if self._occluders is None else sorted(set(np.asarray(
+            self._occluders.body_indices, int).tolist()))
         self.DeclareAbstractInputPort("body_poses", body_poses_model)
         self.DeclareVectorOutputPort("features", 3 * n, self._output_features, prerequisites_of_calc=self._frame_tickets())
         self._declare_capture_time_output()
@@ -386,12 +394,17 @@ class ProjectedFeatureCapture(_FrameCapture):
     def project(self, body_poses, frame):
         """The measurement (N, 3) of frame ``frame`` for the given body poses (a sequence of
         RigidTransform, indexed by body index)."""
-        R = np.array([body_poses[int(b)].rotation().matrix() for b in self._bodies])
-        t = np.array([body_poses[int(b)].translation() for b in self._bodies])
-        p_W = np.einsum("nij,nj->ni", R, self._p_BF) + t
-        n_W = np.einsum("nij,nj->ni", R, self._n_BF)
+        X_WB = {b: body_poses[b].GetAsMatrix4() for b in self._unique_bodies}      # each body once
+        X = np.array([X_WB[b] for b in self._bodies.tolist()])
+        p_W = np.einsum("nij,nj->ni", X[:, :3, :3], self._p_BF) + X[:, :3, 3]
+        n_W = np.einsum("nij,nj->ni", X[:, :3, :3], self._n_BF)
+        occluders = None
+        if self._occluders is not None:
+            o = self._occluders
+            X_WB.update({b: body_poses[b].GetAsMatrix4() for b in self._occluder_bodies if b not in X_WB})
+            occluders = Occluders(np.array([X_WB[b] for b in o.body_indices.tolist()]) @ o.X_BS, o.kind, o.size)
         uv, radius_px, _ = project_features(self._K, self._dist, self._X_WC, p_W, n_W, self._radius, self._size,
-                                            self._margin, self._max_angle)
+                                            self._margin, self._max_angle, occluders)
         rng = np.random.default_rng([self._seed, self._camera_index, int(frame), 4])
         return noisy_measurement(uv, radius_px, self._sigma, rng)
 

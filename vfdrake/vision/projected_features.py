@@ -16,9 +16,11 @@ tracker's windowed extraction on such a measurement; :func:`blobs_from_points` t
 Visibility (:func:`project_features`): a point is visible when it is in front of the camera
 (depth above the renderer's near clipping plane), faces the camera (a dot's outward normal within
 ``max_view_angle_deg`` of the line of sight; a sphere always faces it) and its whole disk lies
-inside the image with ``edge_margin_px`` to spare (a dot cut by the border is no dot). Occlusion
-by other bodies is NOT modelled (no ray cast against the scene's geometry): a dot behind the arm
-stays visible.
+inside the image with ``edge_margin_px`` to spare (a dot cut by the border is no dot), and is not
+occluded: its line of sight to the camera centre does not pass through any of the scene's
+primitive shapes (:func:`occluded`: boxes, cylinders and spheres, the models' visual geometry).
+A dot whose centre is in sight counts as wholly visible (a partly hidden dot, whose rendered
+centroid would be biased or rejected, is not modelled).
 """
 from __future__ import annotations
 
@@ -30,19 +32,24 @@ from ..camera import project_points
 from .detection import Blobs
 from .dots import REASON_BAD_PREDICTION, REASON_OK
 
-__all__ = ["project_features", "noisy_measurement", "points_in_windows", "blobs_from_points", "WindowPoints",
+__all__ = ["project_features", "occluded", "Occluders", "OCCLUSION_START_M", "noisy_measurement", "points_in_windows", "blobs_from_points", "WindowPoints",
            "POINT_REASON_OK", "POINT_REASON_NONE_IN_WINDOW", "POINT_REASON_BAD_PREDICTION",
            "NEAR_CLIP_M"]
 
 #: Depth below which a point is not imaged, m (the rendering cameras' near clipping plane).
 NEAR_CLIP_M = 0.05
 
+#: The line of sight is tested from this far off the dot toward the camera, m (the dot's own
+#: carrier, whose surface it lies on, does not hide it).
+OCCLUSION_START_M = 0.002
+
 POINT_REASON_OK = REASON_OK
 POINT_REASON_NONE_IN_WINDOW = "no projected dot in the search window"
 POINT_REASON_BAD_PREDICTION = REASON_BAD_PREDICTION
 
 
-def project_features(K, dist, X_WC, p_W, n_W, radius_m, image_size, edge_margin_px=2.0, max_view_angle_deg=75.0):
+def project_features(K, dist, X_WC, p_W, n_W, radius_m, image_size, edge_margin_px=2.0, max_view_angle_deg=75.0,
+                     occluders=None):
     """Image positions and visibility of known points through a camera model.
 
     Parameters
@@ -65,6 +72,8 @@ def project_features(K, dist, X_WC, p_W, n_W, radius_m, image_size, edge_margin_
         Free pixels required between the dot's image disk and the image border.
     max_view_angle_deg : float
         Largest angle between a dot's normal and the direction to the camera.
+    occluders : Occluders, optional
+        Shapes that hide a dot whose line of sight they cut (:func:`occluded`); None: no occlusion.
 
     Returns
     -------
@@ -90,8 +99,97 @@ def project_features(K, dist, X_WC, p_W, n_W, radius_m, image_size, edge_margin_
     inside = ((uv[:, 0] >= edge) & (uv[:, 0] <= width - 1 - edge) & (uv[:, 1] >= edge)
               & (uv[:, 1] <= height - 1 - edge))
     visible = (Z > NEAR_CLIP_M) & facing & inside & np.isfinite(uv).all(axis=1)
+    if occluders is not None and visible.any():
+        visible[visible] = ~occluded(p_W[visible], X_WC[:3, 3], occluders)
     uv = np.where(visible[:, None], uv, np.nan)
     return uv, np.where(visible, radius_px, np.nan), visible
+
+
+class Occluders(NamedTuple):
+    """Primitive shapes that can hide a dot, in the world: M shapes.
+
+    Attributes
+    ----------
+    X_WS : numpy.ndarray, shape (M, 4, 4)
+        Shape frames in the world (a box centred at its frame, a cylinder along its z axis).
+    kind : numpy.ndarray of int, shape (M,)
+        0 box, 1 cylinder, 2 sphere.
+    size : numpy.ndarray, shape (M, 3)
+        Box: half extents (x, y, z); cylinder: (radius, radius, half length); sphere: (radius, 0, 0), m.
+    """
+    X_WS: np.ndarray
+    kind: np.ndarray
+    size: np.ndarray
+
+
+BOX, CYLINDER, SPHERE = 0, 1, 2
+
+
+def _interval_in(lo, hi, a, b):
+    """Per pair, whether [max(lo, a), min(hi, b)] is non-empty."""
+    return np.maximum(lo, a) <= np.minimum(hi, b)
+
+
+def occluded(p_W, camera_W, occluders, start_m=OCCLUSION_START_M):
+    """Whether each point's line of sight to the camera centre passes through an occluder.
+
+    Parameters
+    ----------
+    p_W : array_like, shape (N, 3)
+        Points, world, m.
+    camera_W : array_like, shape (3,)
+        Camera centre, world, m.
+    occluders : Occluders
+    start_m : float
+        The segment starts this far from the point toward the camera.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (N,)
+    """
+    p_W = np.atleast_2d(np.asarray(p_W, dtype=float))
+    blocked = np.zeros(len(p_W), dtype=bool)
+    if occluders is None or not len(occluders.kind) or not len(p_W):
+        return blocked
+    d_W = np.asarray(camera_W, dtype=float)[None, :] - p_W                  # (N, 3), lambda in [0, 1]
+    length = np.linalg.norm(d_W, axis=1)
+    lam0 = np.minimum(start_m / np.maximum(length, 1e-12), 1.0)              # (N,)
+    R = occluders.X_WS[:, :3, :3]
+    t = occluders.X_WS[:, :3, 3]
+    # Segment in each shape's frame: o + lambda d, (N, M, 3).
+    o = np.einsum("mji,nmj->nmi", R, p_W[:, None, :] - t[None, :, :])
+    d = np.einsum("mji,nj->nmi", R, d_W)
+    lo = np.broadcast_to(lam0[:, None], o.shape[:2])
+    hi = np.ones(o.shape[:2])
+    size = occluders.size[None, :, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # Box: slab test on the three axes.
+        inv = 1.0 / d
+        t1, t2 = (-size - o) * inv, (size - o) * inv
+        near = np.where(d == 0.0, np.where(np.abs(o) <= size, -np.inf, np.inf), np.minimum(t1, t2))
+        far = np.where(d == 0.0, np.where(np.abs(o) <= size, np.inf, -np.inf), np.maximum(t1, t2))
+        box = _interval_in(lo, hi, near.max(axis=2), far.min(axis=2))
+        # Cylinder: the disk's quadratic in x, y and the slab in z.
+        a = d[..., 0] ** 2 + d[..., 1] ** 2
+        b = 2.0 * (o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1])
+        c = o[..., 0] ** 2 + o[..., 1] ** 2 - size[..., 0] ** 2
+        disc = b * b - 4.0 * a * c
+        root = np.sqrt(np.maximum(disc, 0.0))
+        r_in = np.where(a > 0, (-b - root) / (2.0 * a), np.where(c <= 0, -np.inf, np.inf))
+        r_out = np.where(a > 0, (-b + root) / (2.0 * a), np.where(c <= 0, np.inf, -np.inf))
+        radial = (disc >= 0) | (a == 0)
+        z_near, z_far = near[..., 2], far[..., 2]
+        cylinder = radial & _interval_in(lo, hi, np.maximum(r_in, z_near), np.minimum(r_out, z_far))
+        # Sphere.
+        a_s = np.sum(d * d, axis=2)
+        b_s = 2.0 * np.sum(o * d, axis=2)
+        c_s = np.sum(o * o, axis=2) - size[..., 0] ** 2
+        disc_s = b_s * b_s - 4.0 * a_s * c_s
+        root_s = np.sqrt(np.maximum(disc_s, 0.0))
+        sphere = (disc_s >= 0) & _interval_in(lo, hi, (-b_s - root_s) / (2.0 * a_s), (-b_s + root_s) / (2.0 * a_s))
+    kind = occluders.kind[None, :]
+    hit = np.where(kind == BOX, box, np.where(kind == CYLINDER, cylinder, sphere))
+    return hit.any(axis=1)
 
 
 def noisy_measurement(uv, radius_px, sigma_px, rng):
