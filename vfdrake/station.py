@@ -12,7 +12,10 @@ Outputs
     ``joint_position_measured`` (6, rad), ``joint_velocity_measured`` (6, rad/s),
     ``gripper_width_measured`` (1, m, distance between the pads),
     ``camera1_image``, ``camera2_image`` (ImageGrey8U, noisy, captured at the camera's frame
-    rate with its own offset) and ``camera1_capture_time``, ``camera2_capture_time`` (s),
+    rate with its own offset) and ``camera1_capture_time``, ``camera2_capture_time`` (s); with
+    ``image.features: projected`` no image but ``camera1_features``, ``camera2_features`` (3 N:
+    ``[u, v, radius]`` px of the N known dots, :class:`KnownFeaturePoints`, projected through the
+    camera's true model with centroid noise, NaN where not visible; ``Station.features`` says which),
     ``ft_wrench`` (6: [Fx Fy Fz Mx My Mz] in the sensor frame S, N and N m; the wrench the
     environment exerts on the tool, after the tare),
 Ground truth (evaluation only, never for control)
@@ -463,7 +466,9 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     ----------
     scenario : Scenario
     cameras : bool
-        Add the two RgbdSensor cameras (rendering on demand at their frame rates).
+        Add the two cameras: RgbdSensors rendering on demand at their frame rates, or with
+        ``scenario.image.features == "projected"`` a :class:`ProjectedFeatureCapture` each (no
+        rendering, no render SceneGraph).
     meshcat : pydrake.geometry.Meshcat, optional
         If given, a MeshcatVisualizer (illustration role, 30 Hz) is added; its handle is
         stored as ``station.visualizer``.

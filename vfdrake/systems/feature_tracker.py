@@ -8,6 +8,10 @@ velocity. Bad images, NaN predictions, missing dots and gated measurements never
 feature is reported invalid (``feature_valid`` = 0) and :meth:`FeatureTracker.feature_reasons`
 says why.
 
+With projected cameras (``measurement="points"``, ``scenario.image.features: projected``) the
+inputs are the cameras' projected dot centroids instead of images and the windowed extraction is
+the nearest projected dot inside the window; the Kalman tracking is the same.
+
 Vector layout of every per-feature port: camera-major, ``[cam1 f1, cam1 f2, ..., cam2 f1, ...]``,
 with (u, v) pairs for the 2-per-feature ports.
 

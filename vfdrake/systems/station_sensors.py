@@ -1,8 +1,8 @@
-"""Sensor LeafSystems of the station: camera capture, force/torque sensor, contact truth; and
-the pen-slip fault force.
+"""Sensor LeafSystems of the station: camera capture (rendered images, or the known dots
+projected without rendering), force/torque sensor, contact truth; and the pen-slip fault force.
 
-Each is a thin wrapper: the math is in :mod:`vfdrake.sensor_models`, :mod:`vfdrake.vision.lens`
-and :mod:`vfdrake.vision.image_noise`. They run at sensor rates (30 Hz cameras, the F/T sample
+Each is a thin wrapper: the math is in :mod:`vfdrake.sensor_models`, :mod:`vfdrake.vision.lens`,
+:mod:`vfdrake.vision.image_noise` and :mod:`vfdrake.vision.projected_features`. They run at sensor rates (30 Hz cameras, the F/T sample
 rate), never at the 1 kHz plant rate.
 """
 from __future__ import annotations
