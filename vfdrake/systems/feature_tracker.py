@@ -324,10 +324,10 @@ class FeatureTracker(LeafSystem):
                     continue
                 last_capture[camera] = capture_time
             if self._measurement == "image":
-                gray, problem = self._gray(context, camera)
+                frame, problem = self._gray(context, camera)
             else:
-                gray, problem = self._points(context, camera)
-            if gray is None:
+                frame, problem = self._points(context, camera)
+            if frame is None:
                 dot_reason[rows] = _ALL_DOT_REASONS.index(problem)
                 continue
             windows = np.where(active[rows, None], prediction[rows], np.nan)
@@ -335,11 +335,11 @@ class FeatureTracker(LeafSystem):
             if lens is not None:
                 windows = distort_pixels(*lens, windows)          # the prediction in the raw image
             if self._measurement == "image":
-                result = extract_dots(gray, windows, self._window, self._threshold, self._weighting,
+                result = extract_dots(frame, windows, self._window, self._threshold, self._weighting,
                                       expected_shape=(self._image_size[1], self._image_size[0]),
                                       border_retry_window=self._retry)
             else:
-                result = points_in_windows(gray, windows, self._window)
+                result = points_in_windows(frame, windows, self._window)
             measured[rows] = result.uv if lens is None else undistort_pixels(*lens, result.uv)
             measured_valid[rows] = result.valid
             dot_reason[rows] = [_ALL_DOT_REASONS.index(r) for r in result.reasons]
