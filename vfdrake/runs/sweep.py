@@ -189,7 +189,7 @@ METRIC_COLUMNS = [
     "line_deviation_max_mm", "line_deviation_rms_mm", "dot_error_max_mm", "plane_slope_error_deg",
     "plane_offset_error_mm", "plane_converged_s", "ink_points",
     # the one simulation (grasp and draw together; the drawing alone in quick mode)
-    "sim_seconds", "simulation_wall_seconds", "realtime_factor",
+    "sim_seconds", "simulation_wall_seconds", "realtime_factor", "rendering",
     "grasp_detection_problems", "draw_detection_problems", "blas_threads",
 ]
 
@@ -899,7 +899,7 @@ def summarize(rows, ranges=None, info=None):
     stats = {}
     for key in ["force_max_N", "wall_seconds"] + METRIC_COLUMNS:
         values = _finite(r.get(key) for r in rows)
-        if values and key not in ("blas_threads",):
+        if values and key not in ("blas_threads", "rendering"):
             a = np.asarray(values)
             stats[key] = {"count": len(values), "p5": float(np.percentile(a, 5)), "p50": float(np.percentile(a, 50)),
                           "p95": float(np.percentile(a, 95)), "max": float(a.max())}
