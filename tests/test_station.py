@@ -523,3 +523,29 @@ def test_station_delays_camera2_by_the_fault_while_rendering_only_the_frames_a_1
     assert np.all((ages[:, 1] >= delay - 1e-5) & (ages[:, 1] <= delay + 1 / 30 + 1e-5)), ages[:, 1]
     image = np.asarray(station.diagram.GetOutputPort("camera2_image").Eval(context).data)
     assert image.std() > 5, "camera 2 delivers rendered frames, not the blank start image"
+
+
+def test_projected_features_are_where_the_rendered_images_show_the_dots(rendered):
+    """``image.features: projected``: no rendering, and every dot of the rendered images (gripper,
+    pen, board) is a visible projected point within 1 px of its blob, through the same lens."""
+    from vfdrake.scenario import with_features
+    station_r, _, images = rendered
+    station, simulator, context = station_at_rest(with_features(load_scenario(), "projected"))
+    simulator.AdvanceTo(0.05)
+    names = [station.diagram.get_output_port(i).get_name() for i in range(station.diagram.num_output_ports())]
+    assert "camera1_features" in names and not any(n.startswith(("camera1_image", "truth_camera")) for n in names)
+    known = station.known_features
+    groups = {"gripper_dot_": 4, "pen_dot_": 5, "board_dot_": 4}
+    for prefix, count in groups.items():
+        assert sum(n.startswith(prefix) for n in known.names) == count, f"known {prefix}* dots: {known.names}"
+    for k, image in enumerate(images):
+        measured = station.diagram.GetOutputPort(f"camera{k + 1}_features").Eval(context).reshape(-1, 3)
+        _, _, stats, centroids = cv2.connectedComponentsWithStats((image < 60).astype(np.uint8), connectivity=4)
+        centroids = centroids[1:][stats[1:, cv2.CC_STAT_AREA] >= 9]
+        for name, (u, v, radius) in zip(known.names, measured):
+            if not name.startswith(tuple(groups)):
+                continue
+            assert np.isfinite(u), f"camera{k + 1}: {name} is visible in the render but not projected"
+            d = np.min(np.linalg.norm(centroids - [u, v], axis=1))
+            assert d < 1.0, f"camera{k + 1}: {name} projected {d:.2f} px from its rendered blob"
+            assert 3.0 < radius < 5.0, f"camera{k + 1}: {name} radius {radius:.2f} px"

@@ -72,8 +72,10 @@ from .systems.render_scene import add_render_scene_graph
 from .systems.station_sensors import (CameraCapture, ForceTorqueSensor, PenSlipForce, ProjectedFeatureCapture,
                                       TipContactForce)
 
-__all__ = ["Station", "build_station", "KnownFeaturePoints", "FeatureOccluders", "known_feature_points", "KNOWN_FEATURE_PREFIXES", "tool_kinematics", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
-           "add_joint_trajectory_source", "start_simulation", "used_frame_schedule", "ARM_JOINTS"]
+__all__ = ["Station", "build_station", "KnownFeaturePoints", "FeatureOccluders", "known_feature_points",
+           "KNOWN_FEATURE_PREFIXES", "tool_kinematics", "workspace_points", "identify_servo_time_constant",
+           "pen_table_pose", "add_joint_trajectory_source", "start_simulation", "used_frame_schedule",
+           "ARM_JOINTS"]
 
 ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 
