@@ -368,7 +368,7 @@ def run_simulated_calibration(scenario=None, *, poses=8, sigma_px=0.0, out="out/
     metrics = {} if metrics is None else metrics
     out = Path(out or "out/calibrate")
     out.mkdir(parents=True, exist_ok=True)
-    scenario = calibration_scenario(_scenario(scenario))
+    scenario = with_features(calibration_scenario(_scenario(scenario)), "rendered")     # its images are rendered
     save_scenario(scenario, out / "scenario.yaml")
     if distortion == "auto":
         from ..camera import has_distortion
