@@ -20,6 +20,7 @@ def test_the_default_scenario_has_every_imperfection_the_ablations_remove(defaul
     assert default.control.pen_stiffness_N_per_m != default.pen.tip_stiffness_N_per_m
     assert all(c.distortion for c in default.cameras) and default.image.full_well_electrons > 0
     assert not default.force_sensor.average_samples and default.pen.grasp_offset_m
+    assert default.whiteboard.tilt_stiffness_Nm_per_rad > 0
 
 
 def test_each_removal_changes_only_its_own_group(default):
@@ -40,12 +41,14 @@ def test_each_removal_changes_only_its_own_group(default):
     assert ft.force_sensor.average_samples and not ft.force_sensor.synchronized
     grasp = without_imperfection(default, "grasp offset")
     assert not grasp.pen.grasp_offset_m and grasp.pen.grasp_offset_deg == 0.0
+    board = without_imperfection(default, "board flexibility")
+    assert board.whiteboard.tilt_stiffness_Nm_per_rad == 0.0 and board.whiteboard.dots == default.whiteboard.dots
     for name in CONTROLLER_ABLATIONS:
         assert without_imperfection(default, name) is default
     with pytest.raises(KeyError, match="unknown imperfection 'gravity'.*kinematics"):
         without_imperfection(default, "gravity")
     assert set(IMPERFECTION_GROUPS) == {"servo", "kinematics", "pen stiffness", "lens", "image sensor", "F/T read",
-                                        "grasp offset"}
+                                        "grasp offset", "board flexibility"}
 
 
 def test_the_lens_and_calibration_ablations_change_the_controllers_calibration():
@@ -108,3 +111,27 @@ def test_a_figure_below_the_thesis_is_explained_by_the_run_that_adds_the_thesis_
     # A run that moves it only a little toward the thesis does not explain it.
     rows = explain_differences(FIGURES[1:2], {"b": 0.1}, {"thesis end-point error": {"b": 0.2}})
     assert not rows[0]["explained"] and "not from an imperfection we model" in rows[0]["text"]
+
+
+def test_a_single_run_beyond_2x_is_weighed_against_its_noise_draws():
+    # This run 0.1 against the thesis's 1.0 (10x below); the same lab with other noise seeds
+    # gives 0.5, 0.6, 0.7: the median with this run, 0.55, is within 2x -> the draw explains it.
+    rows = explain_differences(FIGURES[1:2], {"b": 0.1}, {"servo": {"b": 0.09}}, spread={"b": [0.5, 0.6, 0.7]})
+    b = rows[0]
+    assert b["explained"] and b["cause"] == "noise draw" and b["without"] == 0.55, b
+    assert "median 0.55" in b["text"] and "within 2x" in b["text"], b["text"]
+    # Draws that stay far below the thesis leave it unexplained and are quoted.
+    rows = explain_differences(FIGURES[1:2], {"b": 0.1}, {"servo": {"b": 0.09}}, spread={"b": [0.12, 0.2]})
+    assert not rows[0]["explained"] and "0.1 to 0.2, median 0.12" in rows[0]["text"], rows[0]["text"]
+    # A figure within 2x is left alone.
+    rows = explain_differences(FIGURES[1:2], {"b": 0.8}, {}, spread={"b": [0.01]})
+    assert not rows[0]["differs"] and rows[0]["text"] == "within 2x of the thesis"
+
+
+def test_mean_of_draws_averages_sizes_and_needs_every_draw_to_succeed():
+    from vfdrake.runs.ablation import mean_of_draws
+    draws = [{"x": 1.0, "y": -3.0, "grasp_success": True, "grasp_phase": "done"},
+             {"x": 3.0, "y": 1.0, "grasp_success": False, "grasp_phase": "failed"}]
+    out = mean_of_draws(draws, ["x", "y", "grasp_success", "grasp_phase"])
+    assert out["x"] == 2.0 and out["y"] == 2.0 and out["x_draws"] == [1.0, 3.0], out
+    assert out["grasp_success"] is False and out["grasp_phase"] == "done"

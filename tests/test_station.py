@@ -549,3 +549,97 @@ def test_projected_features_are_where_the_rendered_images_show_the_dots(rendered
             d = np.min(np.linalg.norm(centroids - [u, v], axis=1))
             assert d < 1.0, f"camera{k + 1}: {name} projected {d:.2f} px from its rendered blob"
             assert 3.0 < radius < 5.0, f"camera{k + 1}: {name} radius {radius:.2f} px"
+
+
+def test_the_flexible_board_rests_in_its_plane_and_tilts_about_its_stand_as_F_r2_over_k():
+    """Thesis 3.4's flexible board: under gravity alone the board rests in the scenario's plane
+    (the stand's springs are preloaded by its weight); a 2 N push into the surface at r from the
+    stand lowers that point by F r^2 / k (both tilt axes have stiffness k)."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.multibody.math import SpatialForce
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlant, ExternallyAppliedSpatialForce, MultibodyPlantConfig
+    from pydrake.multibody.tree import PdControllerGains
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantValueSource
+
+    from vfdrake.scenario import WhiteboardConfig, plane_pose, resolve_model_path
+    from vfdrake.station import _mount_board
+
+    k = 300.0
+    wb = WhiteboardConfig(tilt_stiffness_Nm_per_rad=k, support_xy=[-0.15, 0.0])
+    X_WBoard = plane_pose(wb.p1, wb.p2, wb.p4, wb.center_xy, wb.yaw_deg)
+    p_BoardQ = np.array([0.09, 0.06, 0.0])
+    deflections = []
+    for push_N in (0.0, 2.0):
+        builder = DiagramBuilder()
+        plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=1e-3, discrete_contact_approximation="lagged"),
+                                     builder)
+        board, = Parser(plant).AddModels(str(resolve_model_path(wb.model)))
+        _mount_board(plant, board, wb, X_WBoard)
+        plant.GetJointActuatorByName("board_shift", board).set_controller_gains(PdControllerGains(p=1e7, d=2e4))
+        plant.Finalize()
+        surface = plant.GetBodyByName("board_surface", board)
+        push = ExternallyAppliedSpatialForce()
+        push.body_index, push.p_BoBq_B = surface.index(), p_BoardQ
+        push.F_Bq_W = SpatialForce(np.zeros(3), -push_N * X_WBoard[:3, 2])
+        source = builder.AddSystem(ConstantValueSource(AbstractValue.Make([push])))
+        builder.Connect(source.get_output_port(), plant.get_applied_spatial_force_input_port())
+        diagram = builder.Build()
+        context = diagram.CreateDefaultContext()
+        plant_context = plant.GetMyContextFromRoot(context)
+        plant.get_desired_state_input_port(board).FixValue(plant_context, np.zeros(2))
+        Simulator(diagram, context).AdvanceTo(3.0)
+        X_WS = surface.EvalPoseInWorld(plant_context).GetAsMatrix4()
+        p_WQ = X_WS[:3, :3] @ p_BoardQ + X_WS[:3, 3]
+        p_WQ_rest = X_WBoard[:3, :3] @ p_BoardQ + X_WBoard[:3, 3]
+        deflections.append(float((p_WQ_rest - p_WQ) @ X_WBoard[:3, 2]))
+    r2 = (p_BoardQ[0] - wb.support_xy[0]) ** 2 + (p_BoardQ[1] - wb.support_xy[1]) ** 2
+    assert abs(deflections[0]) < 2e-6, f"the board sags {deflections[0] * 1e3:.3f} mm under its own weight"
+    expected = 2.0 * r2 / k
+    assert deflections[1] == pytest.approx(expected, rel=0.02), \
+        f"2 N at {np.sqrt(r2):.3f} m from the stand: {deflections[1] * 1e3:.3f} mm, F r^2/k = {expected * 1e3:.3f} mm"
+
+
+def windowed_and_full_frames(s, windows, t=0.05):
+    """Images and rendered boxes at ``t`` of two stations at rest: one whose cameras render the
+    fixed ``windows`` (per camera [u_min, v_min, u_max, v_max]), one rendering full frames."""
+    frames = []
+    for request in (windows, None):
+        station, simulator, context = station_at_rest(s)
+        for i, window in enumerate(windows, start=1):
+            port = station.diagram.GetInputPort(f"camera{i}_render_window")
+            port.FixValue(context, np.concatenate([[1.0], window]) if request is not None else np.zeros(5))
+        simulator.AdvanceTo(t)
+        frames.append([(np.asarray(station.diagram.GetOutputPort(f"camera{i}_image").Eval(context).data)[:, :, 0].copy(),
+                        station.diagram.GetOutputPort(f"camera{i}_rendered_window").Eval(context).astype(int))
+                       for i in (1, 2)])
+    return station, frames
+
+
+@pytest.mark.parametrize("blur_sigma_px", [0.0, 1.0])
+def test_a_windowed_frame_equals_the_full_frame_inside_its_window_and_is_white_outside(blur_sigma_px):
+    s = load_scenario()         # a lens, shot, read and additive noise, capture jitter
+    s = dc.replace(s, image=dc.replace(s.image, blur_sigma_px=blur_sigma_px))
+    station, simulator, context = station_at_rest(s)
+    points = feature_points_W(station, context)["gripper"]
+    windows = []
+    for K, X_WC, dist in zip(station.camera_K, station.camera_poses, [c.distortion for c in s.cameras]):
+        uv = project_points(K, X_WC, points, dist)
+        windows.append(np.concatenate([uv.min(axis=0) - 18.0, uv.max(axis=0) + 18.0]))
+    station, (windowed, full) = windowed_and_full_frames(s, windows)
+    for camera, ((image_w, box_w), (image_f, box_f), window) in enumerate(zip(windowed, full, windows), start=1):
+        u0, v0, u1, v1 = box_w
+        assert list(box_f) == [0, 0, 320, 240], f"camera{camera}: a full frame reports the whole image"
+        assert u0 <= window[0] and v0 <= window[1] and u1 > window[2] and v1 > window[3], \
+            f"camera{camera}: the rendered box {box_w} does not contain the requested window {window}"
+        assert (u1 - u0) * (v1 - v0) < 0.3 * 320 * 240, f"camera{camera}: window {box_w} is not small"
+        inside = np.abs(image_w[v0:v1, u0:u1].astype(int) - image_f[v0:v1, u0:u1])
+        assert inside.max() <= 1, f"camera{camera}: windowed and full frames differ by up to {inside.max()} " \
+                                  f"gray levels inside the window ({np.count_nonzero(inside)} pixels)"
+        assert np.count_nonzero(inside) <= 5, f"camera{camera}: {np.count_nonzero(inside)} pixels differ"
+        outside = np.ones_like(image_w, bool)
+        outside[v0:v1, u0:u1] = False
+        assert np.all(image_w[outside] == 255), f"camera{camera}: the pixels outside the window are not white"
+        assert image_f[v0:v1, u0:u1].min() < 80, f"camera{camera}: the window shows no dark dot"

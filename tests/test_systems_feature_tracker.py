@@ -6,7 +6,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 
 from vfdrake.systems.feature_tracker import FeatureTracker
-from vfdrake.vision.dots import REASON_WRONG_SIZE, REASON_BAD_IMAGE
+from vfdrake.vision.dots import (REASON_BAD_IMAGE, REASON_TOUCHES_BORDER, REASON_WRONG_SIZE,
+                                 extract_dots_per_window)
 from vfdrake.vision.kalman import (TRACK_GATED, TRACK_LOST, TRACK_MEASURED, TRACK_MISSED,
                                    TRACK_REASONS, TRACK_UNINITIALIZED)
 
@@ -52,12 +53,12 @@ def test_port_names_and_sizes():
     system, _ = make()
     assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
         "camera1_image", "camera2_image", "predicted_image_velocity", "track_initialization",
-        "camera1_capture_time", "camera2_capture_time"]
+        "camera1_capture_time", "camera2_capture_time", "camera1_rendered_window", "camera2_rendered_window"]
     assert system.GetInputPort("predicted_image_velocity").size() == 16
     sizes = {system.get_output_port(i).get_name(): system.get_output_port(i).size()
              for i in range(system.num_output_ports())}
     assert sizes == {"feature_positions": 16, "feature_valid": 8, "feature_covariance": 16,
-                     "predicted_feature_positions": 16, "feature_status": 8}
+                     "predicted_feature_positions": 16, "feature_status": 8, "render_window_request": 10}
 
 
 def test_static_dots_are_measured_in_both_cameras():
@@ -72,6 +73,31 @@ def test_static_dots_are_measured_in_both_cameras():
     assert np.all(out["feature_status"] == TRACK_REASONS.index(TRACK_MEASURED))
     assert np.all((out["feature_covariance"] > 0) & (out["feature_covariance"] < 2.0))
     assert system.feature_reasons(context) == [TRACK_MEASURED] * 8
+
+
+def test_measurements_equal_the_per_window_reference_extraction():
+    # The tracker's batched extraction (all windows of a frame at once) measures what the
+    # per-window reference measures in the same windows: one dot cut by the image border, one
+    # missing, one whose window is cut by the dot (border retry), one plain.
+    start = np.array([[5.0, 100.0], [200.0, 200.0], [100.0, 106.0], [150.3, 60.2]])
+    system = FeatureTracker(4, H, initial_positions=np.stack([start, start]), num_cameras=2)
+    context = system.CreateDefaultContext()
+    gray = draw(np.array([[4.0, 100.0], [100.0, 110.0], [150.0, 60.0]]))
+    for port in ("camera1_image", "camera2_image"):
+        system.GetInputPort(port).FixValue(context, rgba(gray))
+    prediction = system.GetOutputPort("predicted_feature_positions").Eval(context).reshape(2, 4, 2)[0].copy()
+    Simulator(system, context).AdvanceTo(0.5 * H)
+    reference = extract_dots_per_window(cv2.cvtColor(rgba(gray).data, cv2.COLOR_RGBA2GRAY), prediction,
+                                        border_retry_window=31)
+    assert extract_dots_per_window(gray, prediction).reasons[2] == REASON_TOUCHES_BORDER, "no retry exercised"
+    out = outputs(system, context)
+    assert out["feature_valid"][:4].tolist() == reference.valid.astype(float).tolist() == [0, 0, 1, 1], \
+        system.feature_reasons(context)
+    measured = out["feature_positions"].reshape(2, 4, 2)[0]
+    assert np.abs(measured[reference.valid] - reference.uv[reference.valid]).max() < 1e-9
+    reasons = system.feature_reasons(context)[:4]
+    assert [reason in text or reason == "ok" for reason, text in zip(reference.reasons, reasons)] == [True] * 4, \
+        (reference.reasons, reasons)
 
 
 def run_motion(system, context, n_frames, hidden=(), velocity_input=True, speed=85.0):
@@ -235,6 +261,8 @@ def test_configuration_errors_raise_at_construction():
         FeatureTracker(4, H, image_type="bgr")
     with pytest.raises(ValueError, match="num_features"):
         FeatureTracker(0, H)
+    with pytest.raises(ValueError, match="render_lead_periods"):
+        FeatureTracker(4, H, render_lead_periods=-1.0)
 
 
 def test_with_a_lens_model_positions_are_undistorted_and_windows_sit_at_the_distorted_prediction():
@@ -308,3 +336,47 @@ def test_with_projected_points_the_tracker_follows_them_and_misses_the_hidden():
 def test_points_mode_needs_the_number_of_points():
     with pytest.raises(ValueError, match="num_points"):
         FeatureTracker(4, H, measurement="points")
+
+
+def test_points_mode_has_no_render_window_ports():
+    """Projected cameras render nothing: no rendered-window inputs, no render window request."""
+    tracker = FeatureTracker(4, H, measurement="points", num_points=6)
+    inputs = [tracker.get_input_port(i).get_name() for i in range(tracker.num_input_ports())]
+    outputs = [tracker.get_output_port(i).get_name() for i in range(tracker.num_output_ports())]
+    assert not any("rendered_window" in name for name in inputs), inputs
+    assert "render_window_request" not in outputs, outputs
+
+
+def test_the_render_window_request_covers_the_next_search_windows_and_is_off_without_tracks():
+    system, context = make()
+    system.GetInputPort("camera1_image").FixValue(context, rgba(draw(BASE)))
+    system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2)))
+    Simulator(system, context).AdvanceTo(3.5 * H)
+    request = system.GetOutputPort("render_window_request").Eval(context).reshape(2, 5)
+    predicted = system.GetOutputPort("predicted_feature_positions").Eval(context).reshape(2, 4, 2)
+    half = 31 // 2 + 1                                  # the border retry's window around the rounded prediction
+    for camera in range(2):
+        assert request[camera, 0] == 1.0
+        u_min, v_min, u_max, v_max = request[camera, 1:]
+        assert u_min <= predicted[camera, :, 0].min() - half and v_min <= predicted[camera, :, 1].min() - half
+        assert u_max >= predicted[camera, :, 0].max() + half and v_max >= predicted[camera, :, 1].max() + half
+        assert u_max - u_min < 41.5 + 2 * half + 20, f"camera {camera + 1}: the window {request[camera]} is tight"
+    idle, idle_context = make(initial=False)
+    np.testing.assert_array_equal(idle.GetOutputPort("render_window_request").Eval(idle_context), np.zeros(10))
+
+
+def test_a_windowed_frame_is_measured_inside_its_window_and_a_feature_outside_it_is_a_miss():
+    system, context = make()
+    gray = draw(BASE)
+    windowed = np.full_like(gray, 255)
+    box = (70, 70, 175, 125)                    # u0, v0, u1, v1: the top two dots' windows only
+    windowed[box[1]:box[3], box[0]:box[2]] = gray[box[1]:box[3], box[0]:box[2]]
+    system.GetInputPort("camera1_image").FixValue(context, rgba(windowed))
+    system.GetInputPort("camera1_rendered_window").FixValue(context, np.array(box, float))
+    system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2)))
+    Simulator(system, context).AdvanceTo(0.5 * H)
+    valid = system.GetOutputPort("feature_valid").Eval(context)
+    assert list(valid[:4]) == [1, 1, 0, 0], f"camera 1: the top dots are measured, the bottom ones missed: {valid}"
+    reasons = system.feature_reasons(context)
+    assert all("search window not rendered" in r for r in reasons[2:4]), reasons[2:4]
+    assert valid[4:].all(), "camera 2 (full frames) measures every dot"

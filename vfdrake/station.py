@@ -8,14 +8,22 @@ Inputs
     trajectory references of the IRB's cascaded joint servo (thesis Fig. 1.2, eq. 2.31).
     ``gripper_command`` (1): 0 = open, 1 = closed (position-controlled jaws squeeze the object).
     ``ft_tare_request`` (1, optional): > 0.5 at a sensor sample tares the F/T sensor.
+    ``camera1_render_window``, ``camera2_render_window`` (5, optional): ``[use_window, u_min,
+    v_min, u_max, v_max]`` px: while ``use_window`` > 0.5 the camera renders only that window
+    (``image.windowed_rendering``; :class:`vfdrake.systems.RenderWindowRequests` combines the
+    trackers' and detectors' requests); unconnected: full frames. Not with ``image.features:
+    projected`` (nothing is rendered).
 Outputs
     ``joint_position_measured`` (6, rad), ``joint_velocity_measured`` (6, rad/s),
     ``gripper_width_measured`` (1, m, distance between the pads),
     ``camera1_image``, ``camera2_image`` (ImageGrey8U, noisy, captured at the camera's frame
-    rate with its own offset) and ``camera1_capture_time``, ``camera2_capture_time`` (s); with
-    ``image.features: projected`` no image but ``camera1_features``, ``camera2_features`` (3 N:
-    ``[u, v, radius]`` px of the N known dots, :class:`KnownFeaturePoints`, projected through the
-    camera's true model with centroid noise, NaN where not visible; ``Station.features`` says which),
+    rate with its own offset) and ``camera1_capture_time``, ``camera2_capture_time`` (s),
+    ``camera1_rendered_window``, ``camera2_rendered_window`` (4, px: [u0, v0, u1, v1], exclusive
+    ends, the rendered pixels of the delivered frame; the rest is white, ``NOT_RENDERED_GRAY``);
+    with ``image.features: projected`` no image and no rendered window but ``camera1_features``,
+    ``camera2_features`` (3 N: ``[u, v, radius]`` px of the N known dots, :class:`KnownFeaturePoints`,
+    projected through the camera's true model with centroid noise, NaN where not visible;
+    ``Station.features`` says which),
     ``ft_wrench`` (6: [Fx Fy Fz Mx My Mz] in the sensor frame S, N and N m; the wrench the
     environment exerts on the tool, after the tare),
 Ground truth (evaluation only, never for control)
@@ -54,7 +62,8 @@ from pydrake.geometry import Role
 from pydrake.math import RigidTransform, RotationMatrix, RollPitchYaw
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import BodyIndex, PdControllerGains, PrismaticSpring, WeldJoint
+from pydrake.multibody.tree import (BodyIndex, FixedOffsetFrame, PdControllerGains, PrismaticSpring, RevoluteJoint,
+                                    RevoluteSpring, SpatialInertia, UnitInertia, WeldJoint)
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.symbolic import MakeVectorVariable, tanh as symbolic_tanh
 from pydrake.systems.primitives import (AffineSystem, Demultiplexer, DiscreteTimeDelay, LinearSystem, MatrixGain,
@@ -314,6 +323,42 @@ def _limited_servo_system(dt, T_v, K_p, q0, speed_limit, acceleration_limit):
     return diagram
 
 
+def _mount_board(plant, board, wb, X_WBoard):
+    """Weld the board to the world, or, with ``wb.tilt_stiffness_Nm_per_rad`` > 0, hang it on two
+    revolute joints about its in-plane axes through the support point ``wb.support_xy`` with a
+    :class:`RevoluteSpring` each (the thesis's flexible board, 3.4). The rest pose is the
+    scenario's plane either way; under the pen's force the board tilts about its support."""
+    mount = plant.GetFrameByName("board_mount", board)
+    if wb.tilt_stiffness_Nm_per_rad <= 0.0:
+        plant.WeldFrames(plant.world_frame(), mount, RigidTransform(X_WBoard))
+        return
+    X_BoardSupport = RigidTransform([wb.support_xy[0], wb.support_xy[1], 0.0])
+    support = plant.AddFrame(FixedOffsetFrame("board_support", plant.world_frame(),
+                                              RigidTransform(X_WBoard) @ X_BoardSupport, board))
+    # A light link between the two joints (its inertia is negligible beside the plate's).
+    link = plant.AddRigidBody("board_tilt_link", board, SpatialInertia(
+        0.01, np.zeros(3), UnitInertia.SolidSphere(0.01)))
+    damping = wb.tilt_damping_Nms_per_rad
+    tilt_x = plant.AddJoint(RevoluteJoint("board_tilt_x", support, link.body_frame(), [1.0, 0.0, 0.0], damping))
+    link_out = plant.AddFrame(FixedOffsetFrame("board_tilt_link_out", link.body_frame(), RigidTransform(), board))
+    mount_on_support = plant.AddFrame(FixedOffsetFrame("board_mount_at_support", mount, X_BoardSupport, board))
+    tilt_y = plant.AddJoint(RevoluteJoint("board_tilt_y", link_out, mount_on_support, [0.0, 1.0, 0.0], damping))
+    # The stand carries the board's weight at the rest pose: each spring's nominal angle is
+    # preloaded by the gravity torque about its axis there (small angles), so that the board
+    # rests in the scenario's plane and only the pen's force tilts it.
+    R_WBoard = np.asarray(X_WBoard)[:3, :3]
+    p_WSupport = (RigidTransform(X_WBoard) @ X_BoardSupport).translation()
+    torque_W = np.zeros(3)
+    for name in ("board_mount", "board_surface"):
+        body = plant.GetBodyByName(name, board)
+        p_WCom = RigidTransform(X_WBoard).multiply(np.asarray(body.default_com()).reshape(3))
+        weight_W = np.array([0.0, 0.0, -9.81 * body.default_mass()])
+        torque_W += np.cross(p_WCom - p_WSupport, weight_W)
+    for joint, axis in ((tilt_x, R_WBoard[:, 0]), (tilt_y, R_WBoard[:, 1])):
+        nominal = -float(torque_W @ axis) / wb.tilt_stiffness_Nm_per_rad
+        plant.AddForceElement(RevoluteSpring(joint, nominal, wb.tilt_stiffness_Nm_per_rad))
+
+
 def _offset_system(offset):
     """Stateless y = u + offset (C++ AffineSystem)."""
     offset = np.asarray(offset, float)
@@ -524,7 +569,7 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     wb = s.whiteboard
     X_WBoard = plane_pose(wb.p1, wb.p2, wb.p4, wb.center_xy, wb.yaw_deg)
     board_body = plant.GetBodyByName("board_surface", board)
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("board_mount", board), RigidTransform(X_WBoard))
+    _mount_board(plant, board, wb, X_WBoard)
     for j, dot in enumerate(wb.dots):
         X = np.eye(4)
         X[:3, 3] = [dot.x, dot.y, 0.0002]
@@ -682,19 +727,28 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
         mx, my = render_margin_px(K, c.distortion, (c.width, c.height)) if c.distortion else (0, 0)
         info = CameraInfo(c.width + 2 * mx, c.height + 2 * my, c.fx, c.fy, u0 + 0.5 + mx, v0 + 0.5 + my)
         core = RenderCameraCore("vtk", info, ClippingRange(0.05, 10.0), RigidTransform())
+        color_camera = ColorRenderCamera(core, False)
         sensor = builder.AddSystem(RgbdSensor(
-            render_scene_graph.world_frame_id(), RigidTransform(X_WC), ColorRenderCamera(core, False),
+            render_scene_graph.world_frame_id(), RigidTransform(X_WC), color_camera,
             DepthRenderCamera(core, DepthRange(0.06, 10.0))))
         sensor.set_name(f"{c.name}_sensor")
         builder.Connect(render_scene_graph.get_query_output_port(), sensor.query_object_input_port())
         capture = builder.AddSystem(CameraCapture(
             c.width, c.height, noise_sigma=s.image.noise_sigma_gray, blur_sigma=s.image.blur_sigma_px,
             K=K, distortion=c.distortion, full_well_electrons=s.image.full_well_electrons,
-            read_noise_gray=s.image.read_noise_gray, render_margin_px=(mx, my), **schedule))
+            read_noise_gray=s.image.read_noise_gray, render_margin_px=(mx, my),
+            # Windowed rendering: the capture renders the requested windows itself, with the
+            # sensor's camera and pose (the RgbdSensor keeps the full frames and the truth port).
+            render_camera=(color_camera, render_scene_graph.world_frame_id(), RigidTransform(X_WC))
+            if s.image.windowed_rendering else None, **schedule))
         capture.set_name(f"{c.name}_capture")
         builder.Connect(sensor.color_image_output_port(), capture.get_input_port(0))
+        if s.image.windowed_rendering:
+            builder.Connect(render_scene_graph.get_query_output_port(), capture.GetInputPort("geometry_query"))
+        builder.ExportInput(capture.GetInputPort("render_window"), f"camera{i + 1}_render_window")
         builder.ExportOutput(capture.GetOutputPort("image"), f"camera{i + 1}_image")
         builder.ExportOutput(capture.GetOutputPort("capture_time"), f"camera{i + 1}_capture_time")
+        builder.ExportOutput(capture.GetOutputPort("rendered_window"), f"camera{i + 1}_rendered_window")
         builder.ExportOutput(sensor.color_image_output_port(), f"truth_camera{i + 1}_color")
         captures.append(capture)
     if check_visibility:

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from pydrake.systems.primitives import LogVectorOutput
 
+from ..systems.render_windows import RenderWindowRequests
 from ..systems.truth import TruthBodyPoses
 
 __all__ = ["servo_loggers", "add_truth_pose_logger", "export_truth_ports", "check_block_ports", "wire_servo",
-           "camera_port", "tracker_measurement", "detector_measurement"]
+           "camera_port", "tracker_measurement", "detector_measurement", "wire_render_windows"]
 
 
 def camera_port(station, i):
@@ -27,6 +28,31 @@ def tracker_measurement(station):
 def detector_measurement(station):
     """The detectors' keyword arguments for the station's cameras (none for images)."""
     return dict(num_points=station.num_feature_points) if station.features == "projected" else {}
+
+
+def wire_render_windows(builder, station, trackers, detectors):
+    """Windowed rendering: the trackers' window requests and the detectors' full-frame requests
+    -> one :class:`~vfdrake.systems.RenderWindowRequests` -> the station's
+    ``camera<k>_render_window`` inputs; the station's ``camera<k>_rendered_window`` -> every
+    tracker and detector (a tracker's uniform test and search windows, a detection's wait for
+    full frames). Returns the RenderWindowRequests system; None with projected features (nothing
+    is rendered: the station, the trackers and the detectors then have no window ports)."""
+    if station.features == "projected":
+        return None
+    sd = station.diagram
+    cameras = len(station.names)
+    requests = builder.AddSystem(RenderWindowRequests(cameras, len(trackers), len(detectors)))
+    requests.set_name("render_window_requests")
+    for j, tracker in enumerate(trackers, start=1):
+        builder.Connect(tracker.GetOutputPort("render_window_request"), requests.GetInputPort(f"tracker{j}_request"))
+    for m, detector in enumerate(detectors, start=1):
+        builder.Connect(detector.GetOutputPort("full_frame_request"), requests.GetInputPort(f"full_frame_request{m}"))
+    for k in range(1, cameras + 1):
+        builder.Connect(requests.GetOutputPort(f"camera{k}_render_window"), sd.GetInputPort(f"camera{k}_render_window"))
+        for system in list(trackers) + list(detectors):
+            builder.Connect(sd.GetOutputPort(f"camera{k}_rendered_window"),
+                            system.GetInputPort(f"camera{k}_rendered_window"))
+    return requests
 
 
 def wire_servo(builder, station, tracker, ibvs, supervisor, trajectory):

@@ -27,7 +27,7 @@ from ..systems.grasp_supervisor import CLEAR_VIEW_MOVES, GRASP_PHASES, GraspSupe
 from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
 from .common import (add_truth_pose_logger, camera_port, detector_measurement, export_truth_ports, servo_loggers,
-                     tracker_measurement, wire_servo)
+                     tracker_measurement, wire_render_windows, wire_servo)
 
 __all__ = ["GraspOptions", "GraspBlocks", "GraspDiagram", "build_grasp_diagram", "add_grasp_blocks",
            "add_trajectory_block", "grasp_model_points", "PREGRASP_HEIGHT", "GRASP_PHASES"]
@@ -53,6 +53,8 @@ class GraspOptions:
     #: An injected end-point specification error, px on every y_r point (0: none); the report's
     #: measure of the thesis's own grasp-error cause (its ~1.7-2 px, sec. 3.2).
     specification_error_px: float = 0.0
+    #: Seed of that error's directions (one per point and camera).
+    specification_error_seed: int = 0
 
 
 @dc.dataclass
@@ -141,7 +143,8 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
         X_BC=[calibration["X_BC1"], calibration["X_BC2"]], normal_prior_W=[0.0, 0.0, 1.0],
         kinematics=station.kinematics, robot_points_G=gripper_dots_G(),
         refine_camera_above_px=options.refine_camera_above_px,
-        specification_error_px=options.specification_error_px))
+        specification_error_px=options.specification_error_px,
+        specification_error_seed=options.specification_error_seed))
     reference.set_name("grasp_reference")
     n = len(gripper_dots_G())
     from ..vision.kalman import KalmanParameters
@@ -205,6 +208,7 @@ def build_grasp_diagram(scenario, calibration, options=None, meshcat=None):
     sd = station.diagram
     trajectory = add_trajectory_block(builder, station, h)
     blocks = add_grasp_blocks(builder, station, calibration, trajectory, options, h)
+    wire_render_windows(builder, station, [blocks.tracker], [blocks.detector])
     supervisor = blocks.supervisor
     builder.Connect(supervisor.GetOutputPort("velocity_screw"), trajectory.GetInputPort("velocity_screw"))
     builder.Connect(supervisor.GetOutputPort("joint_waypoint"), trajectory.GetInputPort("joint_waypoint"))

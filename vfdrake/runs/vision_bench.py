@@ -9,9 +9,10 @@ centres) comes from the plant's body poses projected with the TRUE camera parame
 
 Figures (keys of :func:`run_rendered_vision_benchmarks`):
 
-* speed - :func:`vfdrake.vision.bench.extract_4dots_median_ms` and
-  :func:`~vfdrake.vision.bench.fullframe_cc_median_ms` on a rendered 320 x 240 frame (the
-  gripper's four dots);
+* speed - :func:`vfdrake.vision.bench.extraction_speed` on a rendered 320 x 240 frame (camera 1,
+  arm at home, the scenario's noise; the gripper's four dots, windows within +-2 px of the true
+  centres, the tracker's settings): the batched extraction, the per-window reference and the
+  full-frame OpenCV pass, interleaved on that same frame in this run;
 * centroid accuracy - :func:`centroid_errors_rendered`: every visible gripper, pen and board dot
   in both cameras over varied arm (and pen) poses, noise-free and with gray-level noise
   sigma = 2 added the way the station's camera capture adds it
@@ -442,11 +443,13 @@ def tracking_rendered(scenario=None, rates_hz=(15.0, 30.0), speed=0.2, legs=DEFA
     gripper_base = plant.GetBodyByName("gripper_base", station.gripper)
     simulator.Initialize()
 
-    # Event grid: every capture (record the truth there) and every tracker update (read after).
+    # Event grid: every capture (record the truth there, at the capture's jittered time when the
+    # scenario gives the camera a capture jitter) and every tracker update (read after).
+    captures = [station.diagram.GetSubsystemByName(f"{c.name}_capture") for c in scenario.cameras]
     events = []
     for c in range(num_cameras):
-        for t in np.arange(capture_offsets[c], duration, frame_periods[c]):
-            events.append((float(t), "capture", c))
+        for frame in range(len(np.arange(capture_offsets[c], duration, frame_periods[c]))):
+            events.append((float(captures[c].capture_time_of(frame)), "capture", c))
     for key, (_, rate) in trackers.items():
         for t in np.arange(tracker_offset_s, duration, 1.0 / rate):
             events.append((float(t) + 1e-4, "update", key))
@@ -629,15 +632,16 @@ def run_rendered_vision_benchmarks(scenario=None, n_poses=12, repeats=1000, seed
     q_home = np.radians(scenario.robot.q_initial_deg)
 
     # --- speed, on camera 1's frame at home with the scenario's noise --------------------------
-    say("speed: windowed extraction of the four gripper dots vs full-frame connected components")
+    say("speed: windowed extraction of the four gripper dots (batched and per window) vs full-frame "
+        "connected components, interleaved on one rendered frame")
     scene.set_arm(q_home)
     truth = scene.visible_dots(0)["gripper"][0]
     frame = add_image_noise(scene.gray(0), float(scenario.image.noise_sigma_gray), rng, fast=True)
     windows = truth + rng.uniform(-2.0, 2.0, truth.shape)
-    metrics["extract_4dots_median_ms"] = bench.extract_4dots_median_ms(frame, windows, repeats, weighting=weighting)
-    metrics["fullframe_cc_median_ms"] = bench.fullframe_cc_median_ms(frame, repeats)
-    metrics["fullframe_cc_over_extract_4dots_ratio"] = (metrics["fullframe_cc_median_ms"]
-                                                        / metrics["extract_4dots_median_ms"])
+    metrics.update(bench.extraction_speed(frame, windows, repeats, weighting=weighting,
+                                          border_retry_window=2 * DEFAULT_WINDOW + 1))
+    metrics["extraction_speed_input"] = (f"camera 1 rendered at home, {frame.shape[1]}x{frame.shape[0]}, noise "
+                                         f"sigma {scenario.image.noise_sigma_gray:g}, {len(windows)} gripper dots")
 
     # --- centroid accuracy over varied poses ---------------------------------------------------
     arm_poses = np.vstack([q_home, random_tool_poses(scene.station, n_poses - 1, rng)])

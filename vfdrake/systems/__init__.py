@@ -5,6 +5,7 @@ thesis block                   system (module)
 =============================  ==========================================================
 cameras, F/T sensor (1.2)      CameraCapture, ProjectedFeatureCapture, ForceTorqueSensor
                                (:mod:`.station_sensors`)
+windowed rendering (2.3)       RenderWindowRequests (:mod:`.render_windows`)
 full-frame detection (2.3)     PenDetector, BoardDotDetector (:mod:`.detectors`)
 grasp end point (2.32-2.33)    GraspReference (:mod:`.grasp_reference`)
 dot extraction + Kalman (2.3)  FeatureTracker (:mod:`.feature_tracker`), StaticDotMask,
@@ -31,6 +32,7 @@ from .ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from .station_sensors import CameraCapture, ProjectedFeatureCapture
 from .image_mask import StaticDotMask, StaticFeatureMask
 from .plane_estimator import PlaneEstimator
+from .render_windows import RenderWindowRequests
 from .task_sequencer import TASK_PHASES, TaskSequencer
 from .truth import TruthBodyPoses
 
@@ -38,5 +40,5 @@ __all__ = ["BoardDotDetector", "PenDetector", "DRAW_PHASES", "DrawSupervisor", "
            "FORCE_LAW_INPUTS", "FORCE_LAW_OUTPUTS", "ForceLaw", "ForceLaw_", "BoardNormalInSensorFrame",
            "ForcePipeline", "ForcePipeline_", "GraspReference", "GRASP_PHASES", "GraspSupervisor",
            "IbvsControllerSystem", "ScrewToJointTrajectory", "StaticDotMask", "StaticFeatureMask",
-           "PlaneEstimator", "TASK_PHASES", "TaskSequencer", "TruthBodyPoses", "CameraCapture",
-           "ProjectedFeatureCapture"]
+           "PlaneEstimator", "RenderWindowRequests", "TASK_PHASES", "TaskSequencer", "TruthBodyPoses",
+           "CameraCapture", "ProjectedFeatureCapture"]

@@ -20,6 +20,7 @@ from ..sensor_models import ForceTorqueSensorModel
 from ..vision.image_noise import add_image_noise
 from ..vision.lens import apply_lens, lens_remap
 from ..vision.projected_features import Occluders, noisy_measurement, project_features
+from ..vision.render_window import NOT_RENDERED_GRAY, blur_support_px, render_region
 
 __all__ = ["CameraCapture", "ProjectedFeatureCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
 
@@ -40,10 +41,10 @@ def _jitter_slot(seed, camera_index, frame, jitter_s, bound_s, resolution_s, slo
 
 
 class _FrameQueue(tuple):
-    """A camera's captured frames, oldest first: ``(capture time, payload)`` with read-only payload
-    arrays. Immutable, so a copy of the state shares it: Drake copies a system's state before each
-    of its unrestricted updates (with capture jitter up to 13 slot events per frame and camera),
-    and a deep copy of a queue of images costs more than the event itself."""
+    """A camera's captured frames, oldest first: ``(capture time, *payload)`` with read-only
+    payload arrays. Immutable, so a copy of the state shares it: Drake copies a system's state
+    before each of its unrestricted updates (with capture jitter up to 13 slot events per frame
+    and camera), and a deep copy of a queue of images costs more than the event itself."""
 
     def __copy__(self):
         return self
@@ -56,8 +57,9 @@ class _FrameCapture(LeafSystem):
     """The frame schedule shared by the station's cameras (:class:`CameraCapture`, rendered images,
     and :class:`ProjectedFeatureCapture`, projected dots): periodic captures with an offset,
     capture jitter, latency, dropped and blinded frames, and the frames a known reader uses. A
-    subclass declares its ports and implements ``_frame(context, frame)`` (the payload of a new
-    frame, a numpy array) and ``_blinded_frame()``. The behaviour is that documented on
+    subclass declares its ports and implements ``_frame(context, frame)`` and ``_blinded_frame()``
+    (the payload of a new frame: a tuple whose first entry is a numpy array, made read-only here;
+    the queue holds ``(capture time, *payload)``). The behaviour is that documented on
     :class:`CameraCapture`."""
 
     def _init_schedule(self, who, period, offset, seed, camera_index, faults, latency, capture_jitter_s,
@@ -83,7 +85,7 @@ class _FrameCapture(LeafSystem):
         # Frames captured but possibly not yet delivered: enough for the latency plus one.
         capture_period = self._frame_period if self._jitter > 0 else self._period
         self._depth = int(np.ceil(self._latency / capture_period)) + 2
-        # Captured frames, oldest first: tuples (capture time, payload array).
+        # Captured frames, oldest first: tuples (capture time, *payload).
         self._queue_index = self.DeclareAbstractState(AbstractValue.Make(_FrameQueue()))
         self._time_index = self.DeclareDiscreteState(np.array([-1.0]))  # index of the last capture event
         self._reads_index = self.DeclareAbstractParameter(AbstractValue.Make(np.zeros(0)))
@@ -152,10 +154,10 @@ class _FrameCapture(LeafSystem):
             payload = self._blinded_frame()
         else:
             payload = self._frame(context, frame)
-        payload.setflags(write=False)
+        payload[0].setflags(write=False)
         queue = context.get_abstract_state(self._queue_index).get_value()
         state.get_mutable_abstract_state(self._queue_index).set_value(
-            _FrameQueue((queue + ((t, payload),))[-self._depth:]))
+            _FrameQueue((queue + ((t, *payload),))[-self._depth:]))
         return EventStatus.Succeeded()
 
     # ------------------------------------------------------------------ which frames are rendered
@@ -184,11 +186,11 @@ class _FrameCapture(LeafSystem):
 
     # ------------------------------------------------------------------ outputs
     def _delivered(self, context):
-        """(capture time, frame payload) of the newest frame delivered by now, or None."""
+        """(capture time, *payload) of the newest frame delivered by now, or None."""
         t = context.get_time()
-        for capture_time, gray in reversed(context.get_abstract_state(self._queue_index).get_value()):
-            if capture_time + self._latency <= t + 1e-9:
-                return capture_time, gray
+        for entry in reversed(context.get_abstract_state(self._queue_index).get_value()):
+            if entry[0] + self._latency <= t + 1e-9:
+                return entry
         return None
 
     def _output_time(self, context, output):
@@ -243,19 +245,41 @@ class CameraCapture(_FrameCapture):
     is honoured the same way (without jitter the station gives such a reader a schedule of only
     the used frames, :func:`vfdrake.station.used_frame_schedule`).
 
+    Windowed rendering (``render_camera`` given; :mod:`vfdrake.vision.render_window`): while
+    the ``render_window`` input asks for a window, a frame renders only the region of the
+    render that the window's output pixels are computed from (through the lens table, the
+    blur's support and an edge pad, containing the principal point), with a
+    ``ColorRenderCamera`` whose ``CameraInfo`` is that region, from the ``geometry_query``
+    input; the RgbdSensor's full render is then not evaluated. The frame's pixels the window
+    depends on go through the same lens table, blur and noise (the same draws,
+    :func:`vfdrake.vision.image_noise.add_image_noise` ``crop_of``) as a full frame's, so
+    inside the window it equals the full frame (the renderer's edge effects stay in the pad;
+    measured: in the default scenario bit-identical in most frames, otherwise a pixel or two one
+    gray level off); outside the window the frame is ``NOT_RENDERED_GRAY`` (white) and
+    ``rendered_window`` tells the delivered box. Without a request, with the flag
+    at 0, or without ``render_camera``, every frame is a full render as before.
+
     Ports
     -----
     color_image (input, ImageRgba8U): the RgbdSensor's color output, (width + 2 mx) x
         (height + 2 my) with ``render_margin_px`` = (mx, my).
+    render_window (input, optional 5-vector): ``[use_window, u_min, v_min, u_max, v_max]``, px
+        in the output image: the pixel centres the frame must deliver when ``use_window`` > 0.5
+        (e.g. from :class:`vfdrake.systems.RenderWindowRequests`). Unconnected: full frames.
+    geometry_query (input, QueryObject; only with ``render_camera``): the render SceneGraph's
+        query output, for the window renders.
     image (output, ImageGrey8U): the last delivered grayscale frame (uint8; white before the first).
     capture_time (output, 1-vector, s): capture time of that frame (with jitter the jittered
         time; NaN before the first).
+    rendered_window (output, 4-vector, px): ``[u0, v0, u1, v1]`` (exclusive ends) of the pixels
+        of that frame that were rendered: ``[0, 0, width, height]`` for a full frame (and before
+        the first); outside it the image is ``NOT_RENDERED_GRAY``.
     """
 
     def __init__(self, width, height, period, offset, noise_sigma=0.0, blur_sigma=0.0, seed=0,
                  camera_index=0, faults=None, latency=0.0, *, K=None, distortion=None, render_margin_px=(0, 0),
                  full_well_electrons=0.0, read_noise_gray=0.0, capture_jitter_s=0.0, jitter_resolution_s=1e-3,
-                 frame_period=None, frame_offset=None, reader_period=None):
+                 frame_period=None, frame_offset=None, reader_period=None, render_camera=None):
         super().__init__()
         self._init_schedule("CameraCapture", period, offset, seed, camera_index, faults, latency, capture_jitter_s,
                             jitter_resolution_s, frame_period, frame_offset, reader_period)
@@ -272,17 +296,116 @@ class CameraCapture(_FrameCapture):
             self._lens = lens_remap(K, distortion, (self._width, self._height), self._margin)
         self._sensor = self._full_well > 0 or self._read_noise > 0
         render_size = (self._width + 2 * self._margin[0], self._height + 2 * self._margin[1])
+        self._render_size = render_size
+        self._full_box = (0, 0, self._width, self._height)
         self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(*render_size)))
+        self._window_port = self.DeclareVectorInputPort("render_window", 5)
+        self._render_camera = None
+        if render_camera is not None:
+            # (ColorRenderCamera of the full render, parent FrameId, X_PB): what the RgbdSensor renders.
+            camera, parent_frame, X_PB = render_camera
+            intrinsics = camera.core().intrinsics()
+            if (intrinsics.width(), intrinsics.height()) != render_size:
+                raise ValueError(f"CameraCapture: render_camera is {intrinsics.width()}x{intrinsics.height()}, "
+                                 f"expected the render size {render_size[0]}x{render_size[1]}")
+            self._render_camera = (camera, parent_frame, X_PB)
+            from pydrake.geometry import QueryObject
+            self._query_port = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
         self.DeclareAbstractOutputPort(
             "image", lambda: AbstractValue.Make(ImageGrey8U(self._width, self._height)), self._output_image,
             prerequisites_of_calc=self._frame_tickets())
         self._declare_capture_time_output()
+        self.DeclareVectorOutputPort("rendered_window", 4, self._output_window,
+                                     prerequisites_of_calc=self._frame_tickets())
 
     def _frame(self, context, frame):
-        return self._process(self.get_input_port(0).Eval(context), frame)
+        """(gray frame (H, W) uint8, rendered box (u0, v0, u1, v1)) of a new frame: the requested
+        window, or the full frame."""
+        window = self.requested_window(context)
+        if window is None:
+            return self._process(self.get_input_port(0).Eval(context), frame), self._full_box
+        return self._process_window(context, window, frame)
 
     def _blinded_frame(self):
-        return np.full((self._height, self._width), self._faults.blind_level, np.uint8)
+        return np.full((self._height, self._width), self._faults.blind_level, np.uint8), self._full_box
+
+    @property
+    def renders_windows(self):
+        """Whether the capture can render windows (it was given a ``render_camera``)."""
+        return self._render_camera is not None
+
+    @property
+    def image_size(self):
+        """(width, height) of the output image, px."""
+        return self._width, self._height
+
+    # ------------------------------------------------------------------ image pipeline
+    def requested_window(self, context):
+        """The window ``[u_min, v_min, u_max, v_max]`` (px) the next frame renders in ``context``,
+        or None for a full frame (no render camera, no request, flag 0, or a non-finite window)."""
+        if self._render_camera is None or not self._window_port.HasValue(context):
+            return None
+        request = np.asarray(self._window_port.Eval(context), dtype=float)
+        if not request[0] > 0.5 or not np.all(np.isfinite(request[1:])) or np.any(request[3:] < request[1:3]):
+            return None
+        if not self._query_port.HasValue(context):
+            raise RuntimeError(f"CameraCapture {self.get_name()!r}: a render window was requested but the "
+                               f"geometry_query input is not connected")
+        return request[1:]
+
+    def window_boxes(self, window):
+        """(output box, render box) of a requested window (:func:`vfdrake.vision.render_window.render_region`)."""
+        camera = self._render_camera[0]
+        intrinsics = camera.core().intrinsics()
+        return render_region(window, (self._width, self._height), self._render_size,
+                             (intrinsics.center_x(), intrinsics.center_y()), self._margin, self._lens,
+                             self._blur_sigma)
+
+    def render_window_image(self, context, render_box):
+        """The render (RGBA, (y1 - y0, x1 - x0, 4) uint8) of ``render_box`` = (x0, y0, x1, y1):
+        the full render's camera with the image size of the box and the principal point shifted
+        into it."""
+        from pydrake.geometry import ColorRenderCamera, RenderCameraCore
+        from pydrake.systems.sensors import CameraInfo
+        camera, parent_frame, X_PB = self._render_camera
+        core, intrinsics = camera.core(), camera.core().intrinsics()
+        x0, y0, x1, y1 = render_box
+        info = CameraInfo(x1 - x0, y1 - y0, intrinsics.focal_x(), intrinsics.focal_y(),
+                          intrinsics.center_x() - x0, intrinsics.center_y() - y0)
+        window_camera = ColorRenderCamera(RenderCameraCore(core.renderer_name(), info, core.clipping(),
+                                                           core.sensor_pose_in_camera_body()), False)
+        image = self._query_port.Eval(context).RenderColorImage(window_camera, parent_frame, X_PB)
+        return np.asarray(image.data)
+
+    def _process_window(self, context, window, frame):
+        """(gray frame (H, W) uint8, output box) of a windowed frame: only the pixels the output
+        box depends on (the box plus the blur's support) go through the lens table, the blur and
+        the noise, with the full frame's draws; NOT_RENDERED_GRAY outside the box."""
+        output_box, render_box = self.window_boxes(window)
+        x0, y0, x1, y1 = render_box
+        u0, v0, u1, v1 = output_box
+        support = blur_support_px(self._blur_sigma)
+        bu0, bv0 = max(u0 - support, 0), max(v0 - support, 0)
+        bu1, bv1 = min(u1 + support, self._width), min(v1 + support, self._height)
+        gray_window = cv2.cvtColor(self.render_window_image(context, render_box), cv2.COLOR_RGBA2GRAY)
+        if self._lens is not None:
+            # The table's samples of the support, shifted into the window render (all inside it,
+            # or at the full render's own border, which the window's border then is).
+            map_x = self._lens.map_x[bv0:bv1, bu0:bu1] - np.float32(x0)
+            map_y = self._lens.map_y[bv0:bv1, bu0:bu1] - np.float32(y0)
+            part = cv2.remap(gray_window.astype(np.float32), map_x, map_y, interpolation=cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_REPLICATE)
+        else:
+            mx, my = self._margin
+            part = np.ascontiguousarray(gray_window[bv0 + my - y0:bv1 + my - y0, bu0 + mx - x0:bu1 + mx - x0])
+        rng = np.random.default_rng([self._seed, self._camera_index, frame])
+        if self._noise_sigma > 0 or self._blur_sigma > 0 or self._sensor or part.dtype != np.uint8:
+            part = add_image_noise(part, self._noise_sigma, rng, self._blur_sigma, fast=True,
+                                   full_well_electrons=self._full_well, read_noise_gray=self._read_noise,
+                                   crop_of=(bv0, bu0, self._height, self._width))
+        gray = np.full((self._height, self._width), NOT_RENDERED_GRAY, np.uint8)
+        gray[v0:v1, u0:u1] = part[v0 - bv0:v1 - bv0, u0 - bu0:u1 - bu0]
+        return gray, output_box
 
     def _process(self, color, frame):
         """The gray frame (H, W) uint8 of a render: lens, blur, sensor noise, quantization."""
@@ -291,7 +414,10 @@ class CameraCapture(_FrameCapture):
         if rgba.shape[:2] != expected:
             raise RuntimeError(f"CameraCapture: rendered image is {rgba.shape[1]}x{rgba.shape[0]}, "
                                f"expected {expected[1]}x{expected[0]}")
-        gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
+        return self._sensor_image(cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY), frame)
+
+    def _sensor_image(self, gray, frame):
+        """Lens, blur, sensor noise and quantization of a gray render (render size) uint8."""
         if self._lens is not None:
             gray = apply_lens(gray.astype(np.float32), self._lens)     # unrounded until the sensor
         elif self._margin != (0, 0):
@@ -307,6 +433,10 @@ class CameraCapture(_FrameCapture):
         image = output.get_mutable_value()
         frame = self._delivered(context)
         image.mutable_data[:, :, 0] = 255 if frame is None else frame[1]
+
+    def _output_window(self, context, output):
+        frame = self._delivered(context)
+        output.SetFromVector(np.asarray(self._full_box if frame is None else frame[2], dtype=float))
 
 
 class ProjectedFeatureCapture(_FrameCapture):
@@ -409,10 +539,10 @@ class ProjectedFeatureCapture(_FrameCapture):
         return noisy_measurement(uv, radius_px, self._sigma, rng)
 
     def _frame(self, context, frame):
-        return self.project(self.get_input_port(0).Eval(context), frame)
+        return (self.project(self.get_input_port(0).Eval(context), frame),)
 
     def _blinded_frame(self):
-        return np.full((len(self._bodies), 3), np.nan)
+        return (np.full((len(self._bodies), 3), np.nan),)
 
     def _output_features(self, context, output):
         frame = self._delivered(context)
