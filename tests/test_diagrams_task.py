@@ -46,6 +46,27 @@ def test_the_task_diagram_exports_its_ports_and_starts_from_the_scenario(task, s
     assert np.allclose(X_WP[:2], [scenario.pen.x, scenario.pen.y]), "the pen lies on the table at its pose"
 
 
+def test_window_requests_are_wired_with_rendered_features_and_absent_with_projected(task, scenario, ideal):
+    """Windowed rendering needs rendered images: the rendered task wires the trackers' and
+    detectors' requests to the cameras; the projected task has no window ports and still servos."""
+    from vfdrake.scenario import with_features
+    connected = {(dst[0].get_name(), dst[0].get_input_port(dst[1]).get_name())
+                 for dst in task.diagram.connection_map()}
+    station_name = task.station.diagram.get_name()
+    assert {(station_name, f"camera{k}_render_window") for k in (1, 2)} <= connected
+    for system in (task.grasp.tracker, task.draw.tracker, task.grasp.detector, task.draw.detector):
+        assert (system.get_name(), "camera1_rendered_window") in connected, system.get_name()
+    projected = vfdrake.build_task_diagram(with_features(scenario, "projected"), ideal)
+    names = [system.get_name() for system in projected.diagram.GetSystems()]
+    assert "render_window_requests" not in names
+    sd = projected.station.diagram
+    assert not any("render" in sd.get_input_port(i).get_name() for i in range(sd.num_input_ports()))
+    simulator = Simulator(projected.diagram)
+    simulator.AdvanceTo(1.2)
+    assert projected.grasp.supervisor.phase_name(simulator.get_context()) == "pregrasp", \
+        projected.grasp.supervisor.messages(simulator.get_context())
+
+
 def test_blocks_are_swapped_through_keywords_and_checked(scenario, ideal):
     law, estimator = ForceLaw(gain=0.012), None
     task = vfdrake.build_task_diagram(scenario, ideal, force_law=law)
