@@ -11,14 +11,19 @@ Inputs
     ``camera1_render_window``, ``camera2_render_window`` (5, optional): ``[use_window, u_min,
     v_min, u_max, v_max]`` px: while ``use_window`` > 0.5 the camera renders only that window
     (``image.windowed_rendering``; :class:`vfdrake.systems.RenderWindowRequests` combines the
-    trackers' and detectors' requests); unconnected: full frames.
+    trackers' and detectors' requests); unconnected: full frames. Not with ``image.features:
+    projected`` (nothing is rendered).
 Outputs
     ``joint_position_measured`` (6, rad), ``joint_velocity_measured`` (6, rad/s),
     ``gripper_width_measured`` (1, m, distance between the pads),
     ``camera1_image``, ``camera2_image`` (ImageGrey8U, noisy, captured at the camera's frame
     rate with its own offset) and ``camera1_capture_time``, ``camera2_capture_time`` (s),
     ``camera1_rendered_window``, ``camera2_rendered_window`` (4, px: [u0, v0, u1, v1], exclusive
-    ends, the rendered pixels of the delivered frame; the rest is white, ``NOT_RENDERED_GRAY``),
+    ends, the rendered pixels of the delivered frame; the rest is white, ``NOT_RENDERED_GRAY``);
+    with ``image.features: projected`` no image and no rendered window but ``camera1_features``,
+    ``camera2_features`` (3 N: ``[u, v, radius]`` px of the N known dots, :class:`KnownFeaturePoints`,
+    projected through the camera's true model with centroid noise, NaN where not visible;
+    ``Station.features`` says which),
     ``ft_wrench`` (6: [Fx Fy Fz Mx My Mz] in the sensor frame S, N and N m; the wrench the
     environment exerts on the tool, after the tare),
 Ground truth (evaluation only, never for control)
@@ -57,7 +62,7 @@ from pydrake.geometry import Role
 from pydrake.math import RigidTransform, RotationMatrix, RollPitchYaw
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import (FixedOffsetFrame, PdControllerGains, PrismaticSpring, RevoluteJoint,
+from pydrake.multibody.tree import (BodyIndex, FixedOffsetFrame, PdControllerGains, PrismaticSpring, RevoluteJoint,
                                     RevoluteSpring, SpatialInertia, UnitInertia, WeldJoint)
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.symbolic import MakeVectorVariable, tanh as symbolic_tanh
@@ -71,11 +76,15 @@ from .scenario import Scenario, ScenarioError, camera_intrinsics_and_pose, plane
 from .sensor_models import CameraFaultModel, ForceTorqueSensorModel
 from .tool_geometry import X_PG_grasp, features as load_features
 from .vision.lens import render_margin_px
+from .vision.projected_features import BOX, CYLINDER, SPHERE
 from .systems.render_scene import add_render_scene_graph
-from .systems.station_sensors import CameraCapture, ForceTorqueSensor, PenSlipForce, TipContactForce
+from .systems.station_sensors import (CameraCapture, ForceTorqueSensor, PenSlipForce, ProjectedFeatureCapture,
+                                      TipContactForce)
 
-__all__ = ["Station", "build_station", "tool_kinematics", "workspace_points", "identify_servo_time_constant", "pen_table_pose",
-           "add_joint_trajectory_source", "start_simulation", "used_frame_schedule", "ARM_JOINTS"]
+__all__ = ["Station", "build_station", "KnownFeaturePoints", "FeatureOccluders", "known_feature_points",
+           "KNOWN_FEATURE_PREFIXES", "tool_kinematics", "workspace_points", "identify_servo_time_constant",
+           "pen_table_pose", "add_joint_trajectory_source", "start_simulation", "used_frame_schedule",
+           "ARM_JOINTS"]
 
 ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 
@@ -99,6 +108,15 @@ class Station:
     ft_sensor: object
     captures: list
     names: list                    # camera names
+    #: How the cameras measure: "rendered" (ports ``cameraN_image``), "projected" (ports
+    #: ``cameraN_features``: :class:`KnownFeaturePoints` projected) or "none" (no cameras).
+    features: str = "rendered"
+    known_features: object = None  # KnownFeaturePoints in projected mode
+
+    @property
+    def num_feature_points(self):
+        """Known points per camera in projected mode (``cameraN_features`` has 3 x this), else 0."""
+        return 0 if self.known_features is None else len(self.known_features.names)
 
     # A default context holds the scenario's initial state (the plant's and the servo's defaults).
 
@@ -495,7 +513,9 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     ----------
     scenario : Scenario
     cameras : bool
-        Add the two RgbdSensor cameras (rendering on demand at their frame rates).
+        Add the two cameras: RgbdSensors rendering on demand at their frame rates, or with
+        ``scenario.image.features == "projected"`` a :class:`ProjectedFeatureCapture` each (no
+        rendering, no render SceneGraph).
     meshcat : pydrake.geometry.Meshcat, optional
         If given, a MeshcatVisualizer (illustration role, 30 Hz) is added; its handle is
         stored as ``station.visualizer``.
@@ -662,7 +682,9 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     # --- cameras ---
     camera_poses, camera_K, captures = [], [], []
     render_scene_graph = None
-    if cameras:
+    projected = cameras and s.image.features == "projected"
+    known = known_feature_points(plant, scene_graph) if projected else None
+    if cameras and not projected:
         # The cameras look into a render-only SceneGraph posed on demand (systems/render_scene.py):
         # a renderer in the plant's SceneGraph would be re-posed at every 1 ms contact query.
         render_scene_graph, _ = add_render_scene_graph(builder, scene_graph, plant.get_geometry_pose_output_port(),
@@ -673,6 +695,32 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
         camera_poses.append(X_WC)
         camera_K.append(K)
         if not cameras:
+            continue
+        period, offset = 1.0 / c.frame_rate_hz, c.capture_offset_s
+        latency = s.faults.camera_delay_s if c.name == s.faults.delayed_camera else 0.0
+        if reader_period is not None:
+            # Render only the frames the reader uses: those delivered (captured + latency) last
+            # before each of its samples.
+            period, offset = used_frame_schedule(period, offset + latency, reader_period)
+            offset = (offset - latency) % period
+        schedule = dict(period=period, offset=offset, seed=s.seed, camera_index=i, faults=_camera_faults(s, i),
+                        latency=latency, capture_jitter_s=c.capture_jitter_s, jitter_resolution_s=s.time_step,
+                        frame_period=1.0 / c.frame_rate_hz, frame_offset=c.capture_offset_s,
+                        reader_period=reader_period)
+        if projected:
+            # No rendering: the known dots projected through the camera's true model (the
+            # sensor's simulation), measured with the extraction's centroid noise.
+            capture = builder.AddSystem(ProjectedFeatureCapture(
+                plant.get_body_poses_output_port().Allocate(), known.body_indices, known.p_BF, known.n_BF,
+                known.radius_m, K=K, X_WC=X_WC, distortion=c.distortion, image_size=(c.width, c.height),
+                centroid_sigma_px=s.image.projected_centroid_sigma_px,
+                edge_margin_px=s.image.projected_edge_margin_px,
+                max_view_angle_deg=s.image.projected_max_view_angle_deg, occluders=known.occluders, **schedule))
+            capture.set_name(f"{c.name}_projected_features")
+            builder.Connect(plant.get_body_poses_output_port(), capture.GetInputPort("body_poses"))
+            builder.ExportOutput(capture.GetOutputPort("features"), f"camera{i + 1}_features")
+            builder.ExportOutput(capture.GetOutputPort("capture_time"), f"camera{i + 1}_capture_time")
+            captures.append(capture)
             continue
         # With a lens, render a margin around the image so that the distortion's remap samples
         # real scene at the edges (vfdrake/vision/lens.py).
@@ -685,24 +733,14 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
             DepthRenderCamera(core, DepthRange(0.06, 10.0))))
         sensor.set_name(f"{c.name}_sensor")
         builder.Connect(render_scene_graph.get_query_output_port(), sensor.query_object_input_port())
-        period, offset = 1.0 / c.frame_rate_hz, c.capture_offset_s
-        latency = s.faults.camera_delay_s if c.name == s.faults.delayed_camera else 0.0
-        if reader_period is not None:
-            # Render only the frames the reader uses: those delivered (captured + latency) last
-            # before each of its samples.
-            period, offset = used_frame_schedule(period, offset + latency, reader_period)
-            offset = (offset - latency) % period
         capture = builder.AddSystem(CameraCapture(
-            c.width, c.height, period, offset, s.image.noise_sigma_gray,
-            s.image.blur_sigma_px, seed=s.seed, camera_index=i, faults=_camera_faults(s, i), latency=latency,
+            c.width, c.height, noise_sigma=s.image.noise_sigma_gray, blur_sigma=s.image.blur_sigma_px,
             K=K, distortion=c.distortion, full_well_electrons=s.image.full_well_electrons,
-            read_noise_gray=s.image.read_noise_gray, capture_jitter_s=c.capture_jitter_s,
-            jitter_resolution_s=s.time_step, frame_period=1.0 / c.frame_rate_hz, frame_offset=c.capture_offset_s,
-            reader_period=reader_period, render_margin_px=(mx, my),
+            read_noise_gray=s.image.read_noise_gray, render_margin_px=(mx, my),
             # Windowed rendering: the capture renders the requested windows itself, with the
             # sensor's camera and pose (the RgbdSensor keeps the full frames and the truth port).
             render_camera=(color_camera, render_scene_graph.world_frame_id(), RigidTransform(X_WC))
-            if s.image.windowed_rendering else None))
+            if s.image.windowed_rendering else None, **schedule))
         capture.set_name(f"{c.name}_capture")
         builder.Connect(sensor.color_image_output_port(), capture.get_input_port(0))
         if s.image.windowed_rendering:
@@ -727,9 +765,86 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     station = Station(diagram=diagram, plant=plant, scene_graph=scene_graph, scenario=s, arm=arm,
                       gripper=gripper, pen=pen, kinematics=kinematics, X_FG=X_FG,
                       X_WBoard=X_WBoard, camera_poses=camera_poses, camera_K=camera_K, servo=servo,
-                      ft_sensor=ft, captures=captures, names=[c.name for c in s.cameras])
+                      ft_sensor=ft, captures=captures, names=[c.name for c in s.cameras],
+                      features=s.image.features if cameras else "none", known_features=known)
     station.visualizer = visualizer
     return station
+
+
+#: The visual geometries that are the cameras' known feature points in projected mode (name
+#: prefixes of the models' and the board's dots), with the sign of the outward normal along the
+#: geometry's z axis: the pen's tracking marker sits on the pen's bottom face with its disk's axis
+#: pointing into the pen. Spheres (the pen tip) have no normal.
+KNOWN_FEATURE_PREFIXES = {"gripper_dot_": 1.0, "pen_dot_": 1.0, "pen_tracking_marker": -1.0, "pen_tip_visual": 0.0,
+                          "board_dot_": 1.0}
+
+
+@dc.dataclass
+class KnownFeaturePoints:
+    """The dots a projected camera images: per point its name, body, centre and outward normal in
+    the body frame (m; NaN normal for a sphere) and radius (m). Read from the plant's visual
+    geometries (:data:`KNOWN_FEATURE_PREFIXES`), so they are the dots the renderer would draw."""
+    names: list
+    body_indices: np.ndarray     # (N,) int
+    p_BF: np.ndarray             # (N, 3)
+    n_BF: np.ndarray             # (N, 3)
+    radius_m: np.ndarray         # (N,)
+    occluders: object = None     # FeatureOccluders
+
+
+@dc.dataclass
+class FeatureOccluders:
+    """The shapes that can hide a known point from a projected camera: the models' other visual
+    boxes, cylinders and spheres (``vfdrake.vision.projected_features.Occluders`` once posed)."""
+    body_indices: np.ndarray     # (M,) int
+    X_BS: np.ndarray             # (M, 4, 4) shape frame in its body
+    kind: np.ndarray             # (M,) BOX, CYLINDER or SPHERE
+    size: np.ndarray             # (M, 3) half extents / (radius, radius, half length) / (radius, 0, 0), m
+
+
+def known_feature_points(plant, scene_graph):
+    """The :class:`KnownFeaturePoints` of a finalized plant (its visual dots, markers and tip) and
+    the :class:`FeatureOccluders` (every other visual box, cylinder and sphere)."""
+    from pydrake.geometry import Box, Cylinder as CylinderShape, Sphere
+    inspector = scene_graph.model_inspector()
+    names, bodies, points, normals, radii = [], [], [], [], []
+    occluder_bodies, X_BS, kinds, sizes = [], [], [], []
+    for index in range(plant.num_bodies()):
+        body = plant.get_body(BodyIndex(index))
+        for geometry in plant.GetVisualGeometriesForBody(body):
+            name = inspector.GetName(geometry).split("::")[-1]
+            sign = next((v for k, v in KNOWN_FEATURE_PREFIXES.items() if name.startswith(k)), None)
+            shape = inspector.GetShape(geometry)
+            X_BG = inspector.GetPoseInFrame(geometry)
+            if sign is None:
+                if isinstance(shape, Box):
+                    kind, size = BOX, 0.5 * np.array([shape.width(), shape.depth(), shape.height()])
+                elif isinstance(shape, CylinderShape):
+                    kind, size = CYLINDER, np.array([shape.radius(), shape.radius(), 0.5 * shape.length()])
+                elif isinstance(shape, Sphere):
+                    kind, size = SPHERE, np.array([shape.radius(), 0.0, 0.0])
+                else:
+                    continue                     # meshes and other shapes hide nothing (not modelled)
+                occluder_bodies.append(int(body.index()))
+                X_BS.append(X_BG.GetAsMatrix4())
+                kinds.append(kind)
+                sizes.append(size)
+                continue
+            if not isinstance(shape, (CylinderShape, Sphere)):
+                continue
+            names.append(name)
+            bodies.append(int(body.index()))
+            points.append(X_BG.translation())
+            normals.append(sign * X_BG.rotation().col(2) if isinstance(shape, CylinderShape) and sign
+                           else np.full(3, np.nan))
+            radii.append(shape.radius())
+    if not names:
+        raise ScenarioError("projected features: the models have no known dots (visual geometries named "
+                            + ", ".join(KNOWN_FEATURE_PREFIXES) + ")")
+    occluders = FeatureOccluders(np.array(occluder_bodies, int), np.array(X_BS).reshape(-1, 4, 4),
+                                 np.array(kinds, int), np.array(sizes).reshape(-1, 3))
+    return KnownFeaturePoints(names, np.array(bodies, int), np.array(points), np.array(normals), np.array(radii),
+                              occluders)
 
 
 def tool_kinematics():

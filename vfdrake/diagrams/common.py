@@ -8,7 +8,26 @@ from ..systems.render_windows import RenderWindowRequests
 from ..systems.truth import TruthBodyPoses
 
 __all__ = ["servo_loggers", "add_truth_pose_logger", "export_truth_ports", "check_block_ports", "wire_servo",
-           "wire_render_windows"]
+           "camera_port", "tracker_measurement", "detector_measurement", "wire_render_windows"]
+
+
+def camera_port(station, i):
+    """Name of camera ``i``'s (1-based) measurement port, on the station and on its consumers:
+    ``camera{i}_image`` (rendered images) or ``camera{i}_features`` (projected dots,
+    ``scenario.image.features: projected``)."""
+    return f"camera{i}_features" if station.features == "projected" else f"camera{i}_image"
+
+
+def tracker_measurement(station):
+    """The FeatureTracker keyword arguments for the station's cameras (none for images)."""
+    if station.features == "projected":
+        return dict(measurement="points", num_points=station.num_feature_points)
+    return {}
+
+
+def detector_measurement(station):
+    """The detectors' keyword arguments for the station's cameras (none for images)."""
+    return dict(num_points=station.num_feature_points) if station.features == "projected" else {}
 
 
 def wire_render_windows(builder, station, trackers, detectors):
@@ -16,7 +35,10 @@ def wire_render_windows(builder, station, trackers, detectors):
     -> one :class:`~vfdrake.systems.RenderWindowRequests` -> the station's
     ``camera<k>_render_window`` inputs; the station's ``camera<k>_rendered_window`` -> every
     tracker and detector (a tracker's uniform test and search windows, a detection's wait for
-    full frames). Returns the RenderWindowRequests system."""
+    full frames). Returns the RenderWindowRequests system; None with projected features (nothing
+    is rendered: the station, the trackers and the detectors then have no window ports)."""
+    if station.features == "projected":
+        return None
     sd = station.diagram
     cameras = len(station.names)
     requests = builder.AddSystem(RenderWindowRequests(cameras, len(trackers), len(detectors)))

@@ -8,6 +8,10 @@ window placed at its Kalman prediction (all windows of a camera's frame in one b
 feature is reported invalid (``feature_valid`` = 0) and :meth:`FeatureTracker.feature_reasons`
 says why.
 
+With projected cameras (``measurement="points"``, ``scenario.image.features: projected``) the
+inputs are the cameras' projected dot centroids instead of images and the windowed extraction is
+the nearest projected dot inside the window; the Kalman tracking is the same.
+
 Vector layout of every per-feature port: camera-major, ``[cam1 f1, cam1 f2, ..., cam2 f1, ...]``,
 with (u, v) pairs for the 2-per-feature ports.
 
@@ -33,6 +37,7 @@ from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 from ..camera import distort_pixels, has_distortion, undistort_pixels
 from ..vision.dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, DOT_REASONS,
                            REASON_BAD_IMAGE, REASON_OK, REASON_WRONG_SIZE, extract_dots)
+from ..vision.projected_features import POINT_REASON_NONE_IN_WINDOW, points_in_windows
 from ..vision.kalman import (KalmanParameters, TRACK_LOST, TRACK_MEASURED, TRACK_REASONS,
                              TRACK_UNINITIALIZED, initial_state, tracker_step)
 from ..vision.render_window import box_contains, tracking_window
@@ -42,8 +47,10 @@ __all__ = ["FeatureTracker"]
 _REASON_NOT_CONNECTED = "image input is not connected"
 _REASON_NO_NEW_FRAME = "no new frame (same capture time as the last one used)"
 _REASON_UNIFORM = "uniform image (blinded, saturated or covered camera)"
+_REASON_NOTHING_VISIBLE = "no projected dot visible (blinded camera, or none in view)"
 _REASON_NOT_RENDERED = "search window not rendered (a windowed frame around other predictions)"
-_EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED, _REASON_NO_NEW_FRAME, _REASON_UNIFORM, _REASON_NOT_RENDERED)
+_EXTRA_DOT_REASONS = (_REASON_NOT_CONNECTED, _REASON_NO_NEW_FRAME, _REASON_UNIFORM, _REASON_NOT_RENDERED,
+                      _REASON_NOTHING_VISIBLE, POINT_REASON_NONE_IN_WINDOW)
 #: A gray-level standard deviation below this (on a 4x subsampled image) is no scene: a saturated
 #: white or black frame, whose dark "dot" would otherwise fill the window at the prediction.
 _UNIFORM_STD = 4.0
@@ -58,6 +65,11 @@ class FeatureTracker(LeafSystem):
     -----------
     camera1_image, camera2_image, ... : Abstract ``ImageRgba8U`` (default) or ``ImageGrey8U``
         Colour images are converted with ``cv2.cvtColor(..., cv2.COLOR_RGBA2GRAY)``.
+    camera1_features, camera2_features, ... : vector, size 3 N (``measurement="points"`` instead)
+        A projected camera's measurement (:class:`vfdrake.systems.ProjectedFeatureCapture`):
+        ``[u, v, radius]`` of the N known points, raw px, NaN where not visible. The windowed
+        extraction is then :func:`vfdrake.vision.projected_features.points_in_windows` (the point
+        nearest the prediction inside the window); everything after it is the same.
     predicted_image_velocity : vector, size 2 * num_features * num_cameras, px/s
         ``J'' rdot(k)``: the image velocity the commanded velocity screw would give (thesis eq.
         2.35 input). Optional: unconnected or NaN entries count as 0.
@@ -75,7 +87,8 @@ class FeatureTracker(LeafSystem):
         Optional: ``[u0, v0, u1, v1]`` (exclusive ends) of the pixels of the image that were
         rendered (a windowed frame, :class:`vfdrake.systems.station_sensors.CameraCapture`). The uniform-image
         test then looks only there, and a feature whose search window leaves the box is a miss
-        (reason "search window not rendered"). Unconnected: the whole image.
+        (reason "search window not rendered"). Unconnected: the whole image. Not declared with
+        ``measurement="points"``.
 
     Output ports
     ------------
@@ -98,7 +111,8 @@ class FeatureTracker(LeafSystem):
         and the velocity's uncertainty over ``render_lead_periods``), from the state only.
         ``use_window`` is 0 for a camera with no active track (all uninitialised or lost):
         the tracker then needs nothing of that camera (a lost track is not searched again;
-        re-acquiring it is a detection's job, which asks for full frames itself).
+        re-acquiring it is a detection's job, which asks for full frames itself). Not declared
+        with ``measurement="points"``.
 
     Parameters
     ----------
@@ -132,13 +146,26 @@ class FeatureTracker(LeafSystem):
         How many control periods of predicted motion (and of the velocity's uncertainty) pad
         ``render_window_request``: a frame may be captured that much before the update that
         reads it (a late camera, a dropped frame). Default 2.
+    measurement : {"image", "points"}
+        What the camera ports carry: images (the extraction from pixels) or projected points
+        (then nothing is rendered: no ``camera<k>_rendered_window`` inputs and no
+        ``render_window_request`` output).
+    num_points : int, optional
+        With ``measurement="points"``: the known points N of each camera's measurement.
     """
 
     def __init__(self, num_features, period, initial_positions=None, num_cameras=2,
                  image_size=(320, 240), image_type="rgba", window=DEFAULT_WINDOW,
                  threshold=DEFAULT_THRESHOLD, weighting=None, kalman=None, offset=0.0,
-                 border_retry_window=None, K=None, dist=None, render_lead_periods=2.0):
+                 border_retry_window=None, K=None, dist=None, render_lead_periods=2.0, measurement="image",
+                 num_points=None):
         super().__init__()
+        if measurement not in ("image", "points"):
+            raise ValueError(f"measurement must be 'image' or 'points', got {measurement!r}")
+        if measurement == "points" and (num_points is None or int(num_points) < 1):
+            raise ValueError(f"measurement 'points' needs num_points >= 1 (the known points per camera), "
+                             f"got {num_points!r}")
+        self._measurement = measurement
         if int(num_features) != num_features or num_features < 1:
             raise ValueError(f"num_features must be a positive integer, got {num_features!r}")
         if int(num_cameras) != num_cameras or num_cameras < 1:
@@ -180,15 +207,20 @@ class FeatureTracker(LeafSystem):
                                 np.arange(P))
         self._state_index = self.DeclareDiscreteState(initial)
 
-        model = ImageRgba8U(*self._image_size) if image_type == "rgba" else ImageGrey8U(*self._image_size)
-        self._image_ports = [self.DeclareAbstractInputPort(f"camera{c + 1}_image", AbstractValue.Make(model))
-                             for c in range(self._C)]
+        if measurement == "image":
+            model = ImageRgba8U(*self._image_size) if image_type == "rgba" else ImageGrey8U(*self._image_size)
+            self._image_ports = [self.DeclareAbstractInputPort(f"camera{c + 1}_image", AbstractValue.Make(model))
+                                 for c in range(self._C)]
+        else:
+            self._image_ports = [self.DeclareVectorInputPort(f"camera{c + 1}_features", 3 * int(num_points))
+                                 for c in range(self._C)]
         self._velocity_port = self.DeclareVectorInputPort("predicted_image_velocity", 2 * P)
         self._init_port = self.DeclareVectorInputPort("track_initialization", 1 + 2 * P)
         self._capture_ports = [self.DeclareVectorInputPort(f"camera{c + 1}_capture_time", 1)
                                for c in range(self._C)]
+        # Projected cameras render nothing: no rendered windows in, no render window requests out.
         self._rendered_ports = [self.DeclareVectorInputPort(f"camera{c + 1}_rendered_window", 4)
-                                for c in range(self._C)]
+                                for c in range(self._C)] if measurement == "image" else []
         self.DeclarePeriodicDiscreteUpdateEvent(float(period), float(offset), self._update)
         ticket = {self.xd_ticket()}
         for name, size, part in (("feature_positions", 2 * P, "positions"), ("feature_valid", P, "valid"),
@@ -197,8 +229,9 @@ class FeatureTracker(LeafSystem):
                                  ("feature_status", P, "status")):
             self.DeclareVectorOutputPort(name, size, self._make_calc(name, part),
                                          prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("render_window_request", 5 * self._C, self._calc_render_window,
-                                     prerequisites_of_calc=ticket)
+        if measurement == "image":
+            self.DeclareVectorOutputPort("render_window_request", 5 * self._C, self._calc_render_window,
+                                         prerequisites_of_calc=ticket)
 
     def _camera_lenses(self, K, dist):
         """Per camera (K (3, 3), dist (5,)) or None where there is no distortion."""
@@ -279,10 +312,10 @@ class FeatureTracker(LeafSystem):
     def _rendered_box(self, context, camera):
         """(u0, v0, u1, v1) of the rendered pixels of the camera's image (the whole image when
         the ``rendered_window`` input is unconnected)."""
-        port = self._rendered_ports[camera]
         full = (0, 0, self._image_size[0], self._image_size[1])
-        if not port.HasValue(context):
+        if not self._rendered_ports or not self._rendered_ports[camera].HasValue(context):
             return full
+        port = self._rendered_ports[camera]
         box = np.asarray(port.Eval(context), dtype=float)
         if not np.all(np.isfinite(box)):
             return full
@@ -341,6 +374,16 @@ class FeatureTracker(LeafSystem):
         except Exception:  # noqa: BLE001 - any malformed image is reported, not raised
             return None, REASON_BAD_IMAGE
 
+    def _points(self, context, camera):
+        """(projected measurement (N, 3) or None, reason) for one camera; never raises."""
+        port = self._image_ports[camera]
+        if not port.HasValue(context):
+            return None, _REASON_NOT_CONNECTED
+        points = np.asarray(port.Eval(context), dtype=float).reshape(-1, 3)
+        if not np.isfinite(points).any():
+            return None, _REASON_NOTHING_VISIBLE
+        return points, REASON_OK
+
     def _initialized(self, context, vector):
         """The state vector with the tracks of a new ``track_initialization`` written in."""
         if not self._init_port.HasValue(context):
@@ -376,8 +419,11 @@ class FeatureTracker(LeafSystem):
                     continue
                 last_capture[camera] = capture_time
             box = self._rendered_box(context, camera)
-            gray, problem = self._gray(context, camera, box)
-            if gray is None:
+            if self._measurement == "image":
+                frame, problem = self._gray(context, camera, box)
+            else:
+                frame, problem = self._points(context, camera)
+            if frame is None:
                 dot_reason[rows] = _ALL_DOT_REASONS.index(problem)
                 continue
             windows = np.where(active[rows, None], prediction[rows], np.nan)
@@ -386,9 +432,12 @@ class FeatureTracker(LeafSystem):
                 windows = distort_pixels(*lens, windows)          # the prediction in the raw image
             unrendered = self._unrendered(windows, box)
             windows[unrendered] = np.nan                          # a miss, not a search in white
-            result = extract_dots(gray, windows, self._window, self._threshold, self._weighting,
-                                  expected_shape=(self._image_size[1], self._image_size[0]),
-                                  border_retry_window=self._retry)
+            if self._measurement == "image":
+                result = extract_dots(frame, windows, self._window, self._threshold, self._weighting,
+                                      expected_shape=(self._image_size[1], self._image_size[0]),
+                                      border_retry_window=self._retry)
+            else:
+                result = points_in_windows(frame, windows, self._window)
             measured[rows] = result.uv if lens is None else undistort_pixels(*lens, result.uv)
             measured_valid[rows] = result.valid
             dot_reason[rows] = [_DOT_REASON_CODES[r] for r in result.reasons]
