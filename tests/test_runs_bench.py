@@ -12,6 +12,7 @@ TIMING_KEYS = [
     "render", "extraction_windowed", "extraction_fullframe_opencv", "tracking_kalman", "tracking_opencv_kalman",
     "ibvs_jacobian_solve", "ik", "ik_drake_numerical", "rls_update", "rls_batch_lstsq", "calibration_joint",
     "calibration_pipeline", "calibration_opencv", "python_control_per_sample", "render_window", "render_full",
+    "task_windowed_rendering", "task_full_frames", "task_projected_features",
 ]
 DIAGRAMS = ["plant_servo", "plant_servo_2ms", "station_cameras_30hz", "grasp", "draw"]
 TABLE_ROWS = [

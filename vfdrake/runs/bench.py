@@ -447,6 +447,41 @@ def run_all_blocks(scenario=None, out="out/bench", *, quick=False, metrics=None)
                         "task_realtime_factor": cost["realtime_factor"]})
         say("grasp and draw controllers use the station's true camera parameters (the --ideal calibration)")
         block("Python control cost", "python_control_per_sample", control_cost)
+
+        def task_speed():
+            # The whole task's wall time per simulated second in three camera models, each run once on
+            # the same scenario: windowed rendering (the default; the metered run above), full
+            # frames (its baseline) and projected features (whose baseline is the windowed run).
+            from ..scenario import with_features
+            windowed = state["task_cost"]
+            runs = {"full frames": dataclasses.replace(
+                        scenario, image=dataclasses.replace(scenario.image, windowed_rendering=False)),
+                    "projected features": with_features(scenario, "projected")}
+            speed = {"windowed rendering": windowed}
+            for label, variant in runs.items():
+                speed[label] = task_cost(variant, calibration, settings["task_seconds"])
+                say(f"the whole task with {label}: {speed[label]['realtime_factor']:.2f}x real time "
+                    f"({speed[label]['sim_seconds']:.1f} s simulated, phase {speed[label]['task_phase']})")
+            for label, r in speed.items():
+                key = label.replace(" ", "_")
+                metrics[f"task_realtime_factor_{key}"] = r["realtime_factor"]
+                metrics[f"task_phase_{key}"] = r["task_phase"]
+            per_second = {label: 1000.0 * r["wall_seconds"] / max(r["sim_seconds"], 1e-9) for label, r in speed.items()}
+            what = "wall time per simulated second of the whole task (one run each, same scenario and seeds)"
+            return [
+                bt.BlockTiming("task_windowed_rendering", "whole task, cameras rendering windows (default)",
+                               per_second["windowed rendering"], 1, what, "task_full_frames",
+                               "the same task rendering full frames", per_second["full frames"], 1,
+                               {"task_realtime_factor_windowed_rendering": speed["windowed rendering"]["realtime_factor"],
+                                "task_realtime_factor_full_frames": speed["full frames"]["realtime_factor"]}),
+                bt.BlockTiming("task_projected_features", "whole task, projected features (no rendering)",
+                               per_second["projected features"], 1, what, "task_windowed_rendering_baseline",
+                               "the same task rendering windows", per_second["windowed rendering"], 1,
+                               {"task_realtime_factor_projected_features":
+                                speed["projected features"]["realtime_factor"]}),
+            ]
+        if "task_cost" in state:
+            block("whole-task speed", "task_speed", task_speed)
         metrics["realtime_factor_calibration"] = calibration["source"]
         for n, (key, seconds) in enumerate(settings["windows"].items()):
             def diagram(key=key, seconds=seconds, first=n == 0):
