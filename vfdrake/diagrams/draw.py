@@ -306,7 +306,10 @@ def draw_loggers(builder, station, blocks, trajectory, period):
         "force": LogVectorOutput(blocks.pipeline.GetOutputPort("contact_force"), builder, period),
         "force_raw": LogVectorOutput(blocks.pipeline.GetOutputPort("raw_contact_force"), builder, period),
         "plane": LogVectorOutput(blocks.estimator.GetOutputPort("plane_estimate"), builder, period),
-        "truth_force_W": LogVectorOutput(sd.GetOutputPort("truth_tip_contact_force_W"), builder, 0.01),
+        # At the control rate like every other log (the contact results are solved again at each
+        # read: at 100 Hz this logger cost more CPU than any control block). The first-contact
+        # transient is slower than a sample (a 6 mm/s approach into 400 N/m).
+        "truth_force_W": LogVectorOutput(sd.GetOutputPort("truth_tip_contact_force_W"), builder, period),
         "force_reference": LogVectorOutput(blocks.force_reference.get_output_port(0), builder, period),
     })
     if blocks.force_reference.HasOutputPort("sweep_start_time"):

@@ -439,7 +439,7 @@ def run_all_blocks(scenario=None, out="out/bench", *, quick=False, metrics=None)
             return bt.BlockTiming(
                 "python_control_per_sample", "Python control blocks per control sample (whole task, closed loop)",
                 cost["control_ms_median"], cost["control_samples"],
-                "median over the task's control samples of the exclusive wall time of every controller "
+                "median over the task's control samples of the exclusive CPU time of every controller "
                 "LeafSystem callback (vfdrake.runs.python_cost)",
                 checks={"python_control_per_sample_ms_p90": cost["control_ms_p90"],
                         "python_sensors_per_sample_ms_median": cost["sensors_ms_median"],

@@ -2,7 +2,7 @@
 
 :class:`PythonCostMeter` is a context manager: diagrams built inside it get every callback of a
 vfdrake Python ``LeafSystem`` (output-port calculations, periodic discrete and unrestricted update
-events) wrapped in a stopwatch. The time is *exclusive*: when one block's callback evaluates
+events) wrapped in a stopwatch (the thread's CPU time by default). The time is *exclusive*: when one block's callback evaluates
 another block's output, the inner callback's time goes to the inner block and not twice to the
 outer one; C++ work done inside a callback (a plant output evaluated on demand, a render) stays
 with the block that asked for it. Each callback's time is put in the bucket of its context's
@@ -62,7 +62,10 @@ class PythonCostMeter:
     period : float
         The control period, s (the buckets' width).
     clock : callable, optional
-        Seconds now (default ``time.perf_counter``; the tests pass a fake clock).
+        Seconds now. Default ``time.thread_time``: the CPU time of the simulating thread, so that
+        the figure does not depend on what else the machine runs (a wall clock,
+        ``time.perf_counter``, adds the time the thread waited for a core); the tests pass a
+        fake clock.
 
     Use
     ---
@@ -71,7 +74,7 @@ class PythonCostMeter:
     :meth:`per_sample_ms` and :meth:`by_block_ms`.
     """
 
-    def __init__(self, period: float, clock=time.perf_counter):
+    def __init__(self, period: float, clock=time.thread_time):
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"PythonCostMeter: period must be > 0 s, got {period}")
         self.period = float(period)
