@@ -409,6 +409,23 @@ class FeatureTracker(LeafSystem):
         measured_valid = np.zeros(P, dtype=bool)
         dot_reason = np.full(P, DOT_REASONS.index(REASON_OK))
         last_capture = vector[s["last_capture"]].copy()
+        if not active.any():
+            # Idle (nothing initialised or everything lost, e.g. the drawing's tracker during the
+            # grasp): it does not look at its images; only the frames' capture times are kept.
+            for camera in range(self._C):
+                port = self._capture_ports[camera]
+                if port.HasValue(context):
+                    capture_time = float(port.Eval(context)[0])
+                    if capture_time == last_capture[camera]:
+                        dot_reason[camera * F:(camera + 1) * F] = _ALL_DOT_REASONS.index(_REASON_NO_NEW_FRAME)
+                    last_capture[camera] = capture_time
+            new = vector.copy()
+            new[s["positions"]] = prediction.ravel()
+            new[s["valid"]] = 0.0
+            new[s["dot_reason"]] = dot_reason
+            new[s["last_capture"]] = last_capture
+            discrete_state.set_value(self._state_index, new)
+            return
         for camera in range(self._C):
             rows = slice(camera * F, (camera + 1) * F)
             capture_port = self._capture_ports[camera]

@@ -159,6 +159,9 @@ class IbvsControllerSystem(LeafSystem):
         n = self._n
         code = int(round(self.GetInputPort("servo_mode").Eval(context)[0]))
         mode = SERVO_MODE_CODES.get(code, "hold")
+        if mode == "hold":           # nothing else to evaluate (the other servo may be driving)
+            return IbvsResult(np.zeros(6), "hold", "hold: servo mode 0", np.zeros(0), np.zeros(0, int),
+                              float("nan"), 1.0, None)
         y = self.GetInputPort("feature_positions").Eval(context).reshape(2, n, 2)
         valid = self.GetInputPort("feature_valid").Eval(context).reshape(2, n) > 0.5
         status_port = self.GetInputPort("feature_status")
@@ -167,30 +170,26 @@ class IbvsControllerSystem(LeafSystem):
             valid = valid | np.isin(status, _COASTING_CODES)
         y_r = self.GetInputPort("feature_reference").Eval(context).reshape(2, n, 2)
         X_BG, Z1, Z2, predicted = self._geometry(context, predicted=True)
-        if mode == "hold":
-            res = IbvsResult(np.zeros(6), "hold", "hold: servo mode 0", np.zeros(0), np.zeros(0, int),
-                             float("nan"), 1.0, None)
-        else:
-            p_hat = None
-            if mode == "plane":
-                port = self.GetInputPort("plane_estimate")
-                p_hat = port.Eval(context) if port.HasValue(context) else None
-            lookahead = None
-            port = self.GetInputPort("lookahead_reference")
-            if mode == "plane" and port.HasValue(context):
-                y_la = port.Eval(context).reshape(2, n, 2)
-                lookahead = (y_la[0], y_la[1]) if np.all(np.isfinite(y_la)) else None
-            res = self._controllers[mode].step(y[0], y[1], y_r[0], y_r[1], Z1, Z2, p_BR=X_BG[:3, 3], p_hat=p_hat,
-                                               valid_cam1=valid[0], valid_cam2=valid[1],
-                                               lookahead_references=lookahead, predicted_features=predicted)
-            limit_port = self.GetInputPort("speed_limit")
-            if limit_port.HasValue(context) and res.status != "hold":
-                limit = float(limit_port.Eval(context)[0])
-                if np.isfinite(limit) and limit > 0:
-                    screw, scale = saturate_screw(res.screw, limit, np.inf)
-                    if scale < 1.0:
-                        res = res._replace(screw=screw, status="saturated" if res.status == "ok" else res.status,
-                                           saturation_scale=res.saturation_scale * scale)
+        p_hat = None
+        if mode == "plane":
+            port = self.GetInputPort("plane_estimate")
+            p_hat = port.Eval(context) if port.HasValue(context) else None
+        lookahead = None
+        port = self.GetInputPort("lookahead_reference")
+        if mode == "plane" and port.HasValue(context):
+            y_la = port.Eval(context).reshape(2, n, 2)
+            lookahead = (y_la[0], y_la[1]) if np.all(np.isfinite(y_la)) else None
+        res = self._controllers[mode].step(y[0], y[1], y_r[0], y_r[1], Z1, Z2, p_BR=X_BG[:3, 3], p_hat=p_hat,
+                                           valid_cam1=valid[0], valid_cam2=valid[1],
+                                           lookahead_references=lookahead, predicted_features=predicted)
+        limit_port = self.GetInputPort("speed_limit")
+        if limit_port.HasValue(context) and res.status != "hold":
+            limit = float(limit_port.Eval(context)[0])
+            if np.isfinite(limit) and limit > 0:
+                screw, scale = saturate_screw(res.screw, limit, np.inf)
+                if scale < 1.0:
+                    res = res._replace(screw=screw, status="saturated" if res.status == "ok" else res.status,
+                                       saturation_scale=res.saturation_scale * scale)
         return res
 
     def _calc_screw(self, context, output):
