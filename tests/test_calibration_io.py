@@ -7,11 +7,12 @@ import cv2
 import yaml
 
 from vfdrake.calibration.corners import render_chessboard_image
-from vfdrake.calibration.io import (CalibrationFileError, check_calibration_for_cameras, load_calibration,
-                                    load_corners_npz, load_image_folder, read_calibration_yaml, read_poses_txt,
-                                    save_corners_npz, write_calibration_yaml)
+from vfdrake.calibration.io import (CalibrationFileError, check_calibration_for_cameras, export_camera_files,
+                                    load_calibration, load_corners_npz, load_image_folder, read_calibration_yaml,
+                                    read_camera_intrinsics, read_poses_txt, save_corners_npz, write_calibration_yaml)
 from vfdrake.calibration.observations import CalibrationError, NotEnoughViewsError, ObservationFormatError
 from vfdrake.calibration.pipeline import calibrate, make_synthetic_dataset, synthetic_target_poses
+from vfdrake.camera import project_points
 from vfdrake.errors import BadInputError
 from vfdrake.geometry import invert_pose, pose_error
 
@@ -246,3 +247,144 @@ def test_load_calibration_gives_five_distortion_coefficients_zeros_when_the_file
     full = load_calibration(write_edited(tmp_path, calibration_document,
                                          lambda d: d["cameras"][1].__setitem__("dist", [-0.2, 0.1, 1e-3, -2e-3, 0.05])))
     assert full["dist2"].tolist() == [-0.2, 0.1, 1e-3, -2e-3, 0.05]
+
+
+# ------------------------------------------------------------------------------ OpenCV / ROS camera files
+DIST_5 = [[-0.21, 0.08, 1.5e-3, -2e-3, 0.02], [-0.18, 0.05, -1e-3, 5e-4, -0.01]]
+
+
+def _exact_for_opencv(document):
+    """No skew and all five coefficients: a model OpenCV represents exactly."""
+    for k, camera in enumerate(document["cameras"]):
+        camera["K"][0][1] = 0.0
+        camera["dist"] = DIST_5[k]
+
+
+def _points_in_camera1(seed=0):
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(-0.1, 0.1, 50), rng.uniform(-0.08, 0.08, 50), rng.uniform(0.9, 1.3, 50)])
+
+
+def _read_opencv(path):
+    storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    assert storage.isOpened(), f"cv2.FileStorage cannot open {path}"
+    fields = {key: storage.getNode(key) for key in ("image_width", "image_height", "camera_matrix",
+                                                    "distortion_coefficients", "R", "T", "skew_dropped_px")}
+    values = {key: (None if node.empty() else node.mat() if node.isMap() else node.real())
+              for key, node in fields.items()}
+    storage.release()
+    return values
+
+
+def test_exported_opencv_files_project_like_vfdrake(tmp_path, calibration_document):
+    path = write_edited(tmp_path, calibration_document, _exact_for_opencv)
+    exported = export_camera_files(path)
+    assert exported["warnings"] == [], "a zero-skew calibration exports without loss"
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in exported["files"]) == [
+        "opencv/camera1.yml", "opencv/camera2.yml", "ros/camera1.yaml", "ros/camera2.yaml"]
+    estimate = read_calibration_yaml(path)["estimate"]
+    p_C1Q = _points_in_camera1()
+    for k in range(2):
+        loaded = _read_opencv(tmp_path / "opencv" / f"camera{k + 1}.yml")
+        assert (loaded["image_width"], loaded["image_height"]) == (320, 240)
+        K, dist = loaded["camera_matrix"], loaded["distortion_coefficients"]
+        assert dist.shape == (5, 1) and np.allclose(dist.ravel(), DIST_5[k], rtol=0, atol=1e-15)
+        if k == 0:
+            assert loaded["R"] is None and loaded["T"] is None, "stereo R, T belong to camera 2"
+            rvec, tvec = np.zeros(3), np.zeros(3)
+        else:  # OpenCV's stereoCalibrate convention: x_2 = R x_1 + T
+            rvec, tvec = cv2.Rodrigues(loaded["R"])[0], loaded["T"]
+        uv_opencv = cv2.projectPoints(p_C1Q, rvec, tvec, K, dist)[0].reshape(-1, 2)
+        uv_ours = project_points(estimate.K[k], estimate.X_C1C[k], p_C1Q, dist=estimate.dist[k])
+        error = np.abs(uv_opencv - uv_ours).max()
+        assert error < 1e-6, f"camera {k + 1}: cv2.projectPoints of the exported file is {error:.2e} px off ours"
+
+
+def test_exported_ros_camera_info_has_the_same_K_D_P(tmp_path, calibration_document):
+    path = write_edited(tmp_path, calibration_document, _exact_for_opencv)
+    export_camera_files(path, formats=("ros",))
+    assert not (tmp_path / "opencv").exists(), "only the asked format is written"
+    estimate = read_calibration_yaml(path)["estimate"]
+    for k in range(2):
+        info = yaml.safe_load((tmp_path / "ros" / f"camera{k + 1}.yaml").read_text())
+        assert (info["image_width"], info["image_height"], info["camera_name"]) == (320, 240, f"cam{k + 1}")
+        assert info["distortion_model"] == "plumb_bob"
+        K = np.reshape(info["camera_matrix"]["data"], (info["camera_matrix"]["rows"], info["camera_matrix"]["cols"]))
+        D = info["distortion_coefficients"]
+        P = np.reshape(info["projection_matrix"]["data"], (3, 4))
+        assert np.array_equal(K, estimate.K[k]) and (D["rows"], D["cols"]) == (1, 5) and D["data"] == DIST_5[k]
+        assert np.array_equal(P, np.hstack([estimate.K[k], np.zeros((3, 1))]))
+        assert np.array_equal(np.reshape(info["rectification_matrix"]["data"], (3, 3)), np.eye(3))
+
+
+def test_export_of_a_skewed_K_reports_the_dropped_skew(tmp_path, calibration_document):
+    path = write_edited(tmp_path, calibration_document, lambda d: d["cameras"][1]["K"][0].__setitem__(1, 0.7))
+    exported = export_camera_files(path)
+    gammas = [calibration_document["cameras"][0]["K"][0][1], 0.7]
+    assert gammas[0] != 0.0, "the fixture calibrates with skew"
+    assert len(exported["warnings"]) == 2 and "dropped gamma = 0.7 px" in exported["warnings"][1]
+    for k in range(2):
+        loaded = _read_opencv(tmp_path / "opencv" / f"camera{k + 1}.yml")
+        info = yaml.safe_load((tmp_path / "ros" / f"camera{k + 1}.yaml").read_text())
+        assert loaded["camera_matrix"][0, 1] == 0.0 and info["camera_matrix"]["data"][1] == 0.0
+        assert loaded["skew_dropped_px"] == pytest.approx(gammas[k], abs=1e-12)
+        assert info["skew_dropped_px"] == pytest.approx(gammas[k], abs=1e-12)
+
+
+def test_intrinsics_files_round_trip_into_our_loader(tmp_path, calibration_document):
+    path = write_edited(tmp_path, calibration_document, _exact_for_opencv)
+    export_camera_files(path)
+    original = load_calibration(path)
+    for source in ("opencv/camera{}.yml", "ros/camera{}.yaml"):
+        assert read_camera_intrinsics(tmp_path / source.format(2))["format"] == source.split("/")[0]
+        edited = yaml.safe_load(path.read_text())  # the extrinsics stay ours
+        for k, camera in enumerate(edited["cameras"]):
+            camera.pop("K")
+            camera.pop("dist")
+            camera["intrinsics_file"] = source.format(k + 1)  # relative to calibration.yaml
+        mixed = tmp_path / "mixed.yaml"
+        mixed.write_text(yaml.safe_dump(edited, sort_keys=False))
+        loaded = load_calibration(mixed)
+        for key in ("K1", "K2", "dist1", "dist2", "X_BC1", "X_BC2"):
+            assert np.allclose(loaded[key], original[key], rtol=0, atol=1e-12), f"{source}: {key} differs"
+
+
+@pytest.mark.parametrize("edit_file, pattern", [
+    (lambda text: text.replace("camera_matrix", "camera_matrx"), r"camera2\.yml: missing field 'camera_matrix'"),
+    (lambda text: text.replace("image_width: 320", "image_width: 640"),
+     r"cameras\[1\]\.intrinsics_file: .*camera2\.yml: image_width, image_height 640x240 differ from image_size"),
+])
+def test_bad_opencv_intrinsics_file_names_file_and_field(tmp_path, calibration_document, edit_file, pattern):
+    path = write_edited(tmp_path, calibration_document, _exact_for_opencv)
+    export_camera_files(path, formats=("opencv",))
+    camera2 = tmp_path / "opencv" / "camera2.yml"
+    camera2.write_text(edit_file(camera2.read_text()))
+    edited = yaml.safe_load(path.read_text())
+    for key in ("K", "dist"):
+        edited["cameras"][1].pop(key)
+    edited["cameras"][1]["intrinsics_file"] = "opencv/camera2.yml"
+    path.write_text(yaml.safe_dump(edited, sort_keys=False))
+    with pytest.raises(CalibrationFileError, match=pattern):
+        read_calibration_yaml(path)
+
+
+def test_bad_ros_intrinsics_and_double_intrinsics_are_named(tmp_path, calibration_document):
+    path = write_edited(tmp_path, calibration_document, _exact_for_opencv)
+    export_camera_files(path, formats=("ros",))
+    info_path = tmp_path / "ros" / "camera1.yaml"
+    info = yaml.safe_load(info_path.read_text())
+    info["camera_matrix"]["data"] = info["camera_matrix"]["data"][:8]
+    info_path.write_text(yaml.safe_dump(info))
+    with pytest.raises(CalibrationFileError, match=r"camera1\.yaml: camera_matrix: rows 3 x cols 3 .* 8 numbers"):
+        read_camera_intrinsics(info_path)
+    info["camera_matrix"]["data"] += [1.0]
+    info["distortion_model"] = "rational_polynomial"
+    info_path.write_text(yaml.safe_dump(info))
+    with pytest.raises(CalibrationFileError, match=r"camera1\.yaml: distortion_model: only plumb_bob"):
+        read_camera_intrinsics(info_path)
+    with pytest.raises(CalibrationFileError, match=r"nope\.yml: intrinsics file not found"):
+        read_camera_intrinsics(tmp_path / "nope.yml")
+    both = write_edited(tmp_path, calibration_document,
+                        lambda d: d["cameras"][0].__setitem__("intrinsics_file", "ros/camera1.yaml"))
+    with pytest.raises(CalibrationFileError, match=r"cameras\[0\]: give either intrinsics_file or K/dist"):
+        read_calibration_yaml(both)

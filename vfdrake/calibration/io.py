@@ -3,8 +3,28 @@
 * ``corners.npz``: ``object_points`` (M, 3) target frame, metres, z = 0; ``image_points``
   (C, N, M, 2) pixels, NaN where missing; ``X_BG`` (N, 4, 4) optional; ``image_size`` [w, h];
   ``setup`` string; optional ``view_names``, ``camera_names``.
-* ``calibration.yaml``: ``image_size``; ``cameras: [{name, K, dist, X_BC}]`` (eye-in-hand: ``X_GC``);
-  ``X_C1C2``; ``X_GT`` (eye-in-hand: ``X_BT``); ``rms_px``; ``std`` (standard deviations).
+* ``calibration.yaml`` (ours; SI units, poses ``X_AB`` = pose of frame B in frame A as 4x4 lists
+  of rows, OpenCV's pixel convention: pixel centres at integers). Schema:
+
+  - ``setup``: "eye-to-hand" (default), "eye-in-hand" or "camera-only".
+  - ``image_size``: [width, height], px (optional when every camera has an ``intrinsics_file``
+    that gives it).
+  - ``cameras``: a list, camera 1 first; each entry has ``name``; either ``K`` (3x3
+    [[alpha, gamma, u0], [0, beta, v0], [0, 0, 1]], px) with optional ``dist`` (up to 5:
+    [k1, k2, p1, p2, k3], the rest 0), or ``intrinsics_file`` (an OpenCV ``cv::FileStorage`` or a
+    ROS ``camera_info`` file, path relative to calibration.yaml's folder:
+    :func:`read_camera_intrinsics`; its image size must be ``image_size``), not both; ``X_C1C``
+    (the camera in camera 1; the identity for camera 1; optional for camera 2 when ``X_C1C2``
+    is given); ``X_BC`` (eye-to-hand) or ``X_GC`` (eye-in-hand), written for reading only.
+  - ``X_C1C2``: camera 2 in camera 1. ``X_BC1`` (eye-to-hand) or ``X_GC1`` (eye-in-hand):
+    camera 1 in the robot base / gripper; ``X_GT`` (eye-to-hand) or ``X_BT`` (eye-in-hand): the
+    target on the gripper / in the base.
+  - ``rms_px``: reprojection RMS, px; ``std``: standard deviations per camera (``alpha_px``, ...,
+    ``k1``) and per pose (``rotation_rad``, ``translation_m``). Other keys are ignored.
+
+* ``opencv/cameraN.yml``, ``ros/cameraN.yaml``: each camera for OpenCV and ROS
+  (:func:`export_camera_files`, ``vfdrake calibrate --export opencv,ros``); read back with
+  :func:`read_camera_intrinsics` (``intrinsics_file`` above).
 * Image folders of a real rig: ``DIR/cam1/*.png|jpg``, optional ``DIR/cam2/*``, optional
   ``DIR/poses.txt`` (one row-major 4x4 gripper-in-base pose ``X_BG`` per view, 16 numbers a line,
   translation in m or mm as the caller says). Views pair by sorted file name.
@@ -32,7 +52,7 @@ from .pipeline import chessboard_object_points
 __all__ = [
     "CalibrationFileError", "IMAGE_SUFFIXES", "save_corners_npz", "load_corners_npz", "write_calibration_yaml",
     "read_calibration_yaml", "check_calibration_for_cameras", "load_calibration", "read_poses_txt", "ImageFolderReport",
-    "load_image_folder",
+    "load_image_folder", "EXPORT_FORMATS", "export_camera_files", "read_camera_intrinsics",
 ]
 
 class CalibrationFileError(ObservationFormatError, BadInputError):
@@ -232,6 +252,43 @@ def _read_image_size(value, where):
     return [int(size[0]), int(size[1])]
 
 
+def _camera_pose_in_camera1(path, document, camera, k, where):
+    """X_C1C of camera k: its ``X_C1C``, the identity for camera 1, or the document's ``X_C1C2``."""
+    if "X_C1C" in camera:
+        return _read_pose(camera["X_C1C"], f"{where}.X_C1C")
+    if k == 0:
+        return np.eye(4)
+    if k == 1 and "X_C1C2" in document:
+        return _read_pose(document["X_C1C2"], f"{path}: X_C1C2")
+    raise CalibrationFileError(f"{where}: missing field 'X_C1C'")
+
+
+def _intrinsics_from_file(path, camera, where, image_size):
+    """K, dist (5,) and the image size of a camera entry with ``intrinsics_file``.
+
+    The file's path is relative to the calibration file's folder; ``K``/``dist`` may not be given
+    too; the file's image size must be the calibration's (when both give one).
+    """
+    both = [key for key in ("K", "dist") if key in camera]
+    if both:
+        raise CalibrationFileError(f"{where}: give either intrinsics_file or {'/'.join(both)}, not both")
+    name = camera["intrinsics_file"]
+    if not isinstance(name, str) or not name:
+        raise CalibrationFileError(f"{where}.intrinsics_file: expected a file path, got {name!r}")
+    file = Path(name) if Path(name).is_absolute() else path.parent / name
+    try:
+        intrinsics = read_camera_intrinsics(file)
+    except CalibrationFileError as error:
+        raise CalibrationFileError(f"{where}.intrinsics_file: {error}") from None
+    size = intrinsics["image_size"]
+    if size is not None and image_size is not None and list(size) != list(image_size):
+        raise CalibrationFileError(f"{where}.intrinsics_file: {file}: image_width, image_height {size[0]}x{size[1]} "
+                                   f"differ from image_size {image_size[0]}x{image_size[1]} of {path}")
+    if image_size is not None:
+        _read_K(intrinsics["K"], f"{where}.intrinsics_file: {file}: camera_matrix", image_size)
+    return intrinsics["K"], intrinsics["dist"], image_size if image_size is not None else size
+
+
 def read_calibration_yaml(path):
     """Read ``calibration.yaml``.
 
@@ -277,8 +334,17 @@ def read_calibration_yaml(path):
     K, dist, X_C1C, names = [], [], [], []
     for k, camera in enumerate(cameras):
         where = f"{path}: cameras[{k}]"
+        if isinstance(camera, dict) and "intrinsics_file" in camera:
+            K_k, d, image_size = _intrinsics_from_file(path, camera, where, image_size)
+            K.append(K_k)
+            dist.append(d)
+            names.append(str(camera.get("name", f"cam{k + 1}")))
+            X_C1C.append(_camera_pose_in_camera1(path, document, camera, k, where))
+            if pose_key and pose_key in camera:
+                _read_pose(camera[pose_key], f"{where}.{pose_key}")
+            continue
         if not isinstance(camera, dict) or "K" not in camera:
-            raise CalibrationFileError(f"{where}: missing field 'K'")
+            raise CalibrationFileError(f"{where}: missing field 'K' (or 'intrinsics_file')")
         K.append(_read_K(camera["K"], f"{where}.K", image_size))
         d = np.asarray(_read_matrix([camera.get("dist", [0.0, 0.0])], None, f"{where}.dist")).ravel()
         if d.size > 5:
@@ -286,15 +352,7 @@ def read_calibration_yaml(path):
                                        f"got {d.size}")
         dist.append(d)
         names.append(str(camera.get("name", f"cam{k + 1}")))
-        if "X_C1C" in camera:
-            X = _read_pose(camera["X_C1C"], f"{where}.X_C1C")
-        elif k == 0:
-            X = np.eye(4)
-        elif k == 1 and "X_C1C2" in document:
-            X = _read_pose(document["X_C1C2"], f"{path}: X_C1C2")
-        else:
-            raise CalibrationFileError(f"{where}: missing field 'X_C1C'")
-        X_C1C.append(X)
+        X_C1C.append(_camera_pose_in_camera1(path, document, camera, k, where))
         if pose_key and pose_key in camera:
             _read_pose(camera[pose_key], f"{where}.{pose_key}")
     if np.abs(X_C1C[0] - np.eye(4)).max() > 1e-6:
@@ -382,6 +440,247 @@ def load_calibration(path):
     return {"K1": np.asarray(estimate.K[0], float), "K2": np.asarray(estimate.K[1], float),
             "dist1": dist[0], "dist2": dist[1], "X_BC1": X_BC1,
             "X_BC2": X_BC1 @ np.asarray(estimate.X_C1C[1], float), "source": str(path)}
+
+
+# ------------------------------------------------------------------------------ OpenCV and ROS camera files
+#: Formats of :func:`export_camera_files` (``vfdrake calibrate --export``).
+EXPORT_FORMATS = ("opencv", "ros")
+
+
+def _opencv_K(K):
+    """K without skew (OpenCV's and ROS's pinhole has none) and the skew gamma it drops, px."""
+    K = np.array(K, dtype=float)
+    gamma = float(K[0, 1])
+    K[0, 1] = 0.0
+    return K, gamma
+
+
+def export_camera_files(calibration_path, out_dir=None, formats=EXPORT_FORMATS):
+    """Write each camera of a ``calibration.yaml`` as OpenCV and ROS camera files.
+
+    Files, per camera N (1-based, in the order of ``cameras``):
+
+    * ``opencv/cameraN.yml`` (written by ``cv2.FileStorage``, so ``cv::FileStorage`` reads it):
+      ``image_width``, ``image_height``, ``camera_name``, ``camera_matrix`` (3x3),
+      ``distortion_coefficients`` (5x1: k1, k2, p1, p2, k3, zero-padded); for camera 2 also the
+      stereo ``R`` (3x3) and ``T`` (3x1, m) of OpenCV's ``stereoCalibrate``: x_2 = R x_1 + T
+      (``X_C2C1`` = inverse of ``X_C1C2``).
+    * ``ros/cameraN.yaml``: a ROS ``camera_info`` file (``camera_calibration_parsers`` layout):
+      image_width, image_height, camera_name, camera_matrix {rows 3, cols 3, data},
+      distortion_model plumb_bob, distortion_coefficients {rows 1, cols 5, data},
+      rectification_matrix (identity), projection_matrix [K | 0].
+
+    Neither format has a skew: a K with a non-zero gamma = K[0][1] is written with 0 there, the
+    file gets ``skew_dropped_px: gamma`` and a warning says how far that moves pixels.
+
+    Parameters
+    ----------
+    calibration_path : str or Path
+        A ``calibration.yaml`` (:func:`read_calibration_yaml`); it must have ``image_size``.
+    out_dir : str or Path, optional
+        Folder of ``opencv/`` and ``ros/``; default the calibration file's folder.
+    formats : sequence of {"opencv", "ros"}
+
+    Returns
+    -------
+    dict
+        ``files`` (list of Path written) and ``warnings`` (list of str, one per camera with skew).
+
+    Raises
+    ------
+    CalibrationFileError
+        A malformed calibration file, no ``image_size``, or an unknown format.
+    """
+    calibration_path = Path(calibration_path)
+    unknown = [f for f in formats if f not in EXPORT_FORMATS]
+    if unknown or not formats:
+        raise CalibrationFileError(f"export formats: expected some of {', '.join(EXPORT_FORMATS)}, "
+                                   f"got {', '.join(map(str, formats)) or 'none'}")
+    data = read_calibration_yaml(calibration_path)
+    if data["image_size"] is None:
+        raise CalibrationFileError(f"{calibration_path}: image_size: needed for the camera files' image_width, "
+                                   "image_height (missing)")
+    width, height = data["image_size"]
+    estimate = data["estimate"]
+    out_dir = Path(out_dir) if out_dir is not None else calibration_path.parent
+    files, warnings = [], []
+    for k in range(estimate.num_cameras):
+        K, gamma = _opencv_K(estimate.K[k])
+        dist = distortion_coefficients(estimate.dist[k])
+        name = data["camera_names"][k]
+        if gamma != 0.0:
+            shift = abs(gamma) * max(K[1, 2], height - K[1, 2]) / K[1, 1]
+            warnings.append(f"camera{k + 1} ({name}): OpenCV/ROS have no skew: dropped gamma = {gamma:.6g} px "
+                            f"(moves u by up to {shift:.3g} px at the image's top/bottom edge; calibrate with "
+                            "--no-skew for an exact export)")
+        if "opencv" in formats:
+            path = out_dir / "opencv" / f"camera{k + 1}.yml"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+            storage.writeComment(f"vfdrake calibration {calibration_path.name}, camera {k + 1}: pixels, metres")
+            storage.write("image_width", int(width))
+            storage.write("image_height", int(height))
+            storage.write("camera_name", name)
+            storage.write("camera_matrix", K)
+            storage.write("distortion_coefficients", dist.reshape(5, 1))
+            if gamma != 0.0:
+                storage.write("skew_dropped_px", gamma)
+            if k > 0:
+                X_CkC1 = np.linalg.inv(np.asarray(estimate.X_C1C[k], dtype=float))
+                storage.writeComment(f"stereo (cv2.stereoCalibrate): x_{k + 1} = R x_1 + T, T in metres")
+                storage.write("R", X_CkC1[:3, :3])
+                storage.write("T", X_CkC1[:3, 3].reshape(3, 1))
+            storage.release()
+            files.append(path)
+        if "ros" in formats:
+            path = out_dir / "ros" / f"camera{k + 1}.yaml"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            P = np.hstack([K, np.zeros((3, 1))])
+
+            def matrix(M):
+                M = np.atleast_2d(np.asarray(M, dtype=float))
+                return {"rows": int(M.shape[0]), "cols": int(M.shape[1]), "data": [float(v) for v in M.ravel()]}
+
+            document = {"image_width": int(width), "image_height": int(height), "camera_name": name,
+                        "camera_matrix": matrix(K), "distortion_model": "plumb_bob",
+                        "distortion_coefficients": matrix(dist.reshape(1, 5)),
+                        "rectification_matrix": matrix(np.eye(3)), "projection_matrix": matrix(P)}
+            if gamma != 0.0:
+                document["skew_dropped_px"] = gamma
+            with open(path, "w") as stream:
+                yaml.dump(document, stream, Dumper=_FlowListDumper, sort_keys=False)
+            files.append(path)
+    return {"files": files, "warnings": warnings}
+
+
+class _FlowListDumper(yaml.SafeDumper):
+    """Block mappings, flow lists (``data: [...]``), as ROS's camera_calibration_parsers writes."""
+
+
+_FlowListDumper.add_representer(
+    list, lambda dumper, value: dumper.represent_sequence("tag:yaml.org,2002:seq", value, flow_style=True))
+
+
+def _is_opencv_file(path, text):
+    return path.suffix.lower() in (".xml", ".json") or "!!opencv-matrix" in text
+
+
+def read_camera_intrinsics(path):
+    """Intrinsics from an OpenCV (``cv::FileStorage``) or a ROS ``camera_info`` file.
+
+    An OpenCV file (YAML with ``!!opencv-matrix``, or ``.xml`` / ``.json``) needs
+    ``camera_matrix`` (3x3) and reads ``distortion_coefficients`` (up to 5: k1, k2, p1, p2, k3),
+    ``image_width``, ``image_height`` when present. A ROS file needs ``camera_matrix``
+    {rows: 3, cols: 3, data: [9]} and reads ``distortion_coefficients`` {data} (distortion_model
+    plumb_bob, or none when absent), ``image_width``, ``image_height``, ``camera_name``.
+
+    Returns
+    -------
+    dict
+        ``K`` (3, 3) px, ``dist`` (5,), ``image_size`` [w, h] or None, ``camera_name`` or None,
+        ``format`` ("opencv" or "ros").
+
+    Raises
+    ------
+    CalibrationFileError
+        Missing or unreadable file, missing or malformed field; the message names the file and the field.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CalibrationFileError(f"{path}: intrinsics file not found")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as error:
+        raise CalibrationFileError(f"{path}: cannot read the intrinsics file ({error})") from None
+    if _is_opencv_file(path, text):
+        fields = _read_opencv_fields(path)
+        file_format = "opencv"
+    else:
+        fields = _read_ros_fields(path, text)
+        file_format = "ros"
+    size = None
+    if fields["image_width"] is not None or fields["image_height"] is not None:
+        size = _read_image_size([fields["image_width"], fields["image_height"]],
+                                f"{path}: image_width, image_height")
+    K = _read_K(fields["camera_matrix"], f"{path}: camera_matrix", size)
+    where = f"{path}: distortion_coefficients"
+    d = np.asarray(_read_matrix(fields["distortion_coefficients"], None, where), dtype=float).ravel()
+    if d.size > 5:
+        raise CalibrationFileError(f"{where}: expected at most 5 coefficients [k1, k2, p1, p2, k3] (plumb_bob), "
+                                   f"got {d.size}")
+    return {"K": K, "dist": distortion_coefficients(d), "image_size": size, "camera_name": fields["camera_name"],
+            "format": file_format}
+
+
+def _read_opencv_fields(path):
+    try:
+        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        opened = storage.isOpened()
+    except cv2.error as error:
+        raise CalibrationFileError(f"{path}: not a readable OpenCV FileStorage file "
+                                   f"({' '.join(str(error).split())[-120:]})") from None
+    if not opened:
+        raise CalibrationFileError(f"{path}: not a readable OpenCV FileStorage file")
+    try:
+        def matrix(key, required):
+            node = storage.getNode(key)
+            if node.empty():
+                if required:
+                    raise CalibrationFileError(f"{path}: missing field '{key}' (an OpenCV matrix)")
+                return None
+            value = node.mat()
+            if value is None:
+                raise CalibrationFileError(f"{path}: {key}: expected an OpenCV matrix (!!opencv-matrix)")
+            return value
+
+        def scalar(key, read):
+            node = storage.getNode(key)
+            return None if node.empty() else read(node)
+
+        return {"camera_matrix": matrix("camera_matrix", True),
+                "distortion_coefficients": matrix("distortion_coefficients", False)
+                if not storage.getNode("distortion_coefficients").empty() else [0.0],
+                "image_width": scalar("image_width", lambda n: n.real()),
+                "image_height": scalar("image_height", lambda n: n.real()),
+                "camera_name": scalar("camera_name", lambda n: n.string() or None)}
+    finally:
+        storage.release()
+
+
+def _read_ros_fields(path, text):
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+        raise CalibrationFileError(f"{where}: YAML syntax error: {getattr(error, 'problem', None) or error} "
+                                   "(expected a ROS camera_info or an OpenCV FileStorage file)") from None
+    if not isinstance(document, dict) or "camera_matrix" not in document:
+        raise CalibrationFileError(f"{path}: missing field 'camera_matrix' (expected a ROS camera_info or an "
+                                   "OpenCV FileStorage file)")
+
+    def matrix(key, rows, cols):
+        value = document[key]
+        if not isinstance(value, dict) or "data" not in value:
+            raise CalibrationFileError(f"{path}: {key}: expected {{rows, cols, data}} (ROS camera_info), "
+                                       f"got {value!r}")
+        data = _read_matrix(value["data"], None, f"{path}: {key}.data").ravel()
+        rows = value.get("rows", rows)
+        cols = value.get("cols", cols if cols is not None else data.size)
+        if not (isinstance(rows, int) and isinstance(cols, int)) or rows * cols != data.size:
+            raise CalibrationFileError(f"{path}: {key}: rows {rows!r} x cols {cols!r} does not match the "
+                                       f"{data.size} numbers of data")
+        return data.reshape(rows, cols)
+
+    model = document.get("distortion_model", "plumb_bob")
+    if "distortion_coefficients" in document and model != "plumb_bob":
+        raise CalibrationFileError(f"{path}: distortion_model: only plumb_bob (k1, k2, p1, p2, k3) is modelled, "
+                                   f"got {model!r}")
+    return {"camera_matrix": matrix("camera_matrix", 3, 3),
+            "distortion_coefficients": (matrix("distortion_coefficients", 1, None)
+                                        if "distortion_coefficients" in document else [0.0]),
+            "image_width": document.get("image_width"), "image_height": document.get("image_height"),
+            "camera_name": document.get("camera_name")}
 
 
 # ------------------------------------------------------------------------------ image folders
