@@ -47,3 +47,18 @@ def test_corners_file_with_a_non_rigid_robot_pose_is_named(tmp_path, capsys):
     message = capsys.readouterr().err
     assert "in.npz" in message and "X_BG[3]" in message and "non-rigid" in message, message
 
+
+
+def test_export_writes_opencv_and_ros_files_and_reports_the_skew(tmp_path, capsys):
+    observations, _, _ = make_synthetic_dataset(8, 0.1, seed=0)
+    save_corners_npz(tmp_path / "in.npz", observations)
+    out = tmp_path / "out"
+    assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--out", str(out), "--export", "opencv,ros"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["exported_files"] == ["opencv/camera1.yml", "ros/camera1.yaml", "opencv/camera2.yml",
+                                         "ros/camera2.yaml"]
+    assert all((out / name).is_file() for name in metrics["exported_files"])
+    assert len(metrics["export_warnings"]) == 2, "the default calibration has skew: the export says it drops it"
+    assert "warning: camera1" in capsys.readouterr().err
+    assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--out", str(out), "--export", "matlab"]) == 2
+    assert "--export" in json.loads((out / "metrics.json").read_text())["error"]

@@ -12,7 +12,10 @@ Modes (exactly one):
 
 Each writes ``--out DIR`` (default ``out/calibrate``): ``calibration.yaml``, ``corners.npz``,
 ``metrics.json`` (issue-3 keys where the truth is known, always ``rms_px`` and ``wall_seconds``);
-a failed run still writes ``metrics.json`` with an ``error`` key.
+a failed run still writes ``metrics.json`` with an ``error`` key. ``--export opencv,ros`` also
+writes each camera as ``opencv/cameraN.yml`` and ``ros/cameraN.yaml``
+(:func:`vfdrake.calibration.io.export_camera_files`); a ``calibration.yaml`` camera may take its
+intrinsics from such a file (``intrinsics_file``, schema in :mod:`vfdrake.calibration.io`).
 
 Each mode is one function of :mod:`vfdrake.runs.calibration` (``calibrate_from_corners``,
 ``calibrate_from_images``, ``calibrate_monte_carlo``, ``calibrate_simulated``); this module parses
@@ -60,6 +63,20 @@ def _sigmas(text):
     return values
 
 
+def _export_formats(text):
+    """``--export opencv,ros`` as a tuple of formats (None: no export)."""
+    from ..runs.calibration import EXPORT_FORMATS
+
+    if text is None:
+        return None
+    formats = tuple(v.strip().lower() for v in text.split(",") if v.strip())
+    unknown = [f for f in formats if f not in EXPORT_FORMATS]
+    if unknown or not formats:
+        raise BadInputError(f"--export: expected a comma-separated subset of {','.join(EXPORT_FORMATS)}, "
+                            f"got {text!r}")
+    return tuple(dict.fromkeys(formats))
+
+
 def check_arguments(args):
     """Option checks of every mode (BadInputError naming the option)."""
     if args.montecarlo or args.simulate:
@@ -69,6 +86,7 @@ def check_arguments(args):
         _sigmas(args.sigmas)
     if args.simulate:
         check_positive(args.sigma, "--sigma", "px", inclusive=True)
+    _export_formats(args.export)
     if args.images is not None:
         if args.pattern is None or args.square is None:
             raise BadInputError("--images needs --pattern COLSxROWS and --square METRES")
@@ -97,6 +115,9 @@ def register(subparsers):
     p.add_argument("--no-skew", action="store_true", help="force gamma = 0 (OpenCV's model)")
     p.add_argument("--loss", default="linear", choices=("linear", "huber", "soft_l1", "cauchy"),
                    help="least-squares loss (default linear)")
+    p.add_argument("--export", type=str, default=None, metavar="opencv,ros",
+                   help="also write each camera as OpenCV (opencv/cameraN.yml, cv::FileStorage) and/or ROS "
+                        "camera_info (ros/cameraN.yaml) files next to calibration.yaml; a dropped skew is reported")
     p.add_argument("--trials", type=int, default=10, help="Monte Carlo noise draws per sigma (default 10)")
     p.add_argument("--sigmas", type=str, default="0.05,0.1,0.2,0.5,1", help="Monte Carlo pixel noise levels")
     p.add_argument("--scenario", type=Path, default=None, help="scenario YAML (--simulate)")
@@ -123,6 +144,8 @@ def _run_mode(mode, args, out, metrics):
     else:
         runs.calibrate_simulated(out, scenario=args.scenario, poses=args.poses, sigma_px=args.sigma,
                                  metrics=metrics, **model)
+    if args.export is not None:
+        runs.export_calibration(out, _export_formats(args.export), metrics=metrics)
 
 
 def run(args):

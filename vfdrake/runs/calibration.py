@@ -26,7 +26,7 @@ found in the rendered images, then compared with the scenario's ground truth. St
 
 **The calibrate modes** (each writes ``calibration.yaml``, ``corners.npz`` and the metrics,
 :func:`write_calibration_outputs`): :func:`calibrate_from_corners`, :func:`calibrate_from_images`,
-:func:`calibrate_monte_carlo`, :func:`calibrate_simulated`.
+:func:`calibrate_monte_carlo`, :func:`calibrate_simulated`; ``--export`` is :func:`export_calibration`.
 
 **The controller's calibration** (K1, K2, X_BC1, X_BC2 and ``source``, the dict the grasp and
 draw diagrams take): :func:`obtain_calibration` (ideal, from a file checked against the
@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..calibration.io import EXPORT_FORMATS
 from ..calibration.observations import CalibrationObservations, NotEnoughViewsError
 from ..calibration.pipeline import calibrate, chessboard_object_points, compare_with_truth
 from ..calibration.target_views import (X_GT_of_scenario, calibration_scenario, calibration_truth, detect_views,
@@ -55,8 +56,8 @@ from ..scenario import Scenario, load_scenario, with_features
 __all__ = [
     "HOLD_SECONDS", "MAX_JOINT_SPEED", "simulate_views", "SimulatedCalibration", "simulated_calibration",
     "save_first_view_images", "run_simulated_calibration", "write_calibration_outputs", "calibrate_from_corners",
-    "calibrate_from_images", "calibrate_monte_carlo", "calibrate_simulated", "calibration_from_station",
-    "calibration_for_scenario", "obtain_calibration",
+    "calibrate_from_images", "calibrate_monte_carlo", "calibrate_simulated", "EXPORT_FORMATS", "export_calibration",
+    "calibration_from_station", "calibration_for_scenario", "obtain_calibration",
 ]
 
 #: Time each pose is held before its images are taken, s: the servo (T_rob = 0.1 s, outer
@@ -586,6 +587,38 @@ def calibrate_simulated(out, *, scenario=None, poses=8, sigma_px=0.0, seed=None,
         metrics=metrics, progress=progress)   # fills metrics as it goes
     write_calibration_outputs(out, metrics, observations, result, truth)
     return metrics
+
+
+def export_calibration(out, formats, *, metrics=None, progress=print_progress):
+    """``vfdrake calibrate --export``: ``out/calibration.yaml`` as OpenCV and ROS camera files.
+
+    Parameters
+    ----------
+    out : path
+        The run's folder with ``calibration.yaml``; gets ``opencv/cameraN.yml`` and/or
+        ``ros/cameraN.yaml`` (:func:`vfdrake.calibration.io.export_camera_files`).
+    formats : sequence of {"opencv", "ros"}
+    metrics : dict, optional
+        Gets ``exported_files`` (paths relative to ``out``) and ``export_warnings`` (the dropped
+        skew of each camera that has one).
+
+    Returns
+    -------
+    dict
+        ``files`` and ``warnings`` of :func:`~vfdrake.calibration.io.export_camera_files`.
+    """
+    from ..calibration.io import export_camera_files
+
+    out = Path(out)
+    exported = export_camera_files(out / "calibration.yaml", out, formats=formats)
+    for warning in exported["warnings"]:
+        progress(f"warning: {warning}")
+    if metrics is not None:
+        metrics["exported_files"] = [str(path.relative_to(out)) for path in exported["files"]]
+        metrics["export_warnings"] = list(exported["warnings"])
+    progress(f"exported {', '.join(formats)} camera files: "
+             + ", ".join(str(path.relative_to(out)) for path in exported["files"]))
+    return exported
 
 
 # ------------------------------------------------------------------------------ the controller's calibration
