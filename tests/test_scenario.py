@@ -169,6 +169,9 @@ def test_yaml_syntax_error_gives_file_and_line(tmp_path):
     ("robot: {q_initial_deg: [0, 0.26, 0.17, 0, 1.13, 0]}", r"robot\.q_initial_deg", r"radians.*64\.7"),
     ("whiteboard: {center_xy: [1.0]}", r"whiteboard\.center_xy", "needs 2 values"),
     ("whiteboard: {tilt_stiffness_Nm_per_rad: 2}", r"whiteboard\.tilt_stiffness_Nm_per_rad", "tips over"),
+    ("image: {features: projectd}", r"image\.features", "must be one of rendered, projected, got 'projectd'"),
+    ("image: {projected_centroid_sigma_px: -0.1}", r"image\.projected_centroid_sigma_px", "must be >= 0"),
+    ("image: {projected_max_view_angle_deg: 95.0}", r"image\.projected_max_view_angle_deg", ""),
     ("whiteboard: {support_xy: [0.4, 0.0]}", r"whiteboard\.support_xy", "off the board"),
     ("whiteboard: {dots: [{x: 0.0, y: 0.0}, {x: 0.001, y: 0.0}]}", r"whiteboard\.dots\[1\]", "two radii"),
     ("force_sensor: {noise_std_N: -1}", r"force_sensor\.noise_std_N", r"\[0, 100\] N"),
@@ -234,21 +237,6 @@ def test_bad_fault_values_are_named(tmp_path, faults, message):
         scenario:
           faults:
             {faults}
-        """)
-    with pytest.raises(ScenarioError, match=message):
-        load_scenario(path)
-
-
-@pytest.mark.parametrize("image, message", [
-    ("features: projectd", r"image\.features: must be one of rendered, projected, got 'projectd'"),
-    ("projected_centroid_sigma_px: -0.1", r"image\.projected_centroid_sigma_px: must be >= 0"),
-    ("projected_max_view_angle_deg: 95.0", r"image\.projected_max_view_angle_deg"),
-])
-def test_bad_projected_feature_settings_are_named(tmp_path, image, message):
-    path = write(tmp_path, f"""
-        scenario:
-          image:
-            {image}
         """)
     with pytest.raises(ScenarioError, match=message):
         load_scenario(path)
