@@ -79,8 +79,13 @@ def test_systems_built_outside_the_meter_are_not_metered_and_the_wrappers_come_o
 
 
 def test_groups_and_bad_period():
+    from pydrake.common.value import AbstractValue
+    from pydrake.multibody.plant import ContactResults
+    from pydrake.multibody.tree import BodyIndex
+    from vfdrake.systems.render_scene import GeometryPoseMirror
     from vfdrake.systems.station_sensors import TipContactForce
     assert block_group(_Slow(0.0, False)) == "control"
-    assert TipContactForce.__name__ in ("TipContactForce",)
+    assert block_group(TipContactForce(AbstractValue.Make(ContactResults()), BodyIndex(0))) == "truth"
+    assert block_group(GeometryPoseMirror.__new__(GeometryPoseMirror)) == "sensors"
     with pytest.raises(ValueError, match="period must be > 0"):
         PythonCostMeter(0.0)
