@@ -426,7 +426,7 @@ class ArmKinematics:
         gap = np.where(within, np.abs(values - q_reference[:, None]), np.inf)
         pick = np.argmin(gap, axis=2)
         chosen = np.take_along_axis(values, pick[..., None], axis=2)[..., 0]
-        usable = within.any(axis=2).all(axis=1)
+        usable = solutions.within_limits
         if not usable.any():
             raise UnreachableError(self._limit_message(solutions.q))
         distance = np.where(usable, np.linalg.norm(chosen - q_reference, axis=1), np.inf)

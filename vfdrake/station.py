@@ -332,28 +332,28 @@ def _mount_board(plant, board, wb, X_WBoard):
     if wb.tilt_stiffness_Nm_per_rad <= 0.0:
         plant.WeldFrames(plant.world_frame(), mount, RigidTransform(X_WBoard))
         return
+    X_WBoard = RigidTransform(X_WBoard)
     X_BoardSupport = RigidTransform([wb.support_xy[0], wb.support_xy[1], 0.0])
-    support = plant.AddFrame(FixedOffsetFrame("board_support", plant.world_frame(),
-                                              RigidTransform(X_WBoard) @ X_BoardSupport, board))
+    X_WSupport = X_WBoard @ X_BoardSupport
+    support = plant.AddFrame(FixedOffsetFrame("board_support", plant.world_frame(), X_WSupport, board))
     # A light link between the two joints (its inertia is negligible beside the plate's).
     link = plant.AddRigidBody("board_tilt_link", board, SpatialInertia(
         0.01, np.zeros(3), UnitInertia.SolidSphere(0.01)))
     damping = wb.tilt_damping_Nms_per_rad
     tilt_x = plant.AddJoint(RevoluteJoint("board_tilt_x", support, link.body_frame(), [1.0, 0.0, 0.0], damping))
-    link_out = plant.AddFrame(FixedOffsetFrame("board_tilt_link_out", link.body_frame(), RigidTransform(), board))
     mount_on_support = plant.AddFrame(FixedOffsetFrame("board_mount_at_support", mount, X_BoardSupport, board))
-    tilt_y = plant.AddJoint(RevoluteJoint("board_tilt_y", link_out, mount_on_support, [0.0, 1.0, 0.0], damping))
+    tilt_y = plant.AddJoint(RevoluteJoint("board_tilt_y", link.body_frame(), mount_on_support, [0.0, 1.0, 0.0],
+                                          damping))
     # The stand carries the board's weight at the rest pose: each spring's nominal angle is
     # preloaded by the gravity torque about its axis there (small angles), so that the board
     # rests in the scenario's plane and only the pen's force tilts it.
-    R_WBoard = np.asarray(X_WBoard)[:3, :3]
-    p_WSupport = (RigidTransform(X_WBoard) @ X_BoardSupport).translation()
+    g_W = plant.gravity_field().gravity_vector()
     torque_W = np.zeros(3)
     for name in ("board_mount", "board_surface"):
         body = plant.GetBodyByName(name, board)
-        p_WCom = RigidTransform(X_WBoard).multiply(np.asarray(body.default_com()).reshape(3))
-        weight_W = np.array([0.0, 0.0, -9.81 * body.default_mass()])
-        torque_W += np.cross(p_WCom - p_WSupport, weight_W)
+        p_WCom = X_WBoard.multiply(np.asarray(body.default_com()).reshape(3))
+        torque_W += np.cross(p_WCom - X_WSupport.translation(), body.default_mass() * g_W)
+    R_WBoard = X_WBoard.rotation().matrix()
     for joint, axis in ((tilt_x, R_WBoard[:, 0]), (tilt_y, R_WBoard[:, 1])):
         nominal = -float(torque_W @ axis) / wb.tilt_stiffness_Nm_per_rad
         plant.AddForceElement(RevoluteSpring(joint, nominal, wb.tilt_stiffness_Nm_per_rad))
