@@ -409,23 +409,6 @@ class FeatureTracker(LeafSystem):
         measured_valid = np.zeros(P, dtype=bool)
         dot_reason = np.full(P, DOT_REASONS.index(REASON_OK))
         last_capture = vector[s["last_capture"]].copy()
-        if not active.any():
-            # Idle (nothing initialised or everything lost, e.g. the drawing's tracker during the
-            # grasp): it does not look at its images; only the frames' capture times are kept.
-            for camera in range(self._C):
-                port = self._capture_ports[camera]
-                if port.HasValue(context):
-                    capture_time = float(port.Eval(context)[0])
-                    if capture_time == last_capture[camera]:
-                        dot_reason[camera * F:(camera + 1) * F] = _ALL_DOT_REASONS.index(_REASON_NO_NEW_FRAME)
-                    last_capture[camera] = capture_time
-            new = vector.copy()
-            new[s["positions"]] = prediction.ravel()
-            new[s["valid"]] = 0.0
-            new[s["dot_reason"]] = dot_reason
-            new[s["last_capture"]] = last_capture
-            discrete_state.set_value(self._state_index, new)
-            return
         for camera in range(self._C):
             rows = slice(camera * F, (camera + 1) * F)
             capture_port = self._capture_ports[camera]
@@ -435,6 +418,8 @@ class FeatureTracker(LeafSystem):
                     dot_reason[rows] = _ALL_DOT_REASONS.index(_REASON_NO_NEW_FRAME)
                     continue
                 last_capture[camera] = capture_time
+            if not active.any():
+                continue            # idle (nothing initialised, or all lost): the images are not read
             box = self._rendered_box(context, camera)
             if self._measurement == "image":
                 frame, problem = self._gray(context, camera, box)
@@ -460,7 +445,7 @@ class FeatureTracker(LeafSystem):
             dot_reason[rows] = [_DOT_REASON_CODES[r] for r in result.reasons]
             dot_reason[rows] = np.where(unrendered, _ALL_DOT_REASONS.index(_REASON_NOT_RENDERED), dot_reason[rows])
             dot_reason[rows] = np.where(active[rows], dot_reason[rows], DOT_REASONS.index(REASON_OK))
-        if self._velocity_port.HasValue(context):
+        if active.any() and self._velocity_port.HasValue(context):
             command = np.asarray(self._velocity_port.Eval(context), dtype=float).reshape(P, 2)
         else:
             command = np.zeros((P, 2))
