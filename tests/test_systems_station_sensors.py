@@ -272,7 +272,8 @@ def test_the_projected_centroid_noise_has_the_scenario_sigma():
     np.testing.assert_allclose(errors.std(axis=0), 0.1, rtol=0.05,
                                err_msg="the centroid noise's std per axis is not the 0.1 px asked for")
     assert abs(np.corrcoef(errors.T)[0, 1]) < 0.05, "u and v noise are correlated"
-    np.testing.assert_array_equal(projector.project(poses, 7), projector.project(poses, 7),
+    np.testing.assert_array_equal(projector.project(poses, 7),
+                                  _projector_rig(p_BF, n_BF, X_WB, sigma_px=0.1)[1].project(poses, 7),
                                   err_msg="frame k's noise is not a function of (seed, camera, k)")
 
 

@@ -391,18 +391,13 @@ class CameraCapture(_FrameCapture):
         if self._lens is not None:
             # The table's samples of the support, shifted into the window render (all inside it,
             # or at the full render's own border, which the window's border then is).
-            map_x = self._lens.map_x[bv0:bv1, bu0:bu1] - np.float32(x0)
-            map_y = self._lens.map_y[bv0:bv1, bu0:bu1] - np.float32(y0)
-            part = cv2.remap(gray_window.astype(np.float32), map_x, map_y, interpolation=cv2.INTER_LINEAR,
-                             borderMode=cv2.BORDER_REPLICATE)
+            part = apply_lens(gray_window.astype(np.float32), self._lens._replace(
+                map_x=self._lens.map_x[bv0:bv1, bu0:bu1] - np.float32(x0),
+                map_y=self._lens.map_y[bv0:bv1, bu0:bu1] - np.float32(y0)))
         else:
             mx, my = self._margin
             part = np.ascontiguousarray(gray_window[bv0 + my - y0:bv1 + my - y0, bu0 + mx - x0:bu1 + mx - x0])
-        rng = np.random.default_rng([self._seed, self._camera_index, frame])
-        if self._noise_sigma > 0 or self._blur_sigma > 0 or self._sensor or part.dtype != np.uint8:
-            part = add_image_noise(part, self._noise_sigma, rng, self._blur_sigma, fast=True,
-                                   full_well_electrons=self._full_well, read_noise_gray=self._read_noise,
-                                   crop_of=(bv0, bu0, self._height, self._width))
+        part = self._add_noise(part, frame, crop_of=(bv0, bu0, self._height, self._width))
         gray = np.full((self._height, self._width), NOT_RENDERED_GRAY, np.uint8)
         gray[v0:v1, u0:u1] = part[v0 - bv0:v1 - bv0, u0 - bu0:u1 - bu0]
         return gray, output_box
@@ -423,11 +418,18 @@ class CameraCapture(_FrameCapture):
         elif self._margin != (0, 0):
             mx, my = self._margin
             gray = np.ascontiguousarray(gray[my:my + self._height, mx:mx + self._width])
+        return self._add_noise(gray, frame)
+
+    def _add_noise(self, gray, frame, crop_of=None):
+        """Blur, sensor noise and 8-bit quantization of frame ``frame`` (seeded by (seed, camera,
+        frame)); ``crop_of`` = (v0, u0, H, W): ``gray`` is that crop of the frame and gets the full
+        frame's draws there (:func:`vfdrake.vision.image_noise.add_image_noise`)."""
+        if not (self._noise_sigma > 0 or self._blur_sigma > 0 or self._sensor or gray.dtype != np.uint8):
+            return gray
         rng = np.random.default_rng([self._seed, self._camera_index, frame])
-        if self._noise_sigma > 0 or self._blur_sigma > 0 or self._sensor or gray.dtype != np.uint8:
-            gray = add_image_noise(gray, self._noise_sigma, rng, self._blur_sigma, fast=True,
-                                   full_well_electrons=self._full_well, read_noise_gray=self._read_noise)
-        return gray
+        return add_image_noise(gray, self._noise_sigma, rng, self._blur_sigma, fast=True,
+                               full_well_electrons=self._full_well, read_noise_gray=self._read_noise,
+                               crop_of=crop_of)
 
     def _output_image(self, context, output):
         image = output.get_mutable_value()
@@ -509,29 +511,23 @@ class ProjectedFeatureCapture(_FrameCapture):
         self._sigma = float(centroid_sigma_px)
         self._margin, self._max_angle = float(edge_margin_px), float(max_view_angle_deg)
         self._occluders = occluders if occluders is not None and len(occluders.kind) else None
-        self._unique_bodies = sorted(set(self._bodies.tolist()))
-        self._occluder_bodies = [] if self._occluders is None else sorted(set(np.asarray(
-            self._occluders.body_indices, int).tolist()))
+        # Every body whose pose a frame needs (the points' and the occluders'), each read once.
+        occluder_bodies = [] if self._occluders is None else np.asarray(self._occluders.body_indices, int).tolist()
+        self._pose_bodies = sorted(set(self._bodies.tolist()) | set(occluder_bodies))
         self.DeclareAbstractInputPort("body_poses", body_poses_model)
         self.DeclareVectorOutputPort("features", 3 * n, self._output_features, prerequisites_of_calc=self._frame_tickets())
         self._declare_capture_time_output()
 
-    @property
-    def num_points(self):
-        """Number of known points N (the ``features`` port has 3 N entries)."""
-        return len(self._bodies)
-
     def project(self, body_poses, frame):
         """The measurement (N, 3) of frame ``frame`` for the given body poses (a sequence of
         RigidTransform, indexed by body index)."""
-        X_WB = {b: body_poses[b].GetAsMatrix4() for b in self._unique_bodies}      # each body once
+        X_WB = {b: body_poses[b].GetAsMatrix4() for b in self._pose_bodies}        # each body once
         X = np.array([X_WB[b] for b in self._bodies.tolist()])
         p_W = np.einsum("nij,nj->ni", X[:, :3, :3], self._p_BF) + X[:, :3, 3]
         n_W = np.einsum("nij,nj->ni", X[:, :3, :3], self._n_BF)
         occluders = None
         if self._occluders is not None:
             o = self._occluders
-            X_WB.update({b: body_poses[b].GetAsMatrix4() for b in self._occluder_bodies if b not in X_WB})
             occluders = Occluders(np.array([X_WB[b] for b in o.body_indices.tolist()]) @ o.X_BS, o.kind, o.size)
         uv, radius_px, _ = project_features(self._K, self._dist, self._X_WC, p_W, n_W, self._radius, self._size,
                                             self._margin, self._max_angle, occluders)
