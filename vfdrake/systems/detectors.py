@@ -97,13 +97,10 @@ class _Detector(LeafSystem):
         return all(not port.HasValue(context) or np.array_equal(port.Eval(context), full) for port in self._rendered)
 
     def _update(self, context, state):
-        request = self.GetInputPort("detect_request")
-        if not request.HasValue(context):
+        if not self.pending(context) or not self._full_frames(context):
             return EventStatus.DidNothing()
-        wanted = int(round(request.Eval(context)[0]))
+        wanted = int(round(self.GetInputPort("detect_request").Eval(context)[0]))
         served, _, _, history = context.get_abstract_state(self._result).get_value()
-        if wanted <= served or not self._full_frames(context):
-            return EventStatus.DidNothing()
         if self._points:
             images = [blobs_from_points(port.Eval(context)) for port in self._images]
         else:
