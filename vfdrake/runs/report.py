@@ -594,10 +594,14 @@ def imperfections_section(out_dir, quick, runner=None):
     calibration = ensure_calibration(out_dir)
     base = {**(_section_metrics(out_dir, "grasp") or {}), **(_section_metrics(out_dir, "draw") or {})}
     cal_base = dict(_section_metrics(out_dir, "calibrate") or {})
+    # Tables 3.1-3.4's subsets: those the calibration section computed and saved, else computed here.
+    saved = out_dir / "calibration_montecarlo" / "montecarlo.json"
+    subsets = json.loads(saved.read_text()).get("subset_comparison") if saved.is_file() else None
     corners = out_dir / "calibrate" / "corners.npz"
-    if corners.is_file():
-        cal_base.update(calibration_spread_metrics(subset_comparison(
-            load_corners_npz(corners), distortion=cal_base.get("distortion_model", "none"))))
+    if subsets is None and corners.is_file():
+        subsets = subset_comparison(load_corners_npz(corners), distortion=cal_base.get("distortion_model", "none"))
+    if subsets is not None:
+        cal_base.update(calibration_spread_metrics(subsets))
     ablations, cal_ablations, noise_draws = {}, {}, {}
     if not quick:
         truth = calibration_from_station(build_station(scenario, cameras=False))
