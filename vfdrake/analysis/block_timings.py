@@ -525,7 +525,7 @@ def time_render(scene, q, repeats=30, step_rad=1e-4):
     return timing
 
 
-def time_render_window(scene, q, uv, repeats=30, step_rad=1e-4, half_px=16.0):
+def time_render_window(scene, q, uv, repeats=30, step_rad=1e-4, half_px=16.0, full=None):
     """Windowed rendering against full frames, both cameras, in the same run and scene.
 
     Each repetition moves joint 1 by +-``step_rad`` (so the time includes the scene graph's pose
@@ -543,6 +543,8 @@ def time_render_window(scene, q, uv, repeats=30, step_rad=1e-4, half_px=16.0):
         Arm configuration, rad.
     uv : array_like, shape (C, n, 2)
         The tracked features in each camera's raw image, px.
+    full : BlockTiming, optional
+        The full frames' :func:`time_render` of the same run (timed here when not given).
 
     Returns
     -------
@@ -566,29 +568,19 @@ def time_render_window(scene, q, uv, repeats=30, step_rad=1e-4, half_px=16.0):
         checks[f"render_window_pixels_camera{k}"] = (output_box[2] - output_box[0]) * (output_box[3] - output_box[1])
         checks[f"render_window_region_pixels_camera{k}"] = \
             (render_box[2] - render_box[0]) * (render_box[3] - render_box[1])
-    ports = [scene.station.diagram.GetOutputPort(f"truth_camera{c + 1}_color") for c in range(scene.num_cameras)]
+    full = time_render(scene, q, repeats, step_rad) if full is None else full
     state = {"k": 0}
 
-    def move():
+    def windows():
         state["k"] += 1
         scene.set_arm(q + np.array([step_rad * (state["k"] % 2), 0, 0, 0, 0, 0]))
-
-    def windows():
-        move()
         return [capture.render_window_image(context, box) for capture, context, box in zip(captures, contexts, boxes)]
 
-    def full():
-        move()
-        return [port.Eval(scene.context) for port in ports]
-
     window_ms = median_ms(windows, repeats)
-    full_ms = median_ms(full, repeats)
     sizes = ", ".join(f"{b[2] - b[0]}x{b[3] - b[1]}" for b in boxes)
-    image = full()[0]
     timing = BlockTiming("render_window", "render: windows around the tracked dots, both cameras", window_ms,
                          repeats, f"{len(boxes)} x window render ({sizes} px, QueryObject.RenderColorImage)",
-                         "render_full", f"{len(ports)} x full frame {image.width()}x{image.height()} (RgbdSensor)",
-                         full_ms, repeats)
+                         "render_full", full.what, full.median_ms, full.repeats)
     timing.checks.update(checks)
     scene.set_arm(q)
     return timing

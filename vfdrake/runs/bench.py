@@ -385,9 +385,9 @@ def run_all_blocks(scenario=None, out="out/bench", *, quick=False, metrics=None)
         h = 1.0 / scenario.control.rate_hz
         calibration = calibration_from_station(station)
 
-        block("render", "render", lambda: bt.time_render(scene, q_home, settings["render"]))
+        render = block("render", "render", lambda: bt.time_render(scene, q_home, settings["render"]))
         block("render: windows vs full frames", "render_window",
-              lambda: bt.time_render_window(scene, q_home, true_uv, settings["render"]))
+              lambda: bt.time_render_window(scene, q_home, true_uv, settings["render"], full=render))
         block("extraction", "extraction_windowed", lambda: bt.time_extraction(grays, predicted, fast))
         measured = [extract_dots(g, p, border_retry_window=31) for g, p in zip(grays, predicted)]
         y = np.stack([m.uv for m in measured])
