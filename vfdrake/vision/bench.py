@@ -232,18 +232,12 @@ def interleaved_median_ms(functions, repeats, warmup=1, block=50):
 
 
 def extract_4dots_median_ms(gray=None, predicted_uvs=None, repeats=1000, window=DEFAULT_WINDOW,
-                            threshold=DEFAULT_THRESHOLD, weighting=None, border_retry_window=None,
-                            per_window=False):
-    """Median wall time (ms) of :func:`extract_dots` for the dots of one frame (default: 4 dots, 320x240).
-
-    ``per_window=True`` times the per-window reference :func:`extract_dots_per_window` instead.
-    """
+                            threshold=DEFAULT_THRESHOLD, weighting=None):
+    """Median wall time (ms) of :func:`extract_dots` for the dots of one frame (default: 4 dots, 320x240)."""
     if gray is None:
         gray, predicted_uvs = _default_four_dot_frame()
-    extract = extract_dots_per_window if per_window else extract_dots
-    extract(gray, predicted_uvs, window, threshold, weighting, border_retry_window=border_retry_window)  # warm caches
-    return _median_ms(lambda: extract(gray, predicted_uvs, window, threshold, weighting,
-                                      border_retry_window=border_retry_window), repeats)
+    extract_dots(gray, predicted_uvs, window, threshold, weighting)  # warm caches
+    return _median_ms(lambda: extract_dots(gray, predicted_uvs, window, threshold, weighting), repeats)
 
 
 def fullframe_cc_median_ms(gray=None, repeats=1000, threshold=DEFAULT_THRESHOLD):
