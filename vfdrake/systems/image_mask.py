@@ -17,6 +17,16 @@ from pydrake.systems.sensors import ImageGrey8U
 __all__ = ["StaticDotMask", "StaticFeatureMask"]
 
 
+def _known_dots(system, context):
+    """The known dots (n, 3) [u, v, radius] px of ``system``'s ``dots`` input: its finite rows (none
+    when unconnected)."""
+    port = system.GetInputPort("dots")
+    if not port.HasValue(context):
+        return np.zeros((0, 3))
+    dots = np.asarray(port.Eval(context), float).reshape(-1, 3)
+    return dots[np.isfinite(dots).all(axis=1)]
+
+
 class StaticDotMask(LeafSystem):
     """Input ``image`` (ImageGrey8U) -> output ``masked_image`` with the known dots painted out.
 
@@ -51,10 +61,8 @@ class StaticDotMask(LeafSystem):
 
     def _calc_plan(self, context):
         """Per known dot: (row slice, column slice, inside mask, ring mask) of its patch."""
-        port = self.GetInputPort("dots")
-        dots = (port.Eval(context) if port.HasValue(context) else np.full(3 * self._max, np.nan)).reshape(-1, 3)
         plan = []
-        for u, v, r in dots[np.isfinite(dots[:, 0])]:
+        for u, v, r in _known_dots(self, context):
             x0, x1 = max(int(u - r - 3), 0), min(int(u + r + 4), self._w)
             y0, y1 = max(int(v - r - 3), 0), min(int(v + r + 4), self._h)
             if x1 <= x0 or y1 <= y0:
@@ -95,9 +103,7 @@ class StaticFeatureMask(LeafSystem):
 
     def _calc(self, context, output):
         points = np.array(self.GetInputPort("features").Eval(context), dtype=float).reshape(-1, 3)
-        port = self.GetInputPort("dots")
-        dots = (port.Eval(context) if port.HasValue(context) else np.full(3 * self._max, np.nan)).reshape(-1, 3)
-        dots = dots[np.isfinite(dots).all(axis=1)]
+        dots = _known_dots(self, context)
         if len(dots):
             d = np.linalg.norm(points[:, None, :2] - dots[None, :, :2], axis=2)
             with np.errstate(invalid="ignore"):
