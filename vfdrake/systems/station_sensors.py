@@ -20,7 +20,7 @@ from ..sensor_models import ForceTorqueSensorModel
 from ..vision.image_noise import add_image_noise
 from ..vision.lens import apply_lens, lens_remap
 from ..vision.projected_features import Occluders, noisy_measurement, project_features
-from ..vision.render_window import NOT_RENDERED_GRAY, blur_support_px, render_region
+from ..vision.render_window import NOT_RENDERED_GRAY, render_region, support_box
 
 __all__ = ["CameraCapture", "ProjectedFeatureCapture", "ForceTorqueSensor", "TipContactForce", "PenSlipForce"]
 
@@ -384,9 +384,7 @@ class CameraCapture(_FrameCapture):
         output_box, render_box = self.window_boxes(window)
         x0, y0, x1, y1 = render_box
         u0, v0, u1, v1 = output_box
-        support = blur_support_px(self._blur_sigma)
-        bu0, bv0 = max(u0 - support, 0), max(v0 - support, 0)
-        bu1, bv1 = min(u1 + support, self._width), min(v1 + support, self._height)
+        bu0, bv0, bu1, bv1 = support_box(output_box, self._blur_sigma, (self._width, self._height))
         gray_window = cv2.cvtColor(self.render_window_image(context, render_box), cv2.COLOR_RGBA2GRAY)
         if self._lens is not None:
             # The table's samples of the support, shifted into the window render (all inside it,

@@ -34,7 +34,7 @@ import math
 import numpy as np
 
 __all__ = ["NOT_RENDERED_GRAY", "EDGE_PAD_PX", "SIZE_QUANTUM_PX", "tracking_window", "merge_windows", "render_region",
-           "blur_support_px", "box_contains"]
+           "blur_support_px", "support_box", "box_contains"]
 
 #: Gray level of the pixels a windowed frame did not render (white: no dark blob).
 NOT_RENDERED_GRAY = 255
@@ -124,6 +124,16 @@ def _grow_to_quantum(lo, hi, quantum, limit):
     return max(hi - wanted, 0), hi
 
 
+def support_box(output_box, blur_sigma_px, image_size):
+    """The output pixels whose values enter those of ``output_box`` = (u0, v0, u1, v1) (exclusive
+    ends): the box grown by the blur's support (:func:`blur_support_px`)
+    and clipped to the image (W, H)."""
+    u0, v0, u1, v1 = output_box
+    support = blur_support_px(blur_sigma_px)
+    return (max(u0 - support, 0), max(v0 - support, 0),
+            min(u1 + support, int(image_size[0])), min(v1 + support, int(image_size[1])))
+
+
 def render_region(window, image_size, render_size, principal_point, margin_px=(0, 0), remap=None,
                   blur_sigma_px=0.0, pad_px=EDGE_PAD_PX, size_quantum_px=SIZE_QUANTUM_PX):
     """The output box a windowed frame delivers and the render box it is computed from.
@@ -170,10 +180,7 @@ def render_region(window, image_size, render_size, principal_point, margin_px=(0
     v0 = min(max(int(math.floor(window[1])), 0), height - 1)
     u1 = max(min(int(math.ceil(window[2])) + 1, width), u0 + 1)
     v1 = max(min(int(math.ceil(window[3])) + 1, height), v0 + 1)
-    # The output pixels whose values enter the delivered ones: the blur's support.
-    support = blur_support_px(blur_sigma_px)
-    bu0, bv0 = max(u0 - support, 0), max(v0 - support, 0)
-    bu1, bv1 = min(u1 + support, width), min(v1 + support, height)
+    bu0, bv0, bu1, bv1 = support_box((u0, v0, u1, v1), blur_sigma_px, (width, height))
     if remap is not None:
         xs, ys = remap.map_x[bv0:bv1, bu0:bu1], remap.map_y[bv0:bv1, bu0:bu1]
         x0, y0 = int(math.floor(float(xs.min()))), int(math.floor(float(ys.min())))
