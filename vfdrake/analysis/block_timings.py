@@ -143,6 +143,7 @@ def time_extraction(grays, predicted_uv, repeats=1000, window=None, threshold=No
     """
     from ..vision.dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, extract_dots,
                                extract_dots_per_window)
+    from ..vision.bench import batched_vs_per_window_max_px
     window = DEFAULT_WINDOW if window is None else window
     threshold = DEFAULT_THRESHOLD if threshold is None else threshold
     weighting = DEFAULT_WEIGHTING if weighting is None else weighting
@@ -171,12 +172,7 @@ def time_extraction(grays, predicted_uv, repeats=1000, window=None, threshold=No
         "extraction_fullframe_opencv", "full-frame OpenCV: threshold + connectedComponentsWithStats",
         fullframe_ms, repeats)
     batched, reference = windowed(), per_window()
-    difference = 0.0
-    for a, b in zip(batched, reference):
-        if a.reasons != b.reasons or not np.array_equal(a.valid, b.valid):
-            difference = math.inf
-        elif a.valid.any():
-            difference = max(difference, float(np.abs(a.uv[a.valid] - b.uv[b.valid]).max()))
+    difference = batched_vs_per_window_max_px(zip(batched, reference))
     timing.checks["extraction_windowed_valid"] = int(sum(int(r.valid.sum()) for r in batched))
     timing.checks["extraction_windowed_dots"] = int(n_points)
     timing.checks["extraction_fullframe_components"] = int(fullframe()[-1][0])

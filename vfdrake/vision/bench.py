@@ -18,6 +18,7 @@ through the true homography, so a tilted dot is an exact perspective ellipse.
 """
 from __future__ import annotations
 
+import math
 import time
 from typing import NamedTuple
 
@@ -35,7 +36,7 @@ __all__ = [
     "render_dots", "render_planar_dots", "synthetic_dot_image", "synthetic_tracking_sequence",
     "GraspScene", "synthetic_grasp_scene", "look_at_pose",
     "interleaved_median_ms", "extract_4dots_median_ms", "fullframe_cc_median_ms", "extraction_speed",
-    "centroid_errors_px",
+    "batched_vs_per_window_max_px", "centroid_errors_px",
     "centroid_rms_px_noise_free", "centroid_rms_px_noise2", "tracking_prediction_errors",
     "kalman_prediction_rms_px", "previous_position_prediction_rms_px", "grasp_reference_errors_px",
     "grasp_reference_error_px_noise_free", "grasp_reference_error_px_noisy", "run_vision_benchmarks",
@@ -309,17 +310,25 @@ def extraction_speed(gray=None, predicted_uvs=None, repeats=1000, window=DEFAULT
         functions[0]()
         after_fullframe[i] = clock() - start
     result, reference = functions[0](), functions[1]()
-    agree = result.valid & reference.valid
-    difference = np.abs(result.uv[agree] - reference.uv[agree])
-    if not (result.reasons == reference.reasons and np.array_equal(result.valid, reference.valid)):
-        difference = np.array([np.inf])
     return {"extract_4dots_median_ms": batched, "extract_4dots_per_window_median_ms": per_window,
             "fullframe_cc_median_ms": full, "fullframe_cc_over_extract_4dots_ratio": full / batched,
             "extract_4dots_per_window_over_batched_ratio": per_window / batched,
             "extract_4dots_after_fullframe_median_ms": float(np.median(after_fullframe) * 1e3),
             "extract_4dots_n_dots": int(len(predicted_uvs)), "extract_4dots_n_valid": int(result.valid.sum()),
-            "extract_4dots_batched_vs_per_window_max_px": float(difference.max(initial=0.0)),
+            "extract_4dots_batched_vs_per_window_max_px": batched_vs_per_window_max_px([(result, reference)]),
             "extract_4dots_repeats": repeats}
+
+
+def batched_vs_per_window_max_px(pairs):
+    """Largest centroid difference (px) between batched and per-window extraction results
+    ``pairs`` = [(DotsResult, DotsResult), ...]; inf when any pair differs in validity or reasons."""
+    difference = 0.0
+    for a, b in pairs:
+        if a.reasons != b.reasons or not np.array_equal(a.valid, b.valid):
+            return math.inf
+        if a.valid.any():
+            difference = max(difference, float(np.abs(a.uv[a.valid] - b.uv[b.valid]).max()))
+    return difference
 
 
 # ----------------------------------------------------------------------------- centroid accuracy
