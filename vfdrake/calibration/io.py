@@ -336,20 +336,15 @@ def read_calibration_yaml(path):
         where = f"{path}: cameras[{k}]"
         if isinstance(camera, dict) and "intrinsics_file" in camera:
             K_k, d, image_size = _intrinsics_from_file(path, camera, where, image_size)
-            K.append(K_k)
-            dist.append(d)
-            names.append(str(camera.get("name", f"cam{k + 1}")))
-            X_C1C.append(_camera_pose_in_camera1(path, document, camera, k, where))
-            if pose_key and pose_key in camera:
-                _read_pose(camera[pose_key], f"{where}.{pose_key}")
-            continue
-        if not isinstance(camera, dict) or "K" not in camera:
+        elif not isinstance(camera, dict) or "K" not in camera:
             raise CalibrationFileError(f"{where}: missing field 'K' (or 'intrinsics_file')")
-        K.append(_read_K(camera["K"], f"{where}.K", image_size))
-        d = np.asarray(_read_matrix([camera.get("dist", [0.0, 0.0])], None, f"{where}.dist")).ravel()
-        if d.size > 5:
-            raise CalibrationFileError(f"{where}.dist: expected at most 5 coefficients [k1, k2, p1, p2, k3], "
-                                       f"got {d.size}")
+        else:
+            K_k = _read_K(camera["K"], f"{where}.K", image_size)
+            d = np.asarray(_read_matrix([camera.get("dist", [0.0, 0.0])], None, f"{where}.dist")).ravel()
+            if d.size > 5:
+                raise CalibrationFileError(f"{where}.dist: expected at most 5 coefficients [k1, k2, p1, p2, k3], "
+                                           f"got {d.size}")
+        K.append(K_k)
         dist.append(d)
         names.append(str(camera.get("name", f"cam{k + 1}")))
         X_C1C.append(_camera_pose_in_camera1(path, document, camera, k, where))
