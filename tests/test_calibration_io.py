@@ -388,3 +388,18 @@ def test_bad_ros_intrinsics_and_double_intrinsics_are_named(tmp_path, calibratio
                         lambda d: d["cameras"][0].__setitem__("intrinsics_file", "ros/camera1.yaml"))
     with pytest.raises(CalibrationFileError, match=r"cameras\[0\]: give either intrinsics_file or K/dist"):
         read_calibration_yaml(both)
+
+
+def test_calibration_yaml_keeps_every_distortion_coefficient(tmp_path, calibration_document):
+    """Issue 17 item 3: the writer keeps all five [k1, k2, p1, p2, k3] (it cut them to 2) and pads a
+    shorter model with zeros (it repeated k1 into k2); the loader gives the servo the same five."""
+    from vfdrake.calibration.observations import CalibrationEstimate
+    estimate = read_calibration_yaml(write_edited(tmp_path, calibration_document, lambda d: None))["estimate"]
+    estimate.dist = [np.array(DIST_5[0]), np.array([-0.2])]
+    path = write_calibration_yaml(tmp_path / "five.yaml", CalibrationEstimate(
+        setup=estimate.setup, K=estimate.K, dist=estimate.dist, X_C1C=estimate.X_C1C, X_RC1=estimate.X_RC1,
+        X_ST=estimate.X_ST), image_size=(320, 240))
+    written = yaml.safe_load(path.read_text())["cameras"]
+    assert written[0]["dist"] == DIST_5[0] and written[1]["dist"] == [-0.2, 0.0, 0.0, 0.0, 0.0], written
+    calibration = load_calibration(path)
+    assert calibration["dist1"].tolist() == DIST_5[0] and calibration["dist2"].tolist() == [-0.2, 0.0, 0.0, 0.0, 0.0]

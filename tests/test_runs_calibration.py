@@ -34,7 +34,7 @@ def test_calibration_for_scenario_checks_the_file_against_the_cameras(tmp_path, 
     scenario = load_scenario()
     calibration = calibration_for_scenario(stereo_calibration_file, scenario)
     assert set(calibration) == {"K1", "K2", "dist1", "dist2", "X_BC1", "X_BC2", "source"}
-    assert calibration["source"] == str(stereo_calibration_file)
+    assert calibration["source"] == f"file: {stereo_calibration_file}"
     with pytest.raises(BadInputError, match=r"--calibration .*none\.yaml: calibration file not found"):
         calibration_for_scenario(tmp_path / "none.yaml", scenario)
     with pytest.raises(BadInputError, match=r"^--grasp-calibration "):
@@ -56,7 +56,7 @@ def test_obtain_calibration_ideal_and_from_a_file(tmp_path, stereo_calibration_f
     true = obtain_calibration(lens, tmp_path, ideal=True)
     assert true["dist1"].tolist() == true["dist2"].tolist() == [-0.25, 0.1, 5e-4, 0.0, 0.0], "the true lens"
     from_file = obtain_calibration(scenario, tmp_path, calibration_path=stereo_calibration_file)
-    assert from_file["source"] == str(stereo_calibration_file)
+    assert from_file["source"] == f"file: {stereo_calibration_file}"
     assert not (tmp_path / "calibrate").exists(), "a calibration was given: none must be made"
 
 
@@ -84,3 +84,31 @@ def test_simulated_calibration_on_rendered_images(tmp_path):
     assert m["corner_order_prediction_agreement"] == 1.0
     for name in ("calibration.yaml", "corners.npz", "scenario.yaml", "camera1_pose0.png", "camera2_pose0.png"):
         assert (out / name).is_file(), f"{name} not written"
+
+
+def test_a_five_coefficient_calibration_file_reaches_the_controllers_camera_models_intact(tmp_path,
+                                                                                         stereo_calibration_file):
+    """Issue 17 item 3: ``--calibration FILE`` with [k1, k2, p1, p2, k3] per camera: the grasp's and
+    the drawing's trackers and detectors undistort with exactly the file's five coefficients."""
+    import yaml
+    from vfdrake.diagrams.draw import build_draw_diagram
+    from vfdrake.diagrams.grasp import build_grasp_diagram
+    from vfdrake.scenario import with_features
+    dist5 = [[-0.21, 0.08, 1.5e-3, -2e-3, 0.02], [-0.18, 0.05, -1e-3, 5e-4, -0.01]]
+    document = yaml.safe_load(stereo_calibration_file.read_text())
+    for camera, d in zip(document["cameras"], dist5):
+        camera["dist"] = d
+    path = tmp_path / "calibration.yaml"
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    scenario = with_features(load_scenario(), "projected")      # no renderer needed to build the diagrams
+    calibration = obtain_calibration(scenario, tmp_path, calibration_path=path)
+    assert calibration["source"] == f"file: {path}"
+    assert [calibration["dist1"].tolist(), calibration["dist2"].tolist()] == dist5
+    grasp = build_grasp_diagram(scenario, calibration)
+    draw = build_draw_diagram(scenario, calibration)
+    for name, built in (("grasp", grasp), ("draw", draw)):
+        lenses = [lens[1].tolist() for lens in built.tracker._lenses]
+        assert lenses == dist5, f"{name} tracker's lens models: {lenses}"
+        assert [d.tolist() for d in built.detector._dists] == dist5, f"{name} detector's lens models"
+        K = [lens[0] for lens in built.tracker._lenses]
+        assert np.array_equal(K[0], calibration["K1"]) and np.array_equal(K[1], calibration["K2"])

@@ -380,3 +380,28 @@ def test_a_windowed_frame_is_measured_inside_its_window_and_a_feature_outside_it
     reasons = system.feature_reasons(context)
     assert all("search window not rendered" in r for r in reasons[2:4]), reasons[2:4]
     assert valid[4:].all(), "camera 2 (full frames) measures every dot"
+
+
+def test_the_tracker_undistorts_with_all_five_coefficients_as_opencv_does():
+    """Issue 17 item 3: the measured (raw) dots of a 5-coefficient lens become cv2.undistortPoints'
+    ideal pixels in ``feature_positions`` (projected points, so the centroid is exact)."""
+    from vfdrake.camera import distort_pixels, make_K
+    K = [make_K(816.0, 854.0, 159.5, 119.5), make_K(830.0, 828.0, 161.0, 118.0)]
+    dist5 = [np.array([-0.25, 0.1, 2e-3, -1.5e-3, 0.05]), np.array([-0.2, 0.06, -1e-3, 2e-3, -0.03])]
+    ideal = np.array([[30.3, 25.7], [290.2, 28.1], [35.9, 215.4], [287.5, 210.8]])
+    tracker = FeatureTracker(4, H, initial_positions=np.stack([ideal, ideal]), K=K, dist=dist5,
+                             measurement="points", num_points=4)
+    simulator = Simulator(tracker)
+    context = simulator.get_mutable_context()
+    expected = []
+    for camera in (1, 2):
+        raw = distort_pixels(K[camera - 1], dist5[camera - 1], ideal + [0.3, -0.2])   # the dots moved a little
+        points = np.column_stack([raw, np.full(4, 2.0)])
+        tracker.GetInputPort(f"camera{camera}_features").FixValue(context, points.ravel())
+        expected.append(cv2.undistortPoints(raw.reshape(-1, 1, 2), K[camera - 1], dist5[camera - 1], P=K[camera - 1],
+                                            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)))
+    simulator.AdvanceTo(1.5 * H)
+    assert tracker.GetOutputPort("feature_valid").Eval(context).tolist() == [1.0] * 8, tracker.feature_reasons(context)
+    positions = tracker.GetOutputPort("feature_positions").Eval(context).reshape(8, 2)
+    error = np.abs(positions - np.vstack(expected).reshape(8, 2)).max()
+    assert error < 1e-6, f"the tracked positions are {error:.2e} px from cv2.undistortPoints"

@@ -150,3 +150,19 @@ def test_undistorted_blobs_are_at_the_ideal_pixels_of_dots_drawn_through_a_lens(
     assert np.linalg.norm(raw.uv[np.argsort(raw.uv[:, 0])] - blobs.uv[np.argsort(blobs.uv[:, 0])], axis=1).max() > 5
     assert np.array_equal(blobs.area, raw.area), "areas stay the raw image's"
     assert undistorted_blobs(raw, K, None) is raw and undistorted_blobs(raw, K, np.zeros(5)) is raw
+
+
+def test_undistorted_blob_centroids_are_opencvs_undistorted_points_for_all_five_coefficients():
+    """Issue 17 item 3: the detections undistort with the whole [k1, k2, p1, p2, k3] vector."""
+    from vfdrake.vision.detection import Blobs, undistorted_blobs
+    K = make_K(816.0, 854.0, 159.5, 119.5)
+    dist5 = np.array([-0.25, 0.1, 2e-3, -1.5e-3, 0.05])
+    raw_uv = np.random.default_rng(8).uniform([5.0, 5.0], [315.0, 235.0], (40, 2))
+    count = len(raw_uv)
+    raw = Blobs(raw_uv, np.full(count, 30), np.zeros((count, 4), int), np.ones(count), np.ones(count))
+    expected = cv2.undistortPoints(raw_uv.reshape(-1, 1, 2), K, dist5, P=K,
+                                   criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15))
+    error = np.abs(undistorted_blobs(raw, K, dist5).uv - expected.reshape(-1, 2)).max()
+    assert error < 1e-6, f"undistorted centroids {error:.2e} px from cv2.undistortPoints"
+    radial_only = np.abs(undistorted_blobs(raw, K, dist5[:2]).uv - expected.reshape(-1, 2)).max()
+    assert radial_only > 0.1, f"p1, p2, k3 should matter here ({radial_only:.2f} px)"

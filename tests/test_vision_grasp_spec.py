@@ -242,3 +242,34 @@ def test_stereo_bad_input_raises_clear_errors():
     uv_line = [project_points(K_STEREO, X, line + X_WO[:3, 3]) for X in X_WC_PAIR]
     with pytest.raises(ValueError, match="collinear"):
         fit_object_pose_stereo([K_STEREO] * 2, X_WC_PAIR, line, uv_line)
+
+
+#: A full OpenCV lens [k1, k2, p1, p2, k3] (issue 17 item 3), its tangential terms large enough to matter.
+DIST5 = (-0.25, 0.1, 2e-3, -1.5e-3, 0.05)
+#: cv2.undistortPoints run to convergence (its default stops after 5 iterations, ~1e-4 px short here).
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)
+
+
+def test_the_pose_from_raw_pixels_undistorts_with_all_five_coefficients():
+    """The grasp specification's one-camera poses (homography + refinement, and IPPE with a normal
+    prior) from raw pixels of a 5-coefficient lens: the ideal pixels of the fitted pose are
+    cv2.undistortPoints' undistorted points, and dropping p1, p2, k3 visibly breaks that."""
+    K_cv = make_K(850.0, 845.0, 158.0, 121.0)           # no skew: a K OpenCV represents exactly
+    X_CO = make_pose(rotation_from_rotvec((0.3, -0.2, 0.1)), (0.55, 0.4, 2.0))   # off axis, r ~ 0.35
+    model = np.column_stack([MODEL, np.zeros(len(MODEL))])
+    rvec, _ = cv2.Rodrigues(X_CO[:3, :3])
+    raw, _ = cv2.projectPoints(model, rvec, X_CO[:3, 3], K_cv, np.array(DIST5))
+    raw = raw.reshape(-1, 2)
+    ideal = cv2.undistortPoints(raw.reshape(-1, 1, 2), K_cv, np.array(DIST5), P=K_cv,
+                                criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
+    gripper = np.column_stack([GRIPPER_XY, np.full(4, -0.03)])
+    _, X_pose = grasp_reference_from_pose(K_cv, MODEL, raw, gripper, dist=DIST5)
+    candidates = planar_pose_candidates(K_cv, MODEL, raw, dist=DIST5)
+    for name, X_est in (("homography + solvePnP", X_pose), ("IPPE", candidates[0].X_CO)):
+        error = np.abs(project_points(K_cv, invert_pose(X_est), model) - ideal).max()
+        assert error < 1e-6, f"{name}: the fitted pose's ideal pixels are {error:.2e} px from cv2.undistortPoints"
+        assert np.linalg.norm(X_est[:3, 3] - X_CO[:3, 3]) < 1e-7, f"{name}: the pose is not exact"
+    assert candidates[0].rms_px < 1e-6, candidates[0].rms_px
+    truncated = planar_pose_candidates(K_cv, MODEL, raw, dist=DIST5[:2])[0].X_CO
+    shift_mm = 1e3 * np.linalg.norm(truncated[:3, 3] - X_CO[:3, 3])
+    assert shift_mm > 1.0, f"p1, p2, k3 should matter here (the pose moves {shift_mm:.3f} mm without them)"

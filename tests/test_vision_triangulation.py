@@ -182,3 +182,27 @@ def test_points_on_a_plane_minimise_the_depth_normalised_image_error():
     assert np.abs(unweighted - best).max() > 1e-3, "the rig must make the depth weighting matter"
     distance = np.abs(triangulate_on_plane(K1, near, uv1, K2, far, uv2, plane) - best).max()
     assert distance < 1e-5, f"on-plane points are {distance * 1e6:.1f} um from the normalised-error minimiser"
+
+
+def test_raw_pixels_of_a_five_coefficient_lens_are_undistorted_as_opencv_does():
+    """Triangulation from raw pixels (cv2.projectPoints through [k1, k2, p1, p2, k3]): the points
+    are exact, and their ideal pixels are cv2.undistortPoints' (issue 17 item 3)."""
+    import cv2
+    dist5 = [np.array([-0.25, 0.1, 2e-3, -1.5e-3, 0.05]), np.array([-0.2, 0.06, -1e-3, 2e-3, -0.03])]
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)
+    p_W = scene_points(np.random.default_rng(5)) * 4.0          # spread over the image: r up to ~0.35
+    raw, ideal = [], []
+    for K, X_WC, d in ((K1, X_WC1, dist5[0]), (K2, X_WC2, dist5[1])):
+        X_CW = invert_pose(X_WC)
+        rvec = cv2.Rodrigues(X_CW[:3, :3])[0]
+        uv, _ = cv2.projectPoints(p_W, rvec, X_CW[:3, 3], K, d)
+        raw.append(uv.reshape(-1, 2))
+        ideal.append(cv2.undistortPoints(uv, K, d, P=K, criteria=criteria).reshape(-1, 2))
+    result = triangulate_points(K1, X_WC1, raw[0], K2, X_WC2, raw[1], dist5[0], dist5[1], refine=True)
+    assert result.valid.all()
+    assert np.abs(result.p_W - p_W).max() < 1e-9, "noise-free triangulation through the full lens not exact"
+    for k, (K, X_WC) in enumerate(((K1, X_WC1), (K2, X_WC2))):
+        error = np.abs(project_points(K, X_WC, result.p_W) - ideal[k]).max()
+        assert error < 1e-6, f"camera {k + 1}: ideal pixels {error:.2e} px from cv2.undistortPoints"
+    truncated = triangulate_points(K1, X_WC1, raw[0], K2, X_WC2, raw[1], dist5[0][:2], dist5[1][:2])
+    assert np.abs(truncated.p_W - p_W).max() > 1e-4, "p1, p2, k3 should matter here"

@@ -175,7 +175,7 @@ def write_calibration_yaml(path, result, camera_names=None, image_size=None, ext
     cameras = []
     for k in range(estimate.num_cameras):
         entry = {"name": camera_names[k], "K": _matrix(estimate.K[k]),
-                 "dist": [float(d) for d in np.resize(np.asarray(estimate.dist[k], dtype=float), 2)],
+                 "dist": [float(d) for d in distortion_coefficients(estimate.dist[k])],  # all 5, never cut
                  "X_C1C": _matrix(estimate.X_C1C[k])}
         if pose_key and estimate.X_RC1 is not None:
             entry[pose_key] = _matrix(estimate.camera_pose_in_reference(k))

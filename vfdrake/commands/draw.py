@@ -11,6 +11,10 @@ eq. 2.51; look-ahead rows only while moving, without the planned segments; look-
 ``[J_v^3]^-1 (y_r - y)`` instead of the stereo chord; the force along the pen axis (the
 thesis's F_z) instead of the estimated board normal; 15 Hz against 30 Hz) and writes
 ``compare.md`` and ``compare.json``.
+
+The calibration is obtained as ``vfdrake grasp`` obtains it (``--calibration FILE``, ``--ideal``, or
+the rig calibrated first from rendered images into ``OUT/calibrate``); where it came from is printed
+and in ``metrics.json`` as ``calibration_source``.
 """
 from __future__ import annotations
 

@@ -9,6 +9,8 @@ Writes to ``--out`` (default ``out/grasp``): ``metrics.json`` (``grasp_image_err
 The controller uses the calibration file given with ``--calibration``; without it the rig is
 calibrated first from rendered images into ``OUT/calibrate`` (as ``vfdrake draw`` does);
 ``--ideal`` uses noise-free images and the true camera parameters instead (the noise-free figures).
+Where the calibration came from is printed and in ``metrics.json`` as ``calibration_source``
+(``"file: PATH"``, ``"calibrated: rendered images, N views (PATH)"`` or ``"ground truth (ideal)"``).
 """
 from __future__ import annotations
 

@@ -655,7 +655,8 @@ def calibration_for_scenario(path, scenario, option="--calibration"):
     Returns
     -------
     dict
-        ``K1``, ``K2``, ``X_BC1``, ``X_BC2``, ``source`` (:func:`vfdrake.calibration.io.load_calibration`).
+        ``K1``, ``K2``, ``dist1``, ``dist2``, ``X_BC1``, ``X_BC2``
+        (:func:`vfdrake.calibration.io.load_calibration`) and ``source`` ``"file: PATH"``.
 
     Raises
     ------
@@ -671,7 +672,7 @@ def calibration_for_scenario(path, scenario, option="--calibration"):
                             "first, pass --calibration FILE, or use --ideal)")
     check_calibration_for_cameras(path, read_calibration_yaml(path),
                                   [(c.width, c.height) for c in scenario.cameras])
-    return load_calibration(path)
+    return {**load_calibration(path), "source": f"file: {path}"}
 
 
 def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None, scenario_path=None):
@@ -705,7 +706,9 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
     Returns
     -------
     dict
-        ``K1``, ``K2``, ``dist1``, ``dist2``, ``X_BC1``, ``X_BC2``, ``source``.
+        ``K1``, ``K2``, ``dist1``, ``dist2``, ``X_BC1``, ``X_BC2`` and ``source``, where the
+        calibration came from (for the run's print-out and ``metrics.json``): ``"ground truth
+        (ideal)"``, ``"file: PATH"`` or ``"calibrated: rendered images, N views (PATH)"``.
     """
     from ..calibration.io import load_calibration, save_corners_npz, write_calibration_yaml
     from ..camera import distortion_coefficients, has_distortion
@@ -725,7 +728,7 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
                                                         distortion="k1" if distorted else "none", metrics=metrics)
     if distorted:
         for k, c in enumerate(calibrated.cameras):
-            true, estimated = distortion_coefficients(c.distortion), np.resize(np.asarray(result.final.dist[k]), 2)
+            true, estimated = distortion_coefficients(c.distortion), distortion_coefficients(result.final.dist[k])
             metrics.update({f"cam{k + 1}_k1": float(estimated[0]), f"cam{k + 1}_k2": float(estimated[1]),
                             f"cam{k + 1}_k1_true": float(true[0]), f"cam{k + 1}_k2_true": float(true[1])})
         print_progress("calibrated lens distortion: " + ", ".join(
@@ -735,4 +738,5 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
     write_calibration_yaml(cal_dir / "calibration.yaml", result)
     save_corners_npz(cal_dir / "corners.npz", observations)
     (cal_dir / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2, sort_keys=True))
-    return load_calibration(cal_dir / "calibration.yaml")
+    return {**load_calibration(cal_dir / "calibration.yaml"),
+            "source": f"calibrated: rendered images, {observations.num_views} views ({cal_dir / 'calibration.yaml'})"}

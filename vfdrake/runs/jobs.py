@@ -90,6 +90,8 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
         save_scenario(scenario, rec.path("scenario.yaml"))
         rec.metrics["rendering"] = scenario.image.features == "rendered"
         calibration = obtain_calibration(scenario, rec.out, scenario_path=scenario_path)
+        rec.metrics["calibration_source"] = calibration["source"]
+        progress(f"demo: calibration from {calibration['source']}")
         cal_metrics = json.loads((rec.out / "calibrate" / "metrics.json").read_text())
         for key in ("X_BC1_translation_error_mm", "X_BC1_rotation_error_deg", "X_C1C2_translation_error_mm",
                     "cam1_alpha_rel_error_pct", "cam2_alpha_rel_error_pct", "rms_px"):
@@ -142,7 +144,9 @@ def run_grasp_job(scenario_path=None, out="out/grasp", *, seed=None, ideal=False
     (``features``: the cameras' ``image.features``, None: the scenario's).
 
     Without ``ideal`` or ``calibration_path``, the rig is calibrated first (into ``out/calibrate``),
-    as ``vfdrake draw`` does. Returns 0 when the pen was grasped and lifted, else 1.
+    as ``vfdrake draw`` does (both call :func:`~vfdrake.runs.calibration.obtain_calibration`); the
+    calibration's ``source`` is printed and recorded as ``calibration_source``. Returns 0 when the
+    pen was grasped and lifted, else 1.
     """
     with RunRecorder(out, "grasp") as rec:
         check_positive(sim_seconds, "--sim-seconds", "s")
@@ -181,6 +185,7 @@ def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None,
         calibration = obtain_calibration(scenario, rec.out, ideal=ideal, calibration_path=calibration_path,
                                          scenario_path=scenario_path)
         rec.metrics["calibration_source"] = calibration["source"]
+        progress(f"draw: calibration from {calibration['source']}")
         if compare:
             rec.metrics.update(run_draw_compare(scenario, calibration, rec.out))
             return 0

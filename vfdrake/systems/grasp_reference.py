@@ -57,7 +57,7 @@ class GraspReference(LeafSystem):
     K : sequence of (3, 3) arrays, optional
         Intrinsics per camera; required for ``method="pose"``.
     dist : sequence of distortion tuples, optional
-        Radial distortion (k1, k2) per camera for ``method="pose"``.
+        Per camera the lens distortion [k1, k2, p1, p2, k3] (or a prefix) for ``method="pose"``.
     specification_error_px : float
         Length of an injected constant error on every y_r point, px (default 0: none); used by
         the report to measure how much of the thesis's grasp error its end-point specification

@@ -51,7 +51,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from ..camera import normalize_pixels, project_points
+from ..camera import distortion_coefficients, normalize_pixels, project_points
 from ..geometry import invert_pose, make_pose, orthonormalize, transform_points
 
 __all__ = [
@@ -273,10 +273,8 @@ class PoseCandidate(NamedTuple):
 
 
 def _dist_coeffs(dist):
-    coeffs = np.zeros(4)
-    if dist is not None and len(dist):
-        coeffs[:min(len(dist), 2)] = np.asarray(dist, dtype=float)[:2]
-    return coeffs
+    """OpenCV's 5-vector [k1, k2, p1, p2, k3] of ``dist`` (any prefix; None: zeros), for ``cv2.solvePnP*``."""
+    return distortion_coefficients(dist)
 
 
 def _rms_px(K, X_CO, points_O, image_uv, dist):
@@ -349,7 +347,8 @@ def planar_pose_candidates(K, object_model_xy, object_image_uv, dist=None, refin
     object_image_uv : array_like, shape (N, 2)
         Measured image points, pixels.
     dist : sequence of float, optional
-        Radial distortion (k1, k2).
+        Lens distortion [k1, k2, p1, p2, k3] (or a prefix; None: an ideal pinhole), the whole
+        vector used: the image points are raw (distorted) pixels.
     refine : bool
 
     Returns
@@ -410,7 +409,8 @@ def grasp_reference_from_pose(K, object_model_xy, object_image_uv, gripper_model
         Gripper feature points in the aligned pose, expressed in O, metres; they may lie off the
         object's plane (e.g. in a parallel plane z = const).
     dist : sequence of float, optional
-        Radial distortion (k1, k2); image points are undistorted before the homography.
+        Lens distortion [k1, k2, p1, p2, k3] (or a prefix; None: an ideal pinhole); the image
+        points are undistorted with all of it before the homography.
     refine : bool
         Refine X_CO by Levenberg-Marquardt on the pixel reprojection error. Without it the pose
         comes from the linear decomposition of the homography (or the raw IPPE solution).
@@ -492,7 +492,8 @@ def fit_object_pose_stereo(K, X_WC, object_model_points, image_uv, dist=None, re
         Object model points in O, metres (N >= 3, not collinear).
     image_uv : sequence of (N, 2)
         Measured image points per camera, pixels; NaN rows for points not measured.
-    dist : sequence of distortion tuples, optional
+    dist : sequence of sequences of float, optional
+        Per camera the lens distortion [k1, k2, p1, p2, k3] (or a prefix; None: an ideal pinhole).
     refine : bool
     normal_prior_W : array_like, shape (3,), optional
         If given, the object's z axis is taken as known in the world frame (e.g. the table's up

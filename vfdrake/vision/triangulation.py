@@ -5,7 +5,7 @@ coordinates (projection matrices ``[R | t]`` of ``X_CW``, which keeps the linear
 conditioned), optionally refined per point by Gauss-Newton on the pixel reprojection error of
 both cameras. The refinement is hand-written because it is a batch of independent 3-parameter
 problems (vectorised over all points; the Jacobian by central differences through
-:func:`vfdrake.camera.project_points`, so radial distortion is honoured).
+:func:`vfdrake.camera.project_points`, so the whole lens model [k1, k2, p1, p2, k3] is honoured).
 """
 from __future__ import annotations
 
@@ -68,7 +68,8 @@ def triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2, dist1=None, dist2=None, r
     uv1, uv2 : array_like, shape (N, 2)
         Corresponding image points, pixels; NaN rows give invalid points.
     dist1, dist2 : sequence of float, optional
-        Radial distortion (k1, k2) of each camera.
+        Lens distortion [k1, k2, p1, p2, k3] (or a prefix; None: an ideal pinhole) of each camera;
+        the image points are raw (distorted) pixels, undistorted with the whole vector.
     refine : bool
         Gauss-Newton refinement of the pixel reprojection error in both images.
     iterations : int
