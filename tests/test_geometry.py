@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+import vfdrake.geometry as g
 from vfdrake.errors import BadInputError
 from vfdrake.geometry import check_pose, check_rotation, make_pose, orthonormalize, rotation_from_rotvec
 
@@ -60,3 +61,72 @@ def test_orthonormalize_returns_the_nearest_rotation_never_a_reflection():
     M = R @ np.diag([3.0, 2.0, -1.0])
     np.testing.assert_allclose(orthonormalize(M), R, atol=1e-14)
     assert np.linalg.det(orthonormalize(M)) == pytest.approx(1.0, abs=1e-14)
+
+
+# ------------------------------------------------------------------------------ the homography solver
+def _board_views(count, seed, sigma_px, as_float32=True):
+    """A 9x6 board (25 mm squares) seen from ``count`` random poses 0.6-1 m away; the image points
+    with white noise, rounded to float32 (what cv2.findHomography computes with, so both solvers
+    get the same numbers) unless ``as_float32`` is False."""
+    import vfdrake.camera as camera
+    K = camera.make_K(850.0, 845.0, 159.5, 119.5)
+    board = (np.stack(np.meshgrid(np.arange(9), np.arange(6)), -1).reshape(-1, 2) * 0.025).astype(np.float32)
+    board = board.astype(float)
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        X_CT = g.make_pose(g.rotation_from_rotvec(rng.uniform(-0.5, 0.5, 3)),
+                           [rng.uniform(-0.1, 0.0), rng.uniform(-0.1, 0.0), rng.uniform(0.6, 1.0)])
+        uv = camera.project_points(K, g.invert_pose(X_CT), np.column_stack([board, np.zeros(len(board))]))
+        uv = uv + rng.normal(0.0, sigma_px, uv.shape)
+        yield board, uv.astype(np.float32).astype(float) if as_float32 else uv
+
+
+def test_homography_on_exact_data_is_exact_and_equals_opencvs():
+    import cv2
+    # Four correspondences in general position determine H exactly (cv2 fits them without refinement).
+    source = np.array([[0.0, 0.0], [0.5, 0.0], [0.5, 0.25], [0.0, 0.375]])
+    target = np.array([[100.0, 80.0], [220.5, 90.25], [210.0, 170.0], [95.5, 160.125]])
+    H_cv, _ = cv2.findHomography(source, target, 0)
+    probe = np.random.default_rng(0).uniform(-0.1, 0.6, (20, 2))
+    for refine in (False, True):
+        H = g.fit_homography(source, target, refine=refine)
+        assert np.abs(g.apply_homography(H, source) - target).max() < 1e-9, "the four points are not reproduced"
+        difference = np.abs(g.apply_homography(H, probe) - g.apply_homography(H_cv, probe)).max()
+        assert difference < 1e-9, f"refine={refine}: {difference:.1e} px from cv2.findHomography"
+        assert abs(np.linalg.norm(H) - 1.0) < 1e-12
+    # A whole board seen in perspective, noise-free (in float64, which OpenCV would round to float32):
+    # reprojected exactly, with and without the refinement.
+    for board, uv in _board_views(3, seed=2, sigma_px=0.0, as_float32=False):
+        for refine in (False, True):
+            error = np.abs(g.apply_homography(g.fit_homography(board, uv, refine=refine), board) - uv).max()
+            assert error < 1e-9, f"refine={refine}: exact corners reprojected {error:.1e} px off"
+
+
+def test_refined_homography_on_noisy_data_is_opencvs_and_fits_at_least_as_well():
+    """0.5 px noise on 54 corners, 10 views: the refined H maps the board within 2e-5 px of
+    cv2.findHomography(..., 0)'s (measured up to 8e-6 px) at a cost no higher than OpenCV's; the plain
+    DLT (the algebraic, not the geometric, least squares) lies ~1e-2 px away."""
+    import cv2
+    for board, uv in _board_views(10, seed=1, sigma_px=0.5):
+        H_cv, _ = cv2.findHomography(board, uv, 0)
+        H = g.fit_homography(board, uv, refine=True)
+        difference = np.abs(g.apply_homography(H, board) - g.apply_homography(H_cv, board)).max()
+        assert difference < 2e-5, f"{difference:.1e} px from cv2.findHomography"
+        cost, cost_cv = (np.sum((g.apply_homography(h, board) - uv) ** 2) for h in (H, H_cv))
+        assert cost <= cost_cv + 1e-9, f"sum of squares {cost:.9f} above OpenCV's {cost_cv:.9f} px^2"
+        dlt = np.abs(g.apply_homography(g.fit_homography(board, uv), board) - g.apply_homography(H_cv, board)).max()
+        assert 1e-3 < dlt < 0.1, f"the DLT alone {dlt:.1e} px from the geometric optimum"
+
+
+def test_homography_bad_input_names_the_problem_with_the_callers_error():
+    class ViewError(ValueError):
+        pass
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    line = np.column_stack([np.arange(5.0), 2.0 * np.arange(5.0)])
+    for source, target, match in ((square[:3], square[:3], "at least 4"), (square, square[:3], "shape"),
+                                  (square, np.full((4, 2), np.nan), "finite"), (line, line, "degenerate"),
+                                  (square, np.zeros((4, 2)), "degenerate")):
+        with pytest.raises(ViewError, match=match):
+            g.fit_homography(source, target, error=ViewError)
+    H, degenerate = g.fit_homography_batch(square, np.stack([square * 2.0, np.zeros((4, 2))]))
+    assert degenerate.tolist() == [False, True] and H.shape == (2, 3, 3)

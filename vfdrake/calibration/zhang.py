@@ -7,7 +7,8 @@ first one as ``r1' r1 = 0``, a typo), K from the null vector of the stacked ``v_
 extrinsics ``X_CT = [r1 r2 r1 x r2 | t]`` per view re-orthogonalized by SVD.
 
 Hand-written because the thesis contributes it (OpenCV's ``calibrateCamera`` has no skew and hides
-the closed form); the homography is a normalized DLT (Hartley) with an optional geometric
+the closed form); the homography is :func:`vfdrake.geometry.fit_homography`, the package's one
+solver (shared with the grasp specification): a normalized DLT (Hartley) with an optional geometric
 refinement by :func:`scipy.optimize.least_squares`.
 """
 from __future__ import annotations
@@ -15,10 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..camera import make_K, project_points
-from ..geometry import invert_pose, make_pose, orthonormalize
+from ..geometry import fit_homography, invert_pose, make_pose, orthonormalize
 from .observations import DegenerateViewsError, NotEnoughViewsError, ObservationFormatError
 
 __all__ = [
@@ -27,26 +27,12 @@ __all__ = [
 ]
 
 
-def _normalizing_transform(points):
-    """Similarity T (3, 3) moving points (N, 2) to zero mean and mean distance sqrt(2)."""
-    mean = points.mean(axis=0)
-    distance = np.sqrt(((points - mean) ** 2).sum(axis=1)).mean()
-    if not np.isfinite(distance) or distance <= 0:
-        raise DegenerateViewsError("homography: all points coincide")
-    s = np.sqrt(2.0) / distance
-    return np.array([[s, 0.0, -s * mean[0]], [0.0, s, -s * mean[1]], [0.0, 0.0, 1.0]])
-
-
-def _apply_homography(H, xy):
-    q = xy @ H[:, :2].T + H[:, 2]
-    return q[:, :2] / q[:, 2:3]
-
-
 def estimate_homography(object_xy, image_uv, refine=True):
     """Plane-to-image homography H with ``lambda [u v 1]' = H [X Y 1]'`` (thesis eq. 2.2).
 
-    Normalized DLT (Hartley normalization of both point sets, SVD null vector), optionally
-    refined by minimizing the reprojection error in pixels (Zhang's maximum-likelihood H).
+    :func:`vfdrake.geometry.fit_homography` (the package's one solver, shared with the grasp
+    specification): normalized DLT (Hartley normalization of both point sets, SVD null vector),
+    optionally refined by minimizing the reprojection error in pixels (Zhang's maximum-likelihood H).
 
     Parameters
     ----------
@@ -61,38 +47,21 @@ def estimate_homography(object_xy, image_uv, refine=True):
     -------
     numpy.ndarray, shape (3, 3)
         H scaled so that ``H[2, 2] = 1`` (or unit Frobenius norm if ``H[2, 2]`` vanishes).
+
+    Raises
+    ------
+    ObservationFormatError
+        Object and image point counts differ.
+    DegenerateViewsError
+        Fewer than 4 points, non-finite values, or collinear / coincident points.
     """
     object_xy = np.asarray(object_xy, dtype=float).reshape(-1, 2)
     image_uv = np.asarray(image_uv, dtype=float).reshape(-1, 2)
     if object_xy.shape != image_uv.shape:
         raise ObservationFormatError(
             f"homography: {len(object_xy)} object points but {len(image_uv)} image points")
-    if len(object_xy) < 4:
-        raise DegenerateViewsError(f"homography: needs >= 4 points, got {len(object_xy)}")
-    T_object = _normalizing_transform(object_xy)
-    T_image = _normalizing_transform(image_uv)
-    xo = object_xy @ T_object[:2, :2].T + T_object[:2, 2]
-    xi = image_uv @ T_image[:2, :2].T + T_image[:2, 2]
-    n = len(xo)
-    A = np.zeros((2 * n, 9))
-    ones = np.ones(n)
-    A[0::2, 0:3] = np.column_stack([xo, ones])
-    A[0::2, 6:9] = -xi[:, 0:1] * np.column_stack([xo, ones])
-    A[1::2, 3:6] = np.column_stack([xo, ones])
-    A[1::2, 6:9] = -xi[:, 1:2] * np.column_stack([xo, ones])
-    _, singular_values, Vt = np.linalg.svd(A)
-    if singular_values[-2] < 1e-10 * singular_values[0]:
-        raise DegenerateViewsError("homography: points are collinear (rank-deficient DLT)")
-    H_normalized = Vt[-1].reshape(3, 3)
-    H = np.linalg.solve(T_image, H_normalized @ T_object)
-    H = H / (H[2, 2] if abs(H[2, 2]) > 1e-12 else np.linalg.norm(H))
-    if refine:
-        def residual(h):
-            return (_apply_homography(np.append(h, 1.0).reshape(3, 3), object_xy) - image_uv).ravel()
-        if abs(H[2, 2]) > 1e-12:
-            solution = least_squares(residual, H.ravel()[:8], method="lm", xtol=1e-12, ftol=1e-12)
-            H = np.append(solution.x, 1.0).reshape(3, 3)
-    return H
+    H = fit_homography(object_xy, image_uv, refine=refine, error=DegenerateViewsError)
+    return H / H[2, 2] if abs(H[2, 2]) > 1e-12 else H
 
 
 def _v(H, i, j):

@@ -39,8 +39,10 @@ calibrated table); :func:`grasp_reference_from_pose` with ``normal_prior_C = R_C
 the gripper points are (nearly) in the object plane.
 
 The DLT is written by hand because it is the thesis's eq. 2.33 and because
-:mod:`vfdrake.vision.detection` needs it batched over many candidate point orders;
-``tests/test_vision_grasp_spec.py`` cross-checks it against ``cv2.findHomography``.
+:mod:`vfdrake.vision.detection` needs it batched over many candidate point orders; it is the
+package's one homography solver, :func:`vfdrake.geometry.fit_homography` (shared with Zhang's
+calibration; ``fit_homography_batch`` and ``apply_homography`` are re-exported here), and
+``tests/test_geometry.py`` checks it against ``cv2.findHomography``.
 """
 from __future__ import annotations
 
@@ -52,7 +54,9 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..camera import distortion_coefficients, normalize_pixels, project_points
-from ..geometry import invert_pose, make_pose, orthonormalize, transform_points
+from ..geometry import (HOMOGRAPHY_DEGENERATE_RTOL, apply_homography, fit_homography_batch, invert_pose, make_pose,
+                        orthonormalize, transform_points)
+from ..geometry import fit_homography as _fit_homography
 
 __all__ = [
     "fit_homography", "fit_homography_batch", "apply_homography", "homography_rms_px",
@@ -61,89 +65,15 @@ __all__ = [
     "fit_object_pose_stereo", "grasp_reference_stereo",
 ]
 
-# Relative singular-value level below which point sets / DLT systems count as degenerate.
-_DEGENERATE_RTOL = 1e-9
-
-
-def _normalizing_transform(points):
-    """Similarity T (..., 3, 3) moving points (..., N, 2) to zero mean and mean distance sqrt(2)."""
-    mean = points.mean(axis=-2)
-    distance = np.linalg.norm(points - mean[..., None, :], axis=-1).mean(axis=-1)
-    scale = np.sqrt(2.0) / np.where(distance > 0, distance, 1.0)
-    T = np.zeros(points.shape[:-2] + (3, 3))
-    T[..., 0, 0] = scale
-    T[..., 1, 1] = scale
-    T[..., 0, 2] = -scale * mean[..., 0]
-    T[..., 1, 2] = -scale * mean[..., 1]
-    T[..., 2, 2] = 1.0
-    return T
-
-
-def _apply(T, points):
-    """Apply similarity transforms T (..., 3, 3) to points (..., N, 2)."""
-    return points @ np.swapaxes(T[..., :2, :2], -1, -2) + T[..., None, :2, 2]
-
-
-def _collinear(points):
-    """True where the points (..., N, 2) are (numerically) collinear or coincident."""
-    centred = points - points.mean(axis=-2, keepdims=True)
-    s = np.linalg.svd(centred, compute_uv=False)
-    return s[..., 1] <= _DEGENERATE_RTOL ** 0.5 * np.maximum(s[..., 0], 1e-300)
-
-
-def fit_homography_batch(model_xy, image_uv):
-    """Normalised DLT homographies (eq. 2.33) for one model and B candidate image point sets.
-
-    Parameters
-    ----------
-    model_xy : array_like, shape (N, 2)
-        Planar model points (x, y) in the object frame (z = 0), metres (any unit works).
-    image_uv : array_like, shape (B, N, 2)
-        Image points in pixels, row i corresponding to model point i.
-
-    Returns
-    -------
-    H : numpy.ndarray, shape (B, 3, 3)
-        Homographies mapping homogeneous model points to image points, scaled to unit Frobenius
-        norm with the sign that makes the homogeneous scale w of the model points' images
-        positive on average.
-    degenerate : numpy.ndarray of bool, shape (B,)
-        True where the solution is not unique (collinear points, three of four collinear, ...).
-    """
-    model_xy = np.asarray(model_xy, dtype=float)
-    image_uv = np.asarray(image_uv, dtype=float)
-    count = model_xy.shape[0]
-    T_model = _normalizing_transform(model_xy)
-    T_image = _normalizing_transform(image_uv)
-    m = _apply(T_model, model_xy)                          # (N, 2)
-    p = _apply(T_image, image_uv)                          # (B, N, 2)
-    batch = image_uv.shape[0]
-    X = np.concatenate([m, np.ones((count, 1))], axis=1)   # (N, 3)
-    A = np.zeros((batch, 2 * count, 9))
-    # Eq. 2.33: [X' 0 -u X'; 0 X' -v X'] h = 0 for each point.
-    A[:, 0::2, 0:3] = X
-    A[:, 0::2, 6:9] = -p[..., 0:1] * X
-    A[:, 1::2, 3:6] = X
-    A[:, 1::2, 6:9] = -p[..., 1:2] * X
-    _, s, Vt = np.linalg.svd(A)
-    H_normalized = Vt[:, -1, :].reshape(batch, 3, 3)
-    H = np.linalg.solve(T_image, H_normalized @ T_model)   # T_image^-1 Hn T_model
-    H /= np.linalg.norm(H, axis=(1, 2), keepdims=True)
-    w = np.concatenate([model_xy, np.ones((count, 1))], axis=1) @ np.swapaxes(H[:, 2:3, :], 1, 2)
-    H *= np.where(w.mean(axis=(1, 2)) < 0, -1.0, 1.0)[:, None, None]
-    # Unique solution <=> a one-dimensional null space: the 8th singular value is not ~0
-    # (for N = 4 the 9th is exactly 0; with collinear points the 8th vanishes too).
-    degenerate = s[:, 7] <= _DEGENERATE_RTOL ** 0.5 * s[:, 0]
-    # A (near-)singular H maps the plane onto a line: e.g. three collinear image points of four.
-    h_singular = np.linalg.svd(H_normalized, compute_uv=False)
-    degenerate |= h_singular[:, 2] <= _DEGENERATE_RTOL ** 0.5 * h_singular[:, 0]
-    degenerate |= _collinear(image_uv)
-    degenerate |= bool(_collinear(model_xy))
-    return H, degenerate
+#: Relative singular-value level below which point sets count as degenerate (the homography's).
+_DEGENERATE_RTOL = HOMOGRAPHY_DEGENERATE_RTOL
 
 
 def fit_homography(model_xy, image_uv):
     """Homography H (3, 3) from planar model points to image points, normalised DLT (eq. 2.33).
+
+    :func:`vfdrake.geometry.fit_homography` (the package's one homography solver, shared with
+    the calibration) after the planar model check.
 
     Parameters
     ----------
@@ -163,20 +93,7 @@ def fit_homography(model_xy, image_uv):
         Fewer than 4 points, mismatched shapes, non-finite values, or a degenerate
         (collinear) configuration.
     """
-    model_xy = _planar_model(model_xy, "model_xy")
-    image_uv = np.asarray(image_uv, dtype=float)
-    if image_uv.ndim != 2 or image_uv.shape[1] != 2 or image_uv.shape[0] != model_xy.shape[0]:
-        raise ValueError(f"image_uv must have shape ({model_xy.shape[0]}, 2) to match model_xy, "
-                         f"got {image_uv.shape}")
-    if model_xy.shape[0] < 4:
-        raise ValueError(f"a homography needs at least 4 point correspondences, got {model_xy.shape[0]}")
-    if not (np.isfinite(model_xy).all() and np.isfinite(image_uv).all()):
-        raise ValueError("model_xy and image_uv must be finite (no NaN: drop missing points first)")
-    H, degenerate = fit_homography_batch(model_xy, image_uv[None])
-    if degenerate[0]:
-        raise ValueError("degenerate point configuration: the points are collinear (or three of "
-                         "four are), so the homography is not unique")
-    return H[0]
+    return _fit_homography(_planar_model(model_xy, "model_xy"), image_uv)
 
 
 def _planar_model(points, name):
@@ -189,16 +106,6 @@ def _planar_model(points, name):
                              "(eq. 2.32) needs planar points: use grasp_reference_from_pose with K")
         points = points[:, :2]
     return points
-
-
-def apply_homography(H, xy):
-    """Map planar points xy (M, 2) through H (3, 3) (eq. 2.32); returns (M, 2), NaN where w = 0."""
-    xy = np.atleast_2d(np.asarray(xy, dtype=float))
-    q = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1) @ np.asarray(H, dtype=float).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = q[:, :2] / q[:, 2:3]
-    uv[~np.isfinite(uv).all(axis=1)] = np.nan
-    return uv
 
 
 def homography_rms_px(H, model_xy, image_uv):
