@@ -224,3 +224,43 @@ def test_a_detection_waits_for_full_frames_and_asks_for_them_meanwhile():
     simulator.AdvanceTo(0.3)
     assert detector.result(context)[0] == 1, "the request is answered at the first sample with full frames"
     assert detector.GetOutputPort("full_frame_request").Eval(context)[0] == 0.0
+
+
+def test_with_a_five_coefficient_lens_the_pen_detector_gives_opencvs_undistorted_points():
+    """Issue 17 item 3, the detections: projected (noise-free) raw dots of a [k1, k2, p1, p2, k3]
+    lens come out of the pen detector as cv2.undistortPoints' ideal pixels (within 1e-6 px)."""
+    import dataclasses as dc
+
+    import cv2
+    from vfdrake.diagrams.grasp import build_grasp_diagram
+    from vfdrake.runs.calibration import calibration_from_station
+    from vfdrake.scenario import with_features
+    from vfdrake.station import build_station
+    dist5 = [-0.25, 0.1, 2e-3, -1.5e-3, 0.05]
+    scenario = with_features(distorted_scenario(dist5), "projected")
+    scenario = dc.replace(scenario, image=dc.replace(scenario.image, projected_centroid_sigma_px=0.0))
+    calibration = calibration_from_station(build_station(scenario, cameras=False))
+    assert calibration["dist1"].tolist() == dist5
+    grasp = build_grasp_diagram(scenario, calibration)
+    simulator = Simulator(grasp.diagram)
+    context = grasp.detector.GetMyContextFromRoot(simulator.get_context())
+    for step in range(1, 16):           # just past the detector's update: its frames are still the inputs
+        simulator.AdvanceTo(step * grasp.period + 1e-6)
+        served, detection, _ = grasp.detector.result(context)
+        if served == 1:
+            break
+    assert served == 1 and detection.ok, detection.problems
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)
+    for k in (1, 2):
+        # The raw dots the detector read.
+        points = grasp.detector.GetInputPort(f"camera{k}_features").Eval(context).reshape(-1, 3)
+        raw = points[np.isfinite(points).all(axis=1), :2]
+        K, dist = calibration[f"K{k}"], np.array(dist5)
+        expected = cv2.undistortPoints(raw.reshape(-1, 1, 2), K, dist, P=K, criteria=criteria).reshape(-1, 2)
+        found = detection.gripper_uv[k - 1]
+        error = np.array([np.abs(expected - uv).max(axis=1).min() for uv in found])
+        assert error.max() < 1e-6, f"camera {k}: gripper dots {error} px from cv2.undistortPoints of the raw dots"
+        radial = cv2.undistortPoints(raw.reshape(-1, 1, 2), K, np.r_[dist[:2], 0.0, 0.0, 0.0], P=K,
+                                     criteria=criteria).reshape(-1, 2)
+        cut = np.array([np.abs(radial - uv).max(axis=1).min() for uv in found])
+        assert cut.min() > 1e-3, f"camera {k}: p1, p2, k3 should matter at this level ({cut} px)"

@@ -188,3 +188,33 @@ def test_joint_move_on_the_thesis_servo_lands_on_the_waypoint_without_undershoot
     assert np.max(np.abs(q[-1] - q_ready)) < 2e-3, "the arm settles on the waypoint"
     settle = t[last_leg][np.flatnonzero(np.abs(z[last_leg] - X_ready[2, 3]) > 1e-3)[-1]] - (t[-1] - 3.0)
     assert settle < 1.0, f"the 0.15 m leg took {settle:.2f} s to settle within 1 mm"
+
+
+def test_the_ibvs_works_in_the_ideal_pixels_of_opencvs_undistortion(station_geometry):
+    """Issue 17 item 3, the IBVS: it has no lens of its own, its camera model is the pinhole at the
+    undistorted coordinates the tracker gives it. The gripper dots imaged through a
+    [k1, k2, p1, p2, k3] lens and undistorted by cv2.undistortPoints give the IBVS the screw of the
+    pinhole features (within 1e-9); the raw pixels would not."""
+    import cv2
+    from vfdrake.geometry import invert_pose, transform_points
+    from vfdrake.tool_geometry import gripper_dots_G
+    scenario, station, cal = station_geometry
+    dist5 = np.array([-0.25, 0.1, 2e-3, -1.5e-3, 0.05])
+    p_B = transform_points(station.kinematics.fk_tool(np.radians(scenario.robot.q_initial_deg)), gripper_dots_G())
+    raw, undistorted = [], []
+    for k in (1, 2):
+        K, X_CB = cal[f"K{k}"], invert_pose(cal[f"X_BC{k}"])
+        uv, _ = cv2.projectPoints(p_B, cv2.Rodrigues(X_CB[:3, :3])[0], X_CB[:3, 3], K, dist5)
+        raw.append(uv.ravel())
+        undistorted.append(cv2.undistortPoints(uv, K, dist5, P=K, criteria=(
+            cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)).ravel())
+    valid = np.ones(8)
+    ideal = true_gripper_features(station_geometry)
+    assert np.abs(np.concatenate(undistorted) - ideal).max() < 1e-6, "cv2's undistorted points are the pinhole's"
+    screw_ideal, _ = ibvs_output(station_geometry, ideal, valid)
+    screw, status = ibvs_output(station_geometry, np.concatenate(undistorted), valid)
+    assert np.abs(screw - screw_ideal).max() < 1e-9, f"screw {screw} differs from the pinhole's {screw_ideal}"
+    screw_raw, _ = ibvs_output(station_geometry, np.concatenate(raw), valid)
+    # (ibvs_output puts the reference 10 px from the features, so the raw pixels change the screw only
+    # through the Jacobian and the depths: measured 6e-6.)
+    assert np.abs(screw_raw - screw_ideal).max() > 1e-6, "the raw pixels should give another screw"
