@@ -32,8 +32,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..camera import has_distortion, undistort_pixels
+from ..geometry import fit_homography_batch
 from .dots import DEFAULT_THRESHOLD
-from .grasp_spec import fit_homography_batch
 
 __all__ = [
     "Blobs", "detect_blobs", "blobs_in", "undistorted_blobs", "Match", "match_to_predictions", "PatternOrder",
