@@ -16,11 +16,82 @@ import os
 from pathlib import Path
 
 __all__ = ["BadInputError", "one_line", "check_output_dir", "check_positive", "check_count",
-           "millimetre_hint"]
+           "millimetre_hint", "RunInterrupted", "note_interrupt", "pending_interrupt", "clear_pending_interrupt",
+           "raise_if_interrupted", "interrupt_behind"]
 
 
 class BadInputError(ValueError):
     """A user-supplied file, field, option or image is invalid; the message names it."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """The run was stopped by SIGINT (Ctrl-C) or SIGTERM.
+
+    The console command (:func:`vfdrake.cli.main`) turns both signals into this exception; a
+    simulation it stops ends orderly (:func:`note_interrupt`), the run writes its metrics (with
+    ``interrupted: true``) and plots of what ran, and the command exits with ``exit_code``
+    (130 for SIGINT, 143 for SIGTERM: 128 + the signal number, the shell's convention).
+
+    Parameters
+    ----------
+    signal_name : {"SIGINT", "SIGTERM"}
+    """
+
+    EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
+
+    def __init__(self, signal_name: str = "SIGINT"):
+        super().__init__(signal_name)
+        self.signal_name = signal_name if signal_name in self.EXIT_CODES else "SIGINT"
+
+    @property
+    def exit_code(self) -> int:
+        return self.EXIT_CODES[self.signal_name]
+
+
+#: The signal that stopped a simulation orderly, until the command has written its outputs
+#: (signals are process-wide, so is this note).
+_pending_interrupt = []
+
+
+def note_interrupt(error: BaseException) -> str:
+    """Record that ``error`` (a KeyboardInterrupt) stopped a simulation, which then ended
+    orderly so that its logs can still be evaluated; the run's :class:`vfdrake.runio.RunRecorder`
+    re-raises it once its outputs are written. Returns the signal's name."""
+    name = getattr(error, "signal_name", "SIGINT")
+    if not _pending_interrupt:
+        _pending_interrupt.append(name)
+    return name
+
+
+def pending_interrupt():
+    """The signal name of an interrupt noted by :func:`note_interrupt`, or None."""
+    return _pending_interrupt[0] if _pending_interrupt else None
+
+
+def clear_pending_interrupt():
+    """Forget a noted interrupt (the command has reported it)."""
+    _pending_interrupt.clear()
+
+
+def interrupt_behind(error: BaseException):
+    """The KeyboardInterrupt (SIGINT / SIGTERM) that caused ``error``, or None: a signal that
+    arrives while an extension module initializes surfaces as ``ImportError: initialization
+    failed`` with the interrupt as its context."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, KeyboardInterrupt):
+            return error
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return None
+
+
+def raise_if_interrupted():
+    """Raise :class:`RunInterrupted` when an interrupt is pending: a run stopped by a signal
+    starts no further simulation."""
+    name = pending_interrupt()
+    if name is not None:
+        raise RunInterrupted(name)
 
 
 def one_line(text):

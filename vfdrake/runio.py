@@ -3,7 +3,8 @@
 Every command writes to ``--out DIR``: ``metrics.json`` (flat keys, SI units in the names),
 the resolved ``scenario.yaml``, PNG plots and ``replay.html``. A failed run still writes what
 it measured: :class:`RunRecorder` keeps the metrics as they come and writes them (with an
-``error`` key) even when the run raises.
+``error`` key, the traceback of an unexpected failure in ``error.log`` beside it) even when the
+run raises, and with ``interrupted: true`` when SIGINT or SIGTERM stopped it.
 """
 from __future__ import annotations
 
@@ -16,7 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["RunRecorder", "progress", "to_jsonable"]
+from .errors import BadInputError, RunInterrupted, interrupt_behind, one_line, pending_interrupt
+
+__all__ = ["RunRecorder", "progress", "to_jsonable", "checkpoint_active_run"]
+
+#: The RunRecorders of the runs in progress, innermost last.
+_active_runs = []
 
 
 def to_jsonable(value):
@@ -50,8 +56,13 @@ class RunRecorder:
         with RunRecorder(out_dir, command="scene") as run:
             run.metrics["sim_seconds"] = 3.0
             ...
-    On an exception, metrics.json gets ``"error": "<type>: <message>"`` and the exception
-    propagates.
+    On an exception, metrics.json gets ``"error": "<type>: <message>"`` (one line) and the
+    exception propagates; an unexpected one (not :class:`~vfdrake.errors.BadInputError`) also
+    writes its traceback to ``error.log`` in the folder (``error_log`` in metrics.json). A
+    SIGINT / SIGTERM (a KeyboardInterrupt, :class:`~vfdrake.errors.RunInterrupted`) gives
+    ``interrupted: true`` and ``interrupted_by``; one that stopped a simulation orderly
+    (:func:`~vfdrake.errors.note_interrupt`) is re-raised here once the metrics are written.
+    :meth:`checkpoint` writes the metrics so far during a long run.
     """
 
     def __init__(self, out_dir, command):
@@ -67,12 +78,44 @@ class RunRecorder:
         self.metrics.setdefault("wall_seconds", time.perf_counter() - self._start)
         (self.out / "metrics.json").write_text(json.dumps(to_jsonable(self.metrics), indent=2, sort_keys=True))
 
+    def checkpoint(self, stage):
+        """Write the metrics measured so far (``in_progress``: the stage just finished), so that
+        a run killed without warning still leaves them."""
+        self.metrics["in_progress"] = stage
+        try:
+            self.metrics["wall_seconds_so_far"] = time.perf_counter() - self._start
+            (self.out / "metrics.json").write_text(json.dumps(to_jsonable(self.metrics), indent=2, sort_keys=True))
+        finally:
+            self.metrics.pop("in_progress")
+            self.metrics.pop("wall_seconds_so_far")
+
     def __enter__(self):
+        _active_runs.append(self)
         return self
 
     def __exit__(self, exc_type, exc, tb):
-        if exc is not None:
-            self.metrics["error"] = f"{exc_type.__name__}: {exc}"
-            self.metrics["traceback"] = "".join(traceback.format_exception(exc_type, exc, tb))[-4000:]
+        if self in _active_runs:
+            _active_runs.remove(self)
+        interrupt = interrupt_behind(exc) if exc is not None else None
+        if interrupt is not None:
+            self.metrics.update({"interrupted": True, "interrupted_by": getattr(interrupt, "signal_name", "SIGINT")})
+        elif exc is not None:
+            self.metrics["error"] = f"{exc_type.__name__}: {one_line(exc)}"
+            if not isinstance(exc, BadInputError):
+                log = self.out / "error.log"
+                log.write_text(f"vfdrake {self.metrics.get('command', '')}\n"
+                               + "".join(traceback.format_exception(exc_type, exc, tb)))
+                self.metrics["error_log"] = log.name
+        elif pending_interrupt() is not None:
+            self.metrics.update({"interrupted": True, "interrupted_by": pending_interrupt()})
+            self.write()
+            raise RunInterrupted(pending_interrupt())
         self.write()
         return False
+
+
+def checkpoint_active_run(stage):
+    """:meth:`RunRecorder.checkpoint` of the innermost run in progress, if any (a long
+    simulation calls it at each phase change, so that its run's metrics.json says how far it got)."""
+    if _active_runs:
+        _active_runs[-1].checkpoint(stage)

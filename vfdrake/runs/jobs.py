@@ -35,9 +35,13 @@ DRAW_KEYS = ["draw_phase", "force_rms_error_N", "force_max_N", "force_overshoot_
 
 
 def start_meshcat():
-    """A Meshcat server for a replay, listening on localhost only."""
+    """A Meshcat server for a replay, listening on localhost only (127.0.0.1: nothing on the
+    machine's other addresses); its URL goes to the log. The replay is also saved as
+    ``replay.html``, which needs no server."""
     from pydrake.geometry import Meshcat, MeshcatParams
-    return Meshcat(MeshcatParams(host="localhost"))
+    meshcat = Meshcat(MeshcatParams(host="localhost"))
+    progress(f"meshcat: live view at {meshcat.web_url()} (this machine only)")
+    return meshcat
 
 
 def scenario_for_run(scenario_path=None, seed=None, rate_hz=None, ideal_images=False, features=None):
@@ -97,6 +101,7 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
         sim_total = float(cal_metrics.get("sim_seconds", 0.0))
         wall_total = float(cal_metrics.get("simulation_wall_seconds", 0.0))
         rec.metrics["realtime_factor_calibration"] = sim_total / wall_total if wall_total else None
+        rec.checkpoint("calibrate")
         meshcat = start_meshcat() if replay else None
         progress("demo: the task (grasp the pen, draw on the board) in one simulation"
                  + ("" if undistort else " (ablation: no undistortion)"))

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import note_interrupt
 from ..runio import RunRecorder, progress, to_jsonable
 
 __all__ = [
@@ -750,6 +751,11 @@ def build_report(out_dir, quick=False, sections=None):
             try:
                 result = function(out_dir, quick)
                 rows = _check_result(result)
+            except KeyboardInterrupt as interrupt:
+                # SIGINT / SIGTERM: the report of the sections done so far, then the command stops.
+                missing.append(f"section {key}: interrupted by {note_interrupt(interrupt)}")
+                progress(f"report: {missing[-1]}; writing the sections done")
+                break
             except Exception as error:  # noqa: BLE001 - a failed section is reported and the rest still runs
                 missing.append(f"section {key}: failed ({type(error).__name__}: {error})")
                 run.metrics[f"{key}_traceback"] = traceback.format_exc()[-3000:]
@@ -762,6 +768,7 @@ def build_report(out_dir, quick=False, sections=None):
             for name, value in (result.get("metrics") or {}).items():
                 run.metrics[f"{key}_{name}"] = value
             run.metrics[f"{key}_wall_seconds"] = seconds
+            run.checkpoint(f"section {key}")
             progress(f"report: section {key} done in {seconds:.1f} s")
         run.metrics["report_sections"] = done
         run.metrics["report_missing_sections"] = missing

@@ -18,6 +18,8 @@ from ..analysis.task_metrics import draw_metrics, grasp_metrics, imperfection_me
 from ..diagrams.draw import build_draw_diagram, controller_pen_stiffness
 from ..diagrams.grasp import build_grasp_diagram
 from ..diagrams.task import build_task_diagram
+from ..errors import note_interrupt, pending_interrupt, raise_if_interrupted
+from ..runio import checkpoint_active_run
 from ..runio import progress as default_progress
 from ..systems.task_sequencer import task_phase_name
 
@@ -43,6 +45,12 @@ def simulate_until(diagram, phase_of, sim_seconds, label, stop_phases=("done",),
     ends early when ``phase_of(root context)`` is in ``stop_phases``, or ``retract_seconds`` after
     it entered one of ``retract_phases`` (the retract). Prints a line at each phase change.
 
+    A SIGINT or SIGTERM (:class:`vfdrake.errors.RunInterrupted`) during the simulation ends it
+    where it is, returning normally with the interrupt noted
+    (:func:`vfdrake.errors.note_interrupt`): the caller evaluates the logs so far and the
+    command's :class:`vfdrake.runio.RunRecorder` re-raises it after writing them. With an
+    interrupt already noted, it raises at once (a stopped run starts no new simulation).
+
     Returns
     -------
     simulator : pydrake Simulator (its context holds the logs)
@@ -60,6 +68,7 @@ def simulate_until(diagram, phase_of, sim_seconds, label, stop_phases=("done",),
         phase = phase_of(context)
         if phase != watch["phase"]:
             progress(f"{label}: t = {t:.1f} s, phase {phase}")
+            checkpoint_active_run(f"{label}: phase {phase} at t = {t:.1f} s")
             watch["phase"] = phase
         if phase in stop_phases:
             return EventStatus.ReachedTermination(diagram, f"{label}: {phase}")
@@ -70,12 +79,20 @@ def simulate_until(diagram, phase_of, sim_seconds, label, stop_phases=("done",),
                 return EventStatus.ReachedTermination(diagram, f"{label}: {phase}, retracted")
         return EventStatus.Succeeded()
 
+    raise_if_interrupted()
     simulator.set_monitor(monitor)
     simulator.Initialize()
     if visualizer is not None:
         visualizer.StartRecording()
     start = time.perf_counter()
-    simulator.AdvanceTo(float(sim_seconds))
+    try:
+        simulator.AdvanceTo(float(sim_seconds))
+    except KeyboardInterrupt as interrupt:
+        # SIGINT / SIGTERM (vfdrake.cli): end here; the logs up to now stay in the context and the
+        # run evaluates and writes them before the command exits (RunRecorder re-raises).
+        name = note_interrupt(interrupt)
+        progress(f"{label}: interrupted by {name} at t = {simulator.get_context().get_time():.2f} s; "
+                 "keeping what was measured")
     wall = time.perf_counter() - start
     if visualizer is not None:
         visualizer.StopRecording()
@@ -89,6 +106,8 @@ def _timing(metrics, simulator, wall, station):
     t = float(simulator.get_context().get_time())
     metrics.update({"sim_seconds": t, "simulation_wall_seconds": wall, "realtime_factor": t / wall if wall else None,
                     "rendering": station.features == "rendered"})
+    if pending_interrupt() is not None:
+        metrics.update({"interrupted": True, "interrupted_by": pending_interrupt()})
     return metrics
 
 
