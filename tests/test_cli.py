@@ -226,3 +226,84 @@ def test_console_command_prints_no_traceback(tmp_path):
     assert done.stderr.strip().startswith("vfdrake scene: error: ") and "cameras[0]" in done.stderr
     assert "width and height must be 16-4096 pixels" in done.stderr
     assert "cameras[0]" in metrics_of(tmp_path / "out")["error"]
+
+
+# ------------------------------------------------------------------ signals and unexpected failures
+def _start(argv, out):
+    """The console command in a child process, its stderr in a file we can poll."""
+    log = open(out.parent / f"{out.name}.log", "w+")
+    child = subprocess.Popen([sys.executable, "-m", "vfdrake.cli"] + [str(a) for a in argv] + ["--out", str(out)],
+                             stdout=subprocess.DEVNULL, stderr=log, text=True)
+    return child, log
+
+
+def _wait_for(log, fragment, child, seconds=240):
+    import time
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        log.seek(0)
+        text = log.read()
+        if fragment in text:
+            return text
+        assert child.poll() is None, f"the run ended before {fragment!r}:\n{text}"
+        time.sleep(0.2)
+    raise AssertionError(f"no {fragment!r} within {seconds} s")
+
+
+@pytest.mark.slow
+def test_sigint_during_a_simulation_keeps_what_was_measured(tmp_path):
+    """Ctrl-C while the drawing simulates: the simulation ends orderly, metrics.json holds the
+    drawing's figures so far and ``interrupted: true``, the plots are written, one line, exit 130."""
+    import signal
+    out = tmp_path / "draw"
+    child, log = _start(["draw", "--ideal", "--no-replay", "--features", "projected"], out)
+    _wait_for(log, "phase transport", child)
+    child.send_signal(signal.SIGINT)
+    code = child.wait(timeout=120)
+    log.seek(0)
+    err = log.read()
+    assert code == 130, err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1] == f"vfdrake draw: interrupted by SIGINT; what was measured is in " \
+                                           f"{out / 'metrics.json'}"
+    metrics = metrics_of(out)
+    assert metrics["interrupted"] is True and metrics["interrupted_by"] == "SIGINT"
+    assert 0.5 < metrics["sim_seconds"] < 60 and metrics["draw_phase"] in ("transport", "approach", "draw")
+    assert "error" not in metrics, metrics.get("error")
+    assert (out / "force.png").is_file() and (out / "plane.png").is_file(), "the plots of what ran"
+
+
+def test_sigterm_between_simulations_keeps_the_metrics(tmp_path):
+    """SIGTERM while the simulated calibration renders its views: metrics.json with
+    ``interrupted_by: SIGTERM``, exit 143, one line."""
+    import signal
+    out = tmp_path / "cal"
+    child, log = _start(["calibrate", "--simulate"], out)
+    _wait_for(log, "(1/8) held", child)
+    child.send_signal(signal.SIGTERM)
+    code = child.wait(timeout=120)
+    log.seek(0)
+    err = log.read()
+    assert code == 143, err
+    assert "Traceback" not in err and "vfdrake calibrate: interrupted by SIGTERM" in err
+    metrics = metrics_of(out)
+    assert metrics["interrupted"] is True and metrics["interrupted_by"] == "SIGTERM"
+
+
+def test_an_unexpected_failure_is_one_line_and_a_log_file(tmp_path, capsys, monkeypatch):
+    """A bug (not bad input) gives one line with the log file of the traceback, exit 1, and
+    metrics.json with the error; the traceback is not in metrics.json."""
+    from vfdrake.runs import stereo_error
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("simulated bug")
+    monkeypatch.setattr(stereo_error, "run_stereo_error", broken)
+    code, lines = run_cli(["stereo-error", "--trials", "2", "--out", tmp_path / "o"], capsys)
+    assert code == 1
+    assert len(lines) == 1 and lines[0].startswith("vfdrake stereo-error: error: unexpected ZeroDivisionError: "
+                                                   "simulated bug (traceback in "), lines
+    log = tmp_path / "o" / "error.log"
+    assert str(log) in lines[0] and "Traceback" in log.read_text() and "simulated bug" in log.read_text()
+    metrics = metrics_of(tmp_path / "o")
+    assert metrics["error"] == "ZeroDivisionError: simulated bug" and metrics["error_log"] == "error.log"
+    assert "traceback" not in metrics

@@ -6,9 +6,9 @@ import pytest
 from vfdrake.cli import main
 
 
-def test_sub_bench_options_go_after_the_sub_bench_name(tmp_path):
-    with pytest.raises(SystemExit, match="after the sub-bench name"):
-        main(["bench", "--out", str(tmp_path), "calibration"])
+def test_sub_bench_options_go_after_the_sub_bench_name(tmp_path, capsys):
+    assert main(["bench", "--out", str(tmp_path), "calibration"]) == 2
+    assert "vfdrake bench calibration: error: give --out after the sub-bench name" in capsys.readouterr().err
 
 
 def test_calibration_bench_writes_its_metrics(tmp_path, capsys):

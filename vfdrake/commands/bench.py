@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import check_count, check_positive
+from ..errors import BadInputError, check_count, check_positive
 from ..runio import RunRecorder
 
 
@@ -79,8 +79,8 @@ def register(subparsers):
 
 def _sub_bench_arguments_check(args):
     if getattr(args, "bench_out", None) is not None or getattr(args, "bench_quick", False):
-        raise SystemExit(f"vfdrake bench {args.bench}: give --out after the sub-bench name "
-                         f"(vfdrake bench {args.bench} --out DIR); --quick is for the all-blocks bench")
+        raise BadInputError(f"give --out after the sub-bench name "
+                            f"(vfdrake bench {args.bench} --out DIR); --quick is for the all-blocks bench")
 
 
 def run_calibration(args):

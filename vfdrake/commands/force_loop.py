@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import BadInputError
+
 
 def register(subparsers):
     p = subparsers.add_parser("force-loop", help="force-loop frequency analysis: linearized Bode, margins, "
@@ -35,9 +37,9 @@ def _parse_rates(text):
     try:
         rates = [float(r) for r in str(text).split(",") if r.strip()]
     except ValueError:
-        raise SystemExit(f"vfdrake force-loop: error: --rates must be numbers like 15,30, got {text!r}")
+        raise BadInputError(f"--rates must be numbers like 15,30, got {text!r}") from None
     if not rates or any(not r > 0 for r in rates):
-        raise SystemExit(f"vfdrake force-loop: error: --rates must be positive, got {text!r}")
+        raise BadInputError(f"--rates must be positive, got {text!r}")
     return rates
 
 
