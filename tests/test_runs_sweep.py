@@ -227,14 +227,18 @@ def test_a_row_takes_the_true_force_max_and_the_drawings_own_as_draw_force_max()
 
 
 def test_the_sweep_job_keeps_its_rows_when_interrupted(tmp_path, monkeypatch):
-    def interrupted(specs, on_row, engine, workers, scheduler):
+    from vfdrake.errors import RunInterrupted
+
+    def interrupted(specs, on_row, engine, workers, scheduler, **kwargs):
         on_row(sweep.failed_row(specs[0], "boom"))
-        raise KeyboardInterrupt
+        raise RunInterrupted("SIGTERM")
     monkeypatch.setattr(sweep, "run_sweep", interrupted)
-    code = sweep.run_sweep_job(3, out=tmp_path, first_seed=5, workers=1, quick=True)
-    assert code == 1
+    with pytest.raises(RunInterrupted) as stopped:
+        sweep.run_sweep_job(3, out=tmp_path, first_seed=5, workers=1, quick=True)
+    assert stopped.value.exit_code == 143, "the command exits 143 after SIGTERM"
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["trials"] == 1 and summary["first_seed"] == 5
+    assert summary["interrupted_by"] == "SIGTERM"
     assert [r["seed"] for r in csv.DictReader(open(tmp_path / "trials.csv"))] == ["5"]
 
 
@@ -246,14 +250,17 @@ def test_the_sweep_job_names_a_bad_base_scenario_before_any_trial(tmp_path):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--trials", "0"], "vfdrake sweep: --trials must be at least 1, got 0"),
-    (["--workers", "0"], "vfdrake sweep: --workers must be at least 1, got 0"),
-    (["--scheduler", "tcp://x:1"], "vfdrake sweep: --scheduler needs --engine dask"),
+    (["--trials", "0"], "vfdrake sweep: error: --trials must be at least 1, got 0"),
+    (["--workers", "0"], "vfdrake sweep: error: --workers must be at least 1, got 0"),
+    (["--scheduler", "tcp://x:1"], "vfdrake sweep: error: --scheduler needs --engine dask"),
 ])
-def test_bad_options_stop_the_command_with_their_message(tmp_path, argv, message):
+def test_bad_options_stop_the_command_with_their_message(tmp_path, capsys, argv, message):
+    """An option check is bad input like any other: one line, exit 2, metrics.json with the error."""
     from vfdrake.cli import main
-    with pytest.raises(SystemExit, match=message):
-        main(["sweep", "--out", str(tmp_path / "o")] + argv)
+    assert main(["sweep", "--out", str(tmp_path / "o")] + argv) == 2
+    assert message in capsys.readouterr().err
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert metrics["command"] == "sweep" and message.split("error: ")[1] in metrics["error"]
 
 
 def test_a_trial_that_raises_becomes_a_failed_row(tmp_path, monkeypatch):
@@ -377,3 +384,33 @@ def test_dask_local_cluster_gives_the_same_rows(quick_local_sweep, tmp_path):
         other = dask_rows[local["seed"]]
         differing = {k: (local[k], other[k]) for k in CSV_COLUMNS if k not in skip and local[k] != other[k]}
         assert not differing, f"seed {local['seed']}: dask and local rows differ: {differing}"
+
+
+@pytest.mark.parametrize("address, problem", [
+    ("127.0.0.1:8786", "scheme missing"),
+    ("http://127.0.0.1:8786", "scheme 'http'"),
+    ("tcp://127.0.0.1", "expected tcp://HOST:PORT"),
+    ("tcp://127.0.0.1:99999", "expected tcp://HOST:PORT"),
+])
+def test_a_bad_scheduler_address_is_named(address, problem):
+    from vfdrake.errors import BadInputError
+    with pytest.raises(BadInputError, match=problem):
+        sweep.check_scheduler_address(address)
+    assert sweep.check_scheduler_address("tls://node7:8786", {"tls_ca_file": "ca.pem"}) == "tls://node7:8786"
+    with pytest.raises(BadInputError, match="need a tls:// address"):
+        sweep.check_scheduler_address("tcp://node7:8786", {"tls_ca_file": "ca.pem"})
+
+
+def test_an_unreachable_scheduler_fails_quickly_with_one_line(tmp_path, capsys):
+    """Nothing listens on port 1: the connect times out (SCHEDULER_CONNECT_TIMEOUT_S), bad input."""
+    pytest.importorskip("dask.distributed")
+    import time as clock
+    from vfdrake.cli import main
+    started = clock.perf_counter()
+    code = main(["sweep", "--trials", "1", "--quick", "--engine", "dask", "--scheduler", "tcp://127.0.0.1:1",
+                 "--out", str(tmp_path / "o")])
+    seconds = clock.perf_counter() - started
+    err = capsys.readouterr().err
+    assert code == 2 and "vfdrake sweep: error: --scheduler tcp://127.0.0.1:1: no dask scheduler answered" in err
+    assert seconds < sweep.SCHEDULER_CONNECT_TIMEOUT_S + 15, f"took {seconds:.0f} s"
+    assert "Traceback" not in err

@@ -31,6 +31,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..errors import BadInputError
+
 
 def register(subparsers):
     p = subparsers.add_parser("sweep", help="the whole task over randomized trials, in parallel workers",
@@ -47,7 +49,12 @@ def register(subparsers):
                    help="run the simulated calibration per trial instead of the sampled calibration error")
     p.add_argument("--engine", choices=("local", "dask"), default="local",
                    help="local process pool (default) or dask.distributed")
-    p.add_argument("--scheduler", default=None, help="dask scheduler address (default: a local cluster of WORKERS)")
+    p.add_argument("--scheduler", default=None,
+                   help="dask scheduler address, tcp://HOST:PORT or tls://HOST:PORT (default: a local cluster "
+                        "of WORKERS on 127.0.0.1, its scratch folder in OUT/dask-scratch)")
+    p.add_argument("--tls-ca-file", type=Path, default=None, help="TLS: the CA certificate of a tls:// scheduler")
+    p.add_argument("--tls-cert", type=Path, default=None, help="TLS: this client's certificate")
+    p.add_argument("--tls-key", type=Path, default=None, help="TLS: this client's private key")
     p.add_argument("--features", choices=("rendered", "projected"), default=None,
                    help="how the cameras measure: rendered images (the scenario's default) or the known "
                         "dots projected through the true camera models, without rendering (fast)")
@@ -58,13 +65,18 @@ def run(args):
     from ..runs.sweep import run_sweep_job
 
     if args.trials < 1:
-        raise SystemExit(f"vfdrake sweep: --trials must be at least 1, got {args.trials}")
+        raise BadInputError(f"--trials must be at least 1, got {args.trials}")
     if args.workers is not None and args.workers < 1:
-        raise SystemExit(f"vfdrake sweep: --workers must be at least 1, got {args.workers}")
+        raise BadInputError(f"--workers must be at least 1, got {args.workers}")
     if args.scheduler and args.engine != "dask":
-        raise SystemExit("vfdrake sweep: --scheduler needs --engine dask")
+        raise BadInputError("--scheduler needs --engine dask")
+    tls = {name: str(path) for name, path in (("tls_ca_file", args.tls_ca_file), ("tls_client_cert", args.tls_cert),
+                                              ("tls_client_key", args.tls_key)) if path is not None}
+    for name, path in tls.items():
+        if not Path(path).is_file():
+            raise BadInputError(f"--{name.replace('_client', '').replace('_', '-')} {path}: no such file")
     command_line = "vfdrake " + " ".join(sys.argv[1:]) if sys.argv and "vfdrake" in sys.argv[0] else None
     return run_sweep_job(args.trials, out=args.out, first_seed=args.seed, workers=args.workers,
                          scenario_path=args.scenario, quick=args.quick, calibrate=args.calibrate,
                          engine=args.engine, scheduler=args.scheduler, command_line=command_line,
-                         features=args.features)
+                         features=args.features, tls=tls or None)

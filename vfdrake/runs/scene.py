@@ -146,8 +146,8 @@ def run_scene(scenario=None, out="out/scene", *, sim_seconds=4.0, replay=True, m
     save_scenario(scenario, out / "scenario.yaml")
     meshcat = None
     if replay:
-        from pydrake.geometry import StartMeshcat
-        meshcat = StartMeshcat()
+        from .jobs import start_meshcat
+        meshcat = start_meshcat()
     progress(f"scene: scenario '{scenario.name}', {sim_seconds} s with both cameras rendering")
     with_cameras, _, _ = simulate_scene(scenario, sim_seconds, cameras=True, meshcat=meshcat, out=out)
     metrics.update(with_cameras)

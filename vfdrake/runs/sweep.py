@@ -106,6 +106,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import BadInputError, RunInterrupted
 from ..geometry import invert_pose, transform_points
 from ..runio import progress, to_jsonable
 from ..scenario import BoardDot, ScenarioError, camera_intrinsics_and_pose, plane_pose, validate_scenario
@@ -795,7 +796,7 @@ class ProgressBar:
             print(f"[vfdrake] {text}", file=self.stream, flush=True)
 
 
-def run_sweep(specs, on_row, engine="local", workers=None, scheduler=None):
+def run_sweep(specs, on_row, engine="local", workers=None, scheduler=None, *, scratch_dir=None, security=None):
     """Run the trials in parallel and call ``on_row(row)`` in this process as each finishes.
 
     Parameters
@@ -810,6 +811,15 @@ def run_sweep(specs, on_row, engine="local", workers=None, scheduler=None):
         ``LocalCluster(n_workers=workers, threads_per_worker=1, processes=True)`` without one.
     workers : int, optional
         Worker processes (default: the number of CPUs). Ignored with a scheduler address.
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` or ``tls://HOST:PORT`` (:func:`check_scheduler_address`); the
+        connection times out after ``SCHEDULER_CONNECT_TIMEOUT_S``.
+    scratch_dir : path, optional
+        The local dask cluster's scratch folder (the sweep's ``--out``/dask-scratch, not dask's
+        shared default in the system temporary folder).
+    security : dict, optional
+        TLS files for the scheduler: ``tls_ca_file``, ``tls_client_cert``, ``tls_client_key``
+        (``distributed.security.Security``, encryption required).
 
     Returns
     -------
@@ -822,7 +832,7 @@ def run_sweep(specs, on_row, engine="local", workers=None, scheduler=None):
     if engine == "local":
         return _run_local(specs, on_row, workers)
     if engine == "dask":
-        return _run_dask(specs, on_row, workers, scheduler)
+        return _run_dask(specs, on_row, workers, scheduler, scratch_dir=scratch_dir, security=security)
     raise ValueError(f"--engine must be 'local' or 'dask', got {engine!r}")
 
 
@@ -860,18 +870,62 @@ def _run_local(specs, on_row, workers):
     return workers
 
 
-def _run_dask(specs, on_row, workers, scheduler):
+#: How long the sweep waits for a dask scheduler to answer, s.
+SCHEDULER_CONNECT_TIMEOUT_S = 10.0
+#: Schemes of a dask scheduler address the sweep accepts (dask's TCP and TLS transports).
+SCHEDULER_SCHEMES = ("tcp", "tls")
+
+
+def check_scheduler_address(address, security=None):
+    """The dask scheduler address ``--scheduler``, checked: ``tcp://HOST:PORT`` or
+    ``tls://HOST:PORT`` with a port in 1-65535; TLS files (``security``) only with ``tls://``.
+
+    Raises
+    ------
+    BadInputError
+        Naming the option and what was expected.
+    """
+    from urllib.parse import urlsplit
+
+    text = str(address)
+    expected = "expected tcp://HOST:PORT or tls://HOST:PORT"
+    parts = urlsplit(text)
+    if parts.scheme not in SCHEDULER_SCHEMES:
+        scheme = f"scheme {parts.scheme!r}" if parts.scheme else "scheme missing"
+        raise BadInputError(f"--scheduler {text!r}: {expected} ({scheme})")
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if not parts.hostname or port is None or not 1 <= port <= 65535 or parts.path not in ("", "/"):
+        raise BadInputError(f"--scheduler {text!r}: {expected}")
+    if security and parts.scheme != "tls":
+        raise BadInputError(f"--scheduler {text!r}: the TLS files (--tls-*) need a tls:// address")
+    return text
+
+
+def _run_dask(specs, on_row, workers, scheduler, scratch_dir=None, security=None):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise RuntimeError("--engine dask needs dask.distributed: pip install 'vfdrake[dask]'") from None
     cluster = None
     if scheduler:
-        client = Client(scheduler)
+        check_scheduler_address(scheduler, security)
+        kwargs = {"timeout": f"{SCHEDULER_CONNECT_TIMEOUT_S:g}s"}
+        if security:
+            from distributed.security import Security
+            kwargs["security"] = Security(require_encryption=True, **security)
+        try:
+            client = Client(scheduler, **kwargs)
+        except (OSError, TimeoutError) as error:
+            raise BadInputError(f"--scheduler {scheduler}: no dask scheduler answered within "
+                                f"{SCHEDULER_CONNECT_TIMEOUT_S:g} s ({type(error).__name__})") from None
         used = len(client.scheduler_info().get("workers", {})) or workers
     else:
+        local = {} if scratch_dir is None else {"local_directory": str(scratch_dir)}
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               env=_worker_environment())
+                               host="127.0.0.1", env=_worker_environment(), **local)
         client = Client(cluster)
         used = workers
     try:
@@ -1010,14 +1064,15 @@ class SweepWriter:
 
 # ----------------------------------------------------------------------------------- the run
 def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, scenario_path=None, quick=False,
-                  calibrate=False, engine="local", scheduler=None, command_line=None, features=None):
+                  calibrate=False, engine="local", scheduler=None, command_line=None, features=None, tls=None):
     """``vfdrake sweep``: ``trials`` randomized trials in parallel, their outputs in ``out``.
 
     Loads the base scenario (a bad file fails here, naming the file and the field), makes one
     spec per seed (``first_seed + i``), runs them on the engine (:func:`run_sweep`) with a
     :class:`ProgressBar` and writes every row as it finishes (:class:`SweepWriter`). SIGTERM
     stops the sweep like Ctrl-C (the running workers too); an interrupted sweep keeps its rows
-    (``interrupted`` in the summary) and returns normally.
+    (``interrupted`` in the summary), writes its summary and then raises
+    :class:`vfdrake.errors.RunInterrupted` (the command exits 130 / 143).
 
     Parameters
     ----------
@@ -1036,7 +1091,9 @@ def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, sce
         Quick trials (the drawing alone, pen held, two dots); the simulated calibration per trial.
     engine : {"local", "dask"}
     scheduler : str, optional
-        Address of a dask scheduler.
+        Address of a dask scheduler (:func:`check_scheduler_address`).
+    tls : dict, optional
+        TLS files for a ``tls://`` scheduler (``security`` of :func:`run_sweep`).
     command_line : str, optional
         The command line, written to the summary.
     features : {"rendered", "projected"}, optional
@@ -1051,6 +1108,8 @@ def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, sce
     from ..scenario import load_scenario
 
     load_scenario(scenario_path)            # a bad base scenario fails here, naming the file and field
+    if scheduler:
+        check_scheduler_address(scheduler, tls)
     scenario_path = Path(scenario_path).resolve() if scenario_path else None
     workers = workers or os.cpu_count() or 1
     seeds = trial_seeds(first_seed, trials)
@@ -1078,14 +1137,18 @@ def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, sce
     import signal
 
     def terminate(signum, frame):                # `kill` stops the sweep like Ctrl-C: workers too
-        raise KeyboardInterrupt
+        raise RunInterrupted("SIGTERM")
     previous = signal.signal(signal.SIGTERM, terminate)
+    interrupted = None
     try:
-        used = run_sweep(specs, on_row, engine=engine, workers=workers, scheduler=scheduler)
+        used = run_sweep(specs, on_row, engine=engine, workers=workers, scheduler=scheduler,
+                         scratch_dir=out.resolve() / "dask-scratch", security=tls)
         writer.info["workers"] = used
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
+        interrupted = getattr(interrupt, "signal_name", "SIGINT")
         writer.info["interrupted"] = True
-        progress(f"sweep: interrupted after {len(writer.rows)} of {len(specs)} trials")
+        writer.info["interrupted_by"] = interrupted
+        progress(f"sweep: interrupted by {interrupted} after {len(writer.rows)} of {len(specs)} trials")
     except Exception as error:
         writer.info["error"] = f"{type(error).__name__}: {error}"
         raise
@@ -1099,4 +1162,6 @@ def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, sce
              f"{summary['force_max_N_max']} N, {writer.info['wall_seconds_sweep']:.1f} s; wrote {out}")
     for failure in summary["failures"][:10]:
         progress(f"sweep: seed {failure['seed']} failed: {failure['error'][:200]} (rerun: {failure['rerun']})")
+    if interrupted is not None:
+        raise RunInterrupted(interrupted)
     return 0 if summary["successes"] == summary["trials"] == len(specs) else 1
