@@ -1,7 +1,9 @@
 """Tests of vfdrake/runs/jobs.py: how ``vfdrake demo``, ``grasp`` and ``draw`` obtain their calibration
 (issue 17 item 7). The simulations are replaced by a stop right after the calibration, so these run in
-a fraction of a second; the runs themselves are tested in tests/test_diagrams_*.py."""
+a fraction of a second; the runs themselves are tested in tests/test_diagrams_*.py. And the replay
+server listens on this machine only (issue 18 item 2)."""
 import json
+import socket
 
 import pytest
 
@@ -57,3 +59,38 @@ def test_the_demo_records_its_calibration_source(tmp_path, capsys, calls):
     metrics = json.loads((tmp_path / "demo" / "metrics.json").read_text())
     assert metrics["calibration_source"].startswith("calibrated: rendered images, 8 views")
     assert "demo: calibration from calibrated: rendered images" in capsys.readouterr().err
+
+
+
+def _listening_addresses(port):
+    """Local addresses of the TCP sockets listening on ``port`` (/proc/net/tcp and tcp6)."""
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = open(table).read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            address, port_hex = local.split(":")
+            if state == "0A" and int(port_hex, 16) == port:      # 0A: LISTEN
+                found.append(address)
+    return found
+
+
+def test_meshcat_listens_on_localhost_only(capsys):
+    meshcat = jobs.start_meshcat()
+    url = meshcat.web_url()
+    port = meshcat.port()
+    assert url.startswith(("http://localhost:", "http://127.0.0.1:")), url
+    assert f"meshcat: live view at {url} (this machine only)" in capsys.readouterr().err
+    addresses = _listening_addresses(port)
+    assert addresses, f"nothing listens on port {port}"
+    # 0100007F is 127.0.0.1 in /proc's byte order; 00000000 would be every interface.
+    assert set(addresses) <= {"0100007F", "00000000000000000000000001000000"}, addresses
+    # And a connection to the machine's other address is refused.
+    other = socket.gethostbyname(socket.gethostname())
+    if not other.startswith("127."):
+        with socket.socket() as probe:
+            probe.settimeout(2.0)
+            assert probe.connect_ex((other, port)) != 0, f"meshcat answers on {other}:{port}"
