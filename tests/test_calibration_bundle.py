@@ -33,13 +33,19 @@ def _perturbed(truth, rng):
     return start
 
 
+#: Lenses of the Jacobian and projection tests: OpenCV's five coefficients (k1, k2, p1, p2, k3).
+LENSES = [np.array([-0.2, 0.05, 1.5e-3, -8e-4, 0.02]), np.array([0.1, -0.02, -6e-4, 1.2e-3, -0.05])]
+
+
 @pytest.mark.parametrize("setup,distortion", [("eye-to-hand", "radial"), ("eye-in-hand", "none"),
-                                              ("camera-only", "radial")])
+                                              ("camera-only", "radial"), ("eye-to-hand", "opencv5"),
+                                              ("camera-only", "opencv5"), ("eye-in-hand", "k1")])
 def test_analytic_jacobian_matches_finite_differences(setup, distortion):
     observations, truth, _ = make_synthetic_dataset(6, 0.1, seed=1, setup=setup)
     if setup == "camera-only":
         truth.X_C1T = initial_estimate(observations)[0].X_C1T
-    truth.dist = [np.array([-0.2, 0.05]), np.array([0.1, -0.02])]
+    # The coefficients a model does not estimate are held at these values (tangential terms too).
+    truth.dist = [d.copy() for d in LENSES]
     problem = BundleProblem(observations, truth, skew=True, distortion=distortion)
     x = problem.pack(truth) + 1e-3 * np.random.default_rng(0).normal(size=problem.num_parameters)
     J = problem.jacobian(x)
@@ -48,6 +54,47 @@ def test_analytic_jacobian_matches_finite_differences(setup, distortion):
     assert error < 1e-6, f"{setup}: analytic Jacobian differs from finite differences by {error:.2e} (relative)"
     sparsity = problem.sparsity().toarray()
     assert np.all(sparsity[np.abs(J) > 1e-12] == 1), "sparsity pattern misses non-zero Jacobian entries"
+
+
+@pytest.mark.parametrize("distortion", ["none", "k1", "radial", "opencv5"])
+def test_projection_is_opencvs_project_points(distortion):
+    import cv2
+
+    observations, truth, _ = make_synthetic_dataset(6, 0.0, seed=1, setup="camera-only", dist=LENSES)
+    truth.X_C1T = initial_estimate(observations)[0].X_C1T
+    truth.K = [K.copy() for K in truth.K]
+    truth.K[0][0, 1] = 0.0  # OpenCV's K has no skew
+    problem = BundleProblem(observations, truth, skew=False, distortion=distortion)
+    x = problem.pack(truth)
+    predicted = (problem.residuals(x).reshape(-1, 2) + problem.uv_observed)
+    estimate = problem.unpack(x)
+    worst = 0.0
+    for k in range(2):
+        assert estimate.dist[k].shape == (5,), f"camera {k + 1}: dist {estimate.dist[k]} is not OpenCV's 5-vector"
+        np.testing.assert_allclose(estimate.dist[k], LENSES[k], err_msg="the lens model lost coefficients")
+        for i in range(observations.num_views):
+            rows = (problem.k_index == k) & (problem.i_index == i)
+            if not rows.any():
+                continue
+            X_CkT = np.linalg.inv(truth.X_C1C[k]) @ truth.X_C1T[i]
+            uv, _ = cv2.projectPoints(problem.p_T[rows], cv2.Rodrigues(X_CkT[:3, :3])[0], X_CkT[:3, 3],
+                                      estimate.K[k], estimate.dist[k])
+            worst = max(worst, float(np.abs(uv.reshape(-1, 2) - predicted[rows]).max()))
+    assert worst < 1e-9, f"{distortion}: our projection differs from cv2.projectPoints by {worst:.2e} px"
+
+
+def test_five_coefficient_lens_is_recovered_from_exact_views():
+    observations, truth, _ = make_synthetic_dataset(10, 0.0, seed=3, setup="camera-only", dist=LENSES)
+    truth.X_C1T = initial_estimate(observations)[0].X_C1T
+    start = truth.copy()
+    start.dist = [np.zeros(2) for _ in start.dist]  # a 2-vector start: p1, p2, k3 must still be estimated
+    result = bundle_adjust(observations, start, distortion="opencv5")
+    assert result.rms_px < 1e-6, f"five-coefficient fit RMS {result.rms_px:.2e} px on exact data"
+    for k in range(2):
+        np.testing.assert_allclose(result.estimate.dist[k][:4], LENSES[k][:4], atol=1e-6,
+                                   err_msg=f"camera {k + 1}: k1, k2, p1, p2 not recovered")
+        assert abs(result.estimate.dist[k][4] - LENSES[k][4]) < 1e-4, f"camera {k + 1}: k3 {result.estimate.dist[k][4]}"
+    assert {f"cam1_{c}" for c in ("k1", "k2", "p1", "p2", "k3")} <= set(result.std), "std misses a coefficient"
 
 
 @pytest.mark.parametrize("setup", ["eye-to-hand", "eye-in-hand", "camera-only"])

@@ -57,6 +57,22 @@ def test_calibration_yaml_round_trip(tmp_path):
         read_calibration_yaml(tmp_path / "broken.yaml")
 
 
+def test_calibration_yaml_keeps_all_five_distortion_coefficients(tmp_path):
+    observations, truth, _ = make_synthetic_dataset(8, 0.1, seed=1)
+    lenses = [[-0.21, 0.08, 1e-3, -2e-3, 0.05], [0.05]]  # a full model and a k1-only prefix
+    estimate = truth.copy()
+    estimate.dist = [np.array(d) for d in lenses]
+    data = read_calibration_yaml(write_calibration_yaml(tmp_path / "calibration.yaml", estimate))
+    written = data["document"]["cameras"]
+    assert written[0]["dist"] == lenses[0], f"calibration.yaml dist {written[0]['dist']} lost p1, p2, k3"
+    assert written[1]["dist"] == [0.05, 0.0, 0.0, 0.0, 0.0], f"a k1-only lens became {written[1]['dist']}"
+    assert data["estimate"].dist[0].tolist() == lenses[0]
+    result = calibrate(observations, distortion="opencv5", skew=False)
+    document = read_calibration_yaml(write_calibration_yaml(tmp_path / "c5.yaml", result))["document"]
+    assert len(document["cameras"][0]["dist"]) == 5
+    assert set(document["std"]["cam1"]) >= {"k1", "k2", "p1", "p2", "k3"}, document["std"]["cam1"]
+
+
 def test_poses_txt_units_and_errors(tmp_path):
     path = tmp_path / "poses.txt"
     path.write_text("# X_BG\n1 0 0 100  0 1 0 -50  0 0 1 250  0 0 0 1\n\n1,0,0,0,0,1,0,0,0,0,1,0,0,0,0,1\n")

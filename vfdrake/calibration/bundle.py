@@ -12,8 +12,10 @@ stereo pose ``X_C1C2`` comes from simultaneous views).
 
 Parameters (:class:`BundleProblem` lists their names):
 
-* per camera ``alpha, beta, [gamma], u0, v0`` (pixels), optionally radial ``k1, k2`` (thesis,
-  "Other sources of error": the improvement it names);
+* per camera ``alpha, beta, [gamma], u0, v0`` (pixels), optionally the lens distortion: radial
+  ``k1`` or ``k1, k2`` (thesis, "Other sources of error": the improvement it names) or OpenCV's
+  whole five-coefficient model ``k1, k2, p1, p2, k3`` (:func:`vfdrake.camera.distort_normalized`);
+  the coefficients not estimated keep the initial estimate's values;
 * per pose a local rotation vector ``w`` (rad) and a translation ``t`` (m): ``R = R_ref exp(w)``
   about the initial rotation ``R_ref``, so the rotation error of an estimate is ``|w - w_true|``.
 
@@ -32,20 +34,22 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
-from ..camera import K_parameters, make_K
+from ..camera import K_parameters, distortion_coefficients, make_K
 from ..geometry import invert_pose, make_pose, rotation_from_rotvec, rotvec_from_rotation
 from .observations import (CalibrationError, CalibrationEstimate, CalibrationObservations,
                            NotEnoughViewsError, setup_frame_names)
 
 __all__ = [
-    "DISTORTION_MODELS", "BundleProblem", "BundleResult", "bundle_adjust", "cramer_rao_bound",
+    "DISTORTION_MODELS", "DISTORTION_NAMES", "FREE_DISTORTION", "BundleProblem", "BundleResult", "bundle_adjust", "cramer_rao_bound",
     "CramerRaoBound", "predicted_mean_abs_errors", "metric_names",
 ]
 
 #: Lens models of the joint optimization.
-DISTORTION_MODELS = ("none", "k1", "radial")
-#: Estimated distortion coefficients per camera of each model.
-_FREE_DISTORTION = {"none": 0, "k1": 1, "radial": 2}
+DISTORTION_MODELS = ("none", "k1", "radial", "opencv5")
+#: Names of OpenCV's five distortion coefficients, in the order of the vector ``dist``.
+DISTORTION_NAMES = ("k1", "k2", "p1", "p2", "k3")
+#: Indices into [k1, k2, p1, p2, k3] of the coefficients each model estimates.
+FREE_DISTORTION = {"none": (), "k1": (0,), "radial": (0, 1), "opencv5": (0, 1, 2, 3, 4)}
 
 
 def _skew_batch(v):
@@ -88,10 +92,11 @@ class BundleProblem:
         Starting point; its rotations become the reference rotations ``R_ref``.
     skew : bool
         Estimate the skew gamma of each camera (thesis) or keep it at ``initial``'s value.
-    distortion : {"none", "k1", "radial"}
+    distortion : {"none", "k1", "radial", "opencv5"}
         Estimate radial (k1, k2) per camera, k1 alone (k2 kept at its initial value: when the
-        views cover only the image's centre, k1 and k2 trade off and neither is determined), or
-        keep the initial distortion fixed.
+        views cover only the image's centre, k1 and k2 trade off and neither is determined),
+        OpenCV's five coefficients (k1, k2, p1, p2, k3), or keep the initial distortion fixed.
+        Coefficients not estimated keep ``initial``'s values (any prefix of the five, the rest 0).
     """
 
     def __init__(self, observations: CalibrationObservations, initial: CalibrationEstimate,
@@ -116,8 +121,8 @@ class BundleProblem:
         self.uv_observed = observations.image_points[self.k_index, self.i_index, self.j_index]
         self.p_T = observations.object_points[self.j_index]
         self.fixed_gamma = np.array([K_parameters(K)[2] for K in initial.K])
-        self.fixed_dist = np.array([np.resize(np.asarray(d, dtype=float), 2) if len(d) else np.zeros(2)
-                                    for d in initial.dist])
+        self.free_distortion = FREE_DISTORTION[distortion]
+        self.fixed_dist = np.array([distortion_coefficients(d) for d in initial.dist])  # (C, 5)
         names = []
         self.intrinsic_start = []
         for k in range(self.num_cameras):
@@ -128,7 +133,7 @@ class BundleProblem:
         self.distortion_start = []
         for k in range(self.num_cameras):
             self.distortion_start.append(len(names))
-            names += [f"cam{k + 1}_k1", f"cam{k + 1}_k2"][:_FREE_DISTORTION[distortion]]
+            names += [f"cam{k + 1}_{DISTORTION_NAMES[c]}" for c in self.free_distortion]
         self.pose_blocks = {}
 
         def add_pose(name, X):
@@ -175,10 +180,10 @@ class BundleProblem:
             values = [alpha, beta] + ([gamma] if self.skew else []) + [u0, v0]
             s = self.intrinsic_start[k]
             x[s:s + len(values)] = values
-            free = _FREE_DISTORTION[self.distortion]
+            free = self.free_distortion
             if free:
-                d = np.resize(np.asarray(estimate.dist[k], dtype=float), 2) if len(estimate.dist[k]) else np.zeros(2)
-                x[self.distortion_start[k]:self.distortion_start[k] + free] = d[:free]
+                d = distortion_coefficients(estimate.dist[k])
+                x[self.distortion_start[k]:self.distortion_start[k] + len(free)] = d[list(free)]
         for name, block in self.pose_blocks.items():
             X = self._pose_of(estimate, name)
             x[block.start:block.start + 3] = rotvec_from_rotation(block.R_ref.T @ X[:3, :3])
@@ -201,27 +206,26 @@ class BundleProblem:
         return R, x[block.start + 3:block.start + 6].copy(), w
 
     def intrinsics(self, x, k):
-        """(alpha, beta, gamma, u0, v0, k1, k2) of camera k from the parameter vector."""
+        """(alpha, beta, gamma, u0, v0, k1, k2, p1, p2, k3) of camera k from the parameter vector."""
         s = self.intrinsic_start[k]
         if self.skew:
             alpha, beta, gamma, u0, v0 = x[s:s + 5]
         else:
             alpha, beta, u0, v0 = x[s:s + 4]
             gamma = self.fixed_gamma[k]
-        k1, k2 = self.fixed_dist[k]
-        if self.distortion == "radial":
-            k1, k2 = x[self.distortion_start[k]:self.distortion_start[k] + 2]
-        elif self.distortion == "k1":
-            k1 = x[self.distortion_start[k]]
-        return alpha, beta, gamma, u0, v0, k1, k2
+        dist = self.fixed_dist[k].copy()
+        free = self.free_distortion
+        if free:
+            dist[list(free)] = x[self.distortion_start[k]:self.distortion_start[k] + len(free)]
+        return (alpha, beta, gamma, u0, v0, *dist)
 
     def unpack(self, x):
         """CalibrationEstimate of a parameter vector."""
         K, dist = [], []
         for k in range(self.num_cameras):
-            alpha, beta, gamma, u0, v0, k1, k2 = self.intrinsics(x, k)
+            alpha, beta, gamma, u0, v0, *coefficients = self.intrinsics(x, k)
             K.append(make_K(alpha, beta, u0, v0, gamma))
-            dist.append(np.array([k1, k2]))
+            dist.append(np.array(coefficients))  # (5,): k1, k2, p1, p2, k3
         X_C1C = [np.eye(4)]
         for k in range(1, self.num_cameras):
             R, t, _ = self._pose_from_x(x, f"X_C1C{k + 1}")
@@ -272,7 +276,7 @@ class BundleProblem:
             camera_rotations.append(R_c)
             camera_data.append((rows, R_c, t_c, w_c))
         intrinsics = np.array([self.intrinsics(x, k) for k in range(self.num_cameras)])[self.k_index]
-        alpha, beta, gamma, u0, v0, k1, k2 = intrinsics.T
+        alpha, beta, gamma, u0, v0, k1, k2, p1, p2, k3 = intrinsics.T
         Z = p_k[:, 2]
         if np.any(Z <= 1e-9):
             # A point behind a camera: return a large finite residual so the solver backs off.
@@ -280,9 +284,10 @@ class BundleProblem:
         xn = p_k[:, 0] / Z
         yn = p_k[:, 1] / Z
         r2 = xn ** 2 + yn ** 2
-        f = 1.0 + k1 * r2 + k2 * r2 ** 2
-        xd = xn * f
-        yd = yn * f
+        xy = xn * yn
+        f = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))  # radial factor (OpenCV's model, camera.distort_normalized)
+        xd = xn * f + 2.0 * p1 * xy + p2 * (r2 + 2.0 * xn ** 2)
+        yd = yn * f + p1 * (r2 + 2.0 * yn ** 2) + 2.0 * p2 * xy
         u = alpha * xd + gamma * yd + u0
         v = beta * yd + v0
         residuals = np.column_stack([u, v]) - self.uv_observed
@@ -304,21 +309,24 @@ class BundleProblem:
             else:
                 J[rows, 0, s0 + 2] = 1.0
                 J[rows, 1, s0 + 3] = 1.0
-            if _FREE_DISTORTION[self.distortion]:
-                d0 = self.distortion_start[k]
-                # d(xd, yd)/dk1 = (x, y) r2, /dk2 = (x, y) r2^2; then through [[a, g], [0, b]].
-                for column, power in ((d0, 1), (d0 + 1, 2))[:_FREE_DISTORTION[self.distortion]]:
-                    dxd = xn[rows] * r2[rows] ** power
-                    dyd = yn[rows] * r2[rows] ** power
-                    J[rows, 0, column] = alpha[rows] * dxd + gamma[rows] * dyd
-                    J[rows, 1, column] = beta[rows] * dyd
+            d0 = self.distortion_start[k]
+            x_r, y_r, r2_r, xy_r = xn[rows], yn[rows], r2[rows], xy[rows]
+            # d(xd, yd)/dk1 = (x, y) r2, /dk2 = (x, y) r2^2, /dk3 = (x, y) r2^3,
+            # /dp1 = (2xy, r2 + 2y^2), /dp2 = (r2 + 2x^2, 2xy); then through [[a, g], [0, b]].
+            derivatives = {0: (x_r * r2_r, y_r * r2_r), 1: (x_r * r2_r ** 2, y_r * r2_r ** 2),
+                           2: (2.0 * xy_r, r2_r + 2.0 * y_r ** 2), 3: (r2_r + 2.0 * x_r ** 2, 2.0 * xy_r),
+                           4: (x_r * r2_r ** 3, y_r * r2_r ** 3)}
+            for column, coefficient in enumerate(self.free_distortion, start=d0):
+                dxd, dyd = derivatives[coefficient]
+                J[rows, 0, column] = alpha[rows] * dxd + gamma[rows] * dyd
+                J[rows, 1, column] = beta[rows] * dyd
         # d(uv)/d(p_k): K_d (2x2) @ D_dist (2x2) @ D_norm (2x3).
-        fp = k1 + 2.0 * k2 * r2
+        fp = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d f / d r2
         D_dist = np.empty((n, 2, 2))
-        D_dist[:, 0, 0] = f + 2.0 * xn ** 2 * fp
-        D_dist[:, 0, 1] = 2.0 * xn * yn * fp
+        D_dist[:, 0, 0] = f + 2.0 * xn ** 2 * fp + 2.0 * p1 * yn + 6.0 * p2 * xn
+        D_dist[:, 0, 1] = 2.0 * xy * fp + 2.0 * p1 * xn + 2.0 * p2 * yn
         D_dist[:, 1, 0] = D_dist[:, 0, 1]
-        D_dist[:, 1, 1] = f + 2.0 * yn ** 2 * fp
+        D_dist[:, 1, 1] = f + 2.0 * yn ** 2 * fp + 6.0 * p1 * yn + 2.0 * p2 * xn
         K_d = np.zeros((n, 2, 2))
         K_d[:, 0, 0] = alpha
         K_d[:, 0, 1] = gamma
@@ -381,7 +389,7 @@ class BundleProblem:
         for o in range(self.num_observations):
             k, i = self.k_index[o], self.i_index[o]
             columns = list(range(self.intrinsic_start[k], self.intrinsic_start[k] + (5 if self.skew else 4)))
-            columns += [self.distortion_start[k] + c for c in range(_FREE_DISTORTION[self.distortion])]
+            columns += [self.distortion_start[k] + c for c in range(len(self.free_distortion))]
             if k > 0:
                 start = self.pose_blocks[f"X_C1C{k + 1}"].start
                 columns += list(range(start, start + 6))
@@ -457,8 +465,8 @@ def bundle_adjust(observations, initial, skew=True, distortion="none", loss="lin
         Steps 1-2 estimate (Zhang + hand-target), or any starting point.
     skew : bool
         Estimate gamma (5 intrinsics per camera) or keep ``initial``'s gamma (4 intrinsics).
-    distortion : {"none", "k1", "radial"}
-        Also estimate (k1, k2) per camera.
+    distortion : {"none", "k1", "radial", "opencv5"}
+        Lens model (:class:`BundleProblem`): none, k1, (k1, k2), or OpenCV's (k1, k2, p1, p2, k3).
     loss : str
         :func:`scipy.optimize.least_squares` loss: "linear" (Gaussian ML), "huber", "soft_l1",
         "cauchy", "arctan"; robust losses down-weight corners beyond ``f_scale_px`` pixels.

@@ -20,7 +20,7 @@
     camera 1 in the robot base / gripper; ``X_GT`` (eye-to-hand) or ``X_BT`` (eye-in-hand): the
     target on the gripper / in the base.
   - ``rms_px``: reprojection RMS, px; ``std``: standard deviations per camera (``alpha_px``, ...,
-    ``k1``) and per pose (``rotation_rad``, ``translation_m``). Other keys are ignored.
+    ``k1``, ``k2``, ``p1``, ``p2``, ``k3`` for the estimated coefficients) and per pose (``rotation_rad``, ``translation_m``). Other keys are ignored.
 
 * ``opencv/cameraN.yml``, ``ros/cameraN.yaml``: each camera for OpenCV and ROS
   (:func:`export_camera_files`, ``vfdrake calibrate --export opencv,ros``); read back with
@@ -135,7 +135,7 @@ def _std_tree(std, setup, num_cameras):
         for name in ("alpha", "beta", "gamma", "u0", "v0"):
             if f"{cam}_{name}" in std:
                 entry[f"{name}_px"] = float(std[f"{cam}_{name}"])
-        for name in ("k1", "k2"):
+        for name in ("k1", "k2", "p1", "p2", "k3"):
             if f"{cam}_{name}" in std:
                 entry[name] = float(std[f"{cam}_{name}"])
         tree[cam] = entry
@@ -175,7 +175,7 @@ def write_calibration_yaml(path, result, camera_names=None, image_size=None, ext
     cameras = []
     for k in range(estimate.num_cameras):
         entry = {"name": camera_names[k], "K": _matrix(estimate.K[k]),
-                 "dist": [float(d) for d in np.resize(np.asarray(estimate.dist[k], dtype=float), 2)],
+                 "dist": [float(d) for d in distortion_coefficients(estimate.dist[k])],
                  "X_C1C": _matrix(estimate.X_C1C[k])}
         if pose_key and estimate.X_RC1 is not None:
             entry[pose_key] = _matrix(estimate.camera_pose_in_reference(k))

@@ -224,8 +224,9 @@ class CalibrationEstimate:
     setup : str
     K : list of numpy.ndarray, each (3, 3)
         Intrinsics per camera (OpenCV pixel convention; ``K[0, 1]`` is the skew gamma).
-    dist : list of numpy.ndarray, each (2,)
-        Radial distortion (k1, k2) per camera (zeros for the pinhole model).
+    dist : list of numpy.ndarray, each (5,) (or a prefix of it)
+        Lens distortion per camera, OpenCV's [k1, k2, p1, p2, k3] (zeros for the pinhole model);
+        a shorter vector means the rest are 0 (:func:`vfdrake.camera.distortion_coefficients`).
     X_C1C : numpy.ndarray, shape (C, 4, 4)
         Pose of camera k in camera 1 (``X_C1C[0]`` is the identity; ``X_C1C[1]`` is X_C1C2).
     X_RC1 : numpy.ndarray, shape (4, 4) or None

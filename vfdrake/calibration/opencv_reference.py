@@ -48,7 +48,7 @@ def opencv_calibrate_camera(observations: CalibrationObservations, camera=0, dis
     Returns
     -------
     dict
-        ``K`` (3, 3), ``dist`` (k1, k2), ``X_CT`` (N, 4, 4) (NaN for unused views), ``rms_px``
+        ``K`` (3, 3), ``dist`` (5,) [k1, k2, p1, p2, k3], ``X_CT`` (N, 4, 4) (NaN for unused views), ``rms_px``
         (OpenCV's RMS, per corner over both coordinates, i.e. ``sqrt(mean(du^2 + dv^2))``),
         ``views`` (indices used).
     """
@@ -69,7 +69,7 @@ def opencv_calibrate_camera(observations: CalibrationObservations, camera=0, dis
     for i, rvec, tvec in zip(views, rvecs, tvecs):
         X_CT[i] = make_pose(cv2.Rodrigues(rvec)[0], np.asarray(tvec).ravel())
     dist = np.asarray(dist, dtype=float).ravel()
-    return {"K": np.asarray(K, dtype=float), "dist": dist[:2].copy(), "dist_opencv": dist,
+    return {"K": np.asarray(K, dtype=float), "dist": dist[:5].copy(), "dist_opencv": dist,
             "X_CT": X_CT, "rms_px": float(rms), "views": views}
 
 

@@ -120,7 +120,7 @@ def _refine_single_camera(observations, k, zhang_result, skew):
     single = CalibrationObservations(object_points=single.object_points, image_points=single.image_points,
                                      image_size=single.image_size, setup="camera-only",
                                      view_names=single.view_names, camera_names=single.camera_names)
-    start = CalibrationEstimate(setup="camera-only", K=[zhang_result.K], dist=[np.zeros(2)],
+    start = CalibrationEstimate(setup="camera-only", K=[zhang_result.K], dist=[np.zeros(5)],
                                 X_C1C=np.eye(4)[None], X_C1T=zhang_result.X_CT)
     try:
         refined = bundle_adjust(single, start, skew=skew).estimate
@@ -153,7 +153,7 @@ def initial_estimate(observations: CalibrationObservations, skew=True, refine_pe
         if refine_per_camera:
             _refine_single_camera(observations, k, zhang[-1], skew)
     K = [z.K for z in zhang]
-    dist = [np.zeros(2) for _ in zhang]
+    dist = [np.zeros(5) for _ in zhang]
     setup = observations.setup
     n_views = observations.num_views
     if setup == "camera-only":
@@ -238,7 +238,7 @@ def _robot_aided_initial(observations, zhang, skew):
     X_RC1 = per_camera[0][1]
     X_C1C = [np.eye(4)] + [invert_pose(X_RC1) @ per_camera[k][1] for k in range(1, len(zhang))]
     X_C1T = np.einsum("ij,njk,kl->nil", invert_pose(X_RC1), X_A, X_ST)
-    estimate = CalibrationEstimate(setup=observations.setup, K=K, dist=[np.zeros(2) for _ in K],
+    estimate = CalibrationEstimate(setup=observations.setup, K=K, dist=[np.zeros(5) for _ in K],
                                    X_C1C=np.array(X_C1C), X_RC1=X_RC1, X_ST=X_ST, X_C1T=X_C1T)
     return estimate, zhang
 
@@ -296,8 +296,9 @@ def calibrate(observations: CalibrationObservations, setup=None, distortion="non
     setup : str, optional
         Override ``observations.setup`` ("eye-to-hand", "eye-in-hand", "camera-only"); mono is
         any setup with one camera (see ``cameras``).
-    distortion : {"none", "k1", "radial"}
-        Lens model of step 3 (steps 1-2 assume none).
+    distortion : {"none", "k1", "radial", "opencv5"}
+        Lens model of step 3 (steps 1-2 assume none): :class:`~vfdrake.calibration.bundle.BundleProblem`;
+        the final ``dist`` of each camera is OpenCV's 5-vector [k1, k2, p1, p2, k3].
     skew : bool
         Estimate the skew gamma (thesis) or force gamma = 0 (OpenCV's model).
     loss : str
@@ -384,7 +385,7 @@ def truth_estimate(truth, setup):
     name_rc, name_st = setup_frame_names(setup)
     return CalibrationEstimate(
         setup=setup, K=[np.asarray(k_, dtype=float) for k_ in K],
-        dist=[np.asarray(d) for d in truth.get("dist", [np.zeros(2)] * len(K))], X_C1C=np.array(X_C1C),
+        dist=[np.asarray(d) for d in truth.get("dist", [np.zeros(5)] * len(K))], X_C1C=np.array(X_C1C),
         X_RC1=None if name_rc is None or name_rc not in truth else np.asarray(truth[name_rc], dtype=float),
         X_ST=None if name_st is None or name_st not in truth else np.asarray(truth[name_st], dtype=float))
 
@@ -499,16 +500,16 @@ def thesis_like_rig(pattern=(8, 6), square=0.015, image_size=(320, 240), distanc
     X_C1C = np.array([invert_pose(X_BC[0]) @ X for X in X_BC])
     if setup == "eye-to-hand":
         X_GT = make_pose(rotation_from_rotvec(np.radians([70.0, -25.0, 40.0])), [0.03, -0.02, 0.12])
-        truth = CalibrationEstimate(setup=setup, K=K, dist=[np.zeros(2) for _ in K], X_C1C=X_C1C,
+        truth = CalibrationEstimate(setup=setup, K=K, dist=[np.zeros(5) for _ in K], X_C1C=X_C1C,
                                     X_RC1=X_BC[0], X_ST=X_GT)
     elif setup == "eye-in-hand":
         X_GC1 = make_pose(rotation_from_rotvec(np.radians([5.0, -8.0, 92.0])), [0.05, -0.06, 0.08])
         # The board sits where the thesis cameras would look; the gripper carries the rig.
         X_BT = make_pose(_look_at(centre + [0.0, lateral, height], centre)[:3, :3], centre)
-        truth = CalibrationEstimate(setup=setup, K=K, dist=[np.zeros(2) for _ in K], X_C1C=X_C1C,
+        truth = CalibrationEstimate(setup=setup, K=K, dist=[np.zeros(5) for _ in K], X_C1C=X_C1C,
                                     X_RC1=X_GC1, X_ST=X_BT)
     elif setup == "camera-only":
-        truth = CalibrationEstimate(setup=setup, K=K, dist=[np.zeros(2) for _ in K], X_C1C=X_C1C)
+        truth = CalibrationEstimate(setup=setup, K=K, dist=[np.zeros(5) for _ in K], X_C1C=X_C1C)
     else:
         raise CalibrationError(f"setup: unknown setup {setup!r}")
     return SyntheticRig(truth=truth, object_points=object_points, pattern=tuple(pattern), square=square,
@@ -632,8 +633,8 @@ def make_synthetic_dataset(num_poses=8, sigma_px=0.1, seed=0, setup="eye-to-hand
         Pixel noise (per coordinate).
     seed : int
         Seed of the noise.
-    dist : sequence of (k1, k2), optional
-        Radial distortion per camera of the truth.
+    dist : sequence of array_like, optional
+        Lens distortion per camera of the truth: [k1, k2, p1, p2, k3] or a prefix of it.
 
     Returns
     -------

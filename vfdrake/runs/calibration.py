@@ -725,7 +725,7 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
                                                         distortion="k1" if distorted else "none", metrics=metrics)
     if distorted:
         for k, c in enumerate(calibrated.cameras):
-            true, estimated = distortion_coefficients(c.distortion), np.resize(np.asarray(result.final.dist[k]), 2)
+            true, estimated = distortion_coefficients(c.distortion), distortion_coefficients(result.final.dist[k])
             metrics.update({f"cam{k + 1}_k1": float(estimated[0]), f"cam{k + 1}_k2": float(estimated[1]),
                             f"cam{k + 1}_k1_true": float(true[0]), f"cam{k + 1}_k2_true": float(true[1])})
         print_progress("calibrated lens distortion: " + ", ".join(
