@@ -42,7 +42,7 @@ from .observations import CalibrationError, ObservationFormatError
 __all__ = [
     "detect_chessboard_corners", "candidate_orders", "order_transform", "is_symmetric_pattern",
     "resolve_corner_order", "resolve_orders_with_robot_poses", "render_chessboard_image",
-    "to_gray_uint8",
+    "to_gray_uint8", "largest_pattern_found",
 ]
 
 
@@ -132,6 +132,43 @@ def detect_chessboard_corners(image, pattern, upscale="auto", use_sb_fallback=Tr
         corners = cv2.cornerSubPix(gray, corners.astype(np.float32).reshape(-1, 1, 2),
                                    (half_window, half_window), (-1, -1), criteria).reshape(-1, 2)
     return corners.astype(float)
+
+
+def largest_pattern_found(image, pattern, upscale="auto", name="image", max_extra=4):
+    """The largest chessboard grid the image holds that contains ``pattern``, or None.
+
+    ``cv2.findChessboardCorners`` also "finds" a sub-grid: ``--pattern 8x6`` on a 9x6 board is
+    found in most views, but which 8 of the 9 columns it takes differs between views, so the
+    corners do not match the target's points consistently (fx came out 2.5 % off on OpenCV's
+    sample photographs, with no other sign). This tries one more column, then one more row
+    (the classic detector only, so a miss costs ~0.1 s on 640x480), growing while either is found.
+
+    Parameters
+    ----------
+    image : array_like
+        An image in which ``pattern`` was found.
+    pattern : (int, int)
+        Inner corners (cols, rows) asked for.
+    max_extra : int
+        Bounds the growth to ``2 * max_extra`` steps.
+
+    Returns
+    -------
+    (int, int) or None
+        A found grid larger than ``pattern`` (cols', rows' >= cols, rows), None if neither
+        (cols + 1, rows) nor (cols, rows + 1) is found.
+    """
+    cols, rows = (int(n) for n in pattern)
+    best = None
+    for _ in range(2 * max_extra):
+        for candidate in ((cols + 1, rows), (cols, rows + 1)):
+            if detect_chessboard_corners(image, candidate, upscale=upscale, use_sb_fallback=False,
+                                         name=name) is not None:
+                best = cols, rows = candidate
+                break
+        else:
+            break
+    return best
 
 
 # ------------------------------------------------------------------------------ corner order

@@ -43,8 +43,8 @@ import cv2
 from ..camera import distortion_coefficients
 from ..errors import BadInputError
 from ..geometry import check_pose, orthonormalize
-from .corners import (detect_chessboard_corners, is_symmetric_pattern, resolve_corner_order,
-                      resolve_orders_with_robot_poses)
+from .corners import (detect_chessboard_corners, is_symmetric_pattern, largest_pattern_found,
+                      resolve_corner_order, resolve_orders_with_robot_poses)
 from .observations import (SETUPS, CalibrationError, CalibrationEstimate, CalibrationObservations,
                            NotEnoughViewsError, ObservationFormatError, setup_frame_names)
 from .pipeline import chessboard_object_points
@@ -52,7 +52,7 @@ from .pipeline import chessboard_object_points
 __all__ = [
     "CalibrationFileError", "IMAGE_SUFFIXES", "save_corners_npz", "load_corners_npz", "write_calibration_yaml",
     "read_calibration_yaml", "check_calibration_for_cameras", "load_calibration", "read_poses_txt", "ImageFolderReport",
-    "load_image_folder", "EXPORT_FORMATS", "export_camera_files", "read_camera_intrinsics",
+    "load_image_folder", "image_folder_setup", "EXPORT_FORMATS", "export_camera_files", "read_camera_intrinsics",
 ]
 
 class CalibrationFileError(ObservationFormatError, BadInputError):
@@ -64,6 +64,9 @@ class CalibrationFileError(ObservationFormatError, BadInputError):
 MAX_POSE_DISTANCE_M = 5.0
 #: Poses read as mm whose grippers all lie within this of the base were written in metres, m.
 MIN_POSE_SPREAD_M = 0.01
+
+#: Views per camera in which :func:`load_image_folder` looks for a larger board than ``pattern``.
+PATTERN_CHECK_VIEWS = 2
 
 #: File suffixes read as images (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -779,6 +782,34 @@ class ImageFolderReport:
         return "\n".join(lines)
 
 
+def image_folder_setup(directory, setup=None):
+    """The setup of an image folder: ``setup``, or eye-to-hand with ``DIR/poses.txt``, camera-only without.
+
+    Raises
+    ------
+    CalibrationFileError
+        An unknown setup.
+    """
+    if setup is None:
+        setup = "eye-to-hand" if (Path(directory) / "poses.txt").is_file() else "camera-only"
+    if setup not in SETUPS:
+        raise CalibrationFileError(f"setup: unknown setup {setup!r}; expected one of {SETUPS}")
+    return setup
+
+
+def _check_pattern_is_the_board(check_images, pattern, upscale):
+    """Raise if a view holds a larger grid than ``pattern`` (:func:`largest_pattern_found`)."""
+    cols, rows = pattern
+    for images in check_images:
+        for label, image in images:
+            larger = largest_pattern_found(image, pattern, upscale=upscale, name=label)
+            if larger is not None:
+                raise CalibrationFileError(
+                    f"--pattern {cols}x{rows}: {label} holds a {larger[0]}x{larger[1]} chessboard (inner corners); "
+                    f"a {cols}x{rows} sub-grid of it is found too, but not at the same corners in every view, "
+                    f"which biases the calibration: pass --pattern {larger[0]}x{larger[1]}")
+
+
 def load_image_folder(directory, pattern, square, pose_units="m", setup=None, upscale="auto", progress=None):
     """Detect chessboard corners in a rig's image folder and build observations.
 
@@ -789,7 +820,8 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
     pattern : (int, int)
         Inner corners (cols, rows).
     square : float
-        Square size in metres.
+        Square size in metres (robot setups: the poses are in metres); camera-only accepts any
+        length unit (OpenCV's samples use 1, one square), which the translations then have.
     pose_units : {"m", "mm"}
         Units of the translations in ``poses.txt``.
     setup : str, optional
@@ -804,6 +836,11 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
 
     Raises
     ------
+    CalibrationFileError
+        ``pattern`` is a sub-grid of the board: a larger grid, (cols + 1) x rows or cols x
+        (rows + 1) and on, is found in one of the first views with the board
+        (:data:`PATTERN_CHECK_VIEWS` per camera; :func:`largest_pattern_found`); the message
+        names the grid found.
     NotEnoughViewsError
         Fewer than 3 usable views for a camera (the message lists the skipped files). This and
         every other CalibrationError raised after the images were read carries ``report`` (the
@@ -827,10 +864,7 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
     n_views = len(files[0])
     poses_path = directory / "poses.txt"
     X_BG = read_poses_txt(poses_path, pose_units, expected=n_views) if poses_path.is_file() else None
-    if setup is None:
-        setup = "eye-to-hand" if X_BG is not None else "camera-only"
-    if setup not in SETUPS:
-        raise CalibrationFileError(f"setup: unknown setup {setup!r}; expected one of {SETUPS}")
+    setup = image_folder_setup(directory, setup)
     if setup != "camera-only" and X_BG is None:
         raise CalibrationFileError(f"{poses_path}: setup {setup!r} needs robot poses (file not found)")
     cols, rows = (int(n) for n in pattern)
@@ -839,6 +873,7 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
     C = len(cam_folders)
     image_points = np.full((C, n_views, cols * rows, 2), np.nan)
     image_size = None
+    check_images = [[] for _ in range(C)]  # (label, image) of the first views with the board, per camera
     for i in range(n_views):
         for k in range(C):
             path = files[k][i]
@@ -872,6 +907,8 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
                 reference = image_points[0, i] if k > 0 and not np.isnan(image_points[0, i, 0, 0]) else None
                 corners, _ = resolve_corner_order(corners, (cols, rows), reference=reference)
             image_points[k, i] = corners
+            if len(check_images[k]) < PATTERN_CHECK_VIEWS:
+                check_images[k].append((label, image))
             if progress:
                 progress(f"{label}: {cols * rows} corners")
     seen = ~np.isnan(image_points[..., 0, 0])  # (C, N)
@@ -881,6 +918,7 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
     report.used_views = [view_names[i] for i in keep]
     report.boards_found = {cam_folders[k].name: int(seen[k].sum()) for k in range(C)}
     try:
+        _check_pattern_is_the_board(check_images, (cols, rows), upscale)
         for k in range(C):
             n_seen = int(seen[k].sum())
             if n_seen < 3:

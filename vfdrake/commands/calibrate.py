@@ -4,7 +4,9 @@ Modes (exactly one):
 
 * ``--corners FILE.npz``: saved observations (DESIGN.md section 4).
 * ``--images DIR --pattern COLSxROWS --square METRES [--pose-units m|mm]``: photographs of a
-  real rig (``DIR/cam1``, optional ``DIR/cam2``, optional ``DIR/poses.txt``).
+  real rig (``DIR/cam1``, optional ``DIR/cam2``, optional ``DIR/poses.txt``). Camera-only takes
+  ``--square`` in any length unit (OpenCV's samples use 1: translations in squares); robot setups
+  in metres (the robot's poses fix the unit).
 * ``--montecarlo [--trials T] [--sigmas 0.05,0.1,0.2,0.5,1]``: thesis Figures 3.1-3.5 and
   Tables 3.1-3.4 on synthetic thesis-like data.
 * ``--simulate [--scenario FILE] [--poses N] [--sigma PX]``: rendered images in the Drake
@@ -29,8 +31,11 @@ from pathlib import Path
 from ..errors import BadInputError, check_count, check_positive, millimetre_hint
 from ..runio import RunRecorder, progress
 
-#: Largest plausible chessboard square, m (a larger --square was given in millimetres).
+#: Largest plausible chessboard square of a robot setup, m (larger: --square was not given in metres).
 MAX_SQUARE_M = 0.5
+#: Smallest plausible chessboard square, m: a --square over MAX_SQUARE_M gets the millimetre hint
+#: only if it is at least this many millimetres.
+MIN_SQUARE_M = 0.002
 
 
 def _pattern(text):
@@ -43,12 +48,23 @@ def _pattern(text):
     return cols, rows
 
 
-def _square(value):
-    check_positive(value, "--square", "m")
-    if value > MAX_SQUARE_M:
+def _square(value, setup):
+    """``--square``: finite and positive; in metres (at most MAX_SQUARE_M) for a robot setup.
+
+    Camera-only accepts any length unit (the translations then have it, :func:`square_in_metres`).
+    """
+    check_positive(value, "--square", "m (camera-only: any length unit)")
+    if setup != "camera-only" and value > MAX_SQUARE_M:
+        hint = millimetre_hint(value, MAX_SQUARE_M) if value >= 1000.0 * MIN_SQUARE_M else ""
         raise BadInputError(f"--square: {value:g} m is implausible for a chessboard square, expected up to "
-                            f"{MAX_SQUARE_M:g} m{millimetre_hint(value, MAX_SQUARE_M)}")
+                            f"{MAX_SQUARE_M:g} m: the {setup} setup's robot poses are in metres, so the "
+                            f"square must be too{hint}")
     return float(value)
+
+
+def square_in_metres(value):
+    """Whether a camera-only ``--square`` reads as metres (False: a board unit such as OpenCV's 1)."""
+    return float(value) <= MAX_SQUARE_M
 
 
 def _sigmas(text):
@@ -87,11 +103,19 @@ def check_arguments(args):
     if args.simulate:
         check_positive(args.sigma, "--sigma", "px", inclusive=True)
     _export_formats(args.export)
+    if args.compare_opencv and not (args.images is not None or args.corners is not None):
+        raise BadInputError("--compare-opencv: compares a calibration of --images or --corners with OpenCV's")
     if args.images is not None:
         if args.pattern is None or args.square is None:
             raise BadInputError("--images needs --pattern COLSxROWS and --square METRES")
         _pattern(args.pattern)
-        _square(args.square)
+        _square(args.square, _images_setup(args))
+
+
+def _images_setup(args):
+    from ..runs.calibration import image_folder_setup
+
+    return image_folder_setup(args.images, args.setup)
 
 
 def register(subparsers):
@@ -104,20 +128,24 @@ def register(subparsers):
     mode.add_argument("--simulate", action="store_true", help="rendered images in the Drake station")
     p.add_argument("--out", type=Path, default=Path("out/calibrate"), help="output folder (default out/calibrate)")
     p.add_argument("--pattern", type=str, default=None, help="inner corners COLSxROWS, e.g. 8x6 (--images)")
-    p.add_argument("--square", type=float, default=None, help="square size in metres (--images)")
+    p.add_argument("--square", type=float, default=None,
+                   help="square size (--images): metres with robot poses; camera-only any unit, e.g. 1 (one square)")
     p.add_argument("--pose-units", choices=("m", "mm"), default="m", help="translation units in poses.txt")
     p.add_argument("--setup", choices=("eye-to-hand", "eye-in-hand", "camera-only"), default=None,
                    help="default: from the file / eye-to-hand with poses, camera-only without")
-    p.add_argument("--distortion", choices=("auto", "none", "k1", "radial"), default="auto",
-                   help="lens model of the final step: none, k1 (radial, first term), radial (k1, k2); auto "
-                        "(default): k1 for --simulate on a scenario whose cameras have a lens distortion, "
-                        "none otherwise")
+    p.add_argument("--distortion", choices=("auto", "none", "k1", "radial", "opencv5"), default="auto",
+                   help="lens model of the final step: none, k1 (radial, first term), radial (k1, k2), opencv5 "
+                        "(OpenCV's k1, k2, p1, p2, k3); auto (default): k1 for --simulate on a scenario whose cameras "
+                        "have a lens distortion, none otherwise")
     p.add_argument("--no-skew", action="store_true", help="force gamma = 0 (OpenCV's model)")
     p.add_argument("--loss", default="linear", choices=("linear", "huber", "soft_l1", "cauchy"),
                    help="least-squares loss (default linear)")
     p.add_argument("--export", type=str, default=None, metavar="opencv,ros",
                    help="also write each camera as OpenCV (opencv/cameraN.yml, cv::FileStorage) and/or ROS "
                         "camera_info (ros/cameraN.yaml) files next to calibration.yaml; a dropped skew is reported")
+    p.add_argument("--compare-opencv", action="store_true",
+                   help="camera-only (--images, --corners): also calibrate with cv2.stereoCalibrate (same views, same "
+                        "lens model, all intrinsics free) and print/record the focal lengths and RMS of both")
     p.add_argument("--trials", type=int, default=10, help="Monte Carlo noise draws per sigma (default 10)")
     p.add_argument("--sigmas", type=str, default="0.05,0.1,0.2,0.5,1", help="Monte Carlo pixel noise levels")
     p.add_argument("--scenario", type=Path, default=None, help="scenario YAML (--simulate)")
@@ -134,10 +162,13 @@ def _run_mode(mode, args, out, metrics):
     distortion = "none" if args.distortion == "auto" and mode != "simulate" else args.distortion
     model = {"distortion": distortion, "skew": not args.no_skew, "loss": args.loss}
     if mode == "corners":
-        runs.calibrate_from_corners(args.corners, out, setup=args.setup, metrics=metrics, **model)
+        runs.calibrate_from_corners(args.corners, out, setup=args.setup, metrics=metrics,
+                                    compare_opencv=args.compare_opencv, **model)
     elif mode == "images":
-        runs.calibrate_from_images(args.images, out, pattern=_pattern(args.pattern), square=_square(args.square),
-                                   pose_units=args.pose_units, setup=args.setup, metrics=metrics, **model)
+        square = _square(args.square, _images_setup(args))
+        runs.calibrate_from_images(args.images, out, pattern=_pattern(args.pattern), square=square,
+                                   square_in_metres=square_in_metres(square), pose_units=args.pose_units,
+                                   setup=args.setup, metrics=metrics, compare_opencv=args.compare_opencv, **model)
     elif mode == "montecarlo":
         runs.calibrate_monte_carlo(out, sigmas=_sigmas(args.sigmas), trials=args.trials, num_poses=args.poses,
                                    setup=args.setup, skew=not args.no_skew, metrics=metrics)

@@ -56,7 +56,8 @@ from ..scenario import Scenario, load_scenario, with_features
 __all__ = [
     "HOLD_SECONDS", "MAX_JOINT_SPEED", "simulate_views", "SimulatedCalibration", "simulated_calibration",
     "save_first_view_images", "run_simulated_calibration", "write_calibration_outputs", "calibrate_from_corners",
-    "calibrate_from_images", "calibrate_monte_carlo", "calibrate_simulated", "EXPORT_FORMATS", "export_calibration",
+    "calibrate_from_images", "image_folder_setup", "report_coverage", "compare_calibration_with_opencv",
+    "calibrate_monte_carlo", "calibrate_simulated", "EXPORT_FORMATS", "export_calibration",
     "calibration_from_station", "calibration_for_scenario", "obtain_calibration",
 ]
 
@@ -388,7 +389,72 @@ def run_simulated_calibration(scenario=None, *, poses=8, sigma_px=0.0, out="out/
 
 
 # ------------------------------------------------------------------------------ the calibrate modes
-def write_calibration_outputs(out, metrics, observations, result, truth=None):
+def image_folder_setup(directory, setup=None):
+    """The setup of an image folder (:func:`vfdrake.calibration.io.image_folder_setup`)."""
+    from ..calibration.io import image_folder_setup as setup_of_folder
+
+    return setup_of_folder(directory, setup)
+
+
+def report_coverage(metrics, observations, result, progress=print_progress):
+    """Corner coverage per camera and the undetermined distortion coefficients, printed and in ``metrics``.
+
+    ``metrics["coverage"]`` gets :func:`~vfdrake.calibration.diagnostics.corner_coverage` (per
+    camera: ``hull_fraction`` of the image, ``u_range_px``, ``v_range_px``); ``metrics["warnings"]``
+    (a list, created if needed) gets one line per estimated distortion coefficient whose standard
+    deviation exceeds its magnitude
+    (:func:`~vfdrake.calibration.diagnostics.undetermined_distortion_warnings`).
+    """
+    from ..calibration.diagnostics import coverage_summary, corner_coverage, undetermined_distortion_warnings
+
+    coverage = corner_coverage(observations)
+    metrics["coverage"] = coverage
+    for line in coverage_summary(coverage, observations.image_size):
+        progress(line)
+    warnings = undetermined_distortion_warnings(result.final, result.std, list(observations.camera_names))
+    for warning in warnings:
+        progress(f"warning: {warning}")
+    metrics.setdefault("warnings", []).extend(warnings)
+    return metrics
+
+
+def _check_opencv_comparison(observations):
+    from ..errors import BadInputError
+
+    if observations.setup != "camera-only":
+        raise BadInputError(f"--compare-opencv: compares camera-only calibrations with cv2.stereoCalibrate; this one is "
+                            f"{observations.setup} (pass --setup camera-only)")
+
+
+def compare_calibration_with_opencv(metrics, observations, result, progress=print_progress):
+    """``--compare-opencv``: the result against ``cv2.stereoCalibrate`` on the same problem, printed and
+    in ``metrics["opencv_comparison"]`` (:func:`vfdrake.calibration.opencv_reference.compare_with_opencv`).
+
+    Raises
+    ------
+    BadInputError
+        Not a camera-only calibration (with robot poses OpenCV solves another problem).
+    """
+    from ..calibration.opencv_reference import compare_with_opencv
+
+    _check_opencv_comparison(observations)
+    comparison = compare_with_opencv(result, observations)
+    metrics["opencv_comparison"] = comparison
+    cameras = ", ".join(
+        f"cam{k + 1} fx {comparison[f'cam{k + 1}_fx']:.2f} / {comparison[f'cam{k + 1}_opencv_fx']:.2f}, "
+        f"fy {comparison[f'cam{k + 1}_fy']:.2f} / {comparison[f'cam{k + 1}_opencv_fy']:.2f}"
+        for k in range(observations.num_cameras))
+    progress(f"OpenCV ({'stereoCalibrate' if observations.num_cameras > 1 else 'calibrateCamera'}, "
+             f"{comparison['distortion_model']} lens model, {comparison['opencv_views']} views): RMS ours "
+             f"{comparison['rms_px']:.4f} px, OpenCV {comparison['opencv_rms_px']:.4f} px "
+             f"({comparison['rms_above_opencv_pct']:+.2f} %); focal lengths ours / OpenCV: {cameras} px "
+             f"(largest difference {comparison['focal_length_max_difference_pct']:.3f} %)")
+    if comparison["skew_estimated"]:
+        progress("note: ours estimated the skew, OpenCV has none: --no-skew compares the same model")
+    return comparison
+
+
+def write_calibration_outputs(out, metrics, observations, result, truth=None, extra=None, progress=print_progress):
     """``corners.npz``, ``calibration.yaml`` and the result's metrics (into ``metrics``, in place).
 
     Parameters
@@ -407,7 +473,7 @@ def write_calibration_outputs(out, metrics, observations, result, truth=None):
 
     out = Path(out)
     save_corners_npz(out / "corners.npz", observations)
-    write_calibration_yaml(out / "calibration.yaml", result)
+    write_calibration_yaml(out / "calibration.yaml", result, extra=extra)
     if truth is not None:
         metrics.update(compare_with_truth(result, truth))
     metrics["rms_px"] = result.rms_px
@@ -419,11 +485,12 @@ def write_calibration_outputs(out, metrics, observations, result, truth=None):
     metrics["setup"] = result.setup
     for k, rms in enumerate(result.bundle.per_camera_rms_px):
         metrics[f"cam{k + 1}_rms_px"] = rms
+    report_coverage(metrics, observations, result, progress=progress)
     return metrics
 
 
 def calibrate_from_corners(corners, out, *, setup=None, distortion="none", skew=True, loss="linear", metrics=None,
-                           progress=print_progress):
+                           compare_opencv=False, progress=print_progress):
     """``vfdrake calibrate --corners``: calibrate from saved observations (``corners.npz``, DESIGN.md 4).
 
     Parameters
@@ -438,6 +505,8 @@ def calibrate_from_corners(corners, out, *, setup=None, distortion="none", skew=
         As :func:`vfdrake.calibration.pipeline.calibrate`.
     metrics : dict, optional
         Filled in place (:func:`write_calibration_outputs`).
+    compare_opencv : bool
+        Also :func:`compare_calibration_with_opencv` (camera-only).
 
     Returns
     -------
@@ -448,15 +517,20 @@ def calibrate_from_corners(corners, out, *, setup=None, distortion="none", skew=
 
     metrics = {} if metrics is None else metrics
     observations = load_corners_npz(corners, setup=setup)
+    if compare_opencv and observations.setup != "camera-only":
+        _check_opencv_comparison(observations)  # before the calibration's work
     result = calibrate(observations, distortion=distortion, skew=skew, loss=loss)
-    write_calibration_outputs(out, metrics, observations, result)
+    write_calibration_outputs(out, metrics, observations, result, progress=progress)
     progress(f"calibrated {observations.num_cameras} camera(s) from {observations.num_views} views: "
              f"RMS {result.rms_px:.3f} px")
+    if compare_opencv:
+        compare_calibration_with_opencv(metrics, observations, result, progress=progress)
     return metrics
 
 
-def calibrate_from_images(images, out, *, pattern, square, pose_units="m", setup=None, distortion="none", skew=True,
-                          loss="linear", metrics=None, progress=print_progress):
+def calibrate_from_images(images, out, *, pattern, square, square_in_metres=True, pose_units="m", setup=None,
+                          distortion="none", skew=True, loss="linear", metrics=None, compare_opencv=False,
+                          progress=print_progress):
     """``vfdrake calibrate --images``: photographs of a real rig (``DIR/cam1``, ``DIR/cam2``, ``DIR/poses.txt``).
 
     Parameters
@@ -469,14 +543,19 @@ def calibrate_from_images(images, out, *, pattern, square, pose_units="m", setup
     pattern : (int, int)
         Inner corners (cols, rows).
     square : float
-        Square size, m.
+        Square size, m; for camera-only any length unit (``square_in_metres`` False).
+    square_in_metres : bool
+        False: ``square`` is a board unit (OpenCV's samples use 1, one square), not metres; the
+        translations have that unit: said in the output, ``metrics["length_unit"]`` and
+        calibration.yaml's ``length_unit``.
     pose_units : {"m", "mm"}
         Translation units of ``poses.txt``.
-    setup, distortion, skew, loss
+    setup, distortion, skew, loss, compare_opencv
         As :func:`calibrate_from_corners`.
     metrics : dict, optional
         Filled in place: ``skipped_images``, ``usable_views``, ``image_size``,
-        ``<camera>_views_with_board`` (also when too few views are usable) and the result's keys.
+        ``<camera>_views_with_board`` (also when too few views are usable), ``square``,
+        ``length_unit`` and the result's keys.
 
     Returns
     -------
@@ -508,10 +587,24 @@ def calibrate_from_images(images, out, *, pattern, square, pose_units="m", setup
     record(report)
     metrics["num_views"] = observations.num_views
     metrics["num_cameras"] = observations.num_cameras
+    metrics["square"] = float(square)
+    extra = None
+    if square_in_metres:
+        metrics["length_unit"] = "m"
+    else:
+        unit = "units of one square" if float(square) == 1.0 else f"the unit --square {float(square):g} was given in"
+        metrics["length_unit"] = f"{unit} (not metres)"
+        extra = {"length_unit": metrics["length_unit"]}
+        progress(f"--square {float(square):g}: taken as a board length, not metres: the translations "
+                 f"(X_C1C2, target poses) are in {unit}")
+    if compare_opencv and observations.setup != "camera-only":
+        _check_opencv_comparison(observations)  # before the calibration's work
     result = calibrate(observations, distortion=distortion, skew=skew, loss=loss)
-    write_calibration_outputs(out, metrics, observations, result)
+    write_calibration_outputs(out, metrics, observations, result, extra=extra, progress=progress)
     progress(f"calibrated {observations.num_cameras} camera(s) from {observations.num_views} views "
              f"({len(report.skipped)} images skipped): RMS {result.rms_px:.3f} px")
+    if compare_opencv:
+        compare_calibration_with_opencv(metrics, observations, result, progress=progress)
     return metrics
 
 
