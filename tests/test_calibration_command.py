@@ -1,7 +1,9 @@
 """Tests of ``vfdrake calibrate`` (vfdrake/commands/calibrate.py)."""
 import json
+from pathlib import Path
 
 import numpy as np
+import yaml
 
 from vfdrake.calibration.io import save_corners_npz
 from vfdrake.calibration.pipeline import make_synthetic_dataset
@@ -62,3 +64,51 @@ def test_export_writes_opencv_and_ros_files_and_reports_the_skew(tmp_path, capsy
     assert "warning: camera1" in capsys.readouterr().err
     assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--out", str(out), "--export", "matlab"]) == 2
     assert "--export" in json.loads((out / "metrics.json").read_text())["error"]
+
+
+REAL_IMAGES = Path(__file__).resolve().parent / "data" / "opencv_stereo"  # OpenCV's stereo samples, 9x6
+
+
+def test_readme_real_data_command_takes_the_square_in_board_units(tmp_path, capsys):
+    # README's (and issue 17's) command as written: --square 1 (OpenCV's samples) for camera-only.
+    out = tmp_path / "real"
+    argv = ["calibrate", "--images", str(REAL_IMAGES), "--pattern", "9x6", "--square", "1", "--setup", "camera-only"]
+    assert main(argv + ["--out", str(out)]) == 0, capsys.readouterr().err[-2000:]
+    err = capsys.readouterr().err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["length_unit"] == "units of one square (not metres)" and metrics["square"] == 1.0
+    assert "not metres" in err and "units of one square" in err
+    assert "length_unit: units of one square" in (out / "calibration.yaml").read_text()
+    for camera in ("cam1", "cam2"):
+        coverage = metrics["coverage"][camera]
+        assert 0.43 < coverage["hull_fraction"] < 0.50, f"{camera}: {coverage} (measured 46 %)"
+        assert f"{camera}: corners cover 46 % of the 640x480 image" in err
+    assert metrics["warnings"] == [], "the pinhole model estimates no distortion coefficient"
+
+
+def test_compare_opencv_prints_and_records_both_calibrations(tmp_path, capsys):
+    out = tmp_path / "real5"
+    argv = ["calibrate", "--images", str(REAL_IMAGES), "--pattern", "9x6", "--square", "1", "--setup", "camera-only",
+            "--distortion", "opencv5", "--no-skew", "--compare-opencv", "--out", str(out)]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    comparison = json.loads((out / "metrics.json").read_text())["opencv_comparison"]
+    assert comparison["distortion_model"] == "opencv5" and not comparison["skew_estimated"]
+    assert comparison["focal_length_max_difference_pct"] < 0.5 and comparison["rms_above_opencv_pct"] < 2.0
+    assert "OpenCV (stereoCalibrate, opencv5 lens model, 13 views): RMS ours 0.2150 px, OpenCV 0.2150 px" in err, err
+    warnings = json.loads((out / "metrics.json").read_text())["warnings"]
+    assert any(w.startswith("cam1: k3 not determined") for w in warnings), warnings
+    dist = yaml.safe_load((out / "calibration.yaml").read_text())["cameras"][0]["dist"]
+    assert len(dist) == 5 and abs(dist[2] - 1.21e-3) < 2e-5, f"calibration.yaml dist {dist} (p1 ~ 1.21e-3)"
+
+
+def test_compare_opencv_needs_a_camera_only_calibration(tmp_path, capsys):
+    observations, _, _ = make_synthetic_dataset(8, 0.1, seed=0)
+    save_corners_npz(tmp_path / "in.npz", observations)
+    out = tmp_path / "out"
+    assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--compare-opencv", "--out", str(out)]) == 2
+    assert "--setup camera-only" in json.loads((out / "metrics.json").read_text())["error"]
+    assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--setup", "camera-only", "--compare-opencv",
+                 "--no-skew", "--out", str(out)]) == 0
+    comparison = json.loads((out / "metrics.json").read_text())["opencv_comparison"]
+    assert comparison["focal_length_max_difference_pct"] < 1e-3, comparison

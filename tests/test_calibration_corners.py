@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import cv2
 
-from vfdrake.calibration.corners import (candidate_orders, detect_chessboard_corners, order_transform,
-                                         render_chessboard_image, resolve_corner_order,
+from vfdrake.calibration.corners import (candidate_orders, detect_chessboard_corners, largest_pattern_found,
+                                         order_transform, render_chessboard_image, resolve_corner_order,
                                          resolve_orders_with_robot_poses)
 from vfdrake.calibration.observations import ObservationFormatError
 from vfdrake.calibration.pipeline import make_synthetic_dataset, synthetic_target_poses, thesis_like_rig
@@ -109,3 +109,16 @@ def test_real_photograph_corners():
     grid = corners.reshape(6, 9, 2)
     spacing = np.linalg.norm(np.diff(grid, axis=1), axis=2)
     assert 15 < spacing.mean() < 60, f"implausible square size {spacing.mean():.1f} px"
+
+
+@pytest.mark.parametrize("asked, expected", [((8, 6), (9, 6)), ((7, 6), (9, 6)), ((7, 5), (9, 6)), ((9, 6), None)])
+def test_a_sub_grid_of_the_board_is_told_the_largest_grid_found(asked, expected):
+    # findChessboardCorners "finds" 8x6 in a 9x6 board; the check names the real board.
+    image = cv2.imread(str(REAL_IMAGES / "cam1" / "left02.jpg"), cv2.IMREAD_GRAYSCALE)
+    assert detect_chessboard_corners(image, asked) is not None, f"{asked} not found at all"
+    assert largest_pattern_found(image, asked) == expected, f"--pattern {asked[0]}x{asked[1]} on the 9x6 board"
+
+
+def test_the_rendered_thesis_board_is_not_taken_for_a_larger_one(rendered_views):
+    rig, views = rendered_views
+    assert largest_pattern_found(views[0][0], rig.pattern) is None

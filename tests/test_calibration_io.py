@@ -1,5 +1,6 @@
 """Tests of corners.npz, calibration.yaml, poses.txt and the image-folder loader (io.py)."""
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -404,3 +405,18 @@ def test_bad_ros_intrinsics_and_double_intrinsics_are_named(tmp_path, calibratio
                         lambda d: d["cameras"][0].__setitem__("intrinsics_file", "ros/camera1.yaml"))
     with pytest.raises(CalibrationFileError, match=r"cameras\[0\]: give either intrinsics_file or K/dist"):
         read_calibration_yaml(both)
+
+
+def test_image_folder_with_a_sub_grid_pattern_names_the_board(tmp_path):
+    import shutil
+
+    real = Path(__file__).resolve().parent / "data" / "opencv_stereo"
+    (tmp_path / "cam1").mkdir()
+    for name in ("left02.jpg", "left03.jpg", "left04.jpg"):
+        shutil.copy(real / "cam1" / name, tmp_path / "cam1" / name)
+    with pytest.raises(CalibrationFileError, match=r"--pattern 8x6: cam1/left02\.jpg holds a 9x6 chessboard.*"
+                                                   r"pass --pattern 9x6") as error:
+        load_image_folder(tmp_path, (8, 6), 1.0)
+    assert error.value.report.boards_found == {"cam1": 3}, "the failed load still reports what it found"
+    observations, _ = load_image_folder(tmp_path, (9, 6), 1.0)
+    assert observations.num_views == 3

@@ -118,8 +118,11 @@ def test_bad_calibration_file_for_the_servo(tmp_path, capsys, stereo_calibration
 @pytest.mark.parametrize("argv, command, fragments", [
     (["calibrate", "--corners", "{tmp}/missing.npz"], "calibrate", ["missing.npz", "file not found"]),
     (["calibrate", "--images", "{tmp}"], "calibrate", ["--images needs --pattern"]),
-    (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "16.5"], "calibrate",
-     ["--square", "did you give millimetres"]),
+    (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "16.5", "--setup", "eye-to-hand"], "calibrate",
+     ["--square", "robot poses are in metres", "did you give millimetres"]),
+    (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "nan"], "calibrate", ["--square", "finite", "nan"]),
+    (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "0"], "calibrate", ["--square", "> 0"]),
+    (["calibrate", "--montecarlo", "--compare-opencv"], "calibrate", ["--compare-opencv", "--images or --corners"]),
     (["calibrate", "--images", "{tmp}", "--pattern", "8by6", "--square", "0.0165"], "calibrate", ["--pattern"]),
     (["calibrate", "--montecarlo", "--sigmas", "0.1,-1"], "calibrate", ["--sigmas", "> 0"]),
     (["calibrate", "--simulate", "--poses", "2"], "calibrate", ["--poses", "at least 3"]),
@@ -226,3 +229,24 @@ def test_console_command_prints_no_traceback(tmp_path):
     assert done.stderr.strip().startswith("vfdrake scene: error: ") and "cameras[0]" in done.stderr
     assert "width and height must be 16-4096 pixels" in done.stderr
     assert "cameras[0]" in metrics_of(tmp_path / "out")["error"]
+
+
+def test_a_large_square_of_a_robot_setup_gets_no_millimetre_hint_below_2_mm(tmp_path, capsys, rig_folder):
+    folder, _, _ = rig_folder
+    code, lines = run_cli(["calibrate", "--images", folder, "--pattern", "8x6", "--square", "0.6", "--setup",
+                           "eye-to-hand", "--out", tmp_path / "out"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "calibrate", "--square", "0.6 m is implausible", "eye-to-hand")
+    assert "millimetres" not in lines[0], f"0.6 mm is no plausible square: {lines[0]}"
+
+
+def test_calibration_with_a_sub_grid_pattern_names_the_board(tmp_path, capsys):
+    from pathlib import Path
+
+    real = Path(__file__).resolve().parent / "data" / "opencv_stereo"
+    out = tmp_path / "out"
+    code, lines = run_cli(["calibrate", "--images", real, "--pattern", "8x6", "--square", "1", "--out", out], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "calibrate", "--pattern 8x6", "holds a 9x6 chessboard", "pass --pattern 9x6")
+    metrics = metrics_of(out)
+    assert "9x6" in metrics["error"] and metrics["cam1_views_with_board"] == 12, metrics

@@ -5,7 +5,11 @@ where the corners are: on the thesis geometry the corners cover u 91-226, v 60-1
 image, where k1 and k2 trade off (issue 17). :func:`corner_coverage` reports, per camera, the
 fraction of the image the detected corners cover (their convex hull's area over the image's) and
 their u, v ranges; :func:`undetermined_distortion_warnings` names every estimated distortion
-coefficient whose standard deviation exceeds its magnitude (the data cannot tell it from 0).
+coefficient that the data cannot tell from 0: its magnitude is below
+:data:`UNDETERMINED_BELOW_STD` standard deviations (which includes every coefficient whose std
+exceeds its magnitude). Two, not one: an undetermined coefficient whose true value is 0 comes out
+beyond one std a third of the time (k2 came out -56 +- 33 on the thesis geometry with no
+distortion, k2 -296 +- 157 and k3 21316 +- 11691 with all five free), beyond two std one time in 20.
 Plain numpy/scipy, no Drake.
 """
 from __future__ import annotations
@@ -18,7 +22,10 @@ from scipy.spatial import ConvexHull, QhullError
 from .bundle import DISTORTION_NAMES
 from .observations import CalibrationObservations
 
-__all__ = ["corner_coverage", "coverage_summary", "undetermined_distortion_warnings"]
+__all__ = ["UNDETERMINED_BELOW_STD", "corner_coverage", "coverage_summary", "undetermined_distortion_warnings"]
+
+#: A distortion coefficient within this many standard deviations of 0 is reported as undetermined.
+UNDETERMINED_BELOW_STD = 2.0
 
 
 def corner_coverage(observations: CalibrationObservations):
@@ -63,11 +70,11 @@ def coverage_summary(coverage, image_size):
             f"{c['v_range_px'][1]:.0f} px)" for name, c in coverage.items()]
 
 
-def undetermined_distortion_warnings(estimate, std, camera_names=None):
+def undetermined_distortion_warnings(estimate, std, camera_names=None, below_std=UNDETERMINED_BELOW_STD):
     """Warnings for the estimated distortion coefficients that the views do not determine.
 
-    A coefficient is undetermined when its standard deviation exceeds its magnitude (or is not
-    finite): the value is within one standard deviation of 0.
+    A coefficient is undetermined when its magnitude is below ``below_std`` standard deviations
+    (always when its std exceeds its magnitude, or is not finite): the data cannot tell it from 0.
 
     Parameters
     ----------
@@ -79,12 +86,13 @@ def undetermined_distortion_warnings(estimate, std, camera_names=None):
         estimated and get no warning.
     camera_names : list of str, optional
         For the messages (default cam1, cam2, ...).
+    below_std : float
+        The threshold in standard deviations (>= 1).
 
     Returns
     -------
     list of str
-        E.g. ``"cam1: k2 not determined by these views: -56 +- 33 (its std exceeds its magnitude;
-        the corners cover too little of the image, or use a smaller lens model)"``.
+        E.g. ``"cam1: k2 not determined by these views: -56 +- 33 (within 2 std of 0; ...)"``.
     """
     warnings = []
     for k, d in enumerate(estimate.dist):
@@ -96,8 +104,8 @@ def undetermined_distortion_warnings(estimate, std, camera_names=None):
                 continue
             value = float(d[c]) if c < d.size else 0.0
             sigma = float(std[key])
-            if not (math.isfinite(sigma) and sigma <= abs(value)):
+            if not (math.isfinite(sigma) and abs(value) >= below_std * sigma):
                 warnings.append(f"{name}: {coefficient} not determined by these views: {value:.3g} +- {sigma:.2g} "
-                                "(its std exceeds its magnitude; views nearer the image's edges and corners "
+                                f"(within {below_std:g} std of 0; views reaching the image's edges and corners "
                                 "determine it, or choose a smaller --distortion model)")
     return warnings

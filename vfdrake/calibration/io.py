@@ -805,8 +805,8 @@ def _check_pattern_is_the_board(check_images, pattern, upscale):
             larger = largest_pattern_found(image, pattern, upscale=upscale, name=label)
             if larger is not None:
                 raise CalibrationFileError(
-                    f"--pattern {cols}x{rows}: {label} holds a {larger[0]}x{larger[1]} chessboard (inner corners); "
-                    f"a {cols}x{rows} sub-grid of it is found too, but not at the same corners in every view, "
+                    f"--pattern {cols}x{rows}: {label} holds a {larger[0]}x{larger[1]} chessboard (inner corners), "
+                    f"of which {cols}x{rows} sub-grids are found too, but not at the same corners in every view, "
                     f"which biases the calibration: pass --pattern {larger[0]}x{larger[1]}")
 
 
