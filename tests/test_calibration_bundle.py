@@ -181,3 +181,16 @@ def test_robust_loss_resists_outliers():
     error_robust = pose_error(robust.estimate.X_BC1, truth.X_RC1)[0]
     assert error_robust < 0.5 * error_plain, (
         f"robust loss: X_BC1 error {1000 * error_robust:.1f} mm vs {1000 * error_plain:.1f} mm without")
+
+
+@pytest.mark.parametrize("length", [0, 1, 2, 3, 4, 5])
+def test_initial_lenses_of_any_length_keep_their_coefficients(length):
+    # dist may be any prefix of [k1, k2, p1, p2, k3]: the missing ones are 0, none is dropped or repeated.
+    observations, truth, _ = make_synthetic_dataset(4, 0.0, seed=1, setup="eye-to-hand")
+    truth.dist = [d[:length].copy() for d in LENSES]
+    for distortion in ("none", "k1", "radial", "opencv5"):
+        estimate = BundleProblem(observations, truth, distortion=distortion).unpack(
+            BundleProblem(observations, truth, distortion=distortion).pack(truth))
+        for k in range(2):
+            expected = np.concatenate([LENSES[k][:length], np.zeros(5 - length)])
+            np.testing.assert_array_equal(estimate.dist[k], expected, err_msg=f"{distortion}, {length} coefficients")

@@ -89,8 +89,8 @@ def test_radial_distortion_is_estimated():
     radial = calibrate(observations, distortion="radial")
     assert radial.rms_px < 1e-6 < 1e-3 < plain.rms_px, (
         f"RMS pinhole {plain.rms_px:.2e}, radial {radial.rms_px:.2e} px on exact distorted data")
-    assert np.allclose(radial.final.dist[0], [-0.8, 0.3], atol=1e-4), f"k1, k2 = {radial.final.dist[0]}"
-    assert np.allclose(radial.final.dist[1], [0.6, -0.2], atol=1e-4), f"k1, k2 = {radial.final.dist[1]}"
+    assert np.allclose(radial.final.dist[0], [-0.8, 0.3, 0, 0, 0], atol=1e-4), f"k1, k2 = {radial.final.dist[0]}"
+    assert np.allclose(radial.final.dist[1], [0.6, -0.2, 0, 0, 0], atol=1e-4), f"k1, k2 = {radial.final.dist[1]}"
 
 
 def test_truth_as_dict_and_bad_setup():
