@@ -118,9 +118,10 @@ def test_bad_calibration_file_for_the_servo(tmp_path, capsys, stereo_calibration
 @pytest.mark.parametrize("argv, command, fragments", [
     (["calibrate", "--corners", "{tmp}/missing.npz"], "calibrate", ["missing.npz", "file not found"]),
     (["calibrate", "--images", "{tmp}"], "calibrate", ["--images needs --pattern"]),
-    (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "16.5", "--setup", "eye-to-hand"], "calibrate",
-     ["--square", "robot poses are in metres", "did you give millimetres"]),
-    (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "nan"], "calibrate", ["--square", "finite", "nan"]),
+    (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "16.5", "--setup", "eye-to-hand"],
+     "calibrate", ["--square", "robot poses are in metres", "did you give millimetres"]),
+    (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "nan"], "calibrate",
+     ["--square", "finite", "nan"]),
     (["calibrate", "--images", "{tmp}", "--pattern", "8x6", "--square", "0"], "calibrate", ["--square", "> 0"]),
     (["calibrate", "--montecarlo", "--compare-opencv"], "calibrate", ["--compare-opencv", "--images or --corners"]),
     (["calibrate", "--images", "{tmp}", "--pattern", "8by6", "--square", "0.0165"], "calibrate", ["--pattern"]),

@@ -4,7 +4,8 @@ Three steps, after the thesis: Zhang's closed form per camera (:mod:`.zhang`), h
 calibration by Tsai-Lenz (:mod:`.hand_target`), and the joint nonlinear least squares of
 eq. (2.8) (:mod:`.bundle`), run by :func:`calibrate` (:mod:`.pipeline`). Corner detection and the
 corner-order ambiguity of even-by-even boards: :mod:`.corners`. Files: :mod:`.io`. OpenCV's
-equivalent: :mod:`.opencv_reference`. Thesis Figures 3.1-3.5 / Tables 3.1-3.4: :mod:`.montecarlo`.
+equivalent: :mod:`.opencv_reference`. What the views determine (corner coverage, undetermined lens
+coefficients): :mod:`.diagnostics`. Thesis Figures 3.1-3.5 / Tables 3.1-3.4: :mod:`.montecarlo`.
 The target carried by the gripper (its truth, the planned poses, corners over the views):
 :mod:`.target_views`; the simulated calibration in the station is :mod:`vfdrake.runs.calibration`.
 

@@ -40,7 +40,8 @@ from .observations import (CalibrationError, CalibrationEstimate, CalibrationObs
                            NotEnoughViewsError, setup_frame_names)
 
 __all__ = [
-    "DISTORTION_MODELS", "DISTORTION_NAMES", "FREE_DISTORTION", "BundleProblem", "BundleResult", "bundle_adjust", "cramer_rao_bound",
+    "DISTORTION_MODELS", "DISTORTION_NAMES", "FREE_DISTORTION", "BundleProblem", "BundleResult", "bundle_adjust",
+    "cramer_rao_bound",
     "CramerRaoBound", "predicted_mean_abs_errors", "metric_names",
 ]
 

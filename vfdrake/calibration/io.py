@@ -20,7 +20,9 @@
     camera 1 in the robot base / gripper; ``X_GT`` (eye-to-hand) or ``X_BT`` (eye-in-hand): the
     target on the gripper / in the base.
   - ``rms_px``: reprojection RMS, px; ``std``: standard deviations per camera (``alpha_px``, ...,
-    ``k1``, ``k2``, ``p1``, ``p2``, ``k3`` for the estimated coefficients) and per pose (``rotation_rad``, ``translation_m``). Other keys are ignored.
+    ``k1``, ``k2``, ``p1``, ``p2``, ``k3`` for the estimated coefficients) and per pose
+    (``rotation_rad``, ``translation_m``). ``length_unit``: present when the translations are not
+    metres (a camera-only board given in its own unit, e.g. ``--square 1``). Other keys are ignored.
 
 * ``opencv/cameraN.yml``, ``ros/cameraN.yaml``: each camera for OpenCV and ROS
   (:func:`export_camera_files`, ``vfdrake calibrate --export opencv,ros``); read back with

@@ -422,8 +422,8 @@ def _check_opencv_comparison(observations):
     from ..errors import BadInputError
 
     if observations.setup != "camera-only":
-        raise BadInputError(f"--compare-opencv: compares camera-only calibrations with cv2.stereoCalibrate; this one is "
-                            f"{observations.setup} (pass --setup camera-only)")
+        raise BadInputError(f"--compare-opencv: compares camera-only calibrations with cv2.stereoCalibrate; this "
+                            f"one is {observations.setup} (pass --setup camera-only)")
 
 
 def compare_calibration_with_opencv(metrics, observations, result, progress=print_progress):
