@@ -1,5 +1,6 @@
 """Tests of corners.npz, calibration.yaml, poses.txt and the image-folder loader (io.py)."""
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -55,6 +56,25 @@ def test_calibration_yaml_round_trip(tmp_path):
     (tmp_path / "broken.yaml").write_text("cameras:\n  - name: cam1\n    K: [[1, 0], [0, 1]]\n")
     with pytest.raises(ObservationFormatError, match=r"cameras\[0\]\.K.*shape"):
         read_calibration_yaml(tmp_path / "broken.yaml")
+
+
+def test_calibration_yaml_keeps_all_five_distortion_coefficients(tmp_path):
+    observations, truth, _ = make_synthetic_dataset(8, 0.1, seed=1)
+    lenses = [[-0.21, 0.08, 1e-3, -2e-3, 0.05], [0.05]]  # a full model and a k1-only prefix
+    estimate = truth.copy()
+    estimate.dist = [np.array(d) for d in lenses]
+    path = write_calibration_yaml(tmp_path / "calibration.yaml", estimate, image_size=(320, 240))
+    data = read_calibration_yaml(path)
+    written = data["document"]["cameras"]
+    assert written[0]["dist"] == lenses[0], f"calibration.yaml dist {written[0]['dist']} lost p1, p2, k3"
+    assert written[1]["dist"] == [0.05, 0.0, 0.0, 0.0, 0.0], f"a k1-only lens became {written[1]['dist']}"
+    assert data["estimate"].dist[0].tolist() == lenses[0]
+    calibration = load_calibration(path)                     # what the servo gets (issue 17 item 3)
+    assert calibration["dist1"].tolist() == lenses[0] and calibration["dist2"].tolist() == [0.05, 0.0, 0.0, 0.0, 0.0]
+    result = calibrate(observations, distortion="opencv5", skew=False)
+    document = read_calibration_yaml(write_calibration_yaml(tmp_path / "c5.yaml", result))["document"]
+    assert len(document["cameras"][0]["dist"]) == 5
+    assert set(document["std"]["cam1"]) >= {"k1", "k2", "p1", "p2", "k3"}, document["std"]["cam1"]
 
 
 def test_poses_txt_units_and_errors(tmp_path):
@@ -390,16 +410,16 @@ def test_bad_ros_intrinsics_and_double_intrinsics_are_named(tmp_path, calibratio
         read_calibration_yaml(both)
 
 
-def test_calibration_yaml_keeps_every_distortion_coefficient(tmp_path, calibration_document):
-    """Issue 17 item 3: the writer keeps all five [k1, k2, p1, p2, k3] (it cut them to 2) and pads a
-    shorter model with zeros (it repeated k1 into k2); the loader gives the servo the same five."""
-    from vfdrake.calibration.observations import CalibrationEstimate
-    estimate = read_calibration_yaml(write_edited(tmp_path, calibration_document, lambda d: None))["estimate"]
-    estimate.dist = [np.array(DIST_5[0]), np.array([-0.2])]
-    path = write_calibration_yaml(tmp_path / "five.yaml", CalibrationEstimate(
-        setup=estimate.setup, K=estimate.K, dist=estimate.dist, X_C1C=estimate.X_C1C, X_RC1=estimate.X_RC1,
-        X_ST=estimate.X_ST), image_size=(320, 240))
-    written = yaml.safe_load(path.read_text())["cameras"]
-    assert written[0]["dist"] == DIST_5[0] and written[1]["dist"] == [-0.2, 0.0, 0.0, 0.0, 0.0], written
-    calibration = load_calibration(path)
-    assert calibration["dist1"].tolist() == DIST_5[0] and calibration["dist2"].tolist() == [-0.2, 0.0, 0.0, 0.0, 0.0]
+def test_image_folder_with_a_sub_grid_pattern_names_the_board(tmp_path):
+    import shutil
+
+    real = Path(__file__).resolve().parent / "data" / "opencv_stereo"
+    (tmp_path / "cam1").mkdir()
+    for name in ("left02.jpg", "left03.jpg", "left04.jpg"):
+        shutil.copy(real / "cam1" / name, tmp_path / "cam1" / name)
+    with pytest.raises(CalibrationFileError, match=r"--pattern 8x6: cam1/left02\.jpg holds a 9x6 chessboard.*"
+                                                   r"pass --pattern 9x6") as error:
+        load_image_folder(tmp_path, (8, 6), 1.0)
+    assert error.value.report.boards_found == {"cam1": 3}, "the failed load still reports what it found"
+    observations, _ = load_image_folder(tmp_path, (9, 6), 1.0)
+    assert observations.num_views == 3
