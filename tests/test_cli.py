@@ -307,3 +307,21 @@ def test_an_unexpected_failure_is_one_line_and_a_log_file(tmp_path, capsys, monk
     metrics = metrics_of(tmp_path / "o")
     assert metrics["error"] == "ZeroDivisionError: simulated bug" and metrics["error_log"] == "error.log"
     assert "traceback" not in metrics
+
+
+def test_a_one_camera_scenario_is_named_by_the_stereo_commands(tmp_path, capsys):
+    path = write_scenario(tmp_path, """
+        scenario:
+          cameras:
+            - {name: camera1, position: [2.6, 0.3, 1.55], look_at: [1.05, 0.0, 0.75]}
+        """)
+    code, lines = run_cli(["grasp", "--scenario", path, "--ideal", "--no-replay", "--out", tmp_path / "out"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "grasp", "scenario.cameras: this command needs 2 cameras", "has 1")
+    assert "needs 2 cameras" in metrics_of(tmp_path / "out")["error"]
+
+
+def test_an_endless_simulation_is_refused(tmp_path, capsys):
+    code, lines = run_cli(["scene", "--sim-seconds", "1e9", "--no-replay", "--out", tmp_path / "out"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "scene", "--sim-seconds: 1e+09 s is more than the 3600 s")

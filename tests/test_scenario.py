@@ -92,6 +92,86 @@ def test_missing_model_file_is_named(tmp_path):
         load_scenario(path)
 
 
+def test_numbers_in_any_yaml_float_form_are_numbers(tmp_path):
+    """YAML 1.1 (PyYAML) reads ``1e-3`` as a string; it is the number users mean."""
+    path = write(tmp_path, """
+        scenario:
+          time_step: 1e-3
+          pen:
+            x: +1.0E0
+        """)
+    scenario = load_scenario(path)
+    assert scenario.time_step == 0.001 and scenario.pen.x == 1.0
+
+
+@pytest.mark.parametrize("model, problem", [
+    ("/etc/passwd", "is not a model file"),
+    ("../../../../etc/hosts.sdf", "outside the model folders"),
+    ("/tmp/elsewhere/pen.sdf", "outside the model folders"),
+])
+def test_a_model_path_stays_in_the_model_folders(tmp_path, model, problem):
+    path = write(tmp_path, f"""
+        scenario:
+          robot:
+            model: {model}
+        """)
+    with pytest.raises(ScenarioError, match=rf"robot\.model: .*{problem}"):
+        load_scenario(path)
+
+
+def test_a_model_folder_the_user_names_is_accepted(tmp_path, monkeypatch):
+    from vfdrake.scenario import models_dir
+    mine = tmp_path / "my_models"
+    mine.mkdir()
+    (mine / "pen.sdf").write_text((models_dir() / "pen" / "pen.sdf").read_text())
+    path = write(tmp_path, f"""
+        scenario:
+          pen:
+            model: {mine / 'pen.sdf'}
+        """)
+    with pytest.raises(ScenarioError, match="outside the model folders"):
+        load_scenario(path)
+    monkeypatch.setenv("VFDRAKE_MODEL_DIRS", str(mine))
+    assert load_scenario(path).pen.model == str(mine / "pen.sdf")
+
+
+def test_too_many_dots_for_the_matcher_are_named(tmp_path):
+    dots = "\n".join(f"              - {{x: {-0.15 + 0.04 * i:.2f}, y: 0.0}}" for i in range(8))
+    path = write(tmp_path, "scenario:\n  whiteboard:\n    dots:\n" + dots.replace("              ", "      ") + "\n")
+    with pytest.raises(ScenarioError, match=r"whiteboard\.dots: 8 dots: the stereo matcher pairs at most 7"):
+        load_scenario(path)
+
+
+@pytest.mark.parametrize("x, y, problem", [
+    (1.00, 0.70, "is not on the table top"),
+    (1.53, 0.0, "is not on the table top"),
+])
+def test_the_pen_must_lie_on_the_table(tmp_path, x, y, problem):
+    path = write(tmp_path, f"""
+        scenario:
+          pen:
+            x: {x}
+            y: {y}
+        """)
+    with pytest.raises(ScenarioError, match=rf"pen\.x/pen\.y: .*{problem}"):
+        load_scenario(path)
+
+
+def test_the_pen_must_be_within_reach(tmp_path):
+    """On a table moved out to 2.1 m the pen lies on it, but the arm (1.56 m to the wrist) cannot
+    reach above it."""
+    path = write(tmp_path, """
+        scenario:
+          table:
+            center_xy: [2.1, 0.0]
+          pen:
+            x: 2.1
+            y: 0.0
+        """)
+    with pytest.raises(ScenarioError, match=r"pen\.x/pen\.y: the arm cannot reach the pen at \(2\.1, 0\) m"):
+        load_scenario(path)
+
+
 def test_missing_scenario_file(tmp_path):
     with pytest.raises(ScenarioError, match="scenario file not found"):
         load_scenario(tmp_path / "nope.yaml")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 __all__ = ["BadInputError", "one_line", "check_output_dir", "check_positive", "check_count",
            "millimetre_hint", "RunInterrupted", "note_interrupt", "pending_interrupt", "clear_pending_interrupt",
-           "raise_if_interrupted", "interrupt_behind"]
+           "raise_if_interrupted", "interrupt_behind", "MAX_SIM_SECONDS", "check_sim_seconds"]
 
 
 class BadInputError(ValueError):
@@ -155,3 +155,15 @@ def check_count(value, option, minimum):
     if value is None or int(value) < minimum:
         raise BadInputError(f"{option}: must be at least {minimum}, got {value}")
     return int(value)
+
+
+#: Longest simulated time a command accepts, s (the whole task takes about 50 s; a sweep's trial 120 s).
+MAX_SIM_SECONDS = 3600.0
+
+
+def check_sim_seconds(value, option="--sim-seconds"):
+    """A simulated duration, s: finite, positive and at most :data:`MAX_SIM_SECONDS`."""
+    value = check_positive(value, option, "s")
+    if value > MAX_SIM_SECONDS:
+        raise BadInputError(f"{option}: {value:g} s is more than the {MAX_SIM_SECONDS:g} s a run may simulate")
+    return value

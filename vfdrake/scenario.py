@@ -10,12 +10,13 @@ Units are SI (m, rad unless a name says ``_deg``, s, N); pixels for image quanti
 
 import dataclasses as dc
 import math
+import re
 from pathlib import Path
 from typing import List
 
 import numpy as np
 
-from .errors import BadInputError, millimetre_hint
+from .errors import BadInputError, millimetre_hint, one_line
 
 __all__ = [
     "RobotConfig", "CameraConfig", "ImageConfig", "ForceSensorConfig", "WhiteboardConfig",
@@ -450,6 +451,36 @@ def _validate_faults(s: Scenario, path):
     _check(f.camera_delay_s <= 0.2, path, "faults.camera_delay_s", f"at most 0.2 s, got {f.camera_delay_s}")
 
 
+#: Margin of the pen's centre from the table top's edge, m (the pen is 0.15 m long).
+PEN_TABLE_MARGIN_M = 0.08
+#: Height of the pre-grasp point over the table, m (the motion of ``vfdrake scene`` and the grasp).
+PEN_APPROACH_HEIGHT_M = 0.12
+
+
+def _check_pen_on_table_and_in_reach(s: Scenario, path):
+    """The pen lies on the table top (``table.center_xy`` and the top of models/table: 1.0 x 1.2 m)
+    and the arm reaches the point above it with the gripper pointing down as at the home pose
+    (closed-form IK of the nominal arm, :mod:`vfdrake.kinematics`)."""
+    from .kinematics import ArmKinematics, UnreachableError
+    from .tool_geometry import features
+    half = (0.5 - PEN_TABLE_MARGIN_M, 0.6 - PEN_TABLE_MARGIN_M)
+    dx, dy = s.pen.x - s.table.center_xy[0], s.pen.y - s.table.center_xy[1]
+    _check(abs(dx) <= half[0] and abs(dy) <= half[1], path, "pen.x/pen.y",
+           f"the pen at ({s.pen.x:g}, {s.pen.y:g}) m is not on the table top (centre {list(s.table.center_xy)}, "
+           f"{2 * half[0]:g} x {2 * half[1]:g} m usable){millimetre_hint(max(abs(s.pen.x), abs(s.pen.y)), 3.0)}")
+    X_FG = np.eye(4)
+    X_FG[2, 3] = features("gripper")["tool_center_in_sensor_frame"][2]
+    arm = ArmKinematics(X_FT=X_FG)
+    q_home = np.radians(s.robot.q_initial_deg)
+    X_BG = arm.fk_tool(q_home)
+    X_BG[:3, 3] = [s.pen.x, s.pen.y, s.table.height + PEN_APPROACH_HEIGHT_M]
+    try:
+        arm.ik(X_BG, q_home)
+    except UnreachableError as error:
+        raise ScenarioError(f"{path}: scenario.pen.x/pen.y: the arm cannot reach the pen at ({s.pen.x:g}, "
+                            f"{s.pen.y:g}) m (the point {PEN_APPROACH_HEIGHT_M:g} m above it: {one_line(error)})") from None
+
+
 def validate_scenario(s: Scenario, path="<scenario>"):
     """Semantic checks; raises ScenarioError naming the file and the field."""
     _check(len(s.cameras) in (1, 2), path, "cameras", "one or two cameras")
@@ -502,8 +533,13 @@ def validate_scenario(s: Scenario, path="<scenario>"):
            f"the board surface at its centre would be at Z = {z_centre:.3f} m; it must lie 0.03-0.6 m above "
            f"the table top (Z = {s.table.height} m)")
     _check(len(wb.dots) >= 2, path, "whiteboard.dots", "needs at least two dots to draw a line")
+    from .vision.board_dots import MAX_MATCHED_DOTS
+    _check(len(wb.dots) <= MAX_MATCHED_DOTS, path, "whiteboard.dots",
+           f"{len(wb.dots)} dots: the stereo matcher pairs at most {MAX_MATCHED_DOTS} (it scores every assignment)")
     pen = s.pen
     _check(pen.start in ("table", "gripper"), path, "pen.start", f"'table' or 'gripper', got '{pen.start}'")
+    if pen.start == "table":
+        _check_pen_on_table_and_in_reach(s, path)
     _check(pen.tip_stiffness_N_per_m > 0, path, "pen.tip_stiffness_N_per_m", "must be > 0")
     _validate_faults(s, path)
     _check(s.control.rate_hz in (15.0, 30.0) or 1 <= s.control.rate_hz <= 100, path, "control.rate_hz",
@@ -721,14 +757,53 @@ def load_scenario(path=None) -> Scenario:
         scenario = yaml_load_typed(schema=Scenario, filename=str(path), child_name="scenario")
     except (RuntimeError, ValueError, TypeError) as error:
         raise ScenarioError(f"{path}: {error}") from None
-    validate_scenario(scenario, path)
     for field, rel in [("robot.model", scenario.robot.model), ("robot.gripper_model", scenario.robot.gripper_model),
                        ("whiteboard.model", scenario.whiteboard.model), ("pen.model", scenario.pen.model),
                        ("table.model", scenario.table.model),
                        ("calibration_target.model", scenario.calibration_target.model)]:
-        if not resolve_model_path(rel).is_file():
-            raise ScenarioError(f"{path}: scenario.{field}: model file not found: {resolve_model_path(rel)}")
+        check_model_path(rel, f"{path}: scenario.{field}")
+    validate_scenario(scenario, path)
     return scenario
+
+
+#: Suffixes of the model files a scenario may name (Drake's parser reads SDFormat and URDF).
+MODEL_SUFFIXES = (".sdf", ".urdf")
+
+
+def model_folders():
+    """The folders model files may come from: ``models/`` and the folders listed in
+    ``$VFDRAKE_MODEL_DIRS`` (separated like PATH), resolved."""
+    import os
+    folders = [models_dir().resolve()]
+    for entry in os.environ.get("VFDRAKE_MODEL_DIRS", "").split(os.pathsep):
+        if entry.strip():
+            folders.append(Path(entry).expanduser().resolve())
+    return folders
+
+
+def check_model_path(rel, where) -> Path:
+    """A scenario's model file: an ``.sdf`` or ``.urdf`` file under ``models/`` (relative paths
+    resolve there) or under a folder of ``$VFDRAKE_MODEL_DIRS``; never any other file.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``where`` (file and field) and the rule.
+    """
+    path = resolve_model_path(rel).resolve()
+    if path.suffix.lower() not in MODEL_SUFFIXES:
+        raise ScenarioError(f"{where}: {rel!r} is not a model file (expected {' or '.join(MODEL_SUFFIXES)})")
+    folders = model_folders()
+    if not any(path.is_relative_to(folder) for folder in folders):
+        raise ScenarioError(f"{where}: {rel!r} is outside the model folders ({', '.join(map(str, folders))}); "
+                            "put the model under models/ or name its folder in VFDRAKE_MODEL_DIRS")
+    if not path.is_file():
+        raise ScenarioError(f"{where}: model file not found: {path}")
+    return path
+
+
+#: A number in any float form YAML readers disagree on (1e-3, +2E5, .5e1).
+_FLOAT_TEXT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 
 
 def _check_raw(value, schema, where, path):
@@ -758,6 +833,8 @@ def _check_raw(value, schema, where, path):
             _check_raw(item, item_type, f"{where}[{i}]", path)
         return
     if schema is float:
+        if isinstance(value, str) and _FLOAT_TEXT.fullmatch(value.strip()):
+            value = float(value)     # YAML 1.1 reads 1e-3 (no dot) as a string; Drake's loader reads a number
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(f"{path}: {where}: expected a number, got {value!r}")
         if not math.isfinite(value):

@@ -71,8 +71,9 @@ from pydrake.systems.primitives import (AffineSystem, Demultiplexer, DiscreteTim
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from .camera import project_points
+from .errors import one_line
 from .kinematics import ArmKinematics
-from .scenario import Scenario, ScenarioError, camera_intrinsics_and_pose, plane_pose, resolve_model_path
+from .scenario import Scenario, ScenarioError, camera_intrinsics_and_pose, check_model_path, plane_pose
 from .sensor_models import CameraFaultModel, ForceTorqueSensorModel
 from .tool_geometry import X_PG_grasp, features as load_features
 from .vision.lens import render_margin_px
@@ -541,17 +542,17 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
     parser = Parser(plant)
 
     def add(rel, field):
-        path = resolve_model_path(rel)
-        if not path.is_file():
-            raise ScenarioError(f"scenario.{field}: model file not found: {path}")
-        return parser.AddModels(str(path))[0]
+        path = check_model_path(rel, f"scenario.{field}")
+        try:
+            return parser.AddModels(str(path))[0]
+        except RuntimeError as error:
+            raise ScenarioError(f"scenario.{field}: {path}: Drake cannot parse the model "
+                                f"({one_line(error)[:300]})") from None
 
     if s.robot.link_length_error_m or s.robot.joint_offset_error_deg:
         # The plant's kinematics differ from the controller's nominal model (vfdrake/arm_model.py).
         from .arm_model import arm_model_with_error
-        path = resolve_model_path(s.robot.model)
-        if not path.is_file():
-            raise ScenarioError(f"scenario.robot.model: model file not found: {path}")
+        path = check_model_path(s.robot.model, "scenario.robot.model")
         arm = parser.AddModelsFromString(arm_model_with_error(path, s.robot.link_length_error_m,
                                                               s.robot.joint_offset_error_deg), "urdf")[0]
     else:

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import BadInputError, check_count, check_positive
+from ..errors import BadInputError, check_count, check_sim_seconds
 from ..runio import RunRecorder
 
 
@@ -100,7 +100,7 @@ def run_station(args):
     from ..runs.bench import run_station_bench
 
     with RunRecorder(args.out, "bench station") as rec:
-        check_positive(args.sim_seconds, "--sim-seconds", "s")
+        check_sim_seconds(args.sim_seconds)
         run_station_bench(args.scenario, rec.out, sim_seconds=args.sim_seconds, metrics=rec.metrics)
     return 0
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import check_count, check_positive
+from ..errors import check_count, check_sim_seconds
 from ..runio import RunRecorder
 
 
@@ -42,7 +42,7 @@ def run(args):
     with RunRecorder(out, f"grasp-eval --study {args.study}") as rec:
         check_count(args.trials, "--trials", 1)
         check_count(args.seed, "--seed", 0)
-        check_positive(args.sim_seconds, "--sim-seconds", "s")
+        check_sim_seconds(args.sim_seconds)
         run_grasp_eval(args.study, rec.out, trials=args.trials, scenario=args.scenario,
                        calibration_path=args.calibration, mode=args.mode, seed=args.seed,
                        sim_seconds=args.sim_seconds, metrics=rec.metrics)

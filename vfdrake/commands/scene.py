@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import check_positive
+from ..errors import check_sim_seconds
 from ..runio import RunRecorder
 
 
@@ -30,7 +30,7 @@ def run(args):
     from ..runs.scene import run_scene
 
     with RunRecorder(args.out, "scene") as rec:
-        check_positive(args.sim_seconds, "--sim-seconds", "s")
+        check_sim_seconds(args.sim_seconds)
         run_scene(args.scenario, rec.out, sim_seconds=args.sim_seconds, replay=not args.no_replay,
                   metrics=rec.metrics)
     return 0

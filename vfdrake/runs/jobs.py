@@ -15,9 +15,9 @@ from ..analysis.task_metrics import ink_polyline
 from ..analysis.task_plots import draw_plots, grasp_plots
 from ..diagrams.draw import DrawOptions
 from ..diagrams.grasp import GraspOptions
-from ..errors import check_count, check_positive
+from ..errors import check_count, check_sim_seconds
 from ..runio import RunRecorder, progress, to_jsonable
-from ..scenario import load_scenario, save_scenario, with_features
+from ..scenario import ScenarioError, load_scenario, save_scenario, with_features
 from .calibration import obtain_calibration
 from .task import run_draw, run_grasp, run_task
 
@@ -44,13 +44,17 @@ def start_meshcat():
     return meshcat
 
 
-def scenario_for_run(scenario_path=None, seed=None, rate_hz=None, ideal_images=False, features=None):
+def scenario_for_run(scenario_path=None, seed=None, rate_hz=None, ideal_images=False, features=None, cameras=2):
     """The scenario of a run: loaded (None: the built-in default), with the command's overrides
     (``--seed`` must be a non-negative integer: a numpy seed; ``--features`` sets
-    ``image.features``, "rendered" or "projected")."""
+    ``image.features``, "rendered" or "projected"); ``cameras``: how many the run needs (the
+    stereo servo of grasp, draw and demo: 2)."""
     if seed is not None:
         check_count(seed, "--seed", 0)
     scenario = load_scenario(scenario_path)
+    if len(scenario.cameras) < cameras:
+        raise ScenarioError(f"{scenario_path or 'the default scenario'}: scenario.cameras: this command needs "
+                            f"{cameras} cameras (the stereo servo), the scenario has {len(scenario.cameras)}")
     if seed is not None:
         scenario = dc.replace(scenario, seed=int(seed))
     if rate_hz is not None:
@@ -154,7 +158,7 @@ def run_grasp_job(scenario_path=None, out="out/grasp", *, seed=None, ideal=False
     pen was grasped and lifted, else 1.
     """
     with RunRecorder(out, "grasp") as rec:
-        check_positive(sim_seconds, "--sim-seconds", "s")
+        check_sim_seconds(sim_seconds)
         scenario = scenario_for_run(scenario_path, seed, ideal_images=ideal, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
         calibration = obtain_calibration(scenario, rec.out, ideal=ideal, calibration_path=calibration_path,

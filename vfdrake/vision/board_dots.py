@@ -30,6 +30,8 @@ __all__ = ["BoardDots", "detect_board_dots", "stereo_match_coplanar", "held_pen_
 #: marker disk's blob centroid, seen obliquely, is about 1.2 mm from the image of its centre on
 #: the default rig (measured with the true calibration), the rendered calibration adds ~0.5 mm.
 HELD_PEN_GATE_M = 0.002
+#: Most dots per camera the stereo matcher pairs (it scores every one-to-one assignment, n!).
+MAX_MATCHED_DOTS = 7
 
 
 class BoardDots(NamedTuple):
@@ -232,8 +234,8 @@ def stereo_match_coplanar(Ks, Xs, uv1, uv2, problems, z_range, exclude_B=None, m
     n1, n2 = len(uv1), len(uv2)
     if n1 == 0 or n2 == 0:
         return np.zeros((0, 3))
-    if max(n1, n2) > 7:
-        problems.append(f"{n1} and {n2} dot candidates: too many to match (at most 7)")
+    if max(n1, n2) > MAX_MATCHED_DOTS:
+        problems.append(f"{n1} and {n2} dot candidates: too many to match (at most {MAX_MATCHED_DOTS})")
         return np.zeros((0, 3))
     P = np.full((n1, n2, 3), np.nan)
     E = np.full((n1, n2), np.inf)
