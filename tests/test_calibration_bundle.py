@@ -1,11 +1,16 @@
 """Tests of the joint least squares of eq. (2.8), its Jacobian, standard deviations and the CRB."""
 
+import warnings
+
 import numpy as np
 import pytest
 
-from vfdrake.calibration.bundle import BundleProblem, bundle_adjust, cramer_rao_bound
-from vfdrake.calibration.observations import CalibrationObservations
-from vfdrake.calibration.pipeline import initial_estimate, make_synthetic_dataset
+from vfdrake.calibration.bundle import (LOSSES, BundleProblem, UndeterminedParametersWarning, bundle_adjust,
+                                        cramer_rao_bound, loss_derivatives)
+from vfdrake.calibration.montecarlo import outlier_observations
+from vfdrake.calibration.observations import CalibrationError, CalibrationObservations
+from vfdrake.calibration.pipeline import (initial_estimate, make_synthetic_dataset, synthetic_observations,
+                                          synthetic_target_poses)
 from vfdrake.geometry import make_pose, pose_error, rotation_from_rotvec
 
 
@@ -120,17 +125,100 @@ def test_cramer_rao_bound_scales_with_sigma_and_matches_reported_std():
 
 
 def test_robust_loss_resists_outliers():
-    observations, truth, _ = make_synthetic_dataset(8, 0.1, seed=7)
-    rng = np.random.default_rng(7)
-    image_points = observations.image_points.copy()
-    bad = rng.choice(48, 6, replace=False)
-    image_points[0, 1, bad] += rng.uniform(15, 25, (6, 2))
-    corrupted = CalibrationObservations(observations.object_points, image_points, observations.image_size,
-                                        observations.X_BG)
-    start = _perturbed(truth, rng)
+    corrupted, truth = outlier_observations(7)  # 6 corners of camera 1's second view 15-25 px off
+    start = _perturbed(truth, np.random.default_rng(7))
     plain = bundle_adjust(corrupted, start)
     robust = bundle_adjust(corrupted, start, loss="cauchy", f_scale_px=0.5)
     error_plain = pose_error(plain.estimate.X_BC1, truth.X_RC1)[0]
     error_robust = pose_error(robust.estimate.X_BC1, truth.X_RC1)[0]
     assert error_robust < 0.5 * error_plain, (
         f"robust loss: X_BC1 error {1000 * error_robust:.1f} mm vs {1000 * error_plain:.1f} mm without")
+
+
+@pytest.mark.parametrize("loss", LOSSES)
+def test_loss_derivatives_are_scipys_weights(loss):
+    """psi = rho'(f^2) f and psi' = rho' + 2 rho'' f^2 (scipy's J_scale^2) of scipy's own losses."""
+    from scipy.optimize._lsq.least_squares import construct_loss_function  # scipy's private helper
+
+    f = np.array([-30.0, -2.0, -0.3, 0.0, 0.1, 0.49, 0.51, 1.5, 20.0])
+    psi, slope, weight = loss_derivatives(f, loss, 0.5)
+    if loss == "linear":
+        rho = np.vstack([f ** 2, np.ones_like(f), np.zeros_like(f)])
+    else:
+        rho = construct_loss_function(len(f), loss, 0.5)(f)
+    np.testing.assert_allclose(psi, rho[1] * f, atol=1e-12, err_msg=f"{loss}: psi")
+    np.testing.assert_allclose(slope, rho[1] + 2 * rho[2] * f ** 2, atol=1e-12, err_msg=f"{loss}: psi'")
+    np.testing.assert_allclose(weight, rho[1], atol=1e-12, err_msg=f"{loss}: IRLS weight")
+    with pytest.raises(CalibrationError, match="loss: expected one of"):
+        loss_derivatives(f, "l1")
+
+
+def test_cauchy_std_is_not_inflated_by_the_outliers():
+    """The outlier case: the robust std is about the clean data's (it was 18.5x too large when
+    the covariance used the unweighted residuals and Jacobian)."""
+    corrupted, truth = outlier_observations(7)
+    clean, _ = outlier_observations(7, outliers=False)
+    robust = bundle_adjust(corrupted, truth, loss="cauchy", f_scale_px=0.5)
+    reference = bundle_adjust(clean, truth)
+    ratios = np.array([robust.std[name] / reference.std[name] for name in robust.problem.parameter_names])
+    assert 0.97 < ratios.min() and ratios.max() < 1.08, (
+        f"Cauchy std / clean linear std {ratios.min():.3f}-{ratios.max():.3f} (measured 1.003-1.023)")
+    assert abs(robust.sigma_px / 0.1 - 1) < 0.05, f"equivalent noise {robust.sigma_px:.3f} px for 0.1 px"
+
+
+def test_a_camera_that_sees_nothing_is_undetermined_and_named():
+    """Camera 2 sees no corner: its intrinsics and X_C1C2 get inf std and a warning names them;
+    the rest is the mono calibration's, exactly."""
+    observations, truth, _ = make_synthetic_dataset(8, 0.1, seed=8)
+    image_points = observations.image_points.copy()
+    image_points[1] = np.nan
+    blind = CalibrationObservations(observations.object_points, image_points, observations.image_size,
+                                    observations.X_BG)
+    with pytest.warns(UndeterminedParametersWarning, match="cam2_alpha, cam2_beta.*X_C1C2_tz"):
+        result = bundle_adjust(blind, truth)
+    expected = [n for n in result.problem.parameter_names if n.startswith(("cam2_", "X_C1C2_"))]
+    assert result.undetermined == expected, result.undetermined
+    assert all(np.isinf(result.std[n]) for n in expected)
+    mono_truth = truth.copy()
+    mono_truth.K, mono_truth.dist, mono_truth.X_C1C = truth.K[:1], truth.dist[:1], truth.X_C1C[:1]
+    mono = bundle_adjust(observations.cameras([0]), mono_truth)
+    for name, std in mono.std.items():
+        assert np.isclose(result.std[name], std, rtol=1e-6), f"{name}: {result.std[name]} vs mono {std}"
+
+
+def test_a_robot_motion_without_rotation_leaves_the_translations_undetermined():
+    """All views with one board orientation (eye-to-hand): X_BC1's and X_GT's translations trade
+    off (a shift d of X_GT is a shift R d of the camera); their std is inf, not a small number."""
+    observations, truth, rig = make_synthetic_dataset(8, 0.1, seed=9)
+    X_BT = synthetic_target_poses(rig, 8)
+    X_BT[:, :3, :3] = X_BT[0, :3, :3]
+    translated = synthetic_observations(rig, X_BT, 0.1, np.random.default_rng(9))
+    with pytest.warns(UndeterminedParametersWarning) as record:
+        result = bundle_adjust(translated, truth)
+    expected = [f"{pose}_t{axis}" for pose in ("X_BC1", "X_GT") for axis in "xyz"]
+    assert result.undetermined == expected and all(name in str(record[0].message) for name in expected)
+    finite = [n for n in result.problem.parameter_names if n not in expected]
+    assert all(0 < result.std[n] < np.inf for n in finite), {n: result.std[n] for n in finite}
+    assert np.isfinite(result.covariance[np.ix_([1, 2], [1, 2])]).all()
+    crb = cramer_rao_bound(translated, truth, 0.1, samples=2000)
+    assert np.isinf(crb.mean_abs_errors["X_BC1_translation_error_mm"])
+    assert np.isfinite(crb.mean_abs_errors["X_BC1_rotation_error_deg"])
+
+
+def test_the_thesis_geometry_warns_about_nothing():
+    observations, truth, _ = make_synthetic_dataset(8, 0.1, seed=10)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UndeterminedParametersWarning)
+        result = bundle_adjust(observations, truth, distortion="radial")
+    assert result.undetermined == [] and np.isfinite(list(result.std.values())).all()
+
+
+def test_per_view_rms_of_every_camera_and_view():
+    corrupted, truth = outlier_observations(7)
+    result = bundle_adjust(corrupted, truth, loss="cauchy", f_scale_px=0.5)
+    per_view = result.per_view_rms_px
+    assert per_view.shape == (2, 8) and np.isfinite(per_view).all()
+    worst = np.unravel_index(np.argmax(per_view), per_view.shape)
+    assert worst == (0, 1), f"the outliers are in camera 1's second view, the largest RMS is at {worst}"
+    others = np.delete(per_view.ravel(), 1)
+    assert per_view[0, 1] > 10 * np.median(others) and others.max() < 0.2, per_view.round(3)

@@ -19,13 +19,16 @@ Parameters (:class:`BundleProblem` lists their names):
 
 The solver is :func:`scipy.optimize.least_squares` with an analytic Jacobian (validated against
 finite differences in the tests) whose block sparsity is available as :meth:`BundleProblem.sparsity`
-(used with ``jacobian="2-point"``); standard deviations come from ``s^2 (J'J)^-1`` at the
-solution with the residual variance ``s^2``, and :func:`cramer_rao_bound` evaluates
-``sigma^2 (J'J)^-1`` at the true parameters.
+(used with ``jacobian="2-point"``); standard deviations come from the loss-weighted Jacobian
+and residuals at the solution (:func:`robust_covariance`; for the linear loss ``s^2 (J'J)^-1``
+with the residual variance ``s^2``), parameters the data do not determine are reported with an
+``inf`` std and a warning (:meth:`BundleProblem.normal_inverse`), and :func:`cramer_rao_bound`
+evaluates ``sigma^2 (J'J)^-1`` at the true parameters.
 """
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,9 +42,18 @@ from .observations import (CalibrationError, CalibrationEstimate, CalibrationObs
 
 __all__ = [
     "DISTORTION_MODELS", "BundleProblem", "BundleResult", "bundle_adjust", "cramer_rao_bound",
-    "CramerRaoBound", "predicted_mean_abs_errors", "metric_names",
+    "CramerRaoBound", "predicted_mean_abs_errors", "metric_names", "LOSSES", "loss_derivatives",
+    "robust_covariance", "UndeterminedParametersWarning",
 ]
 
+#: Losses of :func:`bundle_adjust` (:func:`scipy.optimize.least_squares` names).
+LOSSES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
+#: Relative singular-value threshold below which a direction of the column-scaled ``W^1/2 J``
+#: counts as not determined by the data (:meth:`BundleProblem.normal_inverse`).
+UNDETERMINED_RTOL = 1e-8
+#: A parameter with more than this share of its scaled unit vector in the undetermined
+#: directions is reported as undetermined (``inf`` std).
+NULL_SHARE = 1e-6
 #: Lens models of the joint optimization.
 DISTORTION_MODELS = ("none", "k1", "radial")
 #: Estimated distortion coefficients per camera of each model.
@@ -76,6 +88,10 @@ class _PoseBlock:
     name: str
     start: int
     R_ref: np.ndarray
+
+
+class UndeterminedParametersWarning(UserWarning):
+    """The data do not determine some parameters of the joint optimization (their std is inf)."""
 
 
 class BundleProblem:
@@ -396,15 +412,156 @@ class BundleProblem:
             pattern[2 * o + 1, columns] = 1
         return pattern.tocsr()
 
-    def covariance(self, J, sigma2):
-        """``sigma2 (J'J)^-1`` (P, P), computed with column scaling and an SVD pseudo-inverse."""
+    def normal_inverse(self, J, weights=None, rtol=UNDETERMINED_RTOL):
+        """``(J' W J)^-1`` (P, P) on the directions the data determine, and which parameters they miss.
+
+        Computed from the SVD of the column-scaled ``W^1/2 J`` (each column divided by its
+        norm, so that pixels, radians and metres compare). A singular value below ``rtol``
+        times the largest is a direction the data do not determine (a gauge freedom, a camera
+        that sees no corner, a motion without rotation): it is left out of the inverse, and a
+        parameter with more than ``NULL_SHARE`` of its (scaled) unit vector in those directions
+        is *undetermined*: its variance is ``inf`` and its covariances NaN (a pseudo-inverse
+        would report a small, meaningless number for it).
+
+        Parameters
+        ----------
+        J : numpy.ndarray, shape (R, P)
+            Jacobian of the residuals.
+        weights : numpy.ndarray, shape (R,), optional
+            Non-negative weight of each residual (default 1).
+        rtol : float
+            Relative singular-value threshold of the null space.
+
+        Returns
+        -------
+        (numpy.ndarray (P, P), numpy.ndarray (P,) of bool, int)
+            The inverse, the undetermined parameters and the numerical rank.
+        """
+        J = np.asarray(J, dtype=float)
+        if weights is not None:
+            J = J * np.sqrt(np.clip(np.asarray(weights, dtype=float), 0.0, None))[:, None]
         scale = np.linalg.norm(J, axis=0)
         scale[scale == 0] = 1.0
-        Js = J / scale
-        _, singular_values, Vt = np.linalg.svd(Js, full_matrices=False)
-        keep = singular_values > 1e-12 * singular_values[0]
-        inverse = (Vt[keep].T / singular_values[keep] ** 2) @ Vt[keep]
-        return sigma2 * inverse / np.outer(scale, scale)
+        _, singular_values, Vt = np.linalg.svd(J / scale, full_matrices=False)
+        keep = singular_values > rtol * singular_values[0]
+        inverse = (Vt[keep].T / singular_values[keep] ** 2) @ Vt[keep] / np.outer(scale, scale)
+        undetermined = (Vt[~keep] ** 2).sum(axis=0) > NULL_SHARE
+        inverse[undetermined, :] = np.nan
+        inverse[:, undetermined] = np.nan
+        inverse[undetermined, undetermined] = np.inf
+        return inverse, undetermined, int(keep.sum())
+
+    def covariance(self, J, sigma2, weights=None):
+        """``sigma2 (J' W J)^-1`` (P, P); undetermined parameters get ``inf`` variance (:meth:`normal_inverse`)."""
+        return sigma2 * self.normal_inverse(J, weights)[0]
+
+
+def loss_derivatives(residuals, loss="linear", f_scale=1.0):
+    """Influence ``psi`` and its slope ``psi'`` of scipy's robust losses, per residual.
+
+    :func:`scipy.optimize.least_squares` minimizes ``1/2 sum rho(f_i^2)`` with
+    ``rho(s) = C^2 rho0(s / C^2)``, ``C = f_scale``. Per residual ``f``, with ``z = (f / C)^2``:
+    ``psi(f) = d/df (rho(f^2) / 2) = rho0'(z) f`` and ``psi'(f) = rho0'(z) + 2 z rho0''(z)``
+    (scipy's Gauss-Newton weight, the square of its Jacobian scaling ``J_scale``). The IRLS
+    weight is ``rho0'(z) = psi / f``. Linear loss: ``psi = f``, ``psi' = 1``.
+
+    Parameters
+    ----------
+    residuals : numpy.ndarray, shape (R,)
+        Pixels.
+    loss : {"linear", "huber", "soft_l1", "cauchy", "arctan"}
+    f_scale : float
+        The soft inlier threshold ``C``, pixels.
+
+    Returns
+    -------
+    (numpy.ndarray (R,), numpy.ndarray (R,), numpy.ndarray (R,))
+        ``psi`` (px), ``psi'`` and the IRLS weight ``rho0'``.
+    """
+    f = np.asarray(residuals, dtype=float)
+    if loss not in LOSSES:
+        raise CalibrationError(f"loss: expected one of {LOSSES}, got {loss!r}")
+    if not f_scale > 0:
+        raise CalibrationError(f"f_scale: must be positive (pixels), got {f_scale}")
+    z = (f / f_scale) ** 2
+    if loss == "linear":
+        d1, d2 = np.ones_like(z), np.zeros_like(z)
+    elif loss == "huber":
+        inlier = z <= 1.0
+        safe = np.where(inlier, 1.0, z)
+        d1 = np.where(inlier, 1.0, safe ** -0.5)
+        d2 = np.where(inlier, 0.0, -0.5 * safe ** -1.5)
+    elif loss == "soft_l1":
+        d1 = (1.0 + z) ** -0.5
+        d2 = -0.5 * (1.0 + z) ** -1.5
+    elif loss == "cauchy":
+        d1 = 1.0 / (1.0 + z)
+        d2 = -1.0 / (1.0 + z) ** 2
+    else:  # arctan
+        d1 = 1.0 / (1.0 + z ** 2)
+        d2 = -2.0 * z / (1.0 + z ** 2) ** 2
+    return d1 * f, d1 + 2.0 * z * d2, d1
+
+
+def robust_covariance(problem, J, residuals, loss="linear", f_scale=1.0):
+    """Covariance (P, P) of an M-estimate of eq. (2.8) and the residual scale it implies.
+
+    Derivation. The estimate solves ``sum_i psi(f_i) grad f_i = 0`` (:func:`loss_derivatives`).
+    Linearized about the true parameters, ``dx = -(J' D J)^-1 J' psi`` with
+    ``D = diag(psi'_i)`` (the Gauss-Newton Hessian of the robust cost, what scipy's scaled
+    Jacobian ``J_scale J`` forms), so ``Cov dx = (J'DJ)^-1 J' E[psi psi^T] J (J'DJ)^-1``. With
+    i.i.d. pixel errors (Gaussian noise plus a fraction of outliers) ``E[psi psi^T] = E[psi^2] I``
+    and ``J'J ~ J'DJ / mean(psi')``, which gives Huber's estimate (Robust Statistics, 1981,
+    section 7.6, the second of his three forms)::
+
+        Cov = k s^2 / m (J' D J)^-1,   s^2 = sum psi_i^2 / (R - r),   m = mean(psi'_i),
+        k = 1 + (r / R) var(psi') / m^2,
+
+    ``R`` residuals, ``r`` the numerical rank of ``J'DJ`` (the degrees of freedom the data
+    determine; :meth:`BundleProblem.normal_inverse`). For the linear loss ``psi = f``,
+    ``psi' = 1``, ``k = 1``: the usual ``s^2 (J'J)^-1`` with ``s^2 = |f|^2 / (R - P)``.
+
+    Why this form: an outlier's ``psi`` is ~``C^2 / f`` (Cauchy), so it adds almost nothing to
+    ``s^2``, and ``D`` leaves its rows out of the geometry (``psi' <= 0`` is clipped to 0, as
+    scipy clips its weights), so outliers concentrated in one view do not count as
+    information. The unweighted form (``|f|^2`` and ``J'J``) counts each outlier's full
+    squared error and made every std ~18x too large on the outlier case of the tests; the
+    IRLS form ``s_w^2 (J' W J)^-1`` with ``W = diag(rho0')``, ``s_w^2 = sum w f^2 / (R - r)``
+    counts each outlier as ``C^2`` in ``s_w^2`` and over-states the curvature of a
+    non-quadratic loss at the inliers (``rho0' > psi'``).
+
+    Parameters
+    ----------
+    problem : BundleProblem
+    J : numpy.ndarray, shape (R, P)
+    residuals : numpy.ndarray, shape (R,)
+        Pixels, at the solution.
+    loss, f_scale
+        As :func:`bundle_adjust`.
+
+    Returns
+    -------
+    (numpy.ndarray (P, P), float, numpy.ndarray (P,) of bool)
+        Covariance (pixels, rad, m; ``inf`` variance for undetermined parameters), the
+        equivalent pixel noise variance ``k s^2 / m^2`` (px^2: the covariance is about that
+        variance times ``(J'J)^-1`` of the inliers; for the linear loss the residual variance
+        ``s^2``) and the undetermined mask.
+    """
+    psi, slope, _ = loss_derivatives(residuals, loss, f_scale)
+    slope = np.clip(slope, 0.0, None)
+    inverse, undetermined, rank = problem.normal_inverse(J, None if loss == "linear" else slope)
+    num_residuals = len(residuals)
+    dof = num_residuals - rank
+    if dof <= 0:
+        raise NotEnoughViewsError(f"bundle: {num_residuals} residuals for {rank} determined directions")
+    mean_slope = float(slope.mean())
+    if not mean_slope > 0:
+        raise CalibrationError(f"bundle: every residual is beyond the {loss} loss's inlier range; "
+                               "no covariance can be formed")
+    correction = 1.0 + rank / num_residuals * float(slope.var()) / mean_slope ** 2
+    scale2 = float(psi @ psi) / dof
+    return (correction * scale2 / mean_slope * inverse, correction * scale2 / mean_slope ** 2,
+            undetermined)
 
 
 @dataclass
@@ -418,16 +575,27 @@ class BundleResult:
     problem : BundleProblem
     x : numpy.ndarray, shape (P,)
     covariance : numpy.ndarray, shape (P, P)
-        ``s^2 (J'J)^-1`` with the residual variance ``s^2 = |r|^2 / (2n - P)`` (pixels^2).
+        Of the loss-weighted Jacobian and residuals (:func:`robust_covariance`); for the linear
+        loss ``s^2 (J'J)^-1`` with the residual variance ``s^2 = |r|^2 / (2n - P)`` (pixels^2).
+        Undetermined parameters have ``inf`` variance and NaN covariances.
     std : dict
-        Standard deviation per parameter name (pixels, rad, m).
+        Standard deviation per parameter name (pixels, rad, m; ``inf``: not determined).
     rms_px : float
         Reprojection RMS per corner, ``sqrt(mean(du^2 + dv^2))``.
     sigma_px : float
-        Estimated per-coordinate pixel noise ``s``.
+        Estimated per-coordinate pixel noise ``s`` (robust losses: of the equivalent
+        least-squares covariance, :func:`robust_covariance`).
     residuals_px : numpy.ndarray, shape (n, 2)
     seconds : float
         Wall time of the optimization.
+    per_camera_rms_px : list of float
+        Reprojection RMS per camera, px.
+    per_view_rms_px : numpy.ndarray, shape (C, N)
+        Reprojection RMS per camera and view, px (NaN: the camera saw no corner of the view).
+    undetermined : list of str
+        Parameters the data do not determine (``inf`` std; a warning names them).
+    loss, f_scale_px
+        The loss of the optimization and its inlier scale, px.
     """
 
     estimate: CalibrationEstimate
@@ -444,6 +612,10 @@ class BundleResult:
     success: bool
     message: str
     per_camera_rms_px: list = field(default_factory=list)
+    per_view_rms_px: np.ndarray = None
+    undetermined: list = field(default_factory=list)
+    loss: str = "linear"
+    f_scale_px: float = 1.0
 
 
 def bundle_adjust(observations, initial, skew=True, distortion="none", loss="linear", f_scale_px=1.0,
@@ -496,19 +668,29 @@ def bundle_adjust(observations, initial, skew=True, distortion="none", loss="lin
                 f"{observations.camera_names[k]}: the joint optimization converged to a mirrored "
                 f"solution (alpha {alpha:.1f}, beta {beta:.1f} px <= 0); the initial estimate is wrong")
     residuals, J = problem.evaluate(x, jacobian=True)
-    dof = problem.num_residuals - problem.num_parameters
-    sigma2 = float(residuals @ residuals) / dof
-    covariance = problem.covariance(J, sigma2)
-    std = dict(zip(problem.parameter_names, np.sqrt(np.clip(np.diag(covariance), 0.0, None))))
+    covariance, sigma2, undetermined = robust_covariance(problem, J, residuals, loss=loss, f_scale=f_scale_px)
+    variances = np.diag(covariance)
+    std = dict(zip(problem.parameter_names, np.sqrt(np.clip(variances, 0.0, None))))
+    undetermined_names = [name for name, flag in zip(problem.parameter_names, undetermined) if flag]
+    if undetermined_names:
+        warnings.warn(f"bundle: the data do not determine {', '.join(undetermined_names)} (std reported as "
+                      "inf); add views that constrain them or fix them", UndeterminedParametersWarning,
+                      stacklevel=2)
     residuals_px = residuals.reshape(-1, 2)
     squared = (residuals_px ** 2).sum(axis=1)
-    per_camera = [float(np.sqrt(squared[problem.k_index == k].mean())) for k in range(problem.num_cameras)]
+    per_camera = [float(np.sqrt(squared[problem.k_index == k].mean())) if np.any(problem.k_index == k) else np.nan
+                  for k in range(problem.num_cameras)]
+    per_view = np.full((problem.num_cameras, observations.num_views), np.nan)
+    for k, i in set(zip(problem.k_index.tolist(), problem.i_index.tolist())):
+        rows = (problem.k_index == k) & (problem.i_index == i)
+        per_view[k, i] = np.sqrt(squared[rows].mean())
     return BundleResult(
         estimate=problem.unpack(x), problem=problem, x=x, covariance=covariance, std=std,
         rms_px=float(np.sqrt(squared.mean())), sigma_px=float(np.sqrt(sigma2)), residuals_px=residuals_px,
         initial_rms_px=float(np.sqrt((initial_residuals.reshape(-1, 2) ** 2).sum(axis=1).mean())),
         seconds=time.perf_counter() - start, nfev=int(solution.nfev), success=bool(solution.success),
-        message=str(solution.message), per_camera_rms_px=per_camera)
+        message=str(solution.message), per_camera_rms_px=per_camera, per_view_rms_px=per_view,
+        undetermined=undetermined_names, loss=loss, f_scale_px=float(f_scale_px))
 
 
 # ------------------------------------------------------------------------------ error metrics
@@ -553,7 +735,8 @@ def predicted_mean_abs_errors(problem, covariance, x_reference=None, samples=200
     The scalar metrics have closed forms (``E|x| = sigma sqrt(2/pi)``); the norms (principal point,
     translation, rotation angle) are averaged over ``samples`` seeded draws of the relevant
     covariance block. Linear in the parameter errors, i.e. first order (exact for the
-    Cramer-Rao bound's Gaussian approximation).
+    Cramer-Rao bound's Gaussian approximation). A metric of an undetermined parameter (``inf``
+    variance) is ``inf``.
 
     Returns
     -------
@@ -562,8 +745,10 @@ def predicted_mean_abs_errors(problem, covariance, x_reference=None, samples=200
     """
     x_reference = problem.pack(problem.initial) if x_reference is None else x_reference
     rng = np.random.default_rng(seed)
-    deltas = rng.multivariate_normal(np.zeros(problem.num_parameters), covariance, size=samples,
-                                     method="svd")
+    determined = np.isfinite(np.diag(covariance))
+    deltas = np.full((samples, problem.num_parameters), np.inf)  # undetermined: infinite error
+    deltas[:, determined] = rng.multivariate_normal(
+        np.zeros(int(determined.sum())), covariance[np.ix_(determined, determined)], size=samples, method="svd")
     return {name: float(values.mean()) for name, values in
             _parameter_errors_to_metrics(problem, deltas, x_reference).items()}
 

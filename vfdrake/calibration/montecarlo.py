@@ -23,10 +23,11 @@ import numpy as np
 from ..camera import K_parameters
 from ..geometry import invert_pose, rpy_deg_from_rotation
 from .bundle import cramer_rao_bound
-from .observations import CalibrationError
+from .observations import CalibrationError, CalibrationObservations
 from .pipeline import calibrate, compare_with_truth, make_synthetic_dataset
 
-__all__ = ["run_monte_carlo", "plot_monte_carlo", "subset_comparison", "write_monte_carlo_outputs"]
+__all__ = ["run_monte_carlo", "plot_monte_carlo", "subset_comparison", "write_monte_carlo_outputs", "OUTLIER_CASE",
+           "outlier_observations", "std_check"]
 
 _INTRINSICS = ("alpha", "beta", "gamma", "u0", "v0")
 
@@ -233,3 +234,101 @@ def write_monte_carlo_outputs(results, out_dir, subsets=None):
     json_path = out_dir / "montecarlo.json"
     json_path.write_text(json.dumps(_jsonable(document), indent=2))
     return [json_path] + paths
+
+
+# ------------------------------------------------------------------------------ reported std vs spread
+#: The outlier case of the tests: 6 of the 48 corners of camera 1's second view moved 15-25 px
+#: in u and v on thesis-like stereo data with 0.1 px noise, solved with the Cauchy loss at 0.5 px.
+OUTLIER_CASE = {"num_poses": 8, "sigma_px": 0.1, "camera": 0, "view": 1, "num_outliers": 6,
+                "outlier_px": (15.0, 25.0), "f_scale_px": 0.5}
+
+#: Parameter classes of :func:`std_check`, by the end of the parameter's name.
+STD_CHECK_CLASSES = ("intrinsics", "rotation", "translation")
+
+
+def outlier_observations(seed, outliers=True):
+    """The outlier case (:data:`OUTLIER_CASE`) for one seed: (observations, truth).
+
+    The seed draws the pixel noise (:func:`~vfdrake.calibration.pipeline.make_synthetic_dataset`)
+    and, from its own generator, which corners are outliers and by how much.
+    """
+    case = OUTLIER_CASE
+    observations, truth, _ = make_synthetic_dataset(case["num_poses"], case["sigma_px"], seed=seed)
+    if not outliers:
+        return observations, truth
+    rng = np.random.default_rng(seed)
+    image_points = observations.image_points.copy()
+    bad = rng.choice(observations.num_corners, case["num_outliers"], replace=False)
+    image_points[case["camera"], case["view"], bad] += rng.uniform(*case["outlier_px"], (case["num_outliers"], 2))
+    corrupted = CalibrationObservations(observations.object_points, image_points, observations.image_size,
+                                        observations.X_BG)
+    return corrupted, truth
+
+
+def _parameter_class(name):
+    if name.startswith("cam"):
+        return "intrinsics"
+    return "rotation" if name[-2:] in ("rx", "ry", "rz") else "translation"
+
+
+def std_check(draws=100, cases=(("cauchy", True), ("linear", False), ("linear", True)), seed=1000, progress=None):
+    """Reported standard deviations against the Monte Carlo spread on the outlier case.
+
+    For each (loss, with outliers) case, ``draws`` seeded re-draws of the noise and the outliers
+    (:func:`outlier_observations`, seeds ``seed, seed + 1, ...``) are solved by
+    :func:`~vfdrake.calibration.bundle.bundle_adjust` from the truth; the spread of a parameter
+    is the standard deviation of its estimates, its reported std the RMS over the draws of the
+    std the solution reports. A ratio reported / spread of 1 is honest; its sampling error is
+    about ``1 / sqrt(2 draws)``.
+
+    Parameters
+    ----------
+    draws : int
+        Re-draws per case (at least 3).
+    cases : sequence of (str, bool)
+        Loss and whether the outliers are added.
+    seed : int
+        Seed of the first draw.
+    progress : callable(str), optional
+        One line per case.
+
+    Returns
+    -------
+    dict
+        ``parameter_names``, ``draws``, ``case`` (:data:`OUTLIER_CASE`) and ``cases``: for each
+        ``"<loss>"`` / ``"<loss>_clean"`` case: ``ratio`` {parameter: reported / spread},
+        ``class_ratio`` {intrinsics, rotation, translation: median of the class}, ``min_ratio``,
+        ``max_ratio``, ``reported_std``, ``spread`` (pixels, rad, m), ``seconds``.
+    """
+    from .bundle import bundle_adjust
+
+    if int(draws) < 3:
+        raise CalibrationError(f"draws: need at least 3 re-draws for a spread, got {draws}")
+    document = {"draws": int(draws), "seed": int(seed), "case": dict(OUTLIER_CASE), "cases": {}}
+    for loss, with_outliers in cases:
+        start = time.perf_counter()
+        errors, variances = [], []
+        for draw in range(int(draws)):
+            observations, truth = outlier_observations(seed + draw, outliers=with_outliers)
+            result = bundle_adjust(observations, truth, loss=loss, f_scale_px=OUTLIER_CASE["f_scale_px"])
+            errors.append(result.x - result.problem.pack(truth))
+            variances.append(np.diag(result.covariance))
+        names = list(result.problem.parameter_names)
+        spread = np.std(errors, axis=0, ddof=1)
+        reported = np.sqrt(np.mean(variances, axis=0))
+        ratio = reported / spread
+        classes = {c: float(np.median([r for n, r in zip(names, ratio) if _parameter_class(n) == c]))
+                   for c in STD_CHECK_CLASSES}
+        key = loss if with_outliers else f"{loss}_clean"
+        document["parameter_names"] = names
+        document["cases"][key] = {
+            "loss": loss, "outliers": bool(with_outliers), "ratio": dict(zip(names, ratio.tolist())),
+            "class_ratio": classes, "min_ratio": float(ratio.min()), "max_ratio": float(ratio.max()),
+            "reported_std": dict(zip(names, reported.tolist())), "spread": dict(zip(names, spread.tolist())),
+            "seconds": time.perf_counter() - start}
+        if progress:
+            progress(f"std check, {loss} loss {'with' if with_outliers else 'without'} outliers, {draws} draws: "
+                     f"reported std / Monte Carlo spread {ratio.min():.2f}-{ratio.max():.2f} over the "
+                     f"{len(names)} parameters; median " + ", ".join(f"{c} {v:.2f}" for c, v in classes.items())
+                     + f" ({time.perf_counter() - start:.1f} s)")
+    return document
