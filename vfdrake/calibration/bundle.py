@@ -421,7 +421,10 @@ class BundleProblem:
         that sees no corner, a motion without rotation): it is left out of the inverse, and a
         parameter with more than ``NULL_SHARE`` of its (scaled) unit vector in those directions
         is *undetermined*: its variance is ``inf`` and its covariances NaN (a pseudo-inverse
-        would report a small, meaningless number for it).
+        would report a small, meaningless number for it). The threshold 1e-8 sits between
+        exact null directions (~1e-16 of the largest: a camera that sees no corner, a robot
+        motion without rotation) and the weakest determined direction of the thesis geometry
+        (2.3e-4, with k1, k2 free); a weak but determined direction keeps its large, finite std.
 
         Parameters
         ----------
@@ -523,12 +526,15 @@ def robust_covariance(problem, J, residuals, loss="linear", f_scale=1.0):
 
     Why this form: an outlier's ``psi`` is ~``C^2 / f`` (Cauchy), so it adds almost nothing to
     ``s^2``, and ``D`` leaves its rows out of the geometry (``psi' <= 0`` is clipped to 0, as
-    scipy clips its weights), so outliers concentrated in one view do not count as
-    information. The unweighted form (``|f|^2`` and ``J'J``) counts each outlier's full
-    squared error and made every std ~18x too large on the outlier case of the tests; the
-    IRLS form ``s_w^2 (J' W J)^-1`` with ``W = diag(rho0')``, ``s_w^2 = sum w f^2 / (R - r)``
-    counts each outlier as ``C^2`` in ``s_w^2`` and over-states the curvature of a
-    non-quadratic loss at the inliers (``rho0' > psi'``).
+    scipy clips its weights), so outliers concentrated in one view do not count as information.
+    Measured on the tests' outlier case (:func:`vfdrake.calibration.montecarlo.std_check`, 100
+    draws; median over the 28 parameters of reported std / Monte Carlo spread): this form 1.035
+    (0.90-1.19; 400 draws 0.94-1.02), the full sandwich ``(J'DJ)^-1 J' diag(psi^2) J (J'DJ)^-1`` 1.03 (it also
+    replaces the linear loss's ``s^2 (J'J)^-1``, which is at the Cramer-Rao bound, by a noisier
+    estimate), the IRLS form ``s_w^2 (J' W J)^-1`` with ``W = diag(rho0')`` and
+    ``s_w^2 = sum w f^2 / (R - r)`` 1.10 (it counts each outlier as ``C^2`` in ``s_w^2`` and
+    takes ``rho0' > psi'`` for the curvature at the inliers), the unweighted ``|f|^2 (J'J)^-1 /
+    (R - P)`` 18.7.
 
     Parameters
     ----------

@@ -6,7 +6,9 @@ Modes (exactly one):
 * ``--images DIR --pattern COLSxROWS --square METRES [--pose-units m|mm]``: photographs of a
   real rig (``DIR/cam1``, optional ``DIR/cam2``, optional ``DIR/poses.txt``).
 * ``--montecarlo [--trials T] [--sigmas 0.05,0.1,0.2,0.5,1]``: thesis Figures 3.1-3.5 and
-  Tables 3.1-3.4 on synthetic thesis-like data.
+  Tables 3.1-3.4 on synthetic thesis-like data; ``--montecarlo --std-check N`` instead compares
+  the reported standard deviations with the spread over N seeded re-draws of the tests' outlier
+  case (Cauchy and linear loss) and prints the ratios (``std_check.json``).
 * ``--simulate [--scenario FILE] [--poses N] [--sigma PX]``: rendered images in the Drake
   station; also writes ``scenario.yaml`` and the first view's PNG images.
 
@@ -81,6 +83,10 @@ def check_arguments(args):
     """Option checks of every mode (BadInputError naming the option)."""
     if args.montecarlo or args.simulate:
         check_count(args.poses, "--poses", 3)
+    if args.std_check is not None:
+        if not args.montecarlo:
+            raise BadInputError("--std-check N: only with --montecarlo")
+        check_count(args.std_check, "--std-check", 3)
     if args.montecarlo:
         check_count(args.trials, "--trials", 1)
         _sigmas(args.sigmas)
@@ -119,6 +125,8 @@ def register(subparsers):
                    help="also write each camera as OpenCV (opencv/cameraN.yml, cv::FileStorage) and/or ROS "
                         "camera_info (ros/cameraN.yaml) files next to calibration.yaml; a dropped skew is reported")
     p.add_argument("--trials", type=int, default=10, help="Monte Carlo noise draws per sigma (default 10)")
+    p.add_argument("--std-check", type=int, default=None, metavar="N",
+                   help="with --montecarlo: reported std / Monte Carlo spread over N re-draws of the outlier case")
     p.add_argument("--sigmas", type=str, default="0.05,0.1,0.2,0.5,1", help="Monte Carlo pixel noise levels")
     p.add_argument("--scenario", type=Path, default=None, help="scenario YAML (--simulate)")
     p.add_argument("--poses", type=int, default=8, help="robot poses (--simulate, --montecarlo; default 8)")
@@ -138,6 +146,8 @@ def _run_mode(mode, args, out, metrics):
     elif mode == "images":
         runs.calibrate_from_images(args.images, out, pattern=_pattern(args.pattern), square=_square(args.square),
                                    pose_units=args.pose_units, setup=args.setup, metrics=metrics, **model)
+    elif mode == "montecarlo" and args.std_check is not None:
+        runs.calibrate_std_check(out, draws=args.std_check, metrics=metrics)
     elif mode == "montecarlo":
         runs.calibrate_monte_carlo(out, sigmas=_sigmas(args.sigmas), trials=args.trials, num_poses=args.poses,
                                    setup=args.setup, skew=not args.no_skew, metrics=metrics)

@@ -24,9 +24,10 @@ found in the rendered images, then compared with the scenario's ground truth. St
    (:func:`~vfdrake.calibration.target_views.calibration_truth`) and each error over its
    reported standard deviation (:func:`~vfdrake.calibration.target_views.error_std_metrics`).
 
-**The calibrate modes** (each writes ``calibration.yaml``, ``corners.npz`` and the metrics,
-:func:`write_calibration_outputs`): :func:`calibrate_from_corners`, :func:`calibrate_from_images`,
-:func:`calibrate_monte_carlo`, :func:`calibrate_simulated`; ``--export`` is :func:`export_calibration`.
+**The calibrate modes** (each writes ``calibration.yaml``, ``corners.npz``, the metrics and the
+per-view RMS plot ``view_rms.png``, :func:`write_calibration_outputs`): :func:`calibrate_from_corners`,
+:func:`calibrate_from_images`, :func:`calibrate_monte_carlo`, :func:`calibrate_simulated`; ``--export`` is
+:func:`export_calibration`; ``--montecarlo --std-check N`` is :func:`calibrate_std_check`.
 
 **The controller's calibration** (K1, K2, X_BC1, X_BC2 and ``source``, the dict the grasp and
 draw diagrams take): :func:`obtain_calibration` (ideal, from a file checked against the
@@ -55,8 +56,9 @@ from ..scenario import Scenario, load_scenario, with_features
 
 __all__ = [
     "HOLD_SECONDS", "MAX_JOINT_SPEED", "simulate_views", "SimulatedCalibration", "simulated_calibration",
-    "save_first_view_images", "run_simulated_calibration", "write_calibration_outputs", "calibrate_from_corners",
-    "calibrate_from_images", "calibrate_monte_carlo", "calibrate_simulated", "EXPORT_FORMATS", "export_calibration",
+    "save_first_view_images", "run_simulated_calibration", "write_calibration_outputs", "record_view_rms",
+    "calibrate_from_corners",
+    "calibrate_from_images", "calibrate_monte_carlo", "calibrate_std_check", "calibrate_simulated", "EXPORT_FORMATS", "export_calibration",
     "calibration_from_station", "calibration_for_scenario", "obtain_calibration",
 ]
 
@@ -397,8 +399,9 @@ def write_calibration_outputs(out, metrics, observations, result, truth=None):
         Output folder (exists).
     metrics : dict
         Gets ``rms_px``, ``before_rms_px``, ``wall_seconds``, ``joint_optimization_seconds``,
-        ``num_views``, ``num_cameras``, ``setup``, ``cam<k>_rms_px`` and, with ``truth``, the
-        errors of :func:`~vfdrake.calibration.pipeline.compare_with_truth`.
+        ``num_views``, ``num_cameras``, ``setup``, ``cam<k>_rms_px``, the per-view RMS and
+        outlier views of :func:`record_view_rms` (which writes ``view_rms.png`` to ``out``) and,
+        with ``truth``, the errors of :func:`~vfdrake.calibration.pipeline.compare_with_truth`.
     observations : CalibrationObservations
     result : CalibrationResult
     truth : dict, optional
@@ -419,7 +422,38 @@ def write_calibration_outputs(out, metrics, observations, result, truth=None):
     metrics["setup"] = result.setup
     for k, rms in enumerate(result.bundle.per_camera_rms_px):
         metrics[f"cam{k + 1}_rms_px"] = rms
+    record_view_rms(out, metrics, result)
     return metrics
+
+
+def record_view_rms(out, metrics, result, progress=print_progress):
+    """Per-view reprojection RMS, outlier views and undetermined parameters into ``metrics``, and the plot.
+
+    Parameters
+    ----------
+    out : path
+        Output folder (exists): gets ``view_rms.png`` (:func:`vfdrake.calibration.report.plot_view_rms`).
+    metrics : dict
+        Gets the keys of :func:`vfdrake.calibration.report.view_rms_report` (``view_rms_px``,
+        ``outlier_views``, ...), ``view_rms_plot`` and ``undetermined_parameters`` (names whose
+        std is reported as inf).
+    result : CalibrationResult
+    progress : callable(str)
+        Prints the outlier views and the undetermined parameters.
+    """
+    from ..calibration.report import plot_view_rms, view_rms_report
+
+    report = view_rms_report(result)
+    metrics.update(report)
+    metrics["view_rms_plot"] = plot_view_rms(report, Path(out) / "view_rms.png").name
+    metrics["undetermined_parameters"] = list(result.bundle.undetermined)
+    if report["outlier_views"]:
+        progress(f"outlier views ({report['outlier_view_rule']}): " + ", ".join(
+            f"{name} {rms:.3f} px" for name, rms in report["outlier_view_rms_px"].items()))
+    if result.bundle.undetermined:
+        progress("warning: the data do not determine " + ", ".join(result.bundle.undetermined)
+                 + " (std reported as inf)")
+    return report
 
 
 def calibrate_from_corners(corners, out, *, setup=None, distortion="none", skew=True, loss="linear", metrics=None,
@@ -565,6 +599,42 @@ def calibrate_monte_carlo(out, *, sigmas, trials=10, num_poses=8, setup=None, sk
     metrics["montecarlo_sigma_px"] = reference_sigma
     metrics["montecarlo_trials"] = trials
     metrics["montecarlo_wall_seconds"] = results["wall_seconds"]
+    return metrics
+
+
+def calibrate_std_check(out, *, draws=100, metrics=None, progress=print_progress):
+    """``vfdrake calibrate --montecarlo --std-check N``: reported std against the Monte Carlo spread.
+
+    Runs :func:`vfdrake.calibration.montecarlo.std_check` on the outlier case (Cauchy loss with the
+    outliers, linear loss without and with them), prints the ratios reported std / spread and
+    writes them to ``out/std_check.json``.
+
+    Parameters
+    ----------
+    out : path
+        Output folder (exists).
+    draws : int
+        Seeded re-draws of the noise and the outliers per case.
+    metrics : dict, optional
+        Filled in place: ``std_check_<case>_min_ratio``, ``_max_ratio`` and
+        ``_<class>_ratio`` (median of intrinsics, rotation, translation), ``std_check_draws``.
+
+    Returns
+    -------
+    dict
+        ``metrics``.
+    """
+    from ..calibration.montecarlo import std_check
+
+    metrics = {} if metrics is None else metrics
+    document = std_check(draws, progress=progress)
+    (Path(out) / "std_check.json").write_text(json.dumps(to_jsonable(document), indent=2))
+    metrics["std_check_draws"] = int(draws)
+    for key, case in document["cases"].items():
+        metrics[f"std_check_{key}_min_ratio"] = case["min_ratio"]
+        metrics[f"std_check_{key}_max_ratio"] = case["max_ratio"]
+        for name, ratio in case["class_ratio"].items():
+            metrics[f"std_check_{key}_{name}_ratio"] = ratio
     return metrics
 
 
@@ -734,5 +804,6 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
             for k in range(len(calibrated.cameras))))
     write_calibration_yaml(cal_dir / "calibration.yaml", result)
     save_corners_npz(cal_dir / "corners.npz", observations)
+    record_view_rms(cal_dir, metrics, result)
     (cal_dir / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2, sort_keys=True))
     return load_calibration(cal_dir / "calibration.yaml")
