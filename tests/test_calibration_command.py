@@ -4,6 +4,7 @@ import json
 import numpy as np
 
 from vfdrake.calibration.io import save_corners_npz
+from vfdrake.calibration.observations import CalibrationObservations
 from vfdrake.calibration.pipeline import make_synthetic_dataset
 from vfdrake.cli import main
 
@@ -62,3 +63,37 @@ def test_export_writes_opencv_and_ros_files_and_reports_the_skew(tmp_path, capsy
     assert "warning: camera1" in capsys.readouterr().err
     assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--out", str(out), "--export", "matlab"]) == 2
     assert "--export" in json.loads((out / "metrics.json").read_text())["error"]
+
+
+def test_metrics_name_the_outlier_views_and_the_plot_is_written(tmp_path, capsys):
+    """One view of camera 2 at 1 px noise (the others 0.1 px): metrics.json has the RMS of every
+    camera and view, names that view as an outlier (RMS > 3 x the median view RMS), the run
+    prints it, and view_rms.png is in the output folder."""
+    observations, _, _ = make_synthetic_dataset(8, 0.1, seed=11)
+    image_points = observations.image_points.copy()
+    image_points[1, 3] += np.random.default_rng(11).standard_normal(image_points[1, 3].shape)
+    observations = CalibrationObservations(observations.object_points, image_points, observations.image_size,
+                                           observations.X_BG, view_names=[f"pose{i}" for i in range(8)],
+                                           camera_names=["camera1", "camera2"])
+    save_corners_npz(tmp_path / "in.npz", observations)
+    out = tmp_path / "out"
+    assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["outlier_views"] == ["camera2/pose3"], metrics["view_rms_px"]
+    assert sorted(metrics["view_rms_px"]) == ["camera1", "camera2"]
+    assert len(metrics["view_rms_px"]["camera1"]) == 8 and metrics["view_rms_px"]["camera2"]["pose3"] > 1.2
+    assert "3 x the median view RMS" in metrics["outlier_view_rule"] and metrics["undetermined_parameters"] == []
+    assert metrics["view_rms_plot"] == "view_rms.png" and (out / "view_rms.png").stat().st_size > 5000
+    err = capsys.readouterr().err
+    assert "outlier views (view RMS > 3 x the median view RMS" in err and "camera2/pose3 1." in err, err
+
+
+def test_std_check_prints_the_ratios(tmp_path, capsys):
+    out = tmp_path / "std"
+    assert main(["calibrate", "--montecarlo", "--std-check", "5", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "std check, cauchy loss with outliers, 5 draws: reported std / Monte Carlo spread" in err, err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["std_check_draws"] == 5 and 0.2 < metrics["std_check_cauchy_rotation_ratio"] < 5
+    document = json.loads((out / "std_check.json").read_text())
+    assert set(document["cases"]) == {"cauchy", "linear_clean", "linear"} and len(document["parameter_names"]) == 28

@@ -123,6 +123,8 @@ def test_bad_calibration_file_for_the_servo(tmp_path, capsys, stereo_calibration
     (["calibrate", "--images", "{tmp}", "--pattern", "8by6", "--square", "0.0165"], "calibrate", ["--pattern"]),
     (["calibrate", "--montecarlo", "--sigmas", "0.1,-1"], "calibrate", ["--sigmas", "> 0"]),
     (["calibrate", "--simulate", "--poses", "2"], "calibrate", ["--poses", "at least 3"]),
+    (["calibrate", "--corners", "{tmp}/in.npz", "--std-check", "10"], "calibrate", ["--std-check", "--montecarlo"]),
+    (["calibrate", "--montecarlo", "--std-check", "2"], "calibrate", ["--std-check", "at least 3"]),
     (["grasp", "--ideal", "--sim-seconds", "0"], "grasp", ["--sim-seconds", "> 0"]),
     (["draw", "--ideal", "--seed", "-1"], "draw", ["--seed", "at least 0"]),
     (["grasp", "--ideal", "--features", "projected", "--sim-seconds", "0"], "grasp", ["--sim-seconds", "> 0"]),
