@@ -140,11 +140,17 @@ def test_real_stereo_pair_camera_only(real_observations):
 def test_strong_noise_still_reaches_the_global_optimum(seed):
     # At 1 px noise the small board's closed form can fail or be absurd (these seeds did); the
     # fallbacks (zero skew, centred principal point, per-camera refinement, robot-aided focal
-    # length) must still lead the joint optimization to the optimum found from the truth.
-    from vfdrake.calibration.bundle import bundle_adjust
+    # length) must still lead the joint optimization to the optimum found from the truth. The
+    # discarded starts' degenerate solutions raise no undetermined-parameter warning.
+    import warnings
+
+    from vfdrake.calibration.bundle import UndeterminedParametersWarning, bundle_adjust
 
     observations, truth, _ = make_synthetic_dataset(8, 1.0, seed=seed)
-    result = calibrate(observations)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UndeterminedParametersWarning)
+        result = calibrate(observations)
+    assert result.bundle.undetermined == []
     reference = bundle_adjust(observations, truth)
     assert abs(result.rms_px - reference.rms_px) < 1e-6 * reference.rms_px, (
         f"seed {seed}: RMS {result.rms_px:.5f} px vs {reference.rms_px:.5f} px from the truth "

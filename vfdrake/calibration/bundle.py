@@ -625,7 +625,7 @@ class BundleResult:
 
 
 def bundle_adjust(observations, initial, skew=True, distortion="none", loss="linear", f_scale_px=1.0,
-                  jacobian="analytic", max_nfev=200, tolerance=1e-10):
+                  jacobian="analytic", max_nfev=200, tolerance=1e-10, warn_undetermined=True):
     """Joint nonlinear least squares of eq. (2.8) (thesis step 3).
 
     Parameters
@@ -642,6 +642,9 @@ def bundle_adjust(observations, initial, skew=True, distortion="none", loss="lin
         "cauchy", "arctan"; robust losses down-weight corners beyond ``f_scale_px`` pixels.
     jacobian : {"analytic", "2-point"}
         Analytic Jacobian (default) or scipy finite differences with ``jac_sparsity``.
+    warn_undetermined : bool
+        Warn (:class:`UndeterminedParametersWarning`) when the data do not determine some
+        parameters; ``BundleResult.undetermined`` names them either way.
 
     Returns
     -------
@@ -678,7 +681,7 @@ def bundle_adjust(observations, initial, skew=True, distortion="none", loss="lin
     variances = np.diag(covariance)
     std = dict(zip(problem.parameter_names, np.sqrt(np.clip(variances, 0.0, None))))
     undetermined_names = [name for name, flag in zip(problem.parameter_names, undetermined) if flag]
-    if undetermined_names:
+    if undetermined_names and warn_undetermined:
         warnings.warn(f"bundle: the data do not determine {', '.join(undetermined_names)} (std reported as "
                       "inf); add views that constrain them or fix them", UndeterminedParametersWarning,
                       stacklevel=2)

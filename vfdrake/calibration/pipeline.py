@@ -10,13 +10,14 @@ known rig plus white pixel noise sigma) for tests and Monte Carlo runs.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..camera import K_parameters, make_K, project_points
 from ..geometry import (invert_pose, make_pose, pose_error, rotation_from_rotvec, transform_points)
-from .bundle import BundleResult, bundle_adjust, metric_names
+from .bundle import BundleResult, UndeterminedParametersWarning, bundle_adjust, metric_names
 from .hand_target import average_poses, hand_target_calibration
 from .observations import (SETUPS, CalibrationError, CalibrationEstimate, CalibrationObservations,
                            NotEnoughViewsError, setup_frame_names)
@@ -123,7 +124,7 @@ def _refine_single_camera(observations, k, zhang_result, skew):
     start = CalibrationEstimate(setup="camera-only", K=[zhang_result.K], dist=[np.zeros(2)],
                                 X_C1C=np.eye(4)[None], X_C1T=zhang_result.X_CT)
     try:
-        refined = bundle_adjust(single, start, skew=skew).estimate
+        refined = bundle_adjust(single, start, skew=skew, warn_undetermined=False).estimate
     except CalibrationError:
         return zhang_result
     if implausible_intrinsics(refined.K[0], observations.image_size) is None:
@@ -252,7 +253,7 @@ def _checked_bundle(observations, initial, closed_form_rms, skew, distortion, lo
     """
     try:
         bundle = bundle_adjust(observations, initial, skew=skew, distortion=distortion, loss=loss,
-                               f_scale_px=f_scale_px)
+                               f_scale_px=f_scale_px, warn_undetermined=False)  # calibrate warns once
     except CalibrationError as error:
         return None, str(error)
     limit = 1.5 * closed_form_rms + 0.05
@@ -357,6 +358,9 @@ def calibrate(observations: CalibrationObservations, setup=None, distortion="non
             else:
                 rejected = 0
     t2 = time.perf_counter()
+    if bundle.undetermined:
+        warnings.warn(f"calibrate: the data do not determine {', '.join(bundle.undetermined)} (std reported as "
+                      "inf); add views that constrain them or fix them", UndeterminedParametersWarning, stacklevel=2)
     return CalibrationResult(
         setup=observations.setup, camera_names=list(observations.camera_names),
         image_size=observations.image_size, initial=initial, final=bundle.estimate, bundle=bundle,
