@@ -76,8 +76,8 @@ def test_reported_std_matches_the_monte_carlo_spread_with_the_cauchy_loss():
 
 @pytest.mark.slow
 def test_reported_std_matches_the_monte_carlo_spread_over_400_draws():
-    """400 draws (~35 s on a quiet machine, 2 min loaded): every parameter within 10 % (measured Cauchy 0.94-1.02, linear on clean
-    data 0.93-1.03; sampling error ~3.5 %)."""
+    """400 draws (~35 s on a quiet machine, 2 min loaded): every parameter within 10 % (measured
+    Cauchy 0.94-1.02, linear on clean data 0.93-1.03; sampling error ~3.5 %)."""
     document = std_check(draws=400, cases=(("cauchy", True), ("linear", False)))
     _check_ratios(document, "cauchy", 0.9, 1.1, 0.95, 1.05)
     _check_ratios(document, "linear_clean", 0.9, 1.1, 0.95, 1.05)

@@ -125,6 +125,7 @@ def test_bad_calibration_file_for_the_servo(tmp_path, capsys, stereo_calibration
     (["calibrate", "--simulate", "--poses", "2"], "calibrate", ["--poses", "at least 3"]),
     (["calibrate", "--corners", "{tmp}/in.npz", "--std-check", "10"], "calibrate", ["--std-check", "--montecarlo"]),
     (["calibrate", "--montecarlo", "--std-check", "2"], "calibrate", ["--std-check", "at least 3"]),
+    (["calibrate", "--montecarlo", "--std-check", "5", "--export", "ros"], "calibrate", ["--export", "--std-check"]),
     (["grasp", "--ideal", "--sim-seconds", "0"], "grasp", ["--sim-seconds", "> 0"]),
     (["draw", "--ideal", "--seed", "-1"], "draw", ["--seed", "at least 0"]),
     (["grasp", "--ideal", "--features", "projected", "--sim-seconds", "0"], "grasp", ["--sim-seconds", "> 0"]),

@@ -87,6 +87,8 @@ def check_arguments(args):
         if not args.montecarlo:
             raise BadInputError("--std-check N: only with --montecarlo")
         check_count(args.std_check, "--std-check", 3)
+        if args.export is not None:
+            raise BadInputError("--export: --montecarlo --std-check writes no calibration to export")
     if args.montecarlo:
         check_count(args.trials, "--trials", 1)
         _sigmas(args.sigmas)

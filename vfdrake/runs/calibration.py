@@ -57,8 +57,8 @@ from ..scenario import Scenario, load_scenario, with_features
 __all__ = [
     "HOLD_SECONDS", "MAX_JOINT_SPEED", "simulate_views", "SimulatedCalibration", "simulated_calibration",
     "save_first_view_images", "run_simulated_calibration", "write_calibration_outputs", "record_view_rms",
-    "calibrate_from_corners",
-    "calibrate_from_images", "calibrate_monte_carlo", "calibrate_std_check", "calibrate_simulated", "EXPORT_FORMATS", "export_calibration",
+    "calibrate_from_corners", "calibrate_from_images", "calibrate_monte_carlo", "calibrate_std_check",
+    "calibrate_simulated", "EXPORT_FORMATS", "export_calibration",
     "calibration_from_station", "calibration_for_scenario", "obtain_calibration",
 ]
 
