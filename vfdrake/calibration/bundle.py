@@ -689,10 +689,12 @@ def bundle_adjust(observations, initial, skew=True, distortion="none", loss="lin
     squared = (residuals_px ** 2).sum(axis=1)
     per_camera = [float(np.sqrt(squared[problem.k_index == k].mean())) if np.any(problem.k_index == k) else np.nan
                   for k in range(problem.num_cameras)]
-    per_view = np.full((problem.num_cameras, observations.num_views), np.nan)
-    for k, i in set(zip(problem.k_index.tolist(), problem.i_index.tolist())):
-        rows = (problem.k_index == k) & (problem.i_index == i)
-        per_view[k, i] = np.sqrt(squared[rows].mean())
+    sums = np.zeros((problem.num_cameras, observations.num_views))
+    counts = np.zeros_like(sums)
+    np.add.at(sums, (problem.k_index, problem.i_index), squared)
+    np.add.at(counts, (problem.k_index, problem.i_index), 1.0)
+    per_view = np.full_like(sums, np.nan)
+    np.sqrt(sums / np.maximum(counts, 1.0), out=per_view, where=counts > 0)
     return BundleResult(
         estimate=problem.unpack(x), problem=problem, x=x, covariance=covariance, std=std,
         rms_px=float(np.sqrt(squared.mean())), sigma_px=float(np.sqrt(sigma2)), residuals_px=residuals_px,

@@ -35,7 +35,7 @@ welded to the gripper at X_GT.
    see :func:`corner_plane_offset_m`), for :func:`vfdrake.calibration.pipeline.compare_with_truth`.
 
 :func:`error_std_metrics` gives each error's standard deviation as the final optimization
-reports it (from its covariance ``s^2 (J'J)^-1``) and the ratio error / std;
+reports it (from its covariance, :func:`~vfdrake.calibration.bundle.robust_covariance`) and the ratio error / std;
 ``max_error_over_std`` is the largest ratio.
 """
 from __future__ import annotations
