@@ -423,3 +423,19 @@ def test_image_folder_with_a_sub_grid_pattern_names_the_board(tmp_path):
     assert error.value.report.boards_found == {"cam1": 3}, "the failed load still reports what it found"
     observations, _ = load_image_folder(tmp_path, (9, 6), 1.0)
     assert observations.num_views == 3
+
+
+def test_the_export_round_trip_check_reads_the_files_back_and_catches_a_wrong_one(tmp_path, calibration_document):
+    """check_exported_files (what `calibrate --export` prints): every file projects like ours,
+    and a file whose focal length was edited is reported pixels off."""
+    from vfdrake.calibration.io import check_exported_files
+    path = write_edited(tmp_path, calibration_document, _exact_for_opencv)
+    files = export_camera_files(path)["files"]
+    errors = check_exported_files(path, files)
+    assert sorted(errors) == ["opencv/camera1.yml", "opencv/camera2.yml", "ros/camera1.yaml", "ros/camera2.yaml"]
+    assert max(errors.values()) < 1e-6, errors
+    ros = tmp_path / "ros" / "camera2.yaml"
+    info = yaml.safe_load(ros.read_text())
+    info["camera_matrix"]["data"][0] *= 1.01                       # fx 1 % off
+    ros.write_text(yaml.safe_dump(info))
+    assert check_exported_files(path, files)["ros/camera2.yaml"] > 0.1, "an edited file must not pass"

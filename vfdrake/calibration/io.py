@@ -553,6 +553,66 @@ def export_camera_files(calibration_path, out_dir=None, formats=EXPORT_FORMATS):
     return {"files": files, "warnings": warnings}
 
 
+def check_exported_files(calibration_path, files, num_points=50, seed=0):
+    """The round trip of :func:`export_camera_files`: each exported file read back by an
+    independent reader and projected by OpenCV, against our projection.
+
+    An OpenCV file is read with ``cv2.FileStorage`` (camera 2 placed by its stereo ``R``, ``T``),
+    a ROS file with ``yaml.safe_load`` (K and D of ``camera_info``; camera 2 placed by our
+    ``X_C1C2``, which camera_info does not hold); ``num_points`` seeded random points in front
+    of camera 1 (within its field of view, depths 2-4 baselines or 1-3 length units) are
+    projected with ``cv2.projectPoints`` and with :func:`vfdrake.camera.project_points` of
+    ``calibration.yaml``'s camera with its skew set to 0 (the files cannot hold it; the dropped
+    skew is reported by :func:`export_camera_files`).
+
+    Returns
+    -------
+    dict
+        Per file (path relative to its folder's parent, e.g. ``"opencv/camera2.yml"``) the
+        largest pixel difference.
+    """
+    from ..camera import project_points
+
+    data = read_calibration_yaml(calibration_path)
+    estimate = data["estimate"]
+    width, height = data["image_size"]
+    rng = np.random.default_rng(seed)
+    baseline = max((float(np.linalg.norm(np.asarray(X)[:3, 3])) for X in estimate.X_C1C[1:]), default=0.0)
+    unit = baseline if baseline > 0 else 1.0
+    depth = rng.uniform(2.0, 4.0, num_points) * unit
+    K1 = np.asarray(estimate.K[0], float)
+    uv = np.column_stack([rng.uniform(0.1, 0.9, num_points) * width, rng.uniform(0.1, 0.9, num_points) * height])
+    p_C1Q = np.column_stack([(uv[:, 0] - K1[0, 2]) / K1[0, 0], (uv[:, 1] - K1[1, 2]) / K1[1, 1],
+                             np.ones(num_points)]) * depth[:, None]
+    errors = {}
+    for path in files:
+        path = Path(path)
+        k = int(re.search(r"camera(\d+)", path.stem).group(1)) - 1
+        X_C1C = np.asarray(estimate.X_C1C[k], float)
+        if path.parent.name == "opencv":
+            storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+            K = storage.getNode("camera_matrix").mat()
+            dist = storage.getNode("distortion_coefficients").mat()
+            R_node, T_node = storage.getNode("R"), storage.getNode("T")
+            if R_node.empty():
+                rvec, tvec = np.zeros(3), np.zeros(3)
+            else:
+                rvec, tvec = cv2.Rodrigues(R_node.mat())[0], T_node.mat()
+            storage.release()
+        else:
+            info = yaml.safe_load(path.read_text())
+            K = np.reshape(info["camera_matrix"]["data"], (3, 3))
+            dist = np.asarray(info["distortion_coefficients"]["data"], float)
+            X_CC1 = np.linalg.inv(X_C1C)
+            rvec, tvec = cv2.Rodrigues(X_CC1[:3, :3])[0], X_CC1[:3, 3]
+        uv_file = cv2.projectPoints(p_C1Q, rvec, tvec, K, dist)[0].reshape(-1, 2)
+        K_ours = np.asarray(estimate.K[k], float).copy()
+        K_ours[0, 1] = 0.0
+        uv_ours = project_points(K_ours, X_C1C, p_C1Q, dist=estimate.dist[k])
+        errors[f"{path.parent.name}/{path.name}"] = float(np.abs(uv_file - uv_ours).max())
+    return errors
+
+
 class _FlowListDumper(yaml.SafeDumper):
     """Block mappings, flow lists (``data: [...]``), as ROS's camera_calibration_parsers writes."""
 

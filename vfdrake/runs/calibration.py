@@ -770,17 +770,23 @@ def export_calibration(out, formats, *, metrics=None, progress=print_progress):
     dict
         ``files`` and ``warnings`` of :func:`~vfdrake.calibration.io.export_camera_files`.
     """
-    from ..calibration.io import export_camera_files
+    from ..calibration.io import check_exported_files, export_camera_files
 
     out = Path(out)
     exported = export_camera_files(out / "calibration.yaml", out, formats=formats)
     for warning in exported["warnings"]:
         progress(f"warning: {warning}")
+    round_trip = check_exported_files(out / "calibration.yaml", exported["files"])
+    worst = max(round_trip.values()) if round_trip else float("nan")
     if metrics is not None:
         metrics["exported_files"] = [str(path.relative_to(out)) for path in exported["files"]]
         metrics["export_warnings"] = list(exported["warnings"])
+        metrics["export_round_trip_px"] = round_trip
+        metrics["export_round_trip_max_px"] = worst
     progress(f"exported {', '.join(formats)} camera files: "
              + ", ".join(str(path.relative_to(out)) for path in exported["files"]))
+    progress(f"round trip: each file read back (cv2.FileStorage / yaml) and projected by cv2.projectPoints is within "
+             f"{worst:.1e} px of vfdrake's projection (skew 0)")
     return exported
 
 
