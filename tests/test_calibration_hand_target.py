@@ -68,3 +68,44 @@ def test_fewer_than_three_views_is_an_error():
     X_BG = np.array([_random_pose(rng) for _ in range(2)])
     with pytest.raises(NotEnoughViewsError, match="at least 3"):
         eye_to_hand_calibration(X_BG, X_BG)
+
+
+def _eye_in_hand_views(seed, rotation_noise_deg=0.0, translation_noise_m=0.0, views=10):
+    rng = np.random.default_rng(seed)
+    X_GC, X_BT = _random_pose(rng, 0.1), _random_pose(rng, 1.0)
+    X_BG = np.array([_random_pose(rng) for _ in range(views)])
+    X_CT = np.array([invert_pose(X_GC) @ invert_pose(X) @ X_BT @ make_pose(
+        rotation_from_rotvec(rng.normal(0, np.radians(rotation_noise_deg), 3) if rotation_noise_deg else np.zeros(3)),
+        rng.normal(0, translation_noise_m, 3) if translation_noise_m else np.zeros(3)) for X in X_BG])
+    return X_GC, X_BG, X_CT
+
+
+def _opencv_tsai(X_BG, X_CT):
+    import cv2
+    R, t = cv2.calibrateHandEye([X[:3, :3] for X in X_BG], [X[:3, 3] for X in X_BG],
+                                [X[:3, :3] for X in X_CT], [X[:3, 3] for X in X_CT], method=cv2.CALIB_HAND_EYE_TSAI)
+    return make_pose(R, t.ravel())
+
+
+def test_tsai_lenz_equals_opencvs_tsai_on_exact_motions():
+    """cv2.calibrateHandEye(CALIB_HAND_EYE_TSAI) on the same eye-in-hand motions gives the same X_GC."""
+    X_GC, X_BG, X_CT = _eye_in_hand_views(5)
+    ours, _ = eye_in_hand_calibration(X_CT, X_BG)
+    dt, dr = pose_error(ours, _opencv_tsai(X_BG, X_CT))
+    assert dt < 1e-9 and dr < 1e-5, f"ours vs OpenCV's Tsai: {dt:.1e} m, {dr:.1e} deg"
+
+
+def test_tsai_lenz_is_no_worse_than_opencvs_on_noisy_motions():
+    """20 seeded rigs, camera poses with 0.05 deg / 0.5 mm noise: our Tsai-Lenz (every pair of
+    views, the half-turn re-solves) against OpenCV's on the same motions. Measured:
+    ours 0.61 mm / 0.032 deg mean error, OpenCV 0.88 mm / 0.043 deg."""
+    ours, opencv = [], []
+    for seed in range(20):
+        X_GC, X_BG, X_CT = _eye_in_hand_views(100 + seed, 0.05, 0.0005)
+        ours.append(pose_error(eye_in_hand_calibration(X_CT, X_BG)[0], X_GC))
+        opencv.append(pose_error(_opencv_tsai(X_BG, X_CT), X_GC))
+    ours, opencv = np.mean(ours, axis=0), np.mean(opencv, axis=0)
+    assert np.all(ours <= 0.8 * opencv), (
+        f"mean X_GC error ours {1000 * ours[0]:.2f} mm / {ours[1]:.3f} deg, OpenCV's Tsai "
+        f"{1000 * opencv[0]:.2f} mm / {opencv[1]:.3f} deg")
+    assert ours[0] < 0.0007 and ours[1] < 0.036, f"ours {1000 * ours[0]:.2f} mm / {ours[1]:.3f} deg"
