@@ -238,3 +238,25 @@ def test_a_gated_measurement_is_a_miss_for_state_and_covariance():
     A, _ = transition_matrices(params.period, params.robot_time_constant)
     P0 = np.diag([params.initial_position_variance, params.initial_velocity_variance])
     np.testing.assert_allclose(coasted.cov[0, 0], A @ P0 @ A.T + np.array(params.R1), rtol=1e-14)
+
+
+def test_displacement_over_is_the_model_integrated_exactly():
+    """The capture-to-control correction: zero at age 0, v tau at constant velocity, and equal to
+    a fine numerical integration of pdot = v, vdot = (u - v) / T_rob with the command held."""
+    from vfdrake.vision.kalman import displacement_over
+    v = np.array([[40.0, -10.0], [0.0, 0.0], [120.0, 5.0]])
+    u = np.array([[40.0, -10.0], [60.0, 0.0], [0.0, -30.0]])
+    assert np.array_equal(displacement_over(0.0, v, u), np.zeros((3, 2)))
+    tau = np.array([0.011, 0.033, 0.05])
+    got = displacement_over(tau, v, u, robot_time_constant=0.1)
+    np.testing.assert_allclose(got[0], v[0] * tau[0], rtol=1e-12, err_msg="constant velocity: v tau")
+    for i in range(3):
+        p, vel, dt = np.zeros(2), v[i].copy(), tau[i] / 20000
+        for _ in range(20000):
+            vel_mid = vel + 0.5 * dt * (u[i] - vel) / 0.1
+            p += dt * vel_mid
+            vel += dt * (u[i] - vel_mid) / 0.1
+        np.testing.assert_allclose(got[i], p, atol=1e-6, err_msg=f"feature {i}: exact integral")
+    np.testing.assert_array_equal(displacement_over([np.nan, 0.0, 0.0], v, u)[0], [0.0, 0.0])
+    with pytest.raises(ValueError, match="age_s must be >= 0"):
+        displacement_over(-0.01, v, u)

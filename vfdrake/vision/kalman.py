@@ -48,7 +48,7 @@ import numpy as np
 
 __all__ = [
     "KalmanParameters", "transition_matrices", "gate_threshold", "initial_state",
-    "tracker_step", "TrackStep", "ImageFeatureKalman",
+    "tracker_step", "TrackStep", "ImageFeatureKalman", "displacement_over",
     "TRACK_MEASURED", "TRACK_GATED", "TRACK_MISSED", "TRACK_LOST", "TRACK_UNINITIALIZED",
     "TRACK_REASONS",
 ]
@@ -263,6 +263,43 @@ def tracker_step(x, cov, misses, status, measured_uv, measured_valid, image_velo
     misses_next = np.where(active, misses_next, np.asarray(misses, dtype=int))
     new_status = np.where(active, new_status, previous)
     return TrackStep(x_next, cov_next, misses_next, new_status, d2)
+
+
+def displacement_over(age_s, velocity, command, robot_time_constant=0.1):
+    """Image displacement of features over ``age_s`` seconds under the tracker's motion model:
+    the capture-to-control-instant correction of a time-stamped measurement (thesis 5.2,
+    "time-stamping and synchronization ... compensate for the time delays and the asynchronous
+    nature of the cameras").
+
+    The model of eqs. 2.34-2.35 in continuous time, ``pdot = v``, ``vdot = (u - v) / T_rob``,
+    integrated exactly over ``tau = age_s`` from velocity ``v`` with the command ``u`` held
+    (the zero-order-hold row of :func:`transition_matrices` at ``h = tau``)::
+
+        p(t + tau) - p(t) = T_rob (1 - e^(-tau / T_rob)) v + (tau - T_rob (1 - e^(-tau / T_rob))) u
+
+    Parameters
+    ----------
+    age_s : float or array_like, shape (N,)
+        How long before the control instant each measurement was captured, s (>= 0; NaN: 0).
+    velocity : array_like, shape (N, 2)
+        The filter's image velocity estimate of each feature, px/s.
+    command : array_like, shape (N, 2)
+        The commanded image velocity ``J'' rdot`` in effect over the interval, px/s.
+    robot_time_constant : float
+        T_rob, s.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 2)
+        px; add it to the measurement taken ``age_s`` ago to predict it to the control instant.
+    """
+    velocity = np.asarray(velocity, dtype=float).reshape(-1, 2)
+    command = np.broadcast_to(np.asarray(command, dtype=float), velocity.shape)
+    tau = np.broadcast_to(np.nan_to_num(np.asarray(age_s, dtype=float), nan=0.0), velocity.shape[:1])
+    if np.any(tau < 0):
+        raise ValueError(f"age_s must be >= 0 s (a capture after the control instant), got {np.min(tau)}")
+    lag = robot_time_constant * -np.expm1(-tau / robot_time_constant)          # T (1 - e^(-tau/T))
+    return lag[:, None] * velocity + (tau - lag)[:, None] * command
 
 
 @dataclass(eq=False)
