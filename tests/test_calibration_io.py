@@ -153,6 +153,32 @@ def test_image_folder_errors(image_folder, tmp_path):
         load_image_folder(tmp_path, (8, 6), 0.015)
 
 
+def test_a_truncated_jpeg_is_named_not_reported_as_board_not_found(tmp_path, image_folder):
+    """cv2.imread decodes a cut JPEG (gray rows, a libjpeg warning), which read as "chessboard not
+    found"; the loader checks the end-of-image marker and names the view corrupt/truncated."""
+    from vfdrake.calibration.io import image_file_damage
+
+    folder, _, _ = image_folder
+    (tmp_path / "cam1").mkdir()
+    for i in range(4):
+        image = cv2.imread(str(folder / "cam1" / f"view_{i:02d}.png"), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(tmp_path / "cam1" / f"view_{i:02d}.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    intact = tmp_path / "cam1" / "view_01.jpg"
+    assert image_file_damage(intact) is None and image_file_damage(folder / "cam1" / "view_00.png") is None
+    data = intact.read_bytes()
+    intact.write_bytes(data[: len(data) // 2])
+    assert cv2.imread(str(intact), cv2.IMREAD_GRAYSCALE) is not None, "OpenCV decodes the cut file (the trap)"
+    observations, report = load_image_folder(tmp_path, (8, 6), 0.015, setup="camera-only")
+    reasons = dict(report.skipped)
+    assert list(reasons) == ["cam1/view_01.jpg"], report.skipped
+    assert reasons["cam1/view_01.jpg"].startswith("corrupt/truncated image (the JPEG ends without its end-of-image "
+                                                  "marker"), reasons
+    assert observations.num_views == 3
+    png = tmp_path / "cut.png"
+    png.write_bytes((folder / "cam1" / "view_00.png").read_bytes()[:-40])
+    assert image_file_damage(png).startswith("corrupt/truncated image (the PNG ends without its IEND chunk")
+
+
 @pytest.fixture(scope="module")
 def calibration_document(tmp_path_factory):
     observations, _, _ = make_synthetic_dataset(8, 0.1, seed=2)
@@ -186,12 +212,59 @@ def _scale_rotation(d, key):
     (lambda d: d.__setitem__("image_size", [320, 0]), r"image_size: expected \[width, height\]"),
     (lambda d: d["cameras"][1].__setitem__("dist", [0.1] * 7), r"cameras\[1\]\.dist: expected at most 5"),
     (lambda d: d.__setitem__("setup", "hand-to-eye"), r"setup: unknown setup"),
+    # focal lengths in metres (816 px at 5 um pixels = 4.08 mm) or in mm, or absurdly long
+    (lambda d: [row.__setitem__(i, row[i] * 5e-6) for i, row in enumerate(d["cameras"][1]["K"][:2])],
+     r"cameras\[1\]\.K: focal lengths K\[0\]\[0\] = 0\.00\d+, .* implausible: expected 32-32000 px for a 320x240 "
+     r"image \(a focal length in metres or millimetres\?"),
+    (lambda d: d["cameras"][0]["K"][1].__setitem__(1, 4.08), r"cameras\[0\]\.K: focal lengths .*K\[1\]\[1\] = 4\.08 px"),
+    (lambda d: d["cameras"][0]["K"][0].__setitem__(0, 5e5), r"cameras\[0\]\.K: focal lengths K\[0\]\[0\] = 500000, .* px "
+                                                          r"are implausible: expected 32-32000 px for a 320x240 image$"),
+    # camera positions in mm
+    (lambda d: [row.__setitem__(3, 1000 * row[3]) for row in d["X_BC1"][:3]],
+     r"X_BC1: translation .* m long, implausible .*within 10 m.*did you give millimetres"),
+    (lambda d: [row.__setitem__(3, 1000 * row[3]) for row in d["cameras"][1]["X_BC"][:3]],
+     r"cameras\[1\]\.X_BC: translation .*did you give millimetres"),
+    (lambda d: [row.__setitem__(3, 1000 * row[3]) for row in d["X_C1C2"][:3]],
+     r"X_C1C2: translation .*did you give millimetres"),
+    # duplicate poses that disagree
+    (lambda d: d["X_C1C2"][0].__setitem__(3, d["X_C1C2"][0][3] + 0.05),
+     r"cameras\[1\]\.X_C1C and X_C1C2 disagree by 50 mm and 0 deg: both are camera 2's pose in camera 1"),
+    (lambda d: d["cameras"][1]["X_BC"][2].__setitem__(3, d["cameras"][1]["X_BC"][2][3] - 0.01),
+     r"cameras\[1\]\.X_BC \(written for reading only\) and X_BC1 cameras\[1\]\.X_C1C disagree by 10 mm.*"
+     r"correct cameras\[1\]\.X_BC or delete it"),
+    (lambda d: d["cameras"][0]["X_BC"][0].__setitem__(3, d["cameras"][0]["X_BC"][0][3] + 0.002),
+     r"cameras\[0\]\.X_BC \(written for reading only\) and X_BC1 disagree by 2 mm"),
 ])
 def test_bad_calibration_yaml_names_file_and_field(tmp_path, calibration_document, edit, pattern):
     path = write_edited(tmp_path, calibration_document, edit)
     with pytest.raises(CalibrationFileError, match=pattern) as error:
         read_calibration_yaml(path)
     assert str(path) in str(error.value) and isinstance(error.value, BadInputError)
+
+
+def test_duplicate_poses_and_translations_that_are_fine(tmp_path, calibration_document):
+    """A read-only X_BC copied by hand to 0.1 mm and 1e-6 passes; one pose of the X_C1C2 pair
+    suffices; a file in a board unit (``length_unit``) takes translations beyond 10."""
+    def rounded(d):
+        X = np.array(d["cameras"][1]["X_BC"])
+        X[:3, :3] = np.round(X[:3, :3], 6)
+        X[:3, 3] = np.round(X[:3, 3], 4)
+        d["cameras"][1]["X_BC"] = X.tolist()
+    read_calibration_yaml(write_edited(tmp_path, calibration_document, rounded))
+    path = write_edited(tmp_path, calibration_document, lambda d: d["cameras"][1].pop("X_C1C"))
+    assert np.allclose(read_calibration_yaml(path)["estimate"].X_C1C[1], calibration_document["X_C1C2"])
+
+    def board_units(d):
+        d.update(setup="camera-only", length_unit="units of one square (not metres)")
+        for key in ("X_BC1", "X_GT"):
+            d.pop(key)
+        for camera in d["cameras"]:
+            camera.pop("X_BC")
+        for row in d["X_C1C2"][:3]:
+            row[3] *= 100.0
+        d["cameras"][1]["X_C1C"] = d["X_C1C2"]
+    path = write_edited(tmp_path, calibration_document, board_units)
+    assert np.linalg.norm(read_calibration_yaml(path)["estimate"].X_C1C[1][:3, 3]) > 10.0
 
 
 def test_calibration_yaml_syntax_error_and_missing_file(tmp_path):
@@ -251,9 +324,35 @@ def test_corners_npz_with_non_rigid_pose_is_a_file_error(tmp_path):
              image_size=[320, 240], X_BG=X_BG)
     with pytest.raises(CalibrationFileError, match=r"c\.npz: X_BG\[2\].*non-rigid"):
         load_corners_npz(tmp_path / "c.npz")
-    (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(CalibrationFileError, match="junk.npz: not a readable .npz file"):
+    (tmp_path / "junk.npz").write_bytes(b"\x00\x01binary")
+    with pytest.raises(CalibrationFileError, match=r"junk\.npz: not an \.npz file \(not a zip archive\)"):
         load_corners_npz(tmp_path / "junk.npz")
+
+
+def test_corners_that_are_no_npz_archive_get_a_clear_message_not_numpys(tmp_path):
+    """A text file or a single .npy array given to --corners: said so, not numpy's pickle message."""
+    (tmp_path / "corners.txt").write_text("# corners\n1 2 3\n")
+    with pytest.raises(CalibrationFileError, match=r"corners\.txt: not an \.npz file \(a text file\): expected the "
+                                                   r"NumPy \.npz archive") as error:
+        load_corners_npz(tmp_path / "corners.txt")
+    assert "pickle" not in str(error.value)
+    np.save(tmp_path / "one.npy", np.zeros(3))
+    with pytest.raises(CalibrationFileError, match=r"one\.npy: a single NumPy array \(\.npy\), not an \.npz"):
+        load_corners_npz(tmp_path / "one.npy")
+    (tmp_path / "empty.npz").write_bytes(b"")
+    with pytest.raises(CalibrationFileError, match=r"empty\.npz: not an \.npz file \(an empty file\)"):
+        load_corners_npz(tmp_path / "empty.npz")
+
+
+def test_corners_npz_with_robot_poses_in_millimetres_is_named_at_load(tmp_path):
+    """Poses in mm calibrated to "RMS 4.25e+12 px"; now the loader names the pose and the unit."""
+    observations, _, _ = make_synthetic_dataset(5, 0.1, seed=0)
+    observations.X_BG[:, :3, 3] *= 1000.0
+    path = save_corners_npz(tmp_path / "corners.npz", observations)
+    with pytest.raises(CalibrationFileError, match=r"corners\.npz: X_BG\[\d\] \(.*\): a gripper [\d.]+ m from the "
+                                                   r"robot base is implausible .*did you give millimetres") as error:
+        load_corners_npz(path)
+    assert isinstance(error.value, BadInputError)
 
 
 def test_load_calibration_gives_five_distortion_coefficients_zeros_when_the_file_has_none(tmp_path,

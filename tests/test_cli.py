@@ -104,6 +104,13 @@ def test_missing_calibration_file_is_named(tmp_path, capsys):
     (lambda d: d["cameras"][1]["K"][1].__setitem__(1, -854.0), ["cameras[1].K", "focal lengths", "positive"]),
     (lambda d: d.__setitem__("image_size", [640, 480]), ["image_size", "640x480", "320x240"]),
     (lambda d: d.pop("cameras"), ["missing field 'cameras'"]),
+    # issue 18: failed 16-17 s into the run (a ValueError; "gripper dots not all found")
+    (lambda d: [row.__setitem__(i, row[i] * 5e-6) for camera in d["cameras"] for i, row in enumerate(camera["K"][:2])],
+     ["cameras[0].K", "focal lengths", "implausible", "metres or millimetres"]),
+    (lambda d: [row.__setitem__(3, 1000 * row[3]) for X in [d["X_BC1"]] + [c["X_BC"] for c in d["cameras"]]
+                for row in X[:3]], ["cameras[0].X_BC", "did you give millimetres"]),
+    (lambda d: d["X_C1C2"][1].__setitem__(3, d["X_C1C2"][1][3] + 0.05),
+     ["cameras[1].X_C1C and X_C1C2 disagree by 50 mm"]),
 ])
 def test_bad_calibration_file_for_the_servo(tmp_path, capsys, stereo_calibration_file, edit, fragments):
     path = edited_calibration(stereo_calibration_file, tmp_path / "calibration.yaml", edit)
@@ -169,8 +176,8 @@ def copy_rig(rig_folder, target):
 
 
 def test_calibration_with_too_few_usable_views_records_what_it_read(tmp_path, capsys, rig_folder):
-    """Camera 1: two good views, one blank, one empty file, one of the wrong size -> a failed run
-    (exit 1) whose metrics.json lists each image and why it was skipped."""
+    """Camera 1: two good views, one blank, one empty file, one of the wrong size -> bad input
+    (one error line, exit 2) whose metrics.json lists each image and why it was skipped."""
     _, observations, rig = rig_folder
     folder = copy_rig(rig_folder, tmp_path / "rig")
     cv2.imwrite(str(folder / "cam1" / "view_02.png"), np.full((240, 320), 200, np.uint8))
@@ -178,9 +185,11 @@ def test_calibration_with_too_few_usable_views_records_what_it_read(tmp_path, ca
     cv2.imwrite(str(folder / "cam1" / "view_04.png"), np.full((480, 640), 200, np.uint8))
     write_poses(folder, observations.X_BG)
     out = tmp_path / "out"
-    code = main(["calibrate", "--images", str(folder), "--pattern", "8x6", "--square", str(rig.square),
-                 "--out", str(out)])
-    assert code == 1, "too few usable views is a failed run, not a rejected input"
+    code, lines = run_cli(["calibrate", "--images", folder, "--pattern", "8x6", "--square", rig.square,
+                           "--out", out], capsys)
+    assert code == EXIT_BAD_INPUT, "too few usable views is bad input: the user's images"
+    assert_one_error_line(lines, "calibrate", "cam1: 2 usable views, at least 3 are needed",
+                          "view_03.png (empty image file (0 bytes))")
     metrics = metrics_of(out)
     assert "NotEnoughViewsError" in metrics["error"] and "2 usable views" in metrics["error"]
     skipped = "\n".join(metrics["skipped_images"])
@@ -207,6 +216,25 @@ def test_calibration_failing_after_detection_keeps_the_detection_metrics(tmp_pat
     assert "RankDeficientPosesError" in metrics["error"]
     assert metrics["cam1_views_with_board"] == 5 and metrics["cam2_views_with_board"] == 5
     assert len(metrics["usable_views"]) == 5 and metrics["skipped_images"] == []
+
+
+def test_corners_that_are_a_text_file_or_in_millimetres_are_bad_input(tmp_path, capsys, rig_folder):
+    _, observations, _ = rig_folder
+    text = tmp_path / "corners.txt"
+    text.write_text("1 2 3\n")
+    code, lines = run_cli(["calibrate", "--corners", text, "--out", tmp_path / "a"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "calibrate", "corners.txt: not an .npz file (a text file)")
+    assert "pickle" not in lines[0]
+    from vfdrake.calibration.io import save_corners_npz
+    in_mm = observations.subset(range(observations.num_views))
+    in_mm.X_BG = in_mm.X_BG.copy()
+    in_mm.X_BG[:, :3, 3] *= 1000.0
+    path = save_corners_npz(tmp_path / "mm.npz", in_mm)
+    code, lines = run_cli(["calibrate", "--corners", path, "--out", tmp_path / "b"], capsys)
+    assert code == EXIT_BAD_INPUT
+    assert_one_error_line(lines, "calibrate", "mm.npz: X_BG[", "did you give millimetres")
+    assert "did you give millimetres" in metrics_of(tmp_path / "b")["error"]
 
 
 def test_poses_in_millimetres_read_as_metres_is_bad_input(tmp_path, capsys, rig_folder):

@@ -43,7 +43,7 @@ import yaml
 import cv2
 
 from ..camera import distortion_coefficients
-from ..errors import BadInputError
+from ..errors import BadInputError, millimetre_hint, one_line
 from ..geometry import check_pose, orthonormalize
 from .corners import (detect_chessboard_corners, is_symmetric_pattern, largest_pattern_found,
                       resolve_corner_order, resolve_orders_with_robot_poses)
@@ -54,7 +54,7 @@ from .pipeline import chessboard_object_points
 __all__ = [
     "CalibrationFileError", "IMAGE_SUFFIXES", "save_corners_npz", "load_corners_npz", "write_calibration_yaml",
     "read_calibration_yaml", "check_calibration_for_cameras", "load_calibration", "read_poses_txt", "ImageFolderReport",
-    "load_image_folder", "image_folder_setup", "EXPORT_FORMATS", "export_camera_files", "read_camera_intrinsics",
+    "load_image_folder", "image_folder_setup", "image_file_damage", "EXPORT_FORMATS", "export_camera_files", "read_camera_intrinsics",
 ]
 
 class CalibrationFileError(ObservationFormatError, BadInputError):
@@ -66,6 +66,17 @@ class CalibrationFileError(ObservationFormatError, BadInputError):
 MAX_POSE_DISTANCE_M = 5.0
 #: Poses read as mm whose grippers all lie within this of the base were written in metres, m.
 MIN_POSE_SPREAD_M = 0.01
+
+#: Plausible focal lengths alpha, beta of K as multiples of the image's larger side (0.1: a
+#: 157-degree field of view; 100: 0.6 degrees), and in pixels when the image size is unknown.
+FOCAL_RANGE_IMAGE_SIDES = (0.1, 100.0)
+FOCAL_RANGE_PX = (10.0, 1.0e6)
+#: Largest plausible translation of a calibration.yaml pose (a camera from the robot base, a
+#: camera from camera 1, the target on the gripper), m; larger: millimetres given as metres.
+MAX_CALIBRATION_TRANSLATION_M = 10.0
+#: How far two poses of calibration.yaml that must be the same may differ (X_C1C2 vs camera 2's
+#: X_C1C; a camera's X_BC, written for reading only, vs X_BC1 X_C1C): m and rad.
+DUPLICATE_POSE_TOLERANCE = (1e-4, 1e-4)
 
 #: Views per camera in which :func:`load_image_folder` looks for a larger board than ``pattern``.
 PATTERN_CHECK_VIEWS = 2
@@ -100,10 +111,18 @@ def load_corners_npz(path, setup=None):
     path = Path(path)
     if not path.is_file():
         raise CalibrationFileError(f"{path}: file not found")
+    expected = "expected the NumPy .npz archive of corners that `vfdrake calibrate` writes (numpy.savez)"
+    with open(path, "rb") as stream:
+        head = stream.read(6)
+    if head == b"\x93NUMPY":
+        raise CalibrationFileError(f"{path}: a single NumPy array (.npy), not an .npz archive: {expected}")
+    if not head.startswith(b"PK"):
+        kind = "an empty file" if not head else ("a text file" if _looks_like_text(path) else "not a zip archive")
+        raise CalibrationFileError(f"{path}: not an .npz file ({kind}): {expected}")
     try:
         data = np.load(path, allow_pickle=False)
     except Exception as error:  # noqa: BLE001 - any unreadable file
-        raise CalibrationFileError(f"{path}: not a readable .npz file ({error})") from None
+        raise CalibrationFileError(f"{path}: not a readable .npz file ({one_line(error)}): {expected}") from None
     with data:
         for key in ("object_points", "image_points", "image_size"):
             if key not in data.files:
@@ -119,9 +138,26 @@ def load_corners_npz(path, setup=None):
         if "camera_names" in data.files:
             kwargs["camera_names"] = [str(s) for s in data["camera_names"]]
     try:
-        return CalibrationObservations(**kwargs)
+        observations = CalibrationObservations(**kwargs)
     except ValueError as error:  # ObservationFormatError, or a non-rigid X_BG (check_pose)
         raise CalibrationFileError(f"{path}: {error}") from None
+    if observations.X_BG is not None and len(observations.X_BG):
+        reach = np.linalg.norm(observations.X_BG[:, :3, 3], axis=1)
+        i = int(np.argmax(reach))
+        if reach[i] > MAX_POSE_DISTANCE_M:
+            raise CalibrationFileError(
+                f"{path}: X_BG[{i}] ({observations.view_name(i)}): a gripper {reach[i]:g} m from the robot base is "
+                f"implausible (expected within {MAX_POSE_DISTANCE_M:g} m; corners.npz is in metres)"
+                f"{millimetre_hint(reach[i], MAX_POSE_DISTANCE_M)}")
+    return observations
+
+
+def _looks_like_text(path, size=512):
+    """Whether the first bytes of ``path`` decode as UTF-8 text without control characters."""
+    with open(path, "rb") as stream:
+        head = stream.read(size)
+    text = head.decode("utf-8", errors="ignore")  # (a character cut at the end is no binary byte)
+    return bool(text) and all(c.isprintable() or c in "\r\n\t" for c in text)
 
 
 # ------------------------------------------------------------------------------ calibration.yaml
@@ -222,10 +258,38 @@ def _read_matrix(value, shape, where):
     return M
 
 
-def _read_pose(value, where):
-    """A rigid 4x4 pose from a YAML field; errors name ``where``."""
+def _read_pose(value, where, metres=True):
+    """A rigid 4x4 pose from a YAML field; errors name ``where``.
+
+    ``metres``: the translation is in metres, so one longer than
+    :data:`MAX_CALIBRATION_TRANSLATION_M` is an error (with a millimetre hint); False for a
+    file with a ``length_unit`` (a camera-only board unit).
+    """
     M = _read_matrix(value, (4, 4), where)
+    if metres:
+        distance = float(np.linalg.norm(M[:3, 3]))
+        if distance > MAX_CALIBRATION_TRANSLATION_M:
+            hint = millimetre_hint(distance, MAX_CALIBRATION_TRANSLATION_M)
+            raise CalibrationFileError(
+                f"{where}: translation {M[:3, 3].tolist()} is {distance:g} m long, implausible for a calibration "
+                f"(expected within {MAX_CALIBRATION_TRANSLATION_M:g} m; calibration.yaml is in metres){hint}")
     return check_pose(M, where, tol=1e-5, error=CalibrationFileError)
+
+
+def _pose_difference(X_a, X_b):
+    """(translation difference, m; rotation angle between the two, rad) of two poses (4, 4)."""
+    R = X_a[:3, :3].T @ X_b[:3, :3]
+    sine = np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    angle = math.atan2(sine, (np.trace(R) - 1.0) / 2.0)  # (acos alone is inexact near 0)
+    return float(np.linalg.norm(X_a[:3, 3] - X_b[:3, 3])), angle
+
+
+def _check_same_pose(path, X_a, name_a, X_b, name_b, advice):
+    """Raise unless two poses of the file that must be equal are (:data:`DUPLICATE_POSE_TOLERANCE`)."""
+    distance, angle = _pose_difference(X_a, X_b)
+    if distance > DUPLICATE_POSE_TOLERANCE[0] or angle > DUPLICATE_POSE_TOLERANCE[1]:
+        raise CalibrationFileError(f"{path}: {name_a} and {name_b} disagree by {1000 * distance:.3g} mm and "
+                                   f"{math.degrees(angle):.3g} deg: {advice}")
 
 
 def _read_K(value, where, image_size):
@@ -237,6 +301,17 @@ def _read_K(value, where, image_size):
     if np.abs(K[2] - [0.0, 0.0, 1.0]).max() > 1e-9 or abs(K[1, 0]) > 1e-9:
         raise CalibrationFileError(f"{where}: expected [[alpha, gamma, u0], [0, beta, v0], [0, 0, 1]] (pixels), "
                                    f"got {K.tolist()}")
+    if image_size is not None:
+        side = max(image_size)
+        low, high = (factor * side for factor in FOCAL_RANGE_IMAGE_SIDES)
+        for_image = f" for a {image_size[0]}x{image_size[1]} image"
+    else:
+        (low, high), for_image = FOCAL_RANGE_PX, ""
+    if not (low <= K[0, 0] <= high and low <= K[1, 1] <= high):
+        unit = (" (a focal length in metres or millimetres? K holds pixels: the focal length over the pixel "
+                "pitch, e.g. 4 mm / 5 um = 800 px)" if min(K[0, 0], K[1, 1]) < low else "")
+        raise CalibrationFileError(f"{where}: focal lengths K[0][0] = {K[0, 0]:g}, K[1][1] = {K[1, 1]:g} px are "
+                                   f"implausible: expected {low:g}-{high:g} px{for_image}{unit}")
     if image_size is not None:
         w, h = image_size
         if not (0 <= K[0, 2] <= w and 0 <= K[1, 2] <= h):
@@ -257,14 +332,20 @@ def _read_image_size(value, where):
     return [int(size[0]), int(size[1])]
 
 
-def _camera_pose_in_camera1(path, document, camera, k, where):
-    """X_C1C of camera k: its ``X_C1C``, the identity for camera 1, or the document's ``X_C1C2``."""
+def _camera_pose_in_camera1(path, document, camera, k, where, metres=True):
+    """X_C1C of camera k and the field it came from: its ``X_C1C``, the identity for camera 1,
+    or the document's ``X_C1C2``; camera 2's ``X_C1C`` and ``X_C1C2`` must agree when both are given."""
     if "X_C1C" in camera:
-        return _read_pose(camera["X_C1C"], f"{where}.X_C1C")
+        X_C1C = _read_pose(camera["X_C1C"], f"{where}.X_C1C", metres)
+        if k == 1 and "X_C1C2" in document:
+            X_C1C2 = _read_pose(document["X_C1C2"], f"{path}: X_C1C2", metres)
+            _check_same_pose(path, X_C1C, "cameras[1].X_C1C", X_C1C2, "X_C1C2",
+                             "both are camera 2's pose in camera 1: give one, or the same")
+        return X_C1C, f"cameras[{k}].X_C1C"
     if k == 0:
-        return np.eye(4)
+        return np.eye(4), None
     if k == 1 and "X_C1C2" in document:
-        return _read_pose(document["X_C1C2"], f"{path}: X_C1C2")
+        return _read_pose(document["X_C1C2"], f"{path}: X_C1C2", metres), "X_C1C2"
     raise CalibrationFileError(f"{where}: missing field 'X_C1C'")
 
 
@@ -307,9 +388,13 @@ def read_calibration_yaml(path):
     ------
     CalibrationFileError
         Missing file or field, YAML syntax (with the line), wrong shapes, NaN/inf, a K with a
-        non-positive focal length or a principal point outside the image, a non-rigid pose
-        (X_C1C, X_C1C2, X_BC1/X_GC1, X_GT/X_BT, cameras[k].X_BC/X_GC). The message names the
-        file and the field.
+        focal length outside :data:`FOCAL_RANGE_IMAGE_SIDES` (pixels: a focal length in metres
+        or millimetres is named) or a principal point outside the image, a non-rigid pose
+        (X_C1C, X_C1C2, X_BC1/X_GC1, X_GT/X_BT, cameras[k].X_BC/X_GC), a translation longer than
+        :data:`MAX_CALIBRATION_TRANSLATION_M` (with a millimetre hint; not checked with a
+        ``length_unit``), duplicate poses that disagree (cameras[1].X_C1C vs X_C1C2; a camera's
+        X_BC/X_GC, written for reading only, vs X_BC1/X_GC1 times its X_C1C). The message names
+        the file and the field(s).
     """
     path = Path(path)
     if not path.is_file():
@@ -336,7 +421,8 @@ def read_calibration_yaml(path):
     if not isinstance(cameras, list) or not cameras:
         raise CalibrationFileError(f"{path}: cameras: expected a non-empty list")
     pose_key = {"eye-to-hand": "X_BC", "eye-in-hand": "X_GC"}.get(setup)
-    K, dist, X_C1C, names = [], [], [], []
+    metres = "length_unit" not in document  # a camera-only board unit: no metre bound on translations
+    K, dist, X_C1C, names, sources, read_only = [], [], [], [], [], {}
     for k, camera in enumerate(cameras):
         where = f"{path}: cameras[{k}]"
         if isinstance(camera, dict) and "intrinsics_file" in camera:
@@ -352,26 +438,43 @@ def read_calibration_yaml(path):
         K.append(K_k)
         dist.append(d)
         names.append(str(camera.get("name", f"cam{k + 1}")))
-        X_C1C.append(_camera_pose_in_camera1(path, document, camera, k, where))
+        X_C1C_k, source = _camera_pose_in_camera1(path, document, camera, k, where, metres)
+        X_C1C.append(X_C1C_k)
+        sources.append(source)
         if pose_key and pose_key in camera:
-            _read_pose(camera[pose_key], f"{where}.{pose_key}")
+            read_only[k] = _read_pose(camera[pose_key], f"{where}.{pose_key}", metres)
     if np.abs(X_C1C[0] - np.eye(4)).max() > 1e-6:
         raise CalibrationFileError(f"{path}: cameras[0].X_C1C: camera 1's pose in itself must be the identity")
     name_rc, name_st = setup_frame_names(setup)
     estimate = CalibrationEstimate(setup=setup, K=K, dist=dist, X_C1C=np.array(X_C1C))
     if name_rc:
         if name_rc in document:
-            estimate.X_RC1 = _read_pose(document[name_rc], f"{path}: {name_rc}")
+            estimate.X_RC1 = _read_pose(document[name_rc], f"{path}: {name_rc}", metres)
+            rc1_name = name_rc
         elif pose_key in cameras[0]:
-            estimate.X_RC1 = _read_pose(cameras[0][pose_key], f"{path}: cameras[0].{pose_key}")
+            estimate.X_RC1 = read_only[0]
+            rc1_name = f"cameras[0].{pose_key}"
         if name_st in document:
-            estimate.X_ST = _read_pose(document[name_st], f"{path}: {name_st}")
+            estimate.X_ST = _read_pose(document[name_st], f"{path}: {name_st}", metres)
+        if estimate.X_RC1 is not None:
+            _check_read_only_poses(path, estimate.X_RC1, rc1_name, X_C1C, sources, read_only, pose_key)
     rms = document.get("rms_px")
     if rms is not None and (isinstance(rms, bool) or not isinstance(rms, (int, float)) or not rms >= 0):
         raise CalibrationFileError(f"{path}: rms_px: expected a number >= 0 (pixels), got {rms!r}")
     return {"setup": setup, "image_size": image_size, "camera_names": names,
             "estimate": estimate, "rms_px": rms, "std": document.get("std"),
             "document": document}
+
+
+def _check_read_only_poses(path, X_RC1, rc1_name, X_C1C, sources, read_only, pose_key):
+    """Each camera's ``X_BC`` / ``X_GC`` (written for reading only) must be the pose the file's
+    X_BC1 and X_C1C give (``X_RC1 X_C1C[k]``), which the readers use; the error names both."""
+    for k, X_RCk in read_only.items():
+        if k == 0 and rc1_name == f"cameras[0].{pose_key}":
+            continue
+        computed = rc1_name if k == 0 or sources[k] is None else f"{rc1_name} {sources[k]}"
+        _check_same_pose(path, X_RCk, f"cameras[{k}].{pose_key} (written for reading only)", X_RC1 @ X_C1C[k],
+                         computed, f"the readers use {computed}: correct cameras[{k}].{pose_key} or delete it")
 
 
 def check_calibration_for_cameras(path, calibration, image_sizes):
@@ -750,6 +853,36 @@ def read_poses_txt(path, units="m", expected=None):
     return poses
 
 
+def image_file_damage(path):
+    """Why an image file is corrupt or cut short, or None when its structure is complete.
+
+    ``cv2.imread`` decodes a truncated JPEG (libjpeg only warns, the missing rows come out
+    gray), so a cut file would be reported as "board not found". A JPEG must end with its
+    end-of-image marker (FF D9) after its last start-of-scan (FF DA; the entropy-coded data
+    stuffs every FF, so neither appears inside it); a PNG must have its IEND chunk. Other
+    formats are not checked (cv2.imread refuses most damaged ones).
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    str or None
+    """
+    data = Path(path).read_bytes()
+    if data[:2] == b"\xff\xd8":
+        scan = data.rfind(b"\xff\xda")
+        if scan < 0:
+            return "corrupt/truncated image (a JPEG without image data: no start-of-scan marker)"
+        if data.find(b"\xff\xd9", scan) < 0:
+            return (f"corrupt/truncated image (the JPEG ends without its end-of-image marker after "
+                    f"{len(data)} bytes: the file was cut short)")
+    elif data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-16:]:
+        return f"corrupt/truncated image (the PNG ends without its IEND chunk after {len(data)} bytes)"
+    return None
+
+
 def _image_files(folder):
     return sorted(p for p in Path(folder).iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
 
@@ -761,7 +894,8 @@ class ImageFolderReport:
     Attributes
     ----------
     skipped : list of (str, str)
-        (file name, reason) for every image not used: unreadable, wrong size, board not found.
+        (file name, reason) for every image not used: unreadable, corrupt or truncated
+        (:func:`image_file_damage`), wrong size, board not found.
     used_views : list of str
         Names of the views kept.
     relabelled : list of str
@@ -880,10 +1014,11 @@ def load_image_folder(directory, pattern, square, pose_units="m", setup=None, up
         for k in range(C):
             path = files[k][i]
             label = f"{cam_folders[k].name}/{path.name}"
-            image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            damage = image_file_damage(path)
+            image = None if damage else cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
             if image is None or image.size == 0:
-                reason = ("empty image file (0 bytes)" if path.stat().st_size == 0
-                          else "unreadable image file (not a valid image)")
+                reason = damage or ("empty image file (0 bytes)" if path.stat().st_size == 0
+                                    else "unreadable image file (not a valid image)")
                 report.skipped.append((label, reason))
                 if progress:
                     progress(f"{label}: {reason}, skipped")

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import BadInputError
 from ..geometry import check_pose, invert_pose
 
 __all__ = [
@@ -41,8 +42,12 @@ class ObservationFormatError(CalibrationError):
     """An observation array or file field has the wrong shape, type or values."""
 
 
-class NotEnoughViewsError(CalibrationError):
-    """Fewer usable views than the estimation needs (3 per camera for Zhang's method)."""
+class NotEnoughViewsError(CalibrationError, BadInputError):
+    """Fewer usable views than the estimation needs (3 per camera for Zhang's method).
+
+    Bad input (:class:`vfdrake.errors.BadInputError`): the views a user gave (images, corners,
+    poses) are too few; ``vfdrake calibrate`` prints one ``error:`` line, exits 2 and keeps
+    ``metrics.json`` (with what was read)."""
 
 
 class RankDeficientPosesError(CalibrationError):
