@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 from pathlib import Path
 
 __all__ = ["BadInputError", "one_line", "check_output_dir", "check_positive", "check_count",
@@ -118,6 +119,10 @@ def millimetre_hint(value_m, plausible_max_m):
 def check_output_dir(path, option="--out"):
     """Create the output folder ``path`` if needed and make sure a file can be written in it.
 
+    The write test creates a new file of a random name (``tempfile.mkstemp``: ``O_CREAT |
+    O_EXCL``, so it never opens an existing file or follows a symbolic link planted there) and
+    removes it.
+
     Raises
     ------
     BadInputError
@@ -130,10 +135,10 @@ def check_output_dir(path, option="--out"):
         path.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise BadInputError(f"{option} {path}: cannot create the output folder ({error.strerror or error})") from None
-    probe = path / f".vfdrake_write_test_{os.getpid()}"
     try:
-        probe.write_bytes(b"")
-        probe.unlink()
+        descriptor, probe = tempfile.mkstemp(prefix=".vfdrake_write_test_", dir=path)
+        os.close(descriptor)
+        os.unlink(probe)
     except OSError as error:
         raise BadInputError(f"{option} {path}: the output folder is not writable ({error.strerror or error})") from None
     return path
