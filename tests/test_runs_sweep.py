@@ -295,14 +295,61 @@ def test_worker_error_is_a_row_and_the_sweep_writes_its_outputs(tmp_path):
     missing = tmp_path / "no_such_scenario.yaml"
     specs = [make_spec(s, tmp_path, scenario_path=missing, quick=True) for s in (0, 1)]
     writer = SweepWriter(tmp_path, info={"engine": "local", "workers": 2})
-    used = run_sweep(specs, writer.add, engine="local", workers=2)
+    used = run_sweep(specs, writer.add, engine="local", workers=8)
     summary = writer.close()
-    assert used == 2
+    assert used == 2, f"two trials start two of the 8 workers asked for, not {used}"
     rows = list(csv.DictReader(open(tmp_path / "trials.csv")))
     assert [r["seed"] for r in rows] == ["0", "1"]
     assert all(r["success"] == "False" and "no_such_scenario.yaml" in r["error"] for r in rows), rows
     assert summary["success_rate"] == 0.0 and len(summary["failures"]) == 2
     assert "no_such_scenario.yaml" in (tmp_path / "summary.md").read_text()
+
+
+def test_rerun_commands_are_shell_quoted():
+    import shlex
+    path = "/data/my scenarios/lab $HOME;rm.yaml"
+    command = sweep.rerun_command(4, scenario_path=path, quick=True)
+    assert shlex.split(command) == ["vfdrake", "sweep", "--trials", "1", "--seed", "4", "--scenario", path, "--quick",
+                                    "--out", "out/sweep_rerun_4"], command
+
+
+def test_a_sweep_into_the_same_out_keeps_the_earlier_trials(tmp_path):
+    """The earlier trials.csv becomes trials.previous.csv (not emptied, not mixed into the new
+    summary); a header-only trials.csv (a sweep stopped before its first row) replaces nothing."""
+    def row(seed):
+        return {"seed": seed, "success": True, "force_max_N": 2.0, "error": "", "wall_seconds": 1.0,
+                "rerun": sweep.rerun_command(seed)}
+
+    def seeds(name):
+        return [r["seed"] for r in csv.DictReader(open(tmp_path / name))]
+    first = SweepWriter(tmp_path)
+    assert first.previous is None
+    for seed in (0, 1):
+        first.add(row(seed))
+    first.close()
+    second = SweepWriter(tmp_path)
+    assert second.previous == tmp_path / "trials.previous.csv"
+    assert seeds("trials.previous.csv") == ["0", "1"] and seeds("trials.csv") == []
+    second.close()                                  # stopped before its first trial: header only
+    third = SweepWriter(tmp_path)
+    assert third.previous is None, "a header-only trials.csv must not replace the earlier rows"
+    third.add(row(7))
+    assert seeds("trials.previous.csv") == ["0", "1"] and seeds("trials.csv") == ["7"]
+    assert third.close()["trials"] == 1
+
+
+def test_the_sweep_records_the_workers_it_started_not_the_ones_asked_for(tmp_path, monkeypatch):
+    seen = {}
+
+    def fake_run_sweep(specs, on_row, engine, workers, scheduler, **kwargs):
+        seen["workers"] = workers
+        for spec in specs:
+            on_row(sweep.failed_row(spec, "not run"))
+        return workers
+    monkeypatch.setattr(sweep, "run_sweep", fake_run_sweep)
+    sweep.run_sweep_job(3, out=tmp_path, workers=100, quick=True)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert seen["workers"] == 3 and metrics["workers"] == 3 and metrics["workers_requested"] == 100, metrics
 
 
 def test_summary_percentiles_and_worst_trials(tmp_path):

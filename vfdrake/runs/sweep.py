@@ -7,7 +7,9 @@ the board's dots, exactly as ``vfdrake demo`` does, without Meshcat) and returns
 :func:`run_sweep` runs the trials in parallel worker processes
 (``concurrent.futures.ProcessPoolExecutor``, "spawn" start method: Drake is not fork-safe) or on a
 Dask cluster, and :class:`SweepWriter` writes ``trials.csv``, ``summary.json``, ``summary.md`` and
-``metrics.json`` after every finished trial, so an interrupted sweep keeps what it measured.
+``metrics.json`` after every finished trial, so an interrupted sweep keeps what it measured. A
+sweep into an ``--out`` that holds an earlier sweep's ``trials.csv`` with rows first moves that
+file to ``trials.previous.csv`` (one generation is kept; the summaries describe the new sweep).
 :func:`run_sweep_job` is the whole ``vfdrake sweep`` run (specs, writer, progress bar, SIGTERM as
 Ctrl-C, the summary lines).
 
@@ -85,7 +87,7 @@ Row (one per trial; :data:`CSV_COLUMNS`, a failed trial is a row too): ``seed``,
 contact force of the pen tip on the board over the whole drawing part of the task: from the end
 of the grasp to the end of the simulation, from the task's ``truth_force_W`` log; the grasp is
 left out because the tip's contact with the table is not a force on the board), ``error`` (text,
-empty when the trial ran), ``wall_seconds``, ``rerun`` (the command that reruns it), the sampled
+empty when the trial ran), ``wall_seconds``, ``rerun`` (the command that reruns it, shell-quoted), the sampled
 parameters and every scalar metric of the task (:mod:`vfdrake.analysis.task_metrics`; the
 drawing's own ``force_max_N`` is the column ``draw_force_max_N``). The trial's own
 ``DIR/trials/<seed>/metrics.json`` holds the full metrics (lists and logs too) and its
@@ -99,6 +101,7 @@ import dataclasses as dc
 import json
 import math
 import os
+import shlex
 import sys
 import time
 import traceback
@@ -586,8 +589,9 @@ def trial_seeds(first_seed, trials):
 
 
 def rerun_command(seed, scenario_path=None, quick=False, calibrate=False, features=None):
-    """The command that reruns one trial alone (into ``out/sweep_rerun_<seed>``)."""
-    parts = ["vfdrake sweep --trials 1 --seed", str(seed)]
+    """The command that reruns one trial alone (into ``out/sweep_rerun_<seed>``), shell-quoted
+    (``shlex.join``: a scenario path with spaces or shell characters is one argument)."""
+    parts = ["vfdrake", "sweep", "--trials", "1", "--seed", str(seed)]
     if scenario_path:
         parts += ["--scenario", str(scenario_path)]
     if quick:
@@ -597,7 +601,7 @@ def rerun_command(seed, scenario_path=None, quick=False, calibrate=False, featur
     if features:
         parts += ["--features", str(features)]
     parts += ["--out", f"out/sweep_rerun_{seed}"]        # not over the sweep's own outputs
-    return " ".join(parts)
+    return shlex.join(parts)
 
 
 def make_spec(seed, out_dir, scenario_path=None, quick=False, calibrate=False, ranges=None, features=None):
@@ -824,7 +828,8 @@ def run_sweep(specs, on_row, engine="local", workers=None, scheduler=None, *, sc
     Returns
     -------
     int
-        The number of workers used (for a remote cluster, the workers it had).
+        The number of worker processes started: at most ``workers`` and at most one per trial
+        (for a remote cluster, the workers it had).
     """
     workers = int(workers or os.cpu_count() or 1)
     if workers < 1:
@@ -850,6 +855,9 @@ def _run_local(specs, on_row, workers):
                                   mp_context=multiprocessing.get_context("spawn"))
     try:
         futures = {pool.submit(run_trial, spec): spec for spec in specs}
+        # The pool starts a process per submitted trial while it has fewer than max_workers
+        # ("spawn": processes are started on demand), so this is the number that ran.
+        started = len(getattr(pool, "_processes", None) or {}) or min(workers, max(len(specs), 1))
         for future in cf.as_completed(futures):
             spec = futures[future]
             try:
@@ -867,7 +875,7 @@ def _run_local(specs, on_row, workers):
                 process.terminate()
         raise
     pool.shutdown()
-    return workers
+    return started
 
 
 #: How long the sweep waits for a dask scheduler to answer, s.
@@ -924,10 +932,10 @@ def _run_dask(specs, on_row, workers, scheduler, scratch_dir=None, security=None
         used = len(client.scheduler_info().get("workers", {})) or workers
     else:
         local = {} if scratch_dir is None else {"local_directory": str(scratch_dir)}
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               host="127.0.0.1", env=_worker_environment(), **local)
+        cluster = LocalCluster(n_workers=min(workers, max(len(specs), 1)), threads_per_worker=1, processes=True,
+                               dashboard_address=None, host="127.0.0.1", env=_worker_environment(), **local)
         client = Client(cluster)
-        used = workers
+        used = len(cluster.workers)
     try:
         futures = client.map(run_trial, specs, key=[f"vfdrake-trial-{s['seed']}-{time.time_ns()}" for s in specs],
                              pure=False)
@@ -1015,6 +1023,12 @@ class SweepWriter:
 
     :meth:`add` appends the row to ``trials.csv`` and rewrites the summaries (an interrupted
     sweep keeps every finished trial); :meth:`close` rewrites ``trials.csv`` sorted by seed.
+
+    An earlier sweep's ``trials.csv`` in ``out`` that has rows is moved to
+    ``trials.previous.csv`` first (replacing an older one): appending would mix two sweeps'
+    rows (other seeds, scenario or options) under one summary, and emptying it lost them. A
+    header-only file (a sweep stopped before its first trial) is not kept, so that it never
+    replaces the rows of the sweep before.
     """
 
     def __init__(self, out, info=None, ranges=None):
@@ -1024,7 +1038,22 @@ class SweepWriter:
         self.ranges = ranges or NOMINAL_RANGES
         self.rows = []
         self.start = time.perf_counter()
+        self.previous = self._keep_previous_trials()
         self._write_csv([])
+
+    def _keep_previous_trials(self):
+        """Move an earlier ``trials.csv`` with rows to ``trials.previous.csv``; its path or None."""
+        current = self.out / "trials.csv"
+        try:
+            with open(current, newline="") as f:
+                has_rows = sum(1 for _ in csv.reader(f)) > 1
+        except OSError:
+            return None
+        if not has_rows:
+            return None
+        previous = self.out / "trials.previous.csv"
+        os.replace(current, previous)
+        return previous
 
     def _write_csv(self, rows, mode="w"):
         with open(self.out / "trials.csv", mode, newline="") as f:
@@ -1111,20 +1140,25 @@ def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, sce
     if scheduler:
         check_scheduler_address(scheduler, tls)
     scenario_path = Path(scenario_path).resolve() if scenario_path else None
-    workers = workers or os.cpu_count() or 1
+    requested = workers or os.cpu_count() or 1
     seeds = trial_seeds(first_seed, trials)
+    workers = requested if scheduler else min(requested, len(seeds))  # no more processes than trials
     out = Path(out)
     specs = [make_spec(seed, out.resolve(), scenario_path, quick, calibrate, features=features) for seed in seeds]
     features = features or load_scenario(scenario_path).image.features
-    info = {"engine": engine, "workers": workers, "first_seed": first_seed, "quick": quick,
+    info = {"engine": engine, "workers": workers, "workers_requested": requested, "first_seed": first_seed,
+            "quick": quick,
             "calibrate": calibrate, "scenario": str(scenario_path or "default"), "command_line": command_line,
             "features": features, "rendering": features == "rendered"}
     if scheduler:
         info["scheduler"] = scheduler
     writer = SweepWriter(out, info=info)
+    if writer.previous is not None:
+        progress(f"sweep: the earlier trials.csv in {out} is kept as {writer.previous.name}")
     bar = ProgressBar(len(specs))
+    fewer = f" (--workers {requested}: one per trial)" if workers < requested else ""
     progress(f"sweep: {len(specs)} trials (seeds {seeds[0]}-{seeds[-1]}) on {engine} with {workers} "
-             f"worker(s); writing {out}")
+             f"worker(s){fewer}; writing {out}")
     started = time.perf_counter()
     successes = 0
 
