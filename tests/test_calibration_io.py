@@ -216,9 +216,11 @@ def _scale_rotation(d, key):
     (lambda d: [row.__setitem__(i, row[i] * 5e-6) for i, row in enumerate(d["cameras"][1]["K"][:2])],
      r"cameras\[1\]\.K: focal lengths K\[0\]\[0\] = 0\.00\d+, .* implausible: expected 32-32000 px for a 320x240 "
      r"image \(a focal length in metres or millimetres\?"),
-    (lambda d: d["cameras"][0]["K"][1].__setitem__(1, 4.08), r"cameras\[0\]\.K: focal lengths .*K\[1\]\[1\] = 4\.08 px"),
-    (lambda d: d["cameras"][0]["K"][0].__setitem__(0, 5e5), r"cameras\[0\]\.K: focal lengths K\[0\]\[0\] = 500000, .* px "
-                                                          r"are implausible: expected 32-32000 px for a 320x240 image$"),
+    (lambda d: d["cameras"][0]["K"][1].__setitem__(1, 4.08),
+     r"cameras\[0\]\.K: focal lengths .*K\[1\]\[1\] = 4\.08 px"),
+    (lambda d: d["cameras"][0]["K"][0].__setitem__(0, 5e5),
+     r"cameras\[0\]\.K: focal lengths K\[0\]\[0\] = 500000, .* px are implausible: expected 32-32000 px for a "
+     r"320x240 image$"),
     # camera positions in mm
     (lambda d: [row.__setitem__(3, 1000 * row[3]) for row in d["X_BC1"][:3]],
      r"X_BC1: translation .* m long, implausible .*within 10 m.*did you give millimetres"),

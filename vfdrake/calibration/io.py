@@ -54,7 +54,8 @@ from .pipeline import chessboard_object_points
 __all__ = [
     "CalibrationFileError", "IMAGE_SUFFIXES", "save_corners_npz", "load_corners_npz", "write_calibration_yaml",
     "read_calibration_yaml", "check_calibration_for_cameras", "load_calibration", "read_poses_txt", "ImageFolderReport",
-    "load_image_folder", "image_folder_setup", "image_file_damage", "EXPORT_FORMATS", "export_camera_files", "read_camera_intrinsics",
+    "load_image_folder", "image_folder_setup", "image_file_damage", "EXPORT_FORMATS", "export_camera_files",
+    "read_camera_intrinsics",
 ]
 
 class CalibrationFileError(ObservationFormatError, BadInputError):
