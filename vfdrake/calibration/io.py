@@ -23,6 +23,10 @@
     ``k1``, ``k2``, ``p1``, ``p2``, ``k3`` for the estimated coefficients) and per pose
     (``rotation_rad``, ``translation_m``). ``length_unit``: present when the translations are not
     metres (a camera-only board given in its own unit, e.g. ``--square 1``). Other keys are ignored.
+  - Checked when read (:func:`read_calibration_yaml`): focal lengths in pixels (0.1-100 times the
+    image's larger side), translations within 10 m unless ``length_unit`` is given (millimetres
+    are named), and duplicates that agree within 0.1 mm / 1e-4 rad: camera 2's ``X_C1C`` with
+    ``X_C1C2``, each camera's read-only ``X_BC`` / ``X_GC`` with ``X_BC1 X_C1C`` / ``X_GC1 X_C1C``.
 
 * ``opencv/cameraN.yml``, ``ros/cameraN.yaml``: each camera for OpenCV and ROS
   (:func:`export_camera_files`, ``vfdrake calibrate --export opencv,ros``); read back with
