@@ -26,16 +26,16 @@ def test_the_output_folder_is_created_and_a_file_is_refused(tmp_path):
         check_output_dir(tmp_path / "file")
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_a_read_only_output_folder_is_named(tmp_path):
-    folder = tmp_path / "ro"
-    folder.mkdir()
-    folder.chmod(0o500)
-    try:
-        with pytest.raises(BadInputError, match="not writable"):
-            check_output_dir(folder)
-    finally:
-        folder.chmod(0o700)
+def test_a_read_only_output_folder_is_named(tmp_path, monkeypatch):
+    """The folder refuses the write test (the OS's EACCES, as a read-only folder gives a normal
+    user; simulated, since root writes into any folder): one line naming the folder."""
+    import tempfile
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    with pytest.raises(BadInputError, match=r"--out .*ro: the output folder is not writable \(Permission denied\)"):
+        check_output_dir(tmp_path / "ro")
 
 
 def test_millimetre_hint_only_when_the_value_in_metres_would_be_plausible():
