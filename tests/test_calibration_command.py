@@ -16,7 +16,7 @@ def test_corners_mode_writes_the_three_files(tmp_path):
     out = tmp_path / "out"
     assert main(["calibrate", "--corners", str(tmp_path / "in.npz"), "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert {"rms_px", "wall_seconds"} <= set(metrics) and "error" not in metrics
+    assert {"rms_px", "solve_wall_seconds", "wall_seconds"} <= set(metrics) and "error" not in metrics
     assert abs(metrics["rms_px"] - 0.1 * np.sqrt(2)) < 0.03
     assert (out / "calibration.yaml").is_file() and (out / "corners.npz").is_file()
 

@@ -31,7 +31,7 @@ def twenty_draws():
 
 def test_metric_keys_of_issue_3(twenty_draws):
     mean, _, _ = twenty_draws
-    missing = [key for key in ISSUE_KEYS + ["rms_px", "wall_seconds"] if key not in mean]
+    missing = [key for key in ISSUE_KEYS + ["rms_px", "solve_wall_seconds"] if key not in mean]
     assert not missing, f"missing metrics: {missing}"
     assert all(f"before_{key}" in mean for key in ISSUE_KEYS)
 

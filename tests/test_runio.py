@@ -74,3 +74,32 @@ def test_the_active_run_checkpoints_from_inside_a_simulation(tmp_path):
         checkpoint_active_run("draw: phase approach at t = 3.9 s")
         assert metrics_of(tmp_path)["in_progress"] == "draw: phase approach at t = 3.9 s"
     assert "in_progress" not in metrics_of(tmp_path)
+
+
+def test_every_run_ends_with_its_page_even_a_failed_one(tmp_path):
+    """index.html is written after metrics.json on success and on error; wall_seconds is the whole run."""
+    with RunRecorder(tmp_path / "ok", "scene") as rec:
+        rec.metrics["wall_seconds"] = -1.0           # a run's own value is replaced by the whole run's
+    metrics = metrics_of(tmp_path / "ok")
+    assert metrics["page"] == "index.html" and (tmp_path / "ok" / "index.html").is_file()
+    assert metrics["wall_seconds"] >= 0.0, metrics["wall_seconds"]
+    with pytest.raises(ValueError):
+        with RunRecorder(tmp_path / "failed", "draw"):
+            raise ValueError("boom")
+    page = (tmp_path / "failed" / "index.html").read_text()
+    assert "failed: ValueError: boom" in page, page[:500]
+
+
+def test_a_page_that_fails_never_loses_the_metrics(tmp_path, monkeypatch, capsys):
+    import vfdrake.analysis.run_page as run_page
+
+    def broken(out_dir, title=None):
+        raise RuntimeError("no page today")
+
+    monkeypatch.setattr(run_page, "write_run_page", broken)
+    with RunRecorder(tmp_path, "grasp") as rec:
+        rec.metrics["grasp_success"] = True
+    metrics = metrics_of(tmp_path)
+    assert metrics["grasp_success"] is True and "page_error" in metrics and "page" not in metrics
+    assert "no page today" in capsys.readouterr().err
+    assert not (tmp_path / "index.html").exists()

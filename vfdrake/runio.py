@@ -4,7 +4,9 @@ Every command writes to ``--out DIR``: ``metrics.json`` (flat keys, SI units in 
 the resolved ``scenario.yaml``, PNG plots and ``replay.html``. A failed run still writes what
 it measured: :class:`RunRecorder` keeps the metrics as they come and writes them (with an
 ``error`` key, the traceback of an unexpected failure in ``error.log`` beside it) even when the
-run raises, and with ``interrupted: true`` when SIGINT or SIGTERM stopped it.
+run raises, and with ``interrupted: true`` when SIGINT or SIGTERM stopped it. Then it writes
+the run's page, ``index.html`` (:func:`write_page`, :mod:`vfdrake.analysis.run_page`): a page
+that fails is a warning, never a lost ``metrics.json``.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ import numpy as np
 
 from .errors import BadInputError, RunInterrupted, interrupt_behind, one_line, pending_interrupt
 
-__all__ = ["RunRecorder", "progress", "to_jsonable", "checkpoint_active_run"]
+__all__ = ["RunRecorder", "progress", "to_jsonable", "checkpoint_active_run", "write_page"]
 
 #: The RunRecorders of the runs in progress, innermost last.
 _active_runs = []
@@ -48,6 +50,25 @@ def progress(message, stream=None):
     print(f"[vfdrake] {message}", file=stream or sys.stderr, flush=True)
 
 
+def write_page(out_dir):
+    """The run folder's ``index.html`` (:func:`vfdrake.analysis.run_page.write_run_page`).
+
+    Guarded: a failure prints one warning line and returns None (the run's metrics.json, written
+    before, stays as it is).
+
+    Returns
+    -------
+    pathlib.Path or None
+        The page, or None when it could not be written.
+    """
+    try:
+        from .analysis.run_page import write_run_page
+        return write_run_page(out_dir)
+    except Exception as error:  # noqa: BLE001 - a page is never worth a run's results
+        progress(f"warning: {Path(out_dir) / 'index.html'} not written ({type(error).__name__}: {one_line(error)})")
+        return None
+
+
 class RunRecorder:
     """Collects metrics for one run and writes ``metrics.json`` whatever happens.
 
@@ -62,7 +83,9 @@ class RunRecorder:
     SIGINT / SIGTERM (a KeyboardInterrupt, :class:`~vfdrake.errors.RunInterrupted`) gives
     ``interrupted: true`` and ``interrupted_by``; one that stopped a simulation orderly
     (:func:`~vfdrake.errors.note_interrupt`) is re-raised here once the metrics are written.
-    :meth:`checkpoint` writes the metrics so far during a long run.
+    :meth:`checkpoint` writes the metrics so far during a long run. On exit, once metrics.json
+    is written, the run's page ``index.html`` is written (:func:`write_page`; ``page`` in
+    metrics.json names it, ``page_error`` says why it is missing); ``self.page`` is its path.
     """
 
     def __init__(self, out_dir, command):
@@ -70,12 +93,14 @@ class RunRecorder:
         self.out.mkdir(parents=True, exist_ok=True)
         self.metrics = {"command": command}
         self._start = time.perf_counter()
+        self.page = None
 
     def path(self, name):
         return self.out / name
 
     def write(self):
-        self.metrics.setdefault("wall_seconds", time.perf_counter() - self._start)
+        """metrics.json with ``wall_seconds``: the whole run so far (every command's meaning)."""
+        self.metrics["wall_seconds"] = time.perf_counter() - self._start
         (self.out / "metrics.json").write_text(json.dumps(to_jsonable(self.metrics), indent=2, sort_keys=True))
 
     def checkpoint(self, stage):
@@ -108,10 +133,23 @@ class RunRecorder:
                 self.metrics["error_log"] = log.name
         elif pending_interrupt() is not None:
             self.metrics.update({"interrupted": True, "interrupted_by": pending_interrupt()})
-            self.write()
+            self._write_with_page()
             raise RunInterrupted(pending_interrupt())
-        self.write()
+        self._write_with_page()
         return False
+
+    def _write_with_page(self):
+        """metrics.json, then index.html; metrics.json again with ``page`` or ``page_error``."""
+        self.write()
+        self.page = write_page(self.out)
+        if self.page is not None:
+            self.metrics["page"] = self.page.name
+        else:
+            self.metrics["page_error"] = "index.html could not be written (see the run's log)"
+        try:
+            self.write()
+        except Exception:  # noqa: BLE001 - the first metrics.json stands
+            pass
 
 
 def checkpoint_active_run(stage):

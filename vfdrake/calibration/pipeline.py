@@ -426,7 +426,7 @@ def compare_with_truth(result: CalibrationResult, truth):
     dict
         For k = 1, 2: ``cam{k}_alpha_rel_error_pct``, ``cam{k}_beta_rel_error_pct``,
         ``cam{k}_gamma_abs_error`` (pixels), ``cam{k}_principal_point_error_px``; for each pose P:
-        ``{P}_translation_error_mm``, ``{P}_rotation_error_deg``; ``rms_px``, ``wall_seconds``;
+        ``{P}_translation_error_mm``, ``{P}_rotation_error_deg``; ``rms_px``, ``solve_wall_seconds``;
         the same error keys prefixed ``before_`` for the steps 1-2 estimate.
     """
     truth = truth_estimate(truth, result.setup)
@@ -434,7 +434,7 @@ def compare_with_truth(result: CalibrationResult, truth):
     metrics.update({f"before_{key}": value for key, value in estimate_errors(result.initial, truth).items()})
     metrics["rms_px"] = float(result.rms_px)
     metrics["before_rms_px"] = float(result.initial_rms_px)
-    metrics["wall_seconds"] = float(result.wall_seconds)
+    metrics["solve_wall_seconds"] = float(result.wall_seconds)
     metrics["joint_optimization_seconds"] = float(result.step_seconds.get("joint_optimization_seconds", np.nan))
     return metrics
 

@@ -25,7 +25,6 @@ and checks the options.
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from ..errors import BadInputError, check_count, check_positive, millimetre_hint
@@ -180,13 +179,11 @@ def _run_mode(mode, args, out, metrics):
 
 
 def run(args):
-    start = time.perf_counter()
     mode = next(name for name in ("corners", "images", "montecarlo", "simulate") if getattr(args, name))
     try:
         with RunRecorder(args.out, command=f"calibrate --{mode}") as run_recorder:
             check_arguments(args)
             _run_mode(mode, args, run_recorder.out, run_recorder.metrics)
-            run_recorder.metrics["run_wall_seconds"] = time.perf_counter() - start
     except BadInputError:
         raise  # vfdrake.cli prints it and exits 2; metrics.json has the error
     except (ValueError, RuntimeError) as error:  # CalibrationError is a ValueError

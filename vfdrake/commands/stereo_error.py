@@ -48,7 +48,7 @@ def run(args):
     from ..runs.stereo_error import run_stereo_error
 
     check_output_dir(args.out)
-    with RunRecorder(args.out, "stereo_error") as rec:
+    with RunRecorder(args.out, "stereo-error") as rec:
         check_positive(args.sigma, "--sigma", "px")
         check_count(args.trials, "--trials", 2)
         check_positive(args.gain, "--gain", "1/s")

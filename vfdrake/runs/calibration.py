@@ -274,9 +274,8 @@ def simulated_calibration(scenario, num_poses=8, sigma_px=0.0, skew=True, distor
     errors = compare_with_truth(result, truth)
     metrics.update(errors)
     metrics.update(error_std_metrics(result, errors))
-    metrics["calibration_wall_seconds"] = result.wall_seconds
+    metrics["solve_wall_seconds"] = result.wall_seconds
     metrics["num_views"] = observations.num_views
-    metrics["total_wall_seconds"] = time.perf_counter() - start
     say(f"calibrated from {observations.num_views} poses: RMS {result.rms_px:.3f} px, X_BC1 "
         f"{errors['X_BC1_translation_error_mm']:.2f} mm / {errors['X_BC1_rotation_error_deg']:.3f} deg, "
         f"alpha1 {errors['cam1_alpha_rel_error_pct']:.3f} %, largest error/std "
@@ -462,7 +461,7 @@ def write_calibration_outputs(out, metrics, observations, result, truth=None, ex
     out : path
         Output folder (exists).
     metrics : dict
-        Gets ``rms_px``, ``before_rms_px``, ``wall_seconds``, ``joint_optimization_seconds``,
+        Gets ``rms_px``, ``before_rms_px``, ``solve_wall_seconds`` (the calibration's solve), ``joint_optimization_seconds``,
         ``num_views``, ``num_cameras``, ``setup``, ``cam<k>_rms_px`` and, with ``truth``, the
         errors of :func:`~vfdrake.calibration.pipeline.compare_with_truth`.
     observations : CalibrationObservations
@@ -478,7 +477,7 @@ def write_calibration_outputs(out, metrics, observations, result, truth=None, ex
         metrics.update(compare_with_truth(result, truth))
     metrics["rms_px"] = result.rms_px
     metrics["before_rms_px"] = result.initial_rms_px
-    metrics["wall_seconds"] = result.wall_seconds
+    metrics["solve_wall_seconds"] = result.wall_seconds
     metrics["joint_optimization_seconds"] = result.step_seconds.get("joint_optimization_seconds")
     metrics["num_views"] = observations.num_views
     metrics["num_cameras"] = observations.num_cameras
@@ -788,8 +787,9 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
 
     Without ``ideal`` or ``calibration_path``: :func:`run_simulated_calibration` (8 poses, no extra
     corner noise) into ``out_dir/calibrate``, which gets ``scenario.yaml``, the first view's
-    images, ``calibration.yaml``, ``corners.npz`` and ``metrics.json`` (the simulation's
-    measurements and the errors against the truth). When a camera of the scenario has a lens
+    images, ``calibration.yaml``, ``corners.npz`` and ``metrics.json`` (``command``
+    ``calibrate --simulate``, the stage's ``wall_seconds``, the simulation's measurements and the
+    errors against the truth). When a camera of the scenario has a lens
     distortion, the calibration estimates the first radial coefficient k1 of each camera
     (``distortion="k1"``: the views of the thesis's rig cover only the image's centre, where k1 and
     k2 trade off and neither is determined when both are free; k2, p1, p2, k3 are left 0), and
@@ -814,7 +814,8 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
     cal_dir = Path(out_dir) / "calibrate"
     cal_dir.mkdir(parents=True, exist_ok=True)
     print_progress(f"calibrating the rig first (vfdrake calibrate --simulate --out {cal_dir})")
-    metrics = {}
+    started = time.perf_counter()
+    metrics = {"command": "calibrate --simulate"}
     calibrated = _scenario(scenario_path if scenario_path is not None else scenario)
     distorted = any(has_distortion(c.distortion) for c in calibrated.cameras)
     observations, result, _ = run_simulated_calibration(calibrated, poses=8, sigma_px=0.0, out=cal_dir,
@@ -830,6 +831,7 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
             for k in range(len(calibrated.cameras))))
     write_calibration_yaml(cal_dir / "calibration.yaml", result)
     save_corners_npz(cal_dir / "corners.npz", observations)
+    metrics["wall_seconds"] = time.perf_counter() - started
     (cal_dir / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2, sort_keys=True))
     return {**load_calibration(cal_dir / "calibration.yaml"),
             "source": f"calibrated: rendered images, {observations.num_views} views ({cal_dir / 'calibration.yaml'})"}

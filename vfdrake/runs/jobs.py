@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.run_page import figure_notes
 from ..analysis.task_metrics import ink_polyline
 from ..analysis.task_plots import draw_plots, grasp_plots
 from ..diagrams.draw import DrawOptions
@@ -125,9 +126,11 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
                     t_end=None if grasp_end is None else grasp_end + 4.0)
         draw_plots(task.loggers, context, task.station, task.truth_poses, rec.out / "draw", task.draw_options, metrics)
         _write_metrics(rec.out / "grasp" / "metrics.json",
-                       {"command": "demo", **{k: v for k, v in metrics.items() if k.startswith(("grasp", "camera", "pen_"))}})
+                       {"command": "demo", "stage": "grasp",
+                        **{k: v for k, v in metrics.items() if k.startswith(("grasp", "camera", "pen_"))}})
         _write_metrics(rec.out / "draw" / "metrics.json",
-                       {"command": "demo", **{k: v for k, v in metrics.items() if not k.startswith(("grasp", "camera"))}})
+                       {"command": "demo", "stage": "draw",
+                        **{k: v for k, v in metrics.items() if not k.startswith(("grasp", "camera"))}})
         if meshcat is not None:
             add_ink_to_meshcat(meshcat, task.station, task.truth_poses, task.loggers, context)
             rec.path("replay.html").write_text(meshcat.StaticHtml())
@@ -144,7 +147,18 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
             progress(f"demo: the grasp failed (phase {metrics['grasp_phase']}): " + "; ".join(metrics["grasp_log"][-2:]))
         progress(f"demo: task success {metrics['task_success']}; realtime factor {rec.metrics['realtime_factor']:.2f}; "
                  f"wrote {rec.out}")
+    close_with_page(rec, "demo")
     return 0 if rec.metrics.get("task_success") else 1
+
+
+def close_with_page(rec, command):
+    """The closing note of a run: each figure, what it shows and the thesis figure it stands for
+    (progress lines), then the path of the run's page ``index.html`` on stdout (its last line)."""
+    if rec.page is None:
+        return
+    for line in figure_notes(rec.out):
+        progress(f"{command}: {line}")
+    print(f"{command}: open {rec.page} (the run's page: figures, metrics beside the thesis's, replays)", flush=True)
 
 
 def run_grasp_job(scenario_path=None, out="out/grasp", *, seed=None, ideal=False, calibration_path=None,
@@ -242,7 +256,7 @@ def run_draw_compare(scenario, calibration, out):
         _draw_outputs(run, sub)
         rows[name] = {k: run.metrics.get(k) for k in COMPARE_KEYS}
         rows[name]["rate_hz"] = sc.control.rate_hz
-        _write_metrics(sub / "metrics.json", run.metrics)
+        _write_metrics(sub / "metrics.json", {"command": "draw --compare", "stage": name, **run.metrics})
     lines = ["| run | rate Hz | " + " | ".join(COMPARE_KEYS) + " |", "|---" * (len(COMPARE_KEYS) + 2) + "|"]
     for name, row in rows.items():
         cells = [f"{row[k]:.3f}" if isinstance(row[k], float) else str(row[k]) for k in COMPARE_KEYS]

@@ -108,7 +108,7 @@ import numpy as np
 
 from ..errors import BadInputError, RunInterrupted
 from ..geometry import invert_pose, transform_points
-from ..runio import progress, to_jsonable
+from ..runio import progress, to_jsonable, write_page
 from ..scenario import BoardDot, ScenarioError, camera_intrinsics_and_pose, plane_pose, validate_scenario
 
 __all__ = ["NOMINAL_RANGES", "QUICK_DOT_DISTANCE_M", "sample_trial", "check_trial_geometry",
@@ -1040,7 +1040,7 @@ class SweepWriter:
         self.write_summary()
 
     def write_summary(self):
-        info = {**self.info, "wall_seconds": time.perf_counter() - self.start}
+        info = {"wall_seconds": time.perf_counter() - self.start, **self.info}
         summary = summarize(self.rows, self.ranges, info)
         (self.out / "summary.json").write_text(json.dumps(to_jsonable(summary), indent=2))
         (self.out / "summary.md").write_text(_summary_markdown(summary))
@@ -1058,8 +1058,11 @@ class SweepWriter:
         return summary
 
     def close(self):
+        """trials.csv sorted by seed, the summaries, and the run's page ``index.html``."""
         self._write_csv(sorted(self.rows, key=lambda r: r["seed"]))
-        return self.write_summary()
+        summary = self.write_summary()
+        write_page(self.out)
+        return summary
 
 
 # ----------------------------------------------------------------------------------- the run
@@ -1154,12 +1157,12 @@ def run_sweep_job(trials=50, *, out="out/sweep", first_seed=0, workers=None, sce
         raise
     finally:
         signal.signal(signal.SIGTERM, previous)
-        writer.info["wall_seconds_sweep"] = time.perf_counter() - started
+        writer.info["wall_seconds"] = time.perf_counter() - started
         summary = writer.close()
     rate = summary["success_rate"]
     progress(f"sweep: {summary['successes']}/{summary['trials']} succeeded"
              f"{f' ({100 * rate:.1f} %)' if rate is not None else ''}, largest true contact force "
-             f"{summary['force_max_N_max']} N, {writer.info['wall_seconds_sweep']:.1f} s; wrote {out}")
+             f"{summary['force_max_N_max']} N, {writer.info['wall_seconds']:.1f} s; wrote {out}")
     for failure in summary["failures"][:10]:
         progress(f"sweep: seed {failure['seed']} failed: {failure['error'][:200]} (rerun: {failure['rerun']})")
     if interrupted is not None:
