@@ -117,6 +117,7 @@ def test_each_figure_says_what_it_shows_and_its_thesis_figure(run_folder):
     notes = figure_notes(run_folder)
     assert any(n.startswith("draw/force.png: ") and "Fig. 3.14" in n for n in notes), notes
     assert any(n.startswith("grasp/cameras.mp4") for n in notes), notes
+    assert describe_file("features.png")[0].startswith("the u and v image coordinates")
 
 
 def test_the_thesis_column_is_derived_from_the_thesis_table():

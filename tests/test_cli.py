@@ -350,3 +350,56 @@ def test_an_endless_simulation_is_refused(tmp_path, capsys):
     code, lines = run_cli(["scene", "--sim-seconds", "1e9", "--no-replay", "--out", tmp_path / "out"], capsys)
     assert code == EXIT_BAD_INPUT
     assert_one_error_line(lines, "scene", "--sim-seconds: 1e+09 s is more than the 3600 s")
+
+
+def _parsers(parser, name="vfdrake"):
+    """(name, parser) of the command and every sub-command, recursively."""
+    import argparse
+    yield name, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub_name, sub_parser in action.choices.items():
+                yield from _parsers(sub_parser, f"{name} {sub_name}")
+
+
+def test_every_option_has_plain_help_and_every_command_has_examples():
+    """--help: every option of every command has help text; no help text shows reST backquotes or
+    an internal reference ("issue N"); every command shows examples that parse."""
+    import argparse
+    import re
+    import shlex
+
+    from vfdrake.cli import build_parser
+
+    parser = build_parser()
+    problems = []
+    for name, sub in _parsers(parser):
+        texts = [("description", sub.description or ""), ("epilog", sub.epilog or "")]
+        for action in sub._actions:
+            if isinstance(action, (argparse._HelpAction, argparse._SubParsersAction)):
+                continue
+            option = "/".join(action.option_strings) or action.dest
+            if not (action.help or "").strip():
+                problems.append(f"{name} {option}: no help text")
+            texts.append((option, action.help or ""))
+        for where, text in texts:
+            if "`" in text:
+                problems.append(f"{name} {where}: backquotes in {text[:80]!r}")
+            if re.search(r"\bissues?[- ]\d", text, re.IGNORECASE):
+                problems.append(f"{name} {where}: an internal reference in {text[:80]!r}")
+        if name != "vfdrake" and "examples:" not in (sub.epilog or ""):
+            problems.append(f"{name}: no examples")
+        for line in (sub.epilog or "").splitlines():
+            if line.strip().startswith("vfdrake ") and "COMMAND" not in line:
+                try:
+                    parser.parse_args(shlex.split(line.strip())[1:])
+                except SystemExit:
+                    problems.append(f"{name}: example does not parse: {line.strip()}")
+    assert not problems, "\n".join(problems)
+
+
+def test_help_keeps_the_examples_on_their_own_lines(capsys):
+    with pytest.raises(SystemExit):
+        main(["draw", "--help"])
+    out = capsys.readouterr().out
+    assert "examples:\n  vfdrake draw --out out/draw\n" in out, out[-400:]

@@ -10,6 +10,7 @@ import argparse
 import importlib
 import json
 import os
+import re
 import signal
 import sys
 import tempfile
@@ -38,7 +39,10 @@ def build_parser():
     parser = argparse.ArgumentParser(
         prog="vfdrake",
         description="Vision guided force control in Drake: calibrate a stereo rig, grasp a pen by "
-                    "visual servoing, draw on an unknown whiteboard under force control.")
+                    "visual servoing, draw on an unknown whiteboard under force control.",
+        epilog="examples:\n  vfdrake demo --out out/demo\n  vfdrake COMMAND --help\n"
+               "Each run writes OUT/index.html: its figures, metrics beside the thesis's numbers, replays.",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -47,8 +51,32 @@ def build_parser():
             if error.name == f"vfdrake.commands.{name}":
                 continue  # not yet available in this checkout
             raise
+        before = set(sub.choices)
         module.register(sub)
+        for name in sorted(set(sub.choices) - before):
+            _finish_help(sub.choices[name], name, getattr(module, "EXAMPLES", None))
     return parser
+
+
+def plain_help_text(text):
+    """A docstring's reST as plain help text: ``code`` and :role:`name` lose their markup."""
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text or "")
+    return text.replace("``", "").replace("`", "")
+
+
+def _finish_help(parser, name, examples):
+    """A command's parser (and its sub-commands') with plain descriptions kept as written
+    (RawDescriptionHelpFormatter) and its examples as the epilog; ``examples`` is a list of
+    command lines or {"bench vision": [...], ...} by parser name."""
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.description = plain_help_text(parser.description)
+    lines = examples.get(name, []) if isinstance(examples, dict) else (examples or [])
+    if lines:
+        parser.epilog = "examples:\n" + "\n".join(f"  {line}" for line in lines)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub_name, sub_parser in action.choices.items():
+                _finish_help(sub_parser, f"{name} {sub_name}", examples)
 
 
 #: Exit code for bad input (the code argparse uses for bad options); a run that fails is 1.

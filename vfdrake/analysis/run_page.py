@@ -47,8 +47,8 @@ MAX_DEPTH = 2
 FIGURES = {
     "image_trajectories.png": ("the gripper's four dots in the image of camera 1 and 2 (u, v in px) from the "
                                "start (o) to their references (x)", "Fig. 3.6"),
-    "features.png": ("the image error of each of the gripper's dots (u, v in px) against time, both cameras",
-                     "Fig. 3.7"),
+    "features.png": ("the u and v image coordinates (px) of each of the gripper's dots against time with their "
+                     "references (dashed), both cameras", "Fig. 3.7"),
     "joints.png": ("the six joint angles (deg) against time, measured (solid) and commanded (dotted)", "Fig. 3.8"),
     "cartesian.png": ("the gripper's position (mm) and yaw angle (deg) against time", "Fig. 3.9"),
     "pen_image_trajectories.png": ("the pen's marker in the image of camera 1 and 2 (u, v in px) while drawing",
@@ -370,8 +370,14 @@ def figure_notes(out_dir):
     lines = []
     for folder in run_folders(out_dir):
         files = _folder_files(out_dir, folder, _read_metrics(out_dir / folder))
+        views = [rel for rel in files["images"] if re.fullmatch(r"camera\d+_.+_corners\.png", rel.name)]
         for rel in files["images"] + files["videos"]:
+            if rel in views:
+                continue
             what, figure = describe_file(rel.name)
             lines.append(f"{rel.as_posix()}: {what}" + (f" (thesis {figure})" if figure else ""))
+        if views:
+            lines.append(f"{(folder / 'camera*_*_corners.png').as_posix()}: the chessboard corners found in each "
+                         f"calibration view of each camera, upscaled ({len(views)} images; thesis sec. 3.1)")
     return lines
 

@@ -44,18 +44,20 @@ def grasp_plots(loggers, context, station, out, prefix="", t_end=None):
 
 
 def draw_plots(loggers, context, station, truth_poses, out, options, metrics):
-    """pen_image_trajectories.png, pen_cartesian.png, velocity_screw.png, force.png, plane.png."""
+    """pen_image_trajectories.png, pen_cartesian.png (board frame, mm), velocity_screw.png, force.png,
+    plane.png (from the first estimate), each from the tare on (before it the sensor reads the
+    tool's weight; force.png marks the filter's settling right after it)."""
     out = Path(out)
     logs = {k: v.FindLog(context) for k, v in loggers.items()}
     t = logs["features"].sample_times()
     feats, refs = logs["features"].data(), logs["reference"].data()
     i = _window(t, refs)
     plot_image_trajectories(out / "pen_image_trajectories.png", t[i], feats[:, i], refs[:, i], 1,
-                            title="Pen marker trajectory in camera 1 and 2 (thesis Figs. 3.10-3.11)")
+                            title="Figs. 3.10-3.11: pen trajectory, camera 1 and 2")
     wb = station.scenario.whiteboard
     true = transform_points(station.X_WBoard, [[d.x, d.y, 0.0] for d in wb.dots])
     plot_pen_cartesian(out / "pen_cartesian.png", ink_polyline(station, truth_poses, loggers, context), true,
-                       metrics.get("dots_detected_B"))
+                       metrics.get("dots_detected_B"), X_WBoard=station.X_WBoard, board_half_size=wb.half_size)
     ts = logs["screw"].sample_times()
     t0 = t[i[0]] if len(i) else 0.0      # from the tare on (before it the sensor reads the tool's weight)
     plot_screw(out / "velocity_screw.png", ts[ts >= t0], logs["screw"].data()[:, ts >= t0])

@@ -42,6 +42,15 @@ from ..errors import BadInputError, check_count, check_sim_seconds
 from ..runio import RunRecorder
 
 
+#: Example command lines shown under ``--help`` of each parser (vfdrake.cli adds them as the epilog).
+EXAMPLES = {
+    "bench": ["vfdrake bench --quick --out out/bench_quick", "vfdrake bench --out out/bench"],
+    "bench vision": ["vfdrake bench vision --out out/bench_vision", "vfdrake bench vision --poses 6 --seed 1"],
+    "bench calibration": ["vfdrake bench calibration --repeats 5 --out out/bench_calibration"],
+    "bench station": ["vfdrake bench station --sim-seconds 2 --out out/bench_station"],
+}
+
+
 def register(subparsers):
     p = subparsers.add_parser("bench", help="benchmarks: every block and diagram timed against its comparison "
                                             "(or one sub-bench: vision, calibration, station)",
@@ -56,7 +65,7 @@ def register(subparsers):
                    help="scenario YAML (default: models/scenarios/default.yaml)")
     sub = p.add_subparsers(dest="bench", metavar="BENCH")
     vision = sub.add_parser("vision", help="dot extraction, tracking and grasp end point on rendered images",
-                            description="Measure the issue-4 vision figures on images rendered by the station "
+                            description="Measure the vision figures (dot extraction, tracking, grasp end point) on images rendered by the station "
                                         "and write metrics.json and scenario.yaml to --out.")
     vision.add_argument("--out", type=Path, default=Path("out/bench_vision"),
                         help="output folder (default out/bench_vision)")
@@ -66,13 +75,16 @@ def register(subparsers):
     vision.add_argument("--seed", type=int, default=0, help="random seed (poses, noise, window offsets)")
     vision.set_defaults(func=run_vision)
     cal = sub.add_parser("calibration", help="joint calibration optimization speed (8 stereo views) vs OpenCV")
-    cal.add_argument("--out", type=Path, default=Path("out/bench_calibration"))
-    cal.add_argument("--repeats", type=int, default=20)
+    cal.add_argument("--out", type=Path, default=Path("out/bench_calibration"),
+                     help="output folder (default out/bench_calibration)")
+    cal.add_argument("--repeats", type=int, default=20, help="timed repeats of each optimization (default 20)")
     cal.set_defaults(func=run_calibration)
     station = sub.add_parser("station", help="real-time factors: plant + servo alone, and with both cameras")
-    station.add_argument("--out", type=Path, default=Path("out/bench_station"))
-    station.add_argument("--scenario", type=Path, default=None)
-    station.add_argument("--sim-seconds", type=float, default=4.0)
+    station.add_argument("--out", type=Path, default=Path("out/bench_station"),
+                         help="output folder (default out/bench_station)")
+    station.add_argument("--scenario", type=Path, default=None,
+                         help="scenario YAML (default: models/scenarios/default.yaml)")
+    station.add_argument("--sim-seconds", type=float, default=4.0, help="simulated time of each motion, s (default 4)")
     station.set_defaults(func=run_station)
     p.set_defaults(func=run_all)
 

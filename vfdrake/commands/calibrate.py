@@ -1,4 +1,4 @@
-"""``vfdrake calibrate``: calibrate the camera rig and the robot (thesis 2.2, 3.1; issue 3).
+"""``vfdrake calibrate``: calibrate the camera rig and the robot (thesis 2.2, 3.1).
 
 Modes (exactly one):
 
@@ -13,7 +13,8 @@ Modes (exactly one):
   station; also writes ``scenario.yaml`` and the first view's PNG images.
 
 Each writes ``--out DIR`` (default ``out/calibrate``): ``calibration.yaml``, ``corners.npz``,
-``metrics.json`` (issue-3 keys where the truth is known, always ``rms_px`` and ``wall_seconds``);
+``metrics.json`` (the errors against the truth where it is known, always ``rms_px``,
+``solve_wall_seconds`` (the calibration's solve) and ``wall_seconds`` (the whole run));
 a failed run still writes ``metrics.json`` with an ``error`` key. ``--export opencv,ros`` also
 writes each camera as ``opencv/cameraN.yml`` and ``ros/cameraN.yaml``
 (:func:`vfdrake.calibration.io.export_camera_files`); a ``calibration.yaml`` camera may take its
@@ -115,6 +116,14 @@ def _images_setup(args):
     from ..runs.calibration import image_folder_setup
 
     return image_folder_setup(args.images, args.setup)
+
+
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake calibrate --simulate --out out/calibrate',
+    'vfdrake calibrate --images tests/data/opencv_stereo --pattern 9x6 --square 1 --setup camera-only --out out/calibrate_photos',
+    'vfdrake calibrate --montecarlo --trials 10 --out out/calibrate_mc',
+]
 
 
 def register(subparsers):

@@ -15,6 +15,14 @@ from __future__ import annotations
 from pathlib import Path
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake demo --out out/demo',
+    'vfdrake demo --features projected --no-replay --out out/demo_fast',
+    'vfdrake demo --scenario models/scenarios/ideal.yaml --out out/demo_ideal',
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("demo", help="the whole task: calibrate, grasp the pen, draw on the board",
                               description=__doc__.split("\n\n")[0])

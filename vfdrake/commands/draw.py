@@ -21,13 +21,21 @@ from __future__ import annotations
 from pathlib import Path
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake draw --out out/draw',
+    'vfdrake draw --calibration out/calibrate/calibration.yaml --rate 30 --out out/draw30',
+    'vfdrake draw --ideal --compare --out out/draw_compare',
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("draw", help="draw lines between the board dots under force control",
                               description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: the built-in thesis setup)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed (image and force noise)")
     p.add_argument("--calibration", type=Path, default=None,
-                   help="calibration.yaml (default: run `vfdrake calibrate --simulate` into OUT/calibrate)")
+                   help="calibration.yaml (default: calibrate from rendered images first, as vfdrake calibrate --simulate, into OUT/calibrate)")
     p.add_argument("--ideal", action="store_true", help="true camera parameters instead of a calibration")
     p.add_argument("--out", type=Path, default=Path("out/draw"), help="output folder (default out/draw)")
     p.add_argument("--no-replay", action="store_true", help="no Meshcat replay.html")

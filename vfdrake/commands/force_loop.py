@@ -18,6 +18,13 @@ from pathlib import Path
 from ..errors import BadInputError
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake force-loop --out out/force_loop',
+    'vfdrake force-loop --rates 15 --no-measure --out out/force_loop_linear',
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("force-loop", help="force-loop frequency analysis: linearized Bode, margins, "
                                                  "measured sine-sweep response, T_rob",

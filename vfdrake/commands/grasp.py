@@ -17,6 +17,13 @@ from __future__ import annotations
 from pathlib import Path
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake grasp --out out/grasp',
+    'vfdrake grasp --ideal --features projected --out out/grasp_ideal',
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("grasp", help="grasp the pen by visual servoing; metrics, plots, replay",
                               description=__doc__.split("\n\n")[0])
@@ -24,7 +31,7 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed (image/force noise)")
     p.add_argument("--ideal", action="store_true", help="noise-free images and the true calibration")
     p.add_argument("--calibration", type=Path, default=None,
-                   help="calibration.yaml (default: run `vfdrake calibrate --simulate` into OUT/calibrate)")
+                   help="calibration.yaml (default: calibrate from rendered images first, as vfdrake calibrate --simulate, into OUT/calibrate)")
     p.add_argument("--sim-seconds", type=float, default=30.0, help="time limit, s (default 30)")
     p.add_argument("--out", type=Path, default=Path("out/grasp"), help="output folder (default out/grasp)")
     p.add_argument("--no-replay", action="store_true", help="no Meshcat replay.html")

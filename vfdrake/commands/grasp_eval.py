@@ -1,4 +1,4 @@
-"""``vfdrake grasp-eval``: the issue-5 grasp studies (noise, coarse calibration, pen poses, speed).
+"""``vfdrake grasp-eval``: the grasp studies (noise, coarse calibration, pen poses, speed).
 
 ``vfdrake grasp-eval --study {noise,coarse,poses,timing} [--trials N] [--out DIR]
 [--calibration FILE] [--scenario FILE] [--mode independent|rig]`` runs N grasps (default 10,
@@ -19,12 +19,21 @@ from ..errors import check_count, check_sim_seconds
 from ..runio import RunRecorder
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake grasp-eval --study noise --trials 5',
+    'vfdrake grasp-eval --study timing --out out/grasp_timing',
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("grasp-eval", help="grasp studies: noise, coarse calibration, pen poses, speed",
                               description=__doc__.split("\n\n")[0])
-    p.add_argument("--study", choices=("noise", "coarse", "poses", "timing"), required=True)
+    p.add_argument("--study", choices=("noise", "coarse", "poses", "timing"), required=True,
+                   help="noise: image noise; coarse: a perturbed calibration; poses: random pen poses; "
+                        "timing: one control sample's cost")
     p.add_argument("--trials", type=int, default=10, help="grasps in the study (default 10)")
-    p.add_argument("--scenario", type=Path, default=None)
+    p.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: the built-in thesis setup)")
     p.add_argument("--calibration", type=Path, default=None,
                    help="calibration.yaml (noise, poses; default: OUT/calibrate/calibration.yaml, made when missing)")
     p.add_argument("--mode", choices=("independent", "rig"), default="independent",

@@ -15,6 +15,13 @@ from __future__ import annotations
 from pathlib import Path
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake report --quick --out out/report_quick',
+    'vfdrake report --out out/report',
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("report", help="run the thesis's experiments; write report.md with the thesis's numbers",
                               description=__doc__.split("\n\n")[0])

@@ -16,6 +16,13 @@ from ..errors import check_sim_seconds
 from ..runio import RunRecorder
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake scene --out out/scene',
+    'vfdrake scene --sim-seconds 2 --no-replay --out out/scene_short',
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("scene", help="simulate the station through a few poses; write images, replay, metrics",
                               description=__doc__.split("\n\n")[0])

@@ -28,13 +28,20 @@ def _parse_list(text, option):
     return tuple(check_positive(v, option, "m") for v in values)
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake stereo-error --out out/stereo_error',
+    'vfdrake stereo-error --trials 10 --sigma 1 --out out/stereo_error_1px',
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("stereo-error", help="stereo error analysis (2.40-2.44) against a servo Monte Carlo",
                               description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("out/stereo_error"), help="output folder")
+    p.add_argument("--out", type=Path, default=Path("out/stereo_error"), help="output folder (default out/stereo_error)")
     p.add_argument("--trials", type=int, default=50, help="servo runs per cell (default 50)")
     p.add_argument("--sigma", type=float, default=0.5, help="image error std per coordinate, px (default 0.5)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the image errors (default 0)")
     p.add_argument("--baselines", type=str, default="0.2,0.35,0.5,0.7,1.0", help="b values, m")
     p.add_argument("--distances", type=str, default="1.0,1.5,2.0,2.5", help="D values, m")
     p.add_argument("--gain", type=float, default=1.5, help="K_v, 1/s (default the drawing servo's 1.5)")

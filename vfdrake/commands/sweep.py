@@ -34,6 +34,13 @@ from pathlib import Path
 from ..errors import BadInputError
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    'vfdrake sweep --trials 4 --workers 2 --quick --out out/sweep_quick',
+    'vfdrake sweep --trials 50 --workers 2 --out out/sweep',
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("sweep", help="the whole task over randomized trials, in parallel workers",
                               description=__doc__.split("\n\n")[0])

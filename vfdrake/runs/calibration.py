@@ -55,7 +55,7 @@ from ..scenario import Scenario, load_scenario, with_features
 
 __all__ = [
     "HOLD_SECONDS", "MAX_JOINT_SPEED", "simulate_views", "SimulatedCalibration", "simulated_calibration",
-    "save_first_view_images", "run_simulated_calibration", "write_calibration_outputs", "calibrate_from_corners",
+    "save_view_images", "VIEW_IMAGE_SCALE", "run_simulated_calibration", "write_calibration_outputs", "calibrate_from_corners",
     "calibrate_from_images", "image_folder_setup", "report_coverage", "compare_calibration_with_opencv",
     "calibrate_monte_carlo", "calibrate_simulated", "EXPORT_FORMATS", "export_calibration",
     "calibration_from_station", "calibration_for_scenario", "obtain_calibration",
@@ -286,39 +286,57 @@ def simulated_calibration(scenario, num_poses=8, sigma_px=0.0, skew=True, distor
 
 
 
-def save_first_view_images(out, run):
-    """The first calibrated view's images as PNG: raw and with the detected corners drawn.
+#: How much the calibration's corner images are enlarged for reading (320 x 240 -> 960 x 720).
+VIEW_IMAGE_SCALE = 3
+
+
+def save_view_images(out, run, scale=VIEW_IMAGE_SCALE):
+    """Every view's images as PNG: the first view raw, and each view of each camera with the
+    detected corners drawn, enlarged ``scale`` times for reading.
 
     Parameters
     ----------
     out : path
         Folder (created).
     run : SimulatedCalibration
+    scale : int
+        Enlargement of the corner images (nearest-neighbour, so the pixels stay visible; the
+        corners are drawn at their sub-pixel positions on the enlarged image).
 
     Returns
     -------
     list of str
-        The file names written (``camera1_pose0.png``, ``camera1_pose0_corners.png``, ...).
+        The file names written (``camera1_pose0.png``, ``camera1_pose0_corners.png``,
+        ``camera1_pose1_corners.png``, ...); a view in which the camera found no board gets its
+        image with "board not found" on it.
     """
     import cv2
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     obs = run.observations
+    names = [p["name"] for p in run.poses]
     first = obs.view_names[0]
-    i_sim = [p["name"] for p in run.poses].index(first)
     pattern = target_features(run.scenario)[0]
+    scale = max(int(scale), 1)
     written = []
-    for k, name in enumerate(obs.camera_names):
-        image = run.images[i_sim, k]
-        cv2.imwrite(str(out / f"{name}_{first}.png"), image)
-        written.append(f"{name}_{first}.png")
-        corners = obs.image_points[k, 0]
-        if np.all(np.isfinite(corners)):
-            color = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
-            cv2.drawChessboardCorners(color, pattern, corners.astype(np.float32).reshape(-1, 1, 2), True)
-            cv2.imwrite(str(out / f"{name}_{first}_corners.png"), color)
-            written.append(f"{name}_{first}_corners.png")
+    for k, camera in enumerate(obs.camera_names):
+        cv2.imwrite(str(out / f"{camera}_{first}.png"), run.images[names.index(first), k])
+        written.append(f"{camera}_{first}.png")
+        for i_sim, view in enumerate(names):
+            image = run.images[i_sim, k]
+            color = cv2.cvtColor(cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST),
+                                 cv2.COLOR_GRAY2BGR)
+            corners = obs.image_points[k, obs.view_names.index(view)] if view in obs.view_names else None
+            if corners is not None and np.all(np.isfinite(corners)):
+                enlarged = (corners + 0.5) * scale - 0.5          # pixel centres at integers (OpenCV)
+                cv2.drawChessboardCorners(color, pattern, enlarged.astype(np.float32).reshape(-1, 1, 2), True)
+                label = f"{camera} {view}: {len(corners)} corners"
+            else:
+                label = f"{camera} {view}: board not found"
+            cv2.putText(color, label, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 200), 2, cv2.LINE_AA)
+            cv2.imwrite(str(out / f"{camera}_{view}_corners.png"), color)
+            written.append(f"{camera}_{view}_corners.png")
     return written
 
 
@@ -354,8 +372,9 @@ def run_simulated_calibration(scenario=None, *, poses=8, sigma_px=0.0, out="out/
     progress : callable(str), optional
         Progress lines (default: :func:`vfdrake.runio.progress`, on stderr).
 
-    Writes ``scenario.yaml`` (resolved, target mounted) and the first view's images
-    (``camera1_pose0.png``, ``camera1_pose0_corners.png``, ...) to ``out``; the caller writes
+    Writes ``scenario.yaml`` (resolved, target mounted), the first view's images and every view's
+    corners, enlarged (``camera1_pose0.png``, ``camera1_pose0_corners.png``, ...,
+    :func:`save_view_images`) to ``out``; the caller writes
     ``calibration.yaml``, ``corners.npz`` and ``metrics.json`` (:func:`calibrate_simulated` does).
 
     Returns
@@ -383,7 +402,7 @@ def run_simulated_calibration(scenario=None, *, poses=8, sigma_px=0.0, out="out/
     run = simulated_calibration(scenario, num_poses=num_poses, sigma_px=sigma, skew=skew,
                                 distortion=distortion or "none", loss=loss or "linear", seed=seed, progress=say,
                                 metrics=metrics)
-    metrics["images_written"] = save_first_view_images(out, run)
+    metrics["images_written"] = save_view_images(out, run)
     return run.observations, run.result, run.truth
 
 
@@ -664,7 +683,7 @@ def calibrate_simulated(out, *, scenario=None, poses=8, sigma_px=0.0, seed=None,
                         loss="linear", metrics=None, progress=print_progress):
     """``vfdrake calibrate --simulate``: :func:`run_simulated_calibration` and its outputs.
 
-    Writes ``scenario.yaml``, the first view's images, ``corners.npz`` and ``calibration.yaml``
+    Writes ``scenario.yaml``, every view's corner images (enlarged 3x), ``corners.npz`` and ``calibration.yaml``
     to ``out`` and fills ``metrics`` in place (the simulation's measurements, the errors against
     the truth and the result's keys of :func:`write_calibration_outputs`).
 
@@ -786,7 +805,7 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
         default: ``scenario`` itself.
 
     Without ``ideal`` or ``calibration_path``: :func:`run_simulated_calibration` (8 poses, no extra
-    corner noise) into ``out_dir/calibrate``, which gets ``scenario.yaml``, the first view's
+    corner noise) into ``out_dir/calibrate``, which gets ``scenario.yaml``, the views' corner
     images, ``calibration.yaml``, ``corners.npz`` and ``metrics.json`` (``command``
     ``calibrate --simulate``, the stage's ``wall_seconds``, the simulation's measurements and the
     errors against the truth). When a camera of the scenario has a lens
