@@ -82,8 +82,12 @@ def test_simulated_calibration_on_rendered_images(tmp_path):
     assert m["max_error_over_std"] < 3.0, (
         f"{m['max_error_over_std_key']}: error {m['max_error_over_std']:.2f} x its reported std")
     assert m["corner_order_prediction_agreement"] == 1.0
-    for name in ("calibration.yaml", "corners.npz", "scenario.yaml", "camera1_pose0.png", "camera2_pose0.png"):
+    for name in ("calibration.yaml", "corners.npz", "scenario.yaml", "camera1_pose0.png", "camera2_pose0.png",
+                 "index.html"):
         assert (out / name).is_file(), f"{name} not written"
+    views = sorted(path.name for path in out.glob("camera*_corners.png"))
+    assert len(views) == 2 * 6, f"every view's corners, both cameras: {views}"
+    assert "solve_wall_seconds" in m and m["wall_seconds"] >= m["solve_wall_seconds"], "wall_seconds: the whole run"
 
 
 def test_a_five_coefficient_calibration_file_reaches_the_controllers_camera_models_intact(tmp_path,
@@ -112,3 +116,36 @@ def test_a_five_coefficient_calibration_file_reaches_the_controllers_camera_mode
         assert [d.tolist() for d in built.detector._dists] == dist5, f"{name} detector's lens models"
         K = [lens[0] for lens in built.tracker._lenses]
         assert np.array_equal(K[0], calibration["K1"]) and np.array_equal(K[1], calibration["K2"])
+
+
+def test_every_view_gets_its_corner_image_enlarged(tmp_path):
+    """Each camera's corners of each view, enlarged 3x (320x240 -> 960x720); a view without the
+    board says so on the image; the first view is also written raw."""
+    import types
+
+    import cv2
+
+    from vfdrake.calibration.pipeline import chessboard_object_points
+    from vfdrake.calibration.target_views import calibration_scenario, target_features
+    from vfdrake.runs.calibration import VIEW_IMAGE_SCALE, save_view_images
+
+    scenario = calibration_scenario(load_scenario(None))
+    pattern, square = target_features(scenario)
+    count = pattern[0] * pattern[1]
+    grid = chessboard_object_points(pattern, square)[:, :2] / square * 8.0 + 60.0       # an 8 px grid
+    image_points = np.full((2, 2, count, 2), np.nan)
+    image_points[:, 0] = grid                                  # pose0 seen by both cameras
+    image_points[0, 1] = grid                                  # pose2: camera 1 only
+    run = types.SimpleNamespace(
+        observations=types.SimpleNamespace(view_names=["pose0", "pose2"], camera_names=["camera1", "camera2"],
+                                           image_points=image_points),
+        poses=[{"name": "pose0"}, {"name": "pose1"}, {"name": "pose2"}],     # pose1: dropped (no board)
+        images=np.full((3, 2, 240, 320), 128, np.uint8), scenario=scenario)
+    written = save_view_images(tmp_path, run)
+    expected = {"camera1_pose0.png", "camera2_pose0.png"} | {
+        f"camera{k}_pose{i}_corners.png" for k in (1, 2) for i in range(3)}
+    assert set(written) == expected, sorted(written)
+    image = cv2.imread(str(tmp_path / "camera1_pose2_corners.png"))
+    assert image.shape[:2] == (240 * VIEW_IMAGE_SCALE, 320 * VIEW_IMAGE_SCALE) == (720, 960), image.shape
+    drawn = cv2.imread(str(tmp_path / "camera1_pose0_corners.png"))
+    assert (np.abs(drawn.astype(int) - 128).sum(axis=2) > 60).mean() > 0.01, "the corners are drawn"

@@ -144,6 +144,7 @@ class RunRecorder:
         self.page = write_page(self.out)
         if self.page is not None:
             self.metrics["page"] = self.page.name
+            progress(f"{self.metrics.get('command', 'run')}: the run's page is {self.page}")
         else:
             self.metrics["page_error"] = "index.html could not be written (see the run's log)"
         try:

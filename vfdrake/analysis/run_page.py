@@ -125,6 +125,15 @@ def _read_metrics(folder):
         return {"page_note": f"metrics.json unreadable: {error}"}
 
 
+#: Stage folders in the order a run goes through them (others follow by name).
+STAGE_ORDER = ("calibrate", "grasp", "draw")
+
+
+def _stage_order(path):
+    name = Path(path).name
+    return (STAGE_ORDER.index(name) if name in STAGE_ORDER else len(STAGE_ORDER), name)
+
+
 def run_folders(out_dir):
     """The run folder and its stage folders (relative Paths, the run folder first as ``.``), each
     holding a metrics.json or a figure, video or replay, up to :data:`MAX_DEPTH` levels down."""
@@ -132,7 +141,7 @@ def run_folders(out_dir):
     found = [Path(".")]
 
     def visit(folder, depth):
-        for child in sorted(p for p in folder.iterdir() if p.is_dir()):
+        for child in sorted((p for p in folder.iterdir() if p.is_dir()), key=_stage_order):
             if child.name.startswith(".") or child.name in SKIPPED_FOLDERS:
                 continue
             rel = child.relative_to(out_dir)
