@@ -53,8 +53,8 @@ def build_parser():
             raise
         before = set(sub.choices)
         module.register(sub)
-        for name in sorted(set(sub.choices) - before):
-            _finish_help(sub.choices[name], name, getattr(module, "EXAMPLES", None))
+        for command_name in sorted(set(sub.choices) - before):
+            _finish_help(sub.choices[command_name], command_name, getattr(module, "EXAMPLES", None))
     return parser
 
 

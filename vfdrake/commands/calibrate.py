@@ -120,9 +120,9 @@ def _images_setup(args):
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake calibrate --simulate --out out/calibrate',
-    'vfdrake calibrate --images tests/data/opencv_stereo --pattern 9x6 --square 1 --setup camera-only --out out/calibrate_photos',
-    'vfdrake calibrate --montecarlo --trials 10 --out out/calibrate_mc',
+    "vfdrake calibrate --simulate --out out/calibrate",
+    "vfdrake calibrate --images tests/data/opencv_stereo --pattern 9x6 --square 1 --setup camera-only --out out/calibrate_photos",
+    "vfdrake calibrate --montecarlo --trials 10 --out out/calibrate_mc",
 ]
 
 

@@ -17,9 +17,9 @@ from pathlib import Path
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake demo --out out/demo',
-    'vfdrake demo --features projected --no-replay --out out/demo_fast',
-    'vfdrake demo --scenario models/scenarios/ideal.yaml --out out/demo_ideal',
+    "vfdrake demo --out out/demo",
+    "vfdrake demo --features projected --no-replay --out out/demo_fast",
+    "vfdrake demo --scenario models/scenarios/ideal.yaml --out out/demo_ideal",
 ]
 
 

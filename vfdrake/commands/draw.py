@@ -23,9 +23,9 @@ from pathlib import Path
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake draw --out out/draw',
-    'vfdrake draw --calibration out/calibrate/calibration.yaml --rate 30 --out out/draw30',
-    'vfdrake draw --ideal --compare --out out/draw_compare',
+    "vfdrake draw --out out/draw",
+    "vfdrake draw --calibration out/calibrate/calibration.yaml --rate 30 --out out/draw30",
+    "vfdrake draw --ideal --compare --out out/draw_compare",
 ]
 
 

@@ -20,8 +20,8 @@ from ..errors import BadInputError
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake force-loop --out out/force_loop',
-    'vfdrake force-loop --rates 15 --no-measure --out out/force_loop_linear',
+    "vfdrake force-loop --out out/force_loop",
+    "vfdrake force-loop --rates 15 --no-measure --out out/force_loop_linear",
 ]
 
 

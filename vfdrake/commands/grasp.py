@@ -19,8 +19,8 @@ from pathlib import Path
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake grasp --out out/grasp',
-    'vfdrake grasp --ideal --features projected --out out/grasp_ideal',
+    "vfdrake grasp --out out/grasp",
+    "vfdrake grasp --ideal --features projected --out out/grasp_ideal",
 ]
 
 

@@ -21,8 +21,8 @@ from ..runio import RunRecorder
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake grasp-eval --study noise --trials 5',
-    'vfdrake grasp-eval --study timing --out out/grasp_timing',
+    "vfdrake grasp-eval --study noise --trials 5",
+    "vfdrake grasp-eval --study timing --out out/grasp_timing",
 ]
 
 

@@ -17,8 +17,8 @@ from pathlib import Path
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake report --quick --out out/report_quick',
-    'vfdrake report --out out/report',
+    "vfdrake report --quick --out out/report_quick",
+    "vfdrake report --out out/report",
 ]
 
 

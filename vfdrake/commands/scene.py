@@ -18,8 +18,8 @@ from ..runio import RunRecorder
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake scene --out out/scene',
-    'vfdrake scene --sim-seconds 2 --no-replay --out out/scene_short',
+    "vfdrake scene --out out/scene",
+    "vfdrake scene --sim-seconds 2 --no-replay --out out/scene_short",
 ]
 
 

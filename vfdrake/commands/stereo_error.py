@@ -30,8 +30,8 @@ def _parse_list(text, option):
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake stereo-error --out out/stereo_error',
-    'vfdrake stereo-error --trials 10 --sigma 1 --out out/stereo_error_1px',
+    "vfdrake stereo-error --out out/stereo_error",
+    "vfdrake stereo-error --trials 10 --sigma 1 --out out/stereo_error_1px",
 ]
 
 

@@ -36,8 +36,8 @@ from ..errors import BadInputError
 
 #: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
 EXAMPLES = [
-    'vfdrake sweep --trials 4 --workers 2 --quick --out out/sweep_quick',
-    'vfdrake sweep --trials 50 --workers 2 --out out/sweep',
+    "vfdrake sweep --trials 4 --workers 2 --quick --out out/sweep_quick",
+    "vfdrake sweep --trials 50 --workers 2 --out out/sweep",
 ]
 
 

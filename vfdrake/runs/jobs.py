@@ -22,7 +22,7 @@ from ..scenario import ScenarioError, load_scenario, save_scenario, with_feature
 from .calibration import obtain_calibration
 from .task import run_draw, run_grasp, run_task
 
-__all__ = ["run_demo", "run_grasp_job", "run_draw_job", "run_draw_compare", "start_meshcat", "GRASP_KEYS",
+__all__ = ["run_demo", "close_with_page", "run_grasp_job", "run_draw_job", "run_draw_compare", "start_meshcat", "GRASP_KEYS",
            "DRAW_KEYS", "IMPERFECTION_KEYS", "ABLATIONS", "COMPARE_KEYS"]
 
 GRASP_KEYS = ["grasp_success", "grasp_image_error_px", "grasp_position_error_x_mm", "grasp_position_error_y_mm",
