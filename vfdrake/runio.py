@@ -133,18 +133,21 @@ class RunRecorder:
                 self.metrics["error_log"] = log.name
         elif pending_interrupt() is not None:
             self.metrics.update({"interrupted": True, "interrupted_by": pending_interrupt()})
-            self._write_with_page()
+            self._write_with_page(announce=False)
             raise RunInterrupted(pending_interrupt())
-        self._write_with_page()
+        self._write_with_page(announce=exc is None)
         return False
 
-    def _write_with_page(self):
-        """metrics.json, then index.html; metrics.json again with ``page`` or ``page_error``."""
+    def _write_with_page(self, announce=True):
+        """metrics.json, then index.html; metrics.json again with ``page`` or ``page_error``.
+        ``announce``: a progress line names the page (not after an error or an interrupt, whose
+        one line is the command's last word)."""
         self.write()
         self.page = write_page(self.out)
         if self.page is not None:
             self.metrics["page"] = self.page.name
-            progress(f"{self.metrics.get('command', 'run')}: the run's page is {self.page}")
+            if announce:
+                progress(f"{self.metrics.get('command', 'run')}: the run's page is {self.page}")
         else:
             self.metrics["page_error"] = "index.html could not be written (see the run's log)"
         try:
