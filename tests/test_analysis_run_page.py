@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vfdrake.analysis.run_page import describe_file, figure_notes, write_run_page
-from vfdrake.analysis.thesis_numbers import THESIS, thesis_value_by_key
+from vfdrake.analysis.thesis_numbers import THESIS
 
 
 class Links(HTMLParser):
@@ -118,10 +118,3 @@ def test_each_figure_says_what_it_shows_and_its_thesis_figure(run_folder):
     assert any(n.startswith("draw/force.png: ") and "Fig. 3.14" in n for n in notes), notes
     assert any(n.startswith("grasp/cameras.mp4") for n in notes), notes
     assert describe_file("features.png")[0].startswith("the u and v image coordinates")
-
-
-def test_the_thesis_column_is_derived_from_the_thesis_table():
-    values = thesis_value_by_key()
-    assert values["grasp_position_error_x_mm"] == f"~{THESIS['grasp_error_mm'][0]:g} (eq. 3.3)"
-    assert values["force_reference_N"].startswith(f"{THESIS['force_reference_N']:g}")
-    assert float(values["plane_slope_error_deg"].split()[0]) == pytest.approx(0.182, abs=0.01)

@@ -94,3 +94,42 @@ def test_meshcat_listens_on_localhost_only(capsys):
         with socket.socket() as probe:
             probe.settimeout(2.0)
             assert probe.connect_ex((other, port)) != 0, f"meshcat answers on {other}:{port}"
+
+
+@pytest.mark.slow
+def test_the_demo_ends_with_its_page_whose_every_link_resolves(tmp_path, capsys):
+    """``vfdrake demo`` (projected features, no replay: the page's part, ~1-3 min) writes
+    index.html; every link and image on it resolves in the run folder, nothing is fetched from the
+    network, the closing note names each figure with its thesis figure, and the last line printed
+    is the page's path. Every stage's metrics.json has ``command``."""
+    from html.parser import HTMLParser
+    from urllib.parse import unquote
+
+    class Links(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.links = []
+
+        def handle_starttag(self, tag, attrs):
+            self.links += [(tag, value) for name, value in attrs if name in ("href", "src") and value]
+
+    out = tmp_path / "demo"
+    assert jobs.run_demo(None, out, replay=False, features="projected") == 0, "the task failed"
+    captured = capsys.readouterr()
+    page = out / "index.html"
+    assert captured.out.strip().splitlines()[-1].startswith(f"demo: open {page}"), captured.out[-300:]
+    parser = Links()
+    parser.feed(page.read_text())
+    targets = [value for _, value in parser.links if not value.startswith("#")]
+    assert not [v for v in targets if "://" in v], "the page must open offline"
+    missing = [v for v in targets if not (out / unquote(v)).is_file()]
+    assert not missing, f"links of index.html that do not resolve: {missing}"
+    images = {unquote(v) for tag, v in parser.links if tag == "img"}
+    for name in ("grasp/image_trajectories.png", "grasp/features.png", "grasp/joints.png", "grasp/cartesian.png",
+                 "draw/pen_image_trajectories.png", "draw/pen_cartesian.png", "draw/velocity_screw.png",
+                 "draw/force.png", "draw/plane.png", "calibrate/camera1_pose0_corners.png"):
+        assert name in images, f"{name} is not on the page"
+    for figure in ("3.6", "3.7", "3.8", "3.9", "3.10-3.11", "3.12", "3.13", "3.14", "3.15"):
+        assert f"Fig{'s' if '-' in figure else ''}. {figure})" in captured.err, f"the closing note lacks Fig. {figure}"
+    for stage in ("calibrate", "grasp", "draw"):
+        assert "command" in json.loads((out / stage / "metrics.json").read_text()), f"{stage}/metrics.json"
