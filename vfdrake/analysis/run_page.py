@@ -56,9 +56,10 @@ FIGURES = {
     "pen_cartesian.png": ("the ink on the board (mm, board frame) with the board's outline, the true and the "
                           "triangulated dots", "Fig. 3.12"),
     "velocity_screw.png": ("the translational velocity screw T_x, T_y, T_z (mm/s) sent to the robot", "Fig. 3.13"),
-    "force.png": ("the contact force along the board normal (N): the filtered sensor, the true force and F_r",
+    "force.png": ("the contact force along the board normal (N): the filtered sensor, the true force and F_r; "
+                  "the sensor's dip at the tare (the tool's weight in its filter) is marked under the axis",
                   "Fig. 3.14"),
-    "plane.png": ("the plane estimate p1, p2 (slopes) and p4 (mm) against the true plane, from the first contact",
+    "plane.png": ("the plane estimate p1, p2 (slopes) and p4 (mm) against the true plane, from its first value",
                   "Fig. 3.15"),
     "fig3_1_intrinsics_cam1.png": ("errors of camera 1's intrinsics against the corner noise (Monte Carlo)",
                                    "Fig. 3.1"),
@@ -192,6 +193,9 @@ def _folder_files(out_dir, folder, metrics):
             kinds["pages"].append(rel)
         else:
             kinds["other"].append(rel)
+    order = list(FIGURES)
+    for kind in ("images", "videos"):       # in the thesis's order (Fig. 3.6 first), then by name
+        kinds[kind].sort(key=lambda rel: (order.index(rel.name) if rel.name in order else len(order), rel.as_posix()))
     return kinds
 
 

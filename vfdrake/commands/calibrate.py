@@ -10,7 +10,7 @@ Modes (exactly one):
 * ``--montecarlo [--trials T] [--sigmas 0.05,0.1,0.2,0.5,1]``: thesis Figures 3.1-3.5 and
   Tables 3.1-3.4 on synthetic thesis-like data.
 * ``--simulate [--scenario FILE] [--poses N] [--sigma PX]``: rendered images in the Drake
-  station; also writes ``scenario.yaml`` and the first view's PNG images.
+  station; also writes ``scenario.yaml``, the first view's PNG images and every view's corners, enlarged.
 
 Each writes ``--out DIR`` (default ``out/calibrate``): ``calibration.yaml``, ``corners.npz``,
 ``metrics.json`` (the errors against the truth where it is known, always ``rms_px``,
