@@ -1,4 +1,4 @@
-"""``vfdrake calibrate``: calibrate the camera rig and the robot (thesis 2.2, 3.1; issue 3).
+"""``vfdrake calibrate``: calibrate the camera rig and the robot (thesis 2.2, 3.1).
 
 Modes (exactly one):
 
@@ -12,10 +12,11 @@ Modes (exactly one):
   the reported standard deviations with the spread over N seeded re-draws of the tests' outlier
   case (Cauchy and linear loss) and prints the ratios (``std_check.json``).
 * ``--simulate [--scenario FILE] [--poses N] [--sigma PX]``: rendered images in the Drake
-  station; also writes ``scenario.yaml`` and the first view's PNG images.
+  station; also writes ``scenario.yaml``, the first view's PNG images and every view's corners, enlarged.
 
 Each writes ``--out DIR`` (default ``out/calibrate``): ``calibration.yaml``, ``corners.npz``,
-``metrics.json`` (issue-3 keys where the truth is known, always ``rms_px`` and ``wall_seconds``);
+``metrics.json`` (the errors against the truth where it is known, always ``rms_px``,
+``solve_wall_seconds`` (the calibration's solve) and ``wall_seconds`` (the whole run));
 a failed run still writes ``metrics.json`` with an ``error`` key. ``--export opencv,ros`` also
 writes each camera as ``opencv/cameraN.yml`` and ``ros/cameraN.yaml``
 (:func:`vfdrake.calibration.io.export_camera_files`); a ``calibration.yaml`` camera may take its
@@ -27,7 +28,6 @@ and checks the options.
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from ..errors import BadInputError, check_count, check_positive, millimetre_hint
@@ -126,6 +126,14 @@ def _images_setup(args):
     return image_folder_setup(args.images, args.setup)
 
 
+#: Example command lines shown under ``--help`` (vfdrake.cli adds them as the epilog).
+EXAMPLES = [
+    "vfdrake calibrate --simulate --out out/calibrate",
+    "vfdrake calibrate --images tests/data/opencv_stereo --pattern 9x6 --square 1 --setup camera-only --out out/calibrate_photos",
+    "vfdrake calibrate --montecarlo --trials 10 --out out/calibrate_mc",
+]
+
+
 def register(subparsers):
     p = subparsers.add_parser("calibrate", help="calibrate cameras + robot (Zhang, Tsai-Lenz, joint least squares)",
                               description=__doc__.split("\n\n")[0])
@@ -192,13 +200,11 @@ def _run_mode(mode, args, out, metrics):
 
 
 def run(args):
-    start = time.perf_counter()
     mode = next(name for name in ("corners", "images", "montecarlo", "simulate") if getattr(args, name))
     try:
         with RunRecorder(args.out, command=f"calibrate --{mode}") as run_recorder:
             check_arguments(args)
             _run_mode(mode, args, run_recorder.out, run_recorder.metrics)
-            run_recorder.metrics["run_wall_seconds"] = time.perf_counter() - start
     except BadInputError:
         raise  # vfdrake.cli prints it and exits 2; metrics.json has the error
     except (ValueError, RuntimeError) as error:  # CalibrationError is a ValueError
