@@ -405,3 +405,34 @@ def test_the_tracker_undistorts_with_all_five_coefficients_as_opencv_does():
     positions = tracker.GetOutputPort("feature_positions").Eval(context).reshape(8, 2)
     error = np.abs(positions - np.vstack(expected).reshape(8, 2)).max()
     assert error < 1e-6, f"the tracked positions are {error:.2e} px from cv2.undistortPoints"
+
+
+@pytest.mark.parametrize("compensate", [False, True])
+def test_time_stamped_measurements_are_predicted_to_the_update_instant(compensate):
+    """Dots moving at 85 px/s; camera 2's frame is captured 30 ms before each update, camera 1's
+    at it. Without compensation camera 2's features lag by 85 x 0.03 = 2.6 px (the thesis's
+    system: a measurement counts as taken at the update); with ``compensate_capture_time`` both
+    cameras' features are where the dots are at the update, to the filter's velocity error."""
+    start = np.stack([BASE, BASE + OFFSET_CAM2])
+    tracker = FeatureTracker(4, H, initial_positions=start, measurement="points", num_points=4,
+                             compensate_capture_time=compensate)
+    simulator = Simulator(tracker)
+    context = simulator.get_mutable_context()
+    speed, late = 85.0, 0.030
+    tracker.GetInputPort("predicted_image_velocity").FixValue(context, np.tile([speed, 0.0], 8))
+    lag = []
+    for k in range(16):
+        t = k * H
+        for camera, offset, captured in ((1, 0.0, t), (2, OFFSET_CAM2, t - late)):
+            points = np.column_stack([BASE + offset + [speed * captured, 0.0], np.full(4, 4.0)])
+            tracker.GetInputPort(f"camera{camera}_features").FixValue(context, points.ravel())
+            tracker.GetInputPort(f"camera{camera}_capture_time").FixValue(context, [captured])
+        simulator.AdvanceTo(t + 0.5 * H)
+        positions = tracker.GetOutputPort("feature_positions").Eval(context).reshape(2, 4, 2)
+        assert tracker.GetOutputPort("feature_valid").Eval(context).min() == 1.0
+        lag.append(positions[1, :, 0] - (BASE + OFFSET_CAM2)[:, 0] - speed * t)
+    lag = np.abs(np.array(lag[8:]))                               # after the velocity has converged
+    if compensate:
+        assert lag.max() < 0.1, f"camera 2 still {lag.max():.2f} px behind the update instant"
+    else:
+        np.testing.assert_allclose(lag, speed * late, atol=1e-9, err_msg="uncompensated: the capture's position")

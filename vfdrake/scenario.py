@@ -276,6 +276,11 @@ class ControlConfig:
     #: (0.005, 0.006). models/scenarios/ideal.yaml (averaged reads, 0.1 N) keeps (0.008, 0.01).
     force_gain_m_per_Ns: float = 0.005
     approach_speed_m_per_s: float = 0.006
+    #: Time-stamped stereo (thesis 5.2, future work): the trackers predict each camera's
+    #: measurement from its capture time to the control instant with the Kalman model and the
+    #: commanded image velocity (:class:`vfdrake.systems.FeatureTracker` ``compensate_capture_time``).
+    #: Off: the thesis's system (a measurement counts as taken at the control instant).
+    timestamp_compensation: bool = False
 
 
 @dc.dataclass

@@ -28,6 +28,18 @@ def _parse_list(text, option):
     return tuple(check_positive(v, option, "m") for v in values)
 
 
+def _parse_numbers(text, option, minimum=None):
+    from ..errors import BadInputError
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise BadInputError(f"{option}: expected comma-separated numbers, got {text!r}") from None
+    if not values or any(not (v > 0 if minimum is None else v >= minimum) for v in values):
+        raise BadInputError(f"{option}: expected {'positive' if minimum is None else 'non-negative'} numbers, "
+                            f"got {text!r}")
+    return values
+
+
 def register(subparsers):
     p = subparsers.add_parser("stereo-error", help="stereo error analysis (2.40-2.44) against a servo Monte Carlo",
                               description=__doc__.split("\n\n")[0])
@@ -40,6 +52,13 @@ def register(subparsers):
     p.add_argument("--gain", type=float, default=1.5, help="K_v, 1/s (default the drawing servo's 1.5)")
     p.add_argument("--rate", type=float, default=None, help="controller rate, Hz (default the scenario's)")
     p.add_argument("--scenario", type=Path, default=None, help="scenario for the station cell (default: default.yaml)")
+    p.add_argument("--timing", action="store_true",
+                   help="instead: time-stamped stereo (thesis 5.2) in the drawing diagram: the triangulated pen "
+                        "marker's error against the truth with and without control.timestamp_compensation, per "
+                        "camera-2 offset and tool speed (stereo_timing.md, stereo_timing.json)")
+    p.add_argument("--offsets-ms", type=str, default="0,11,33", help="with --timing: camera 2's capture offsets, ms")
+    p.add_argument("--speeds", type=str, default="1,2", help="with --timing: tool speeds, multiples of the defaults")
+    p.add_argument("--sim-seconds", type=float, default=40.0, help="with --timing: each drawing's simulated time, s")
     p.set_defaults(func=run)
 
 
@@ -48,6 +67,15 @@ def run(args):
     from ..runs.stereo_error import run_stereo_error
 
     check_output_dir(args.out)
+    if args.timing:
+        from ..errors import check_sim_seconds
+        from ..runs.stereo_timing import run_stereo_timing
+        with RunRecorder(args.out, "stereo_error --timing") as rec:
+            offsets = tuple(v / 1000.0 for v in _parse_numbers(args.offsets_ms, "--offsets-ms", minimum=0.0))
+            speeds = _parse_numbers(args.speeds, "--speeds")
+            run_stereo_timing(args.scenario, rec.out, offsets_s=offsets, speed_factors=speeds,
+                              sim_seconds=check_sim_seconds(args.sim_seconds), metrics=rec.metrics)
+        return 0
     with RunRecorder(args.out, "stereo_error") as rec:
         check_positive(args.sigma, "--sigma", "px")
         check_count(args.trials, "--trials", 2)

@@ -53,6 +53,7 @@ class DrawOptions:
     force_gain: object = None
     vision_gain: float = 1.5             # K_v, 1/s
     draw_speed: float = 0.02             # m/s, IBVS saturation while drawing
+    transport_speed: float = 0.08        # m/s, the supervisor's speed limit of the pen's transport
     #: m/s toward the board in the guarded approach; None: the scenario's
     #: ``control.approach_speed_m_per_s``. The contact is declared two samples above a threshold
     #: of 4 noise std (~1 N at the thesis's noise), so the speed sets the first-contact overshoot.
@@ -202,10 +203,13 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
                                                                        robot_time_constant=s.control.T_rob_s),
                                                K=[calibration["K1"], calibration["K2"]],
                                                dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)]
-                                               if options.undistort else None, **tracker_measurement(station)))
+                                               if options.undistort else None,
+                                               compensate_capture_time=s.control.timestamp_compensation,
+                                               **tracker_measurement(station)))
     tracker.set_name("pen_marker_tracker")
     ibvs = builder.AddSystem(IbvsControllerSystem(calibration, station.kinematics, marker_G[None, :],
-                                                  gain=options.vision_gain, max_translational_speed=0.1,
+                                                  gain=options.vision_gain,
+                                                  max_translational_speed=max(0.1, options.transport_speed),
                                                   max_angular_speed=0.2, lookahead=options.lookahead_direction))
     ibvs.set_name("draw_ibvs")
     cutoff = force_filter_cutoff_hz(options, period)
@@ -230,7 +234,7 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
         period, kinematics=station.kinematics, ready_pose=ready_pose(s),
         calibration=calibration if options.targets_on_plane else None, max_targets=detector.max_dots,
         force_limit=options.force_limit_N, tare_seconds=options.tare_seconds, lookahead=options.lookahead_rows,
-        draw_speed=options.draw_speed))
+        transport_speed=options.transport_speed, draw_speed=options.draw_speed))
     supervisor.set_name("draw_supervisor")
     if options.force_sweep is None:
         force_reference = builder.AddSystem(ConstantVectorSource([options.force_reference_N]))

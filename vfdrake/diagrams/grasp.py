@@ -152,7 +152,7 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
         n, period, image_size=size, image_type="grey", K=[calibration["K1"], calibration["K2"]],
         kalman=KalmanParameters(period=period, robot_time_constant=station.scenario.control.T_rob_s),
         dist=[calibration.get(f"dist{k}", np.zeros(5)) for k in (1, 2)] if options.undistort else None,
-        **tracker_measurement(station)))
+        compensate_capture_time=station.scenario.control.timestamp_compensation, **tracker_measurement(station)))
     tracker.set_name("gripper_dot_tracker")
     ibvs = builder.AddSystem(IbvsControllerSystem(calibration, station.kinematics, gripper_dots_G(), gain=options.gain,
                                                   max_translational_speed=options.max_speed,

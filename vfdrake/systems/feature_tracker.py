@@ -38,7 +38,7 @@ from ..camera import distort_pixels, has_distortion, undistort_pixels
 from ..vision.dots import (DEFAULT_THRESHOLD, DEFAULT_WEIGHTING, DEFAULT_WINDOW, DOT_REASONS,
                            REASON_BAD_IMAGE, REASON_OK, REASON_WRONG_SIZE, extract_dots)
 from ..vision.projected_features import POINT_REASON_NONE_IN_WINDOW, points_in_windows
-from ..vision.kalman import (KalmanParameters, TRACK_LOST, TRACK_MEASURED, TRACK_REASONS,
+from ..vision.kalman import (KalmanParameters, displacement_over, TRACK_LOST, TRACK_MEASURED, TRACK_REASONS,
                              TRACK_UNINITIALIZED, initial_state, tracker_step)
 from ..vision.render_window import box_contains, tracking_window
 
@@ -152,14 +152,22 @@ class FeatureTracker(LeafSystem):
         ``render_window_request`` output).
     num_points : int, optional
         With ``measurement="points"``: the known points N of each camera's measurement.
+    compensate_capture_time : bool
+        Time-stamped stereo (thesis 5.2): each camera's measurement, captured at its
+        ``camera<k>_capture_time``, is predicted to the update instant with the Kalman model and
+        the commanded image velocity (:func:`vfdrake.vision.kalman.displacement_over` over the
+        measurement's age) before it is filtered, so that both cameras' features are images of
+        the same instant however late or offset each camera is. Needs the capture-time ports;
+        off: the measurement counts as taken at the update (the thesis's system).
     """
 
     def __init__(self, num_features, period, initial_positions=None, num_cameras=2,
                  image_size=(320, 240), image_type="rgba", window=DEFAULT_WINDOW,
                  threshold=DEFAULT_THRESHOLD, weighting=None, kalman=None, offset=0.0,
                  border_retry_window=None, K=None, dist=None, render_lead_periods=2.0, measurement="image",
-                 num_points=None):
+                 num_points=None, compensate_capture_time=False):
         super().__init__()
+        self._compensate = bool(compensate_capture_time)
         if measurement not in ("image", "points"):
             raise ValueError(f"measurement must be 'image' or 'points', got {measurement!r}")
         if measurement == "points" and (num_points is None or int(num_points) < 1):
@@ -409,6 +417,12 @@ class FeatureTracker(LeafSystem):
         measured_valid = np.zeros(P, dtype=bool)
         dot_reason = np.full(P, DOT_REASONS.index(REASON_OK))
         last_capture = vector[s["last_capture"]].copy()
+        if active.any() and self._velocity_port.HasValue(context):
+            command = np.asarray(self._velocity_port.Eval(context), dtype=float).reshape(P, 2)
+            command = np.where(np.isfinite(command), command, 0.0)        # unconnected entries: 0
+        else:
+            command = np.zeros((P, 2))
+        age = np.zeros(P)
         for camera in range(self._C):
             rows = slice(camera * F, (camera + 1) * F)
             capture_port = self._capture_ports[camera]
@@ -418,6 +432,7 @@ class FeatureTracker(LeafSystem):
                     dot_reason[rows] = _ALL_DOT_REASONS.index(_REASON_NO_NEW_FRAME)
                     continue
                 last_capture[camera] = capture_time
+                age[camera * F:(camera + 1) * F] = max(context.get_time() - capture_time, 0.0)
             if not active.any():
                 continue            # idle (nothing initialised, or all lost): the images are not read
             box = self._rendered_box(context, camera)
@@ -445,10 +460,10 @@ class FeatureTracker(LeafSystem):
             dot_reason[rows] = [_DOT_REASON_CODES[r] for r in result.reasons]
             dot_reason[rows] = np.where(unrendered, _ALL_DOT_REASONS.index(_REASON_NOT_RENDERED), dot_reason[rows])
             dot_reason[rows] = np.where(active[rows], dot_reason[rows], DOT_REASONS.index(REASON_OK))
-        if active.any() and self._velocity_port.HasValue(context):
-            command = np.asarray(self._velocity_port.Eval(context), dtype=float).reshape(P, 2)
-        else:
-            command = np.zeros((P, 2))
+        if self._compensate and measured_valid.any():
+            # The measurement of capture time t_c predicted to the update instant t (both cameras
+            # then image the same instant): the model over the age t - t_c from the filter's velocity.
+            measured = measured + displacement_over(age, x[:, :, 1], command, self._params.robot_time_constant)
         step = tracker_step(x, cov, misses, status, measured, measured_valid, command, self._params)
         accepted = step.status == TRACK_REASONS.index(TRACK_MEASURED)
         accepted &= measured_valid
