@@ -17,10 +17,10 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from ..geometry import check_pose
-from ..vision.triangulation import triangulate_points
+from ..vision.triangulation import StereoTriangulator, triangulate_points
 from .image_jacobian import (
-    damped_pinv, expand_screw, plane_constrained_jacobian, select_dof, stack_stereo_features,
-    stereo_jacobian,
+    StereoCameras, damped_pinv, expand_screw, plane_constrained_jacobian, select_dof, stack_jacobian_rows,
+    stack_stereo_features, stereo_jacobian,
 )
 
 __all__ = ["IBVS_MODES", "IbvsResult", "IbvsController", "saturate_screw", "stereo_residual_px"]
@@ -193,6 +193,9 @@ class IbvsController:
         self.K2 = np.asarray(K2, dtype=float)
         self.X_BC1 = check_pose(X_BC1, "X_BC1")
         self.X_BC2 = check_pose(X_BC2, "X_BC2")
+        # The calibration does not change: checked and inverted once, for every step.
+        self.cameras = StereoCameras(self.K1, self.K2, self.X_BC1, self.X_BC2)
+        self._triangulator = StereoTriangulator(self.K1, self.X_BC1, self.K2, self.X_BC2)
         self.mode = mode
         self.gain = float(gain)
         self.max_translational_speed = float(max_translational_speed)
@@ -208,8 +211,14 @@ class IbvsController:
             raise ValueError(f"stereo_gate_px must be positive (inf: no check), got {stereo_gate_px}")
         self.stereo_gate_px = float(stereo_gate_px)
 
-    def stereo_check(self, features_cam1, features_cam2, valid_cam1, valid_cam2, predicted_features=None):
+    def stereo_check(self, features_cam1, features_cam2, valid_cam1, valid_cam2, predicted_features=None,
+                     triangulation=None):
         """The stereo consistency check (see ``stereo_gate_px``).
+
+        ``triangulation``, optional: the :class:`~vfdrake.vision.triangulation.Triangulation` of
+        the pairs ``features_cam1``, ``features_cam2`` as given (e.g. shared with the look-ahead
+        chord of the same step); the residuals are then taken from it (the same values: the
+        points are triangulated one by one).
 
         Returns
         -------
@@ -227,8 +236,16 @@ class IbvsController:
         if uv2.shape != uv1.shape:
             return np.full(n, np.nan), rejected, []
         both = np.asarray(valid_cam1, bool) & np.asarray(valid_cam2, bool)
-        residual = stereo_residual_px(self.K1, self.X_BC1, np.where(both[:, None], uv1, np.nan),
-                                      self.K2, self.X_BC2, np.where(both[:, None], uv2, np.nan))
+        if triangulation is None:
+            triangulation = self._triangulator.triangulate(np.where(both[:, None], uv1, np.nan),
+                                                           np.where(both[:, None], uv2, np.nan), reprojection=False)
+        residual = np.full(n, np.nan)
+        ok = both & np.all(np.isfinite(uv1), axis=1) & np.all(np.isfinite(uv2), axis=1)
+        # The reprojection of exactly the pairs stereo_residual_px would triangulate (the same
+        # values to the last bit: a matrix product's rounding depends on its row count).
+        rows = ok & triangulation.valid[:n]
+        errors = self._triangulator.reprojection_error(triangulation.p_W[:n], uv1, uv2, rows)
+        residual[ok] = np.sqrt(np.sum(errors[ok] ** 2, axis=1))
         reasons = []
         with np.errstate(invalid="ignore"):
             inconsistent = np.flatnonzero(residual > self.stereo_gate_px)
@@ -255,28 +272,45 @@ class IbvsController:
                 reasons.append(f"{text}, kept: no prediction to tell the cameras apart")
         return residual, rejected, reasons
 
-    def _stereo_chord(self, y, target, n1):
+    def _stereo_chord(self, y, target, n1, points=None):
         """Mean displacement (3,) from the features to the targets, both triangulated (None if
-        a feature or a target cannot be triangulated in both cameras)."""
+        a feature or a target cannot be triangulated in both cameras). ``points``, optional:
+        the triangulated (features (n1, 3), targets (n1, 3)), m."""
         if y.size != 4 * n1:
             return None
-        points = []
-        for stacked in (y, target):
-            uv = stacked.reshape(2, n1, 2)
-            points.append(triangulate_points(self.K1, self.X_BC1, uv[0], self.K2, self.X_BC2, uv[1]).p_W)
+        if points is None:
+            uv = np.concatenate([y.reshape(2, n1, 2), target.reshape(2, n1, 2)], axis=1)
+            p_W = self._triangulator.triangulate(uv[0], uv[1], reprojection=False).p_W
+            points = (p_W[:n1], p_W[n1:])
         chord = np.mean(points[1] - points[0], axis=0)
         return chord if np.all(np.isfinite(chord)) else None
 
+    def jacobian_rows(self, features_cam1, features_cam2, depths_cam1, depths_cam2, p_BR=None):
+        """The 6-DOF Jacobian rows of n features seen by both cameras, for :meth:`step`'s
+        ``jacobian_rows`` (:meth:`vfdrake.control.image_jacobian.StereoCameras.jacobian_rows`:
+        (2, n, 2, 6) rows, NaN where unusable, and the (2, n) usable mask)."""
+        uv = np.stack([np.asarray(features_cam1, dtype=float).reshape(-1, 2),
+                       np.asarray(features_cam2, dtype=float).reshape(-1, 2)])
+        Z = np.stack([np.asarray(depths_cam1, dtype=float).reshape(-1), np.asarray(depths_cam2, dtype=float).reshape(-1)])
+        return self.cameras.jacobian_rows(uv, Z, p_BR)
+
     def jacobian(self, features_cam1, features_cam2, depths_cam1, depths_cam2, p_BR=None,
-                 valid_cam1=None, valid_cam2=None):
-        """Stacked 6-DOF stereo Jacobian and kept rows at the current features (eq. 2.18)."""
+                 valid_cam1=None, valid_cam2=None, rows=None):
+        """Stacked 6-DOF stereo Jacobian and kept rows at the current features (eq. 2.18).
+        ``rows``: :meth:`jacobian_rows` of the same arguments, when the caller has them."""
+        uv1 = np.atleast_2d(np.asarray(features_cam1, dtype=float)).reshape(-1, 2)
+        uv2 = np.atleast_2d(np.asarray(features_cam2, dtype=float)).reshape(-1, 2)
+        if uv1.shape == uv2.shape and np.size(depths_cam1) == np.size(depths_cam2) == uv1.shape[0]:
+            if rows is None:
+                rows = self.jacobian_rows(uv1, uv2, depths_cam1, depths_cam2, p_BR)
+            return stack_jacobian_rows(rows[0], rows[1], valid_cam1, valid_cam2, self.remove_epipolar)
         return stereo_jacobian(features_cam1, features_cam2, depths_cam1, depths_cam2, self.K1,
                                self.K2, self.X_BC1, self.X_BC2, p_BR, self.remove_epipolar,
                                valid_cam1, valid_cam2)
 
     def step(self, features_cam1, features_cam2, references_cam1, references_cam2,
              depths_cam1, depths_cam2, p_BR=None, p_hat=None, valid_cam1=None, valid_cam2=None,
-             lookahead_references=None, predicted_features=None):
+             lookahead_references=None, predicted_features=None, jacobian_rows=None):
         """One control sample: velocity screw from the image error.
 
         Parameters
@@ -303,6 +337,9 @@ class IbvsController:
             Where the features should be (cam 1 (n1, 2), cam 2 (n2, 2), px), e.g. the model
             points through the forward kinematics and the calibration: tells which camera's
             feature the stereo check drops (``stereo_gate_px``).
+        jacobian_rows : tuple, optional
+            :meth:`jacobian_rows` of these features, depths and ``p_BR`` (e.g. cached by the
+            caller, which also needs them for the tracker's prediction); computed when omitted.
 
         Returns
         -------
@@ -338,11 +375,26 @@ class IbvsController:
         reference_ok = np.all(np.isfinite(y_r.reshape(-1, 2)), axis=1)
         valid1 &= reference_ok[:n1]
         valid2 &= reference_ok[n1:]
+        # One triangulation per step: the features (stereo check, look-ahead chord) and, for the
+        # chord, its targets, in one call (the points are triangulated independently).
+        triangulated = None
+        chord_target = None
+        if n1 == n2 and self.mode == "plane" and self.lookahead == "chord":
+            chord_target = y_r
+            if lookahead_references is not None:
+                chord_target = stack_stereo_features(*lookahead_references)
+            if chord_target.shape != y.shape:
+                chord_target = None
+        if n1 == n2 and (np.isfinite(self.stereo_gate_px) or chord_target is not None):
+            pairs = [y.reshape(2, n1, 2)] + ([] if chord_target is None else [chord_target.reshape(2, n1, 2)])
+            pairs = np.concatenate(pairs, axis=1)
+            triangulated = self._triangulator.triangulate(pairs[0], pairs[1], reprojection=False)
         if n1 == n2 and np.isfinite(self.stereo_gate_px):
             points = y.reshape(-1, 2)
             finite = np.all(np.isfinite(points), axis=1)
             stereo, rejected, reasons = self.stereo_check(points[:n1], points[n1:], valid1 & finite[:n1],
-                                                          valid2 & finite[n1:], predicted_features)
+                                                          valid2 & finite[n1:], predicted_features,
+                                                          triangulation=triangulated)
             valid1 &= ~rejected[0]
             valid2 &= ~rejected[1]
 
@@ -350,7 +402,7 @@ class IbvsController:
             return hold("reference point p_BR is not finite")
         try:
             stacked = self.jacobian(features_cam1, features_cam2, depths_cam1, depths_cam2, p_BR,
-                                    valid1, valid2)
+                                    valid1, valid2, rows=jacobian_rows)
         except ValueError as error:
             return hold(f"Jacobian not available ({error})")
         kept = stacked.kept_rows
@@ -375,14 +427,17 @@ class IbvsController:
             screw = np.zeros(6)
             screw[0:2] = reduced
             screw[2] = p_hat[0] * reduced[0] + p_hat[1] * reduced[1]   # eq. 2.48
-            target = y_r
-            if lookahead_references is not None:
+            target = chord_target if chord_target is not None else y_r
+            if chord_target is None and lookahead_references is not None:
                 target = stack_stereo_features(*lookahead_references)
             if rejected is not None and rejected.any():
                 target = None                 # the pair no longer locates the point (stereo check)
             if target is not None and target.shape == y.shape and np.all(np.isfinite(target[kept])):
                 if self.lookahead == "chord":
-                    unconstrained = self._stereo_chord(y, target, n1)
+                    shared = None
+                    if triangulated is not None and chord_target is not None and target is chord_target:
+                        shared = (triangulated.p_W[:n1], triangulated.p_W[n1:2 * n1])
+                    unconstrained = self._stereo_chord(y, target, n1, shared)
                 else:
                     unconstrained = np.linalg.lstsq(J3, target[kept] - y[kept], rcond=None)[0]
         else:

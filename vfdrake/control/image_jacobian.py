@@ -32,7 +32,7 @@ __all__ = [
     "DOF_COLUMNS", "point_jacobian", "point_jacobian_pixels", "screw_transform",
     "depths_from_points", "camera_jacobian", "stereo_jacobian", "stack_stereo_features",
     "select_dof", "expand_screw", "plane_constrained_jacobian", "PinvResult", "damped_pinv",
-    "StereoJacobian",
+    "StereoJacobian", "StereoCameras",
 ]
 
 #: Columns of the 6-DOF Jacobian kept by each reduced variant (0-based):
@@ -217,6 +217,118 @@ def camera_jacobian(points_uv, depths, K, X_BC, p_BR=None):
     return (J_points @ M).reshape(-1, 6)
 
 
+class StereoCameras:
+    """The two calibrated cameras of the servo, prepared once for the per-sample Jacobian.
+
+    The calibration does not change between control samples: the poses are checked and
+    inverted once here, and :meth:`jacobian_rows` forms both cameras' pixel Jacobians
+    (eqs. 2.16-2.18, the rows of :func:`camera_jacobian`) in one numpy pass, with the same
+    arithmetic, per point, as :func:`camera_jacobian`; :meth:`depths` and :meth:`project` are
+    :func:`depths_from_points` and :func:`vfdrake.camera.project_points` (no lens model) of
+    both cameras.
+
+    Parameters
+    ----------
+    K1, K2 : array_like, shape (3, 3)
+        Intrinsics (OpenCV pixel convention).
+    X_BC1, X_BC2 : array_like, shape (4, 4)
+        Camera poses in the base frame.
+
+    Raises
+    ------
+    ValueError
+        A non-finite or badly shaped K, or a non-rigid pose.
+    """
+
+    def __init__(self, K1, K2, X_BC1, X_BC2):
+        Ks = []
+        for name, K in (("K1", K1), ("K2", K2)):
+            K = np.asarray(K, dtype=float)
+            if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+                raise ValueError(f"{name} must be a finite 3x3 matrix, got shape {K.shape}")
+            Ks.append(K)
+        self.K = tuple(Ks)
+        self.X_BC = (check_pose(X_BC1, "X_BC1").copy(), check_pose(X_BC2, "X_BC2").copy())
+        self.X_CB = tuple(invert_pose(X_BC) for X_BC in self.X_BC)
+        K_unit = [K / K[2, 2] for K in self.K]          # as point_jacobian_pixels scales K
+        self._K_unit = K_unit
+        self._R_CB = np.stack([X_CB[:3, :3] for X_CB in self.X_CB])          # (2, 3, 3)
+        self._p_CB = np.stack([X_CB[:3, 3] for X_CB in self.X_CB])           # (2, 3)
+
+    def depths(self, p_BQ):
+        """Depths (2, n) of base-frame points p_BQ (n, 3) in camera 1 and 2, m."""
+        p_BQ = np.atleast_2d(np.asarray(p_BQ, dtype=float))
+        return np.stack([(p_BQ - X_BC[:3, 3]) @ X_BC[:3, 2] for X_BC in self.X_BC])
+
+    def project(self, p_BQ):
+        """Images (uv1 (n, 2), uv2 (n, 2)) of base-frame points p_BQ (n, 3), px (NaN behind a camera)."""
+        p_BQ = np.atleast_2d(np.asarray(p_BQ, dtype=float))
+        images = []
+        for K, X_CB in zip(self.K, self.X_CB):
+            p_CQ = p_BQ @ X_CB[:3, :3].T + X_CB[:3, 3]
+            Z = p_CQ[:, 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xn = p_CQ[:, :2] / Z[:, None]
+            uv = xn @ K[:2, :2].T + K[:2, 2]
+            uv[Z <= 0] = np.nan
+            images.append(uv)
+        return tuple(images)
+
+    def screw_transforms(self, p_BR=None):
+        """M (2, 6, 6) of :func:`screw_transform` for camera 1 and 2 (``p_BR`` finite or None)."""
+        p_CR = self._p_CB.copy()
+        if p_BR is not None:
+            p_BR = np.asarray(p_BR, dtype=float).reshape(3)
+            p_CR = p_CR + np.stack([self._R_CB[0] @ p_BR, self._R_CB[1] @ p_BR])
+        M = np.zeros((2, 6, 6))
+        M[:, :3, :3] = self._R_CB
+        M[:, 3:, 3:] = self._R_CB
+        for c in range(2):
+            M[c, :3, 3:] = skew(p_CR[c]) @ self._R_CB[c]
+        return M
+
+    def jacobian_rows(self, points_uv, depths, p_BR=None):
+        """Pixel Jacobian rows of n points in both cameras w.r.t. a base-frame screw.
+
+        Parameters
+        ----------
+        points_uv : array_like, shape (2, n, 2)
+            Pixel coordinates in camera 1 and 2.
+        depths : array_like, shape (2, n)
+            Depths, m.
+        p_BR : array_like, shape (3,), optional
+            Reference point of the base-frame screw (finite), m.
+
+        Returns
+        -------
+        J : numpy.ndarray, shape (2, n, 2, 6)
+            ``J[c, i]`` the (u, v) rows of point i in camera c + 1 (:func:`camera_jacobian`), NaN
+            where the point is not usable (non-finite pixel or depth, depth <= 0).
+        usable : numpy.ndarray of bool, shape (2, n)
+        """
+        uv = np.asarray(points_uv, dtype=float)
+        n = uv.shape[1]
+        Z = np.broadcast_to(np.asarray(depths, dtype=float), (2, n))
+        usable = np.isfinite(uv).all(axis=2) & np.isfinite(Z) & (Z > 0.0)
+        J = np.full((2, n, 2, 6), np.nan)
+        M = self.screw_transforms(p_BR)
+        for c in range(2):
+            ok = usable[c]
+            if not ok.any():
+                continue
+            K = self._K_unit[c]
+            u_px, v_px, z = uv[c, ok, 0], uv[c, ok, 1], Z[c, ok]
+            v = (v_px - K[1, 2]) / K[1, 1]                         # normalize_pixels
+            u = (u_px - K[0, 2] - K[0, 1] * v) / K[0, 0]
+            inv_z = 1.0 / z                                        # point_jacobian, eq. 2.16
+            zeros = np.zeros_like(u)
+            row_u = np.stack([inv_z, zeros, -u * inv_z, -u * v, 1.0 + u ** 2, -v], axis=-1)
+            row_v = np.stack([zeros, inv_z, -v * inv_z, -1.0 - v ** 2, u * v, u], axis=-1)
+            J_points = np.einsum("ij,njk->nik", K[:2, :2], np.stack([row_u, row_v], axis=-2))
+            J[c, ok] = J_points @ M[c]
+        return J, usable
+
+
 class StereoJacobian(NamedTuple):
     """Result of :func:`stereo_jacobian`.
 
@@ -301,6 +413,35 @@ def stereo_jacobian(points_uv_cam1, points_uv_cam2, depths1, depths2, K1, K2, X_
         kept.append(offset + np.flatnonzero(keep))
         offset += 2 * n
     return StereoJacobian(np.vstack(blocks), np.concatenate(kept).astype(int))
+
+
+def stack_jacobian_rows(rows, usable, valid_cam1=None, valid_cam2=None, remove_epipolar=True):
+    """The :func:`stereo_jacobian` of n points seen by both cameras from their rows.
+
+    Parameters
+    ----------
+    rows, usable : numpy.ndarray, shapes (2, n, 2, 6), (2, n)
+        :meth:`StereoCameras.jacobian_rows`.
+    valid_cam1, valid_cam2 : array_like of bool, shape (n,), optional
+        Feature validity. Default all valid.
+    remove_epipolar : bool
+        Delete camera 2's v rows of the points camera 1 keeps.
+
+    Returns
+    -------
+    StereoJacobian
+        Equal to :func:`stereo_jacobian` with the same arguments.
+    """
+    n = usable.shape[1]
+    masks = usable.copy()
+    for c, valid in enumerate((valid_cam1, valid_cam2)):
+        if valid is not None:
+            masks[c] &= np.asarray(valid, dtype=bool).reshape(n)
+    keep = np.repeat(masks, 2, axis=1)                     # (2, 2 n), rows u, v of each point
+    if remove_epipolar:
+        keep[1, 1::2] &= ~masks[0]
+    keep = keep.reshape(-1)
+    return StereoJacobian(rows.reshape(-1, 6)[keep], np.flatnonzero(keep))
 
 
 def select_dof(J, dof):

@@ -17,9 +17,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from ..camera import project_points
 from ..control.ibvs import IBVS_MODES, IbvsController, IbvsResult, saturate_screw
-from ..control.image_jacobian import depths_from_points, stereo_jacobian
 from ..control.screw_trajectory import ScrewTrajectoryGenerator, joint_move_velocity
 from ..geometry import transform_points
 from ..vision.kalman import TRACK_GATED, TRACK_MISSED, TRACK_REASONS
@@ -103,46 +101,59 @@ class IbvsControllerSystem(LeafSystem):
                                                   cond_limit=cond_limit, lookahead=lookahead,
                                                   stereo_gate_px=stereo_gate_px)
                              for mode in IBVS_MODES}
-        self.DeclareVectorInputPort("feature_positions", 4 * n)
-        self.DeclareVectorInputPort("feature_valid", 2 * n)
-        self.DeclareVectorInputPort("feature_reference", 4 * n)
-        self.DeclareVectorInputPort("joint_position_measured", 6)
-        self.DeclareVectorInputPort("commanded_screw", 6)
-        self.DeclareVectorInputPort("servo_mode", 1)
-        self.DeclareVectorInputPort("plane_estimate", 3)
-        self.DeclareVectorInputPort("speed_limit", 1)
-        self.DeclareVectorInputPort("feature_status", 2 * n)
-        self.DeclareVectorInputPort("lookahead_reference", 4 * n)
-        # The geometry of the measured joints (tool pose, depths, the model points' images) and
-        # one solve per sample serve every output: cache entries in the Context.
-        joints = self.GetInputPort("joint_position_measured").ticket()
+        # The port objects are kept: the hot paths do not look them up by name.
+        self._port = {name: self.DeclareVectorInputPort(name, size) for name, size in (
+            ("feature_positions", 4 * n), ("feature_valid", 2 * n), ("feature_reference", 4 * n),
+            ("joint_position_measured", 6), ("commanded_screw", 6), ("servo_mode", 1),
+            ("plane_estimate", 3), ("speed_limit", 1), ("feature_status", 2 * n),
+            ("lookahead_reference", 4 * n))}
+        # The calibration's cameras, checked and inverted once (the same for every mode).
+        self._cameras = self._controllers["6dof"].cameras
+        # The geometry of the measured joints (tool pose, depths, the model points' images),
+        # the Jacobian rows at the measured features (for the tracker's prediction and the
+        # solve) and one solve per sample serve every output: cache entries in the Context.
+        joints = self._port["joint_position_measured"].ticket()
         self._geometry_cache = self.DeclareCacheEntry("ibvs geometry", ValueProducer(
             allocate=lambda: AbstractValue.Make(None), calc=lambda context, value: value.set_value(
                 self._calc_geometry(context))), {joints})
+        features = self._port["feature_positions"].ticket()
+        self._jacobian_cache = self.DeclareCacheEntry("ibvs jacobian rows", ValueProducer(
+            allocate=lambda: AbstractValue.Make(None), calc=lambda context, value: value.set_value(
+                self._calc_jacobian_rows(context))), {features, self._geometry_cache.ticket()})
         self._solve = self.DeclareCacheEntry("ibvs solve", ValueProducer(
             allocate=lambda: AbstractValue.Make(None), calc=lambda context, value: value.set_value(
-                self._result(context))), {self.all_input_ports_ticket(), self._geometry_cache.ticket()})
+                self._result(context))), {self.all_input_ports_ticket(), self._geometry_cache.ticket(),
+                                          self._jacobian_cache.ticket()})
         after = {self._solve.ticket()}
         self.DeclareVectorOutputPort("velocity_screw", 6, self._calc_screw, prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("predicted_image_velocity", 4 * n, self._calc_predicted,
-                                     prerequisites_of_calc={self.GetInputPort("commanded_screw").ticket(),
-                                                            self.GetInputPort("feature_positions").ticket(),
-                                                            self._geometry_cache.ticket()})
+                                     prerequisites_of_calc={self._port["commanded_screw"].ticket(),
+                                                            self._jacobian_cache.ticket()})
         self.DeclareVectorOutputPort("ibvs_status", 4, self._calc_status, prerequisites_of_calc=after)
-        self.DeclareVectorOutputPort("image_error_px", 1, lambda context, output: output.SetAtIndex(
-            0, self._status(context)[2] if self._status(context)[0] != 3 else np.nan), prerequisites_of_calc=after)
+        self.DeclareVectorOutputPort("image_error_px", 1, self._calc_image_error, prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("lookahead_velocity", 3, self._calc_lookahead, prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("stereo_residual_px", n, self._calc_stereo_residual, prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("rejected_features", 2 * n, self._calc_rejected, prerequisites_of_calc=after)
 
     def _calc_geometry(self, context):
-        q = self.GetInputPort("joint_position_measured").Eval(context)
+        q = self._port["joint_position_measured"].Eval(context)
         X_BG = self._kin.fk_tool(q)
         p_B = transform_points(X_BG, self._points)
         # Where the model points should appear (forward kinematics through the calibration):
         # the stereo check's tie-break between the cameras.
-        predicted = (project_points(self._K1, self._X_BC1, p_B), project_points(self._K2, self._X_BC2, p_B))
-        return X_BG, depths_from_points(p_B, self._X_BC1), depths_from_points(p_B, self._X_BC2), predicted
+        predicted = self._cameras.project(p_B)
+        Z = self._cameras.depths(p_B)
+        return X_BG, Z[0], Z[1], predicted
+
+    def _calc_jacobian_rows(self, context):
+        """The 6-DOF Jacobian rows at the measured features, both cameras
+        (:meth:`~vfdrake.control.ibvs.IbvsController.jacobian_rows`), or None when a feature
+        is not finite."""
+        y = self._port["feature_positions"].Eval(context).reshape(2, self._n, 2)
+        if not np.all(np.isfinite(y)):
+            return None
+        X_BG, Z1, Z2 = self._geometry(context)
+        return self._cameras.jacobian_rows(y, np.stack([Z1, Z2]), X_BG[:3, 3])
 
     def _geometry(self, context, predicted=False):
         """(X_BG, depths camera 1, depths camera 2[, the model points' predicted images]) of the
@@ -156,33 +167,37 @@ class IbvsControllerSystem(LeafSystem):
         return self._solve.Eval(context)
 
     def _result(self, context):
-        n = self._n
-        code = int(round(self.GetInputPort("servo_mode").Eval(context)[0]))
+        n, port = self._n, self._port
+        code = int(round(port["servo_mode"].Eval(context)[0]))
         mode = SERVO_MODE_CODES.get(code, "hold")
         if mode == "hold":           # nothing else to evaluate (the other servo may be driving)
             return IbvsResult(np.zeros(6), "hold", "hold: servo mode 0", np.zeros(0), np.zeros(0, int),
                               float("nan"), 1.0, None)
-        y = self.GetInputPort("feature_positions").Eval(context).reshape(2, n, 2)
-        valid = self.GetInputPort("feature_valid").Eval(context).reshape(2, n) > 0.5
-        status_port = self.GetInputPort("feature_status")
+        y = port["feature_positions"].Eval(context).reshape(2, n, 2)
+        valid = port["feature_valid"].Eval(context).reshape(2, n) > 0.5
+        status_port = port["feature_status"]
         if status_port.HasValue(context):
             status = np.rint(status_port.Eval(context)).astype(int).reshape(2, n)
             valid = valid | np.isin(status, _COASTING_CODES)
-        y_r = self.GetInputPort("feature_reference").Eval(context).reshape(2, n, 2)
+        y_r = port["feature_reference"].Eval(context).reshape(2, n, 2)
         X_BG, Z1, Z2, predicted = self._geometry(context, predicted=True)
         p_hat = None
         if mode == "plane":
-            port = self.GetInputPort("plane_estimate")
-            p_hat = port.Eval(context) if port.HasValue(context) else None
+            plane_port = port["plane_estimate"]
+            p_hat = plane_port.Eval(context) if plane_port.HasValue(context) else None
         lookahead = None
-        port = self.GetInputPort("lookahead_reference")
-        if mode == "plane" and port.HasValue(context):
-            y_la = port.Eval(context).reshape(2, n, 2)
+        lookahead_port = port["lookahead_reference"]
+        if mode == "plane" and lookahead_port.HasValue(context):
+            y_la = lookahead_port.Eval(context).reshape(2, n, 2)
             lookahead = (y_la[0], y_la[1]) if np.all(np.isfinite(y_la)) else None
+        # The Jacobian rows cached for the tracker's prediction serve the solve too (all
+        # features finite; otherwise the controller forms them itself).
+        rows = self._jacobian_cache.Eval(context)
         res = self._controllers[mode].step(y[0], y[1], y_r[0], y_r[1], Z1, Z2, p_BR=X_BG[:3, 3], p_hat=p_hat,
                                            valid_cam1=valid[0], valid_cam2=valid[1],
-                                           lookahead_references=lookahead, predicted_features=predicted)
-        limit_port = self.GetInputPort("speed_limit")
+                                           lookahead_references=lookahead, predicted_features=predicted,
+                                           jacobian_rows=rows)
+        limit_port = port["speed_limit"]
         if limit_port.HasValue(context) and res.status != "hold":
             limit = float(limit_port.Eval(context)[0])
             if np.isfinite(limit) and limit > 0:
@@ -203,6 +218,10 @@ class IbvsControllerSystem(LeafSystem):
     def _calc_status(self, context, output):
         output.SetFromVector(self._status(context))
 
+    def _calc_image_error(self, context, output):
+        status = self._status(context)
+        output.SetAtIndex(0, status[2] if status[0] != 3 else np.nan)
+
     def _calc_lookahead(self, context, output):
         v = self.result(context).unconstrained_translation
         output.SetFromVector(np.full(3, np.nan) if v is None else v)
@@ -217,19 +236,16 @@ class IbvsControllerSystem(LeafSystem):
 
     def _calc_predicted(self, context, output):
         n = self._n
-        port = self.GetInputPort("commanded_screw")
+        port = self._port["commanded_screw"]
         screw = port.Eval(context) if port.HasValue(context) else np.zeros(6)
-        y = self.GetInputPort("feature_positions").Eval(context).reshape(2, n, 2)
-        X_BG, Z1, Z2 = self._geometry(context)
-        if not np.all(np.isfinite(y)) or not np.any(screw):
+        if not np.any(screw):
             output.SetFromVector(np.zeros(4 * n))
             return
-        try:
-            J = stereo_jacobian(y[0], y[1], Z1, Z2, self._K1, self._K2, self._X_BC1, self._X_BC2,
-                                p_BR=X_BG[:3, 3], remove_epipolar=False).J
-            output.SetFromVector(J @ screw)
-        except ValueError:
+        rows = self._jacobian_cache.Eval(context)
+        if rows is None or not rows[1].all():     # a feature not finite, or not in front of a camera
             output.SetFromVector(np.zeros(4 * n))
+            return
+        output.SetFromVector(rows[0].reshape(-1, 6) @ screw)
 
 
 class ScrewToJointTrajectory(LeafSystem):

@@ -17,7 +17,8 @@ import numpy as np
 from ..camera import normalize_pixels, project_points
 from ..geometry import check_pose, invert_pose
 
-__all__ = ["Triangulation", "triangulate_points", "triangulate_on_plane", "triangulate_with_plane_prior"]
+__all__ = ["Triangulation", "StereoTriangulator", "triangulate_points", "triangulate_on_plane",
+           "triangulate_with_plane_prior"]
 
 
 class Triangulation(NamedTuple):
@@ -136,6 +137,92 @@ def triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2, dist1=None, dist2=None, r
         error[valid, 0] = np.linalg.norm(project_points(K1, X_WC1, p_W[valid], dist1) - uv1[valid], axis=1)
         error[valid, 1] = np.linalg.norm(project_points(K2, X_WC2, p_W[valid], dist2) - uv2[valid], axis=1)
     return Triangulation(p_W, error, depth, valid)
+
+
+class StereoTriangulator:
+    """:func:`triangulate_points` of one fixed, distortion-free stereo rig, for the control loop.
+
+    The poses are checked and inverted once at construction (a calibration does not change
+    between control samples); :meth:`triangulate` then runs the same linear triangulation and
+    reprojection as :func:`triangulate_points` (``refine=False``, no lens model), with identical
+    arithmetic, on the points of any number of stereo pairs at once (one ``cv2.triangulatePoints``
+    call: its points are independent).
+
+    Parameters
+    ----------
+    K1, K2 : array_like, shape (3, 3)
+        Intrinsics (OpenCV pixel convention).
+    X_WC1, X_WC2 : array_like, shape (4, 4)
+        Camera poses in the world (robot base) frame.
+
+    Raises
+    ------
+    ValueError
+        On a non-rigid pose.
+    """
+
+    def __init__(self, K1, X_WC1, K2, X_WC2):
+        self.K1, self.K2 = np.asarray(K1, dtype=float), np.asarray(K2, dtype=float)
+        self.X_WC1, self.X_WC2 = check_pose(X_WC1, "X_WC1").copy(), check_pose(X_WC2, "X_WC2").copy()
+        self._X_CW = (invert_pose(self.X_WC1), invert_pose(self.X_WC2))
+        self._P = tuple(X_CW[:3].copy() for X_CW in self._X_CW)
+
+    def _project(self, camera, p_W):
+        """:func:`vfdrake.camera.project_points` without distortion, with the inverted pose."""
+        X_CW, K = self._X_CW[camera], (self.K1, self.K2)[camera]
+        p_C = p_W @ X_CW[:3, :3].T + X_CW[:3, 3]
+        Z = p_C[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xn = p_C[:, :2] / Z[:, None]
+        uv = xn @ K[:2, :2].T + K[:2, 2]
+        uv[Z <= 0] = np.nan
+        return uv
+
+    def triangulate(self, uv1, uv2, reprojection=True):
+        """Triangulate N stereo correspondences (as :func:`triangulate_points` without refinement).
+
+        Parameters
+        ----------
+        uv1, uv2 : array_like, shape (N, 2)
+            Corresponding image points, px; NaN rows give invalid points.
+        reprojection : bool
+            Compute ``reprojection_error_px`` (False: left NaN, which saves two projections).
+
+        Returns
+        -------
+        Triangulation
+        """
+        uv1 = np.atleast_2d(np.asarray(uv1, dtype=float))
+        uv2 = np.atleast_2d(np.asarray(uv2, dtype=float))
+        if uv1.shape != uv2.shape or uv1.shape[-1] != 2:
+            raise ValueError(f"uv1 and uv2 must both have shape (N, 2), got {uv1.shape} and {uv2.shape}")
+        count = uv1.shape[0]
+        finite = np.isfinite(uv1).all(axis=1) & np.isfinite(uv2).all(axis=1)
+        p_W = np.full((count, 3), np.nan)
+        if finite.any():
+            x1 = normalize_pixels(self.K1, uv1[finite])
+            x2 = normalize_pixels(self.K2, uv2[finite])
+            homogeneous = cv2.triangulatePoints(self._P[0], self._P[1], x1.T.copy(), x2.T.copy())
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p_W[finite] = (homogeneous[:3] / homogeneous[3]).T
+        X_CW1, X_CW2 = self._X_CW
+        depth = np.column_stack([p_W @ X_CW1[2, :3] + X_CW1[2, 3], p_W @ X_CW2[2, :3] + X_CW2[2, 3]])
+        with np.errstate(invalid="ignore"):
+            valid = finite & np.isfinite(p_W).all(axis=1) & (depth > 0).all(axis=1)
+        p_W[~valid] = np.nan
+        error = self.reprojection_error(p_W, uv1, uv2, valid) if reprojection else np.full((count, 2), np.nan)
+        return Triangulation(p_W, error, depth, valid)
+
+    def reprojection_error(self, p_W, uv1, uv2, rows):
+        """Distances (N, 2) between the images of ``p_W[rows]`` and ``uv1[rows]``, ``uv2[rows]``
+        in camera 1 and 2, px; NaN in the other rows. (The projections of a set of points are
+        computed together, as :func:`triangulate_points` does for its valid points: the same
+        rows give the same values to the last bit.)"""
+        error = np.full((len(p_W), 2), np.nan)
+        if rows.any():
+            error[rows, 0] = np.linalg.norm(self._project(0, p_W[rows]) - uv1[rows], axis=1)
+            error[rows, 1] = np.linalg.norm(self._project(1, p_W[rows]) - uv2[rows], axis=1)
+        return error
 
 
 def triangulate_on_plane(K1, X_WC1, uv1, K2, X_WC2, uv2, plane, iterations=2):
