@@ -83,10 +83,13 @@ class _Detector(LeafSystem):
             "full_frame_request", 1, lambda context, output: output.SetAtIndex(0, float(self.pending(context))),
             prerequisites_of_calc={self.abstract_state_ticket(self._result),
                                    self.input_port_ticket(self.GetInputPort("detect_request").get_index())})
+        # The input ports by name, looked up once (the callbacks run every control sample).
+        self._input_ports = {self.get_input_port(i).get_name(): self.get_input_port(i)
+                             for i in range(self.num_input_ports())}
 
     def pending(self, context):
         """Whether a detection request waits for its answer in ``context``."""
-        request = self.GetInputPort("detect_request")
+        request = self._input_ports["detect_request"]
         if not request.HasValue(context):
             return False
         return int(round(request.Eval(context)[0])) > context.get_abstract_state(self._result).get_value()[0]
@@ -99,13 +102,13 @@ class _Detector(LeafSystem):
     def _update(self, context, state):
         if not self.pending(context) or not self._full_frames(context):
             return EventStatus.DidNothing()
-        wanted = int(round(self.GetInputPort("detect_request").Eval(context)[0]))
+        wanted = int(round(self._input_ports["detect_request"].Eval(context)[0]))
         served, _, _, history = context.get_abstract_state(self._result).get_value()
         if self._points:
             images = [blobs_from_points(port.Eval(context)) for port in self._images]
         else:
             images = [_grey(port.Eval(context)) for port in self._images]
-        q = np.array(self.GetInputPort("joint_position_measured").Eval(context), float)
+        q = np.array(self._input_ports["joint_position_measured"].Eval(context), float)
         q.setflags(write=False)
         detection = self._detect(images, q)
         history = history + ((wanted, context.get_time(), tuple(detection.problems)),)

@@ -21,7 +21,9 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from ..control.drawing_plan import reorient_waypoints
+from ..control.image_jacobian import StereoCameras
 from ..control.plane_rls import plane_normal
+from ..vision.triangulation import StereoTriangulator
 from .drawing_planner import unpack_drawing_plan
 from .events import EventLog
 
@@ -167,6 +169,12 @@ class DrawSupervisor(LeafSystem):
         if self._ready_pose is not None and kinematics is None:
             raise ValueError("DrawSupervisor: a ready_pose needs the kinematics (for its IK)")
         self._calibration = calibration
+        # The calibration's cameras, checked and inverted once (the plane references re-use them
+        # every drawing sample).
+        self._triangulator = None if calibration is None else StereoTriangulator(
+            calibration["K1"], calibration["X_BC1"], calibration["K2"], calibration["X_BC2"])
+        self._cameras = None if calibration is None else StereoCameras(
+            calibration["K1"], calibration["K2"], calibration["X_BC1"], calibration["X_BC2"])
         self._plane_std_floor = 5e-4      # m: the contact rows' own scatter (kinematics, spring)
         self.DeclareVectorInputPort("start", 1)
         self.DeclareVectorInputPort("contact_force", 1)
@@ -212,6 +220,9 @@ class DrawSupervisor(LeafSystem):
         self.DeclareVectorOutputPort("detect_request", 1, lambda context, output: output.SetAtIndex(
             0, self._x(context)[8]), prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("phase", 2, self._calc_phase, prerequisites_of_calc=tick)
+        # The input ports by name, looked up once (the callbacks run every control sample).
+        self._input_ports = {self.get_input_port(i).get_name(): self.get_input_port(i)
+                             for i in range(self.num_input_ports())}
 
     def _templates(self):
         limit, hard = self._limit, self._hard_limit
@@ -296,9 +307,9 @@ class DrawSupervisor(LeafSystem):
         k = int(x[1])
         ref = x[self._T0 + 4 * k:self._T0 + 4 * k + 4]
         if int(x[0]) == _P["draw"] and k >= 1 and np.isfinite(x[self._G0 + 4 * (k - 1)]):
-            port = self.GetInputPort("plane_estimate")
+            port = self._input_ports["plane_estimate"]
             if port.HasValue(context):
-                cov = self.GetInputPort("plane_covariance")
+                cov = self._input_ports["plane_covariance"]
                 P = np.asarray(cov.Eval(context)).reshape(3, 3) if cov.HasValue(context) else None
                 ref = self._reference_on_plane(x, k - 1, port.Eval(context), P)
         output.SetFromVector(np.where(np.isfinite(ref), ref, 0.0))
@@ -327,8 +338,7 @@ class DrawSupervisor(LeafSystem):
         that fit and its Z from the estimated plane, so that the plane-constrained servo can
         reach it.
         """
-        from ..camera import project_points
-        from ..vision.triangulation import triangulate_on_plane, triangulate_points, triangulate_with_plane_prior
+        from ..vision.triangulation import triangulate_on_plane, triangulate_with_plane_prior
         uv = x[self._G0 + 4 * j:self._G0 + 4 * j + 4]
         offset = x[self._G0 + 4 * self._max:self._G0 + 4 * self._max + 3]
         r = x[self._G0 + 4 * self._max + 3]
@@ -340,15 +350,14 @@ class DrawSupervisor(LeafSystem):
         else:
             # The plane's height uncertainty at the dot (RLS covariance): far from any contact
             # the estimate is an extrapolation and must not drag the dot along the rays.
-            free = triangulate_points(*args).p_W[0]
+            free = self._triangulator.triangulate(args[2], args[5], reprojection=False).p_W[0]
             phi = np.array([free[0], free[1], 1.0])
             sigma = math.sqrt(max(float(phi @ P @ phi), 0.0)) + self._plane_std_floor
             p_contact = triangulate_with_plane_prior(*args, p_hat, sigma)[0]
             p_contact[2] = p_hat[0] * p_contact[0] + p_hat[1] * p_contact[1] + p_hat[2]
         p_marker = p_contact + r * n + offset
-        uv1 = project_points(cal["K1"], cal["X_BC1"], p_marker[None, :])[0]
-        uv2 = project_points(cal["K2"], cal["X_BC2"], p_marker[None, :])[0]
-        return np.concatenate([uv1, uv2])
+        uv1, uv2 = self._cameras.project(p_marker[None, :])
+        return np.concatenate([uv1[0], uv2[0]])
 
     def _calc_force_mode(self, context, output):
         phase = DRAW_PHASES[int(self._x(context)[0])]
@@ -369,7 +378,7 @@ class DrawSupervisor(LeafSystem):
 
     # ------------------------------------------------------------------ the state machine
     def _started(self, context):
-        port = self.GetInputPort("start")
+        port = self._input_ports["start"]
         return (not port.HasValue(context)) or port.Eval(context)[0] > 0.5
 
     def _take_plan(self, x, plan):
@@ -391,8 +400,8 @@ class DrawSupervisor(LeafSystem):
         x = self._x(context).copy()
         t = context.get_time()
         phase = DRAW_PHASES[int(x[0])]
-        F = self.GetInputPort("contact_force").Eval(context)[0]
-        valid = self.GetInputPort("feature_valid").Eval(context) > 0.5
+        F = self._input_ports["contact_force"].Eval(context)[0]
+        valid = self._input_ports["feature_valid"].Eval(context) > 0.5
         counts = context.get_discrete_state(self._counts).get_value().copy()
         x[7] = 0.0
         log = self._events
@@ -407,7 +416,7 @@ class DrawSupervisor(LeafSystem):
             x[4] = x[4] + 1 if not valid.any() else 0
             counts[0] = counts[0] + 1 if F > self._limit else 0
             # IBVS holding (status 3: too few feature rows, e.g. one camera lost in the 3-DOF phases).
-            counts[1] = counts[1] + 1 if self.GetInputPort("ibvs_status").Eval(context)[0] == 3 else 0
+            counts[1] = counts[1] + 1 if self._input_ports["ibvs_status"].Eval(context)[0] == 3 else 0
             if F > self._hard_limit:
                 go("safety_stop", _E_HARD, F)
             elif counts[0] >= self._limit_samples:
@@ -421,13 +430,13 @@ class DrawSupervisor(LeafSystem):
         phase = DRAW_PHASES[int(x[0])]
         k = int(x[1])
         # Image error of the rows the IBVS uses (camera 2's v row is the redundant epipolar one).
-        status = self.GetInputPort("ibvs_status").Eval(context)
+        status = self._input_ports["ibvs_status"].Eval(context)
         err_max = float(status[2]) if np.isfinite(status[2]) and status[0] != 3 else np.inf
         if phase == "wait":
             if self._started(context):
                 self._start(context, x, go)
         elif phase == "reorient":
-            q = self.GetInputPort("joint_position_measured").Eval(context)
+            q = self._input_ports["joint_position_measured"].Eval(context)
             count_at = self._W0 + 6 * self.MAX_WAYPOINTS
             if np.max(np.abs(q - self._current_waypoint(x))) < 2e-3:
                 if x[count_at + 1] + 1 < x[count_at]:
@@ -439,7 +448,7 @@ class DrawSupervisor(LeafSystem):
                 x[8] += 1                                               # ask for a detection
                 go("detect", _E_DETECT, x[8])
         elif phase == "detect":
-            plan = self.GetInputPort("drawing_plan").Eval(context)
+            plan = self._input_ports["drawing_plan"].Eval(context)
             if int(plan[0]) == int(x[8]):
                 n = self._take_plan(x, plan)
                 if n >= 2:
@@ -531,7 +540,7 @@ class DrawSupervisor(LeafSystem):
     def _start(self, context, x, go):
         """Leave ``wait``: to ``reorient`` through the waypoints to the ready pose, or to ``ready``."""
         from ..kinematics import UnreachableError
-        q = np.array(self.GetInputPort("joint_position_measured").Eval(context), float)
+        q = np.array(self._input_ports["joint_position_measured"].Eval(context), float)
         if self._ready_pose is None:
             go("ready", _E_AT_READY)
             return

@@ -68,6 +68,8 @@ def ForceLaw_(T):
                 self.DeclareVectorInputPort(name, size)
             self.DeclareVectorOutputPort("velocity_screw", 6, self._calc,
                                          prerequisites_of_calc={self.all_input_ports_ticket()})
+            # The input ports, looked up once (the callback runs every control sample).
+            self._input_ports = {name: self.GetInputPort(name) for name, _ in FORCE_LAW_INPUTS}
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, *other.parameters, converter=converter)
@@ -78,10 +80,10 @@ def ForceLaw_(T):
             return self.parameters.gain
 
         def _calc(self, context, output):
-            vision = self.GetInputPort("vision_screw").Eval(context)
-            mode = int(round(scalar_value(self.GetInputPort("force_mode").Eval(context)[0])))
-            F = self.GetInputPort("contact_force").Eval(context)[0]
-            F_r = self.GetInputPort("force_reference").Eval(context)[0]
+            vision = self._input_ports["vision_screw"].Eval(context)
+            mode = int(round(scalar_value(self._input_ports["force_mode"].Eval(context)[0])))
+            F = self._input_ports["contact_force"].Eval(context)[0]
+            F_r = self._input_ports["force_reference"].Eval(context)[0]
             output.SetFromVector(np.array(force_law_screw(vision, F, F_r, mode, self.parameters)))
 
     return Impl

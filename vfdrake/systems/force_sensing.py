@@ -62,12 +62,13 @@ def ForcePipeline_(T):
             self.DeclareVectorOutputPort("raw_contact_force", 1, self._calc_raw,
                                          prerequisites_of_calc={self.all_input_ports_ticket()})
             self.DeclareVectorOutputPort("pen_axis_force", 1, self._calc_pen_axis, prerequisites_of_calc=after)
+            self._axis_port = self.GetInputPort("force_axis_S")    # looked up once: read every sample
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other._period, other._axis, other._cutoff, other._pen_cutoff, converter=converter)
 
         def _measuring_axis(self, context):
-            port = self.GetInputPort("force_axis_S")
+            port = self._axis_port
             if port.HasValue(context):
                 a = np.array([_scalar_value(x) for x in port.Eval(context)], dtype=float)
                 norm = float(np.linalg.norm(a))
@@ -130,8 +131,11 @@ class BoardNormalInSensorFrame(LeafSystem):
         self.DeclareVectorInputPort("joint_position_measured", 6)
         self.DeclareVectorOutputPort("force_axis_S", 3, self._calc,
                                      prerequisites_of_calc={self.all_input_ports_ticket()})
+        # The input ports by name, looked up once (the callbacks run every control sample).
+        self._input_ports = {self.get_input_port(i).get_name(): self.get_input_port(i)
+                             for i in range(self.num_input_ports())}
 
     def _calc(self, context, output):
-        p_hat = self.GetInputPort("plane_estimate").Eval(context)
-        R_BS = self._kin.fk_tool(self.GetInputPort("joint_position_measured").Eval(context))[:3, :3] @ self._R_GS
+        p_hat = self._input_ports["plane_estimate"].Eval(context)
+        R_BS = self._kin.fk_tool(self._input_ports["joint_position_measured"].Eval(context))[:3, :3] @ self._R_GS
         output.SetFromVector(R_BS.T @ -plane_normal(p_hat))

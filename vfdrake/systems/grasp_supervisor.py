@@ -136,6 +136,9 @@ class GraspSupervisor(LeafSystem):
         self.DeclareVectorOutputPort("detect_request", 1, lambda context, output: output.SetAtIndex(
             0, self._x(context)[6]), prerequisites_of_calc=tick)
         self.DeclareVectorOutputPort("phase", 1, self._calc_phase, prerequisites_of_calc=tick)
+        # The input ports by name, looked up once (the callbacks run every control sample).
+        self._input_ports = {self.get_input_port(i).get_name(): self.get_input_port(i)
+                             for i in range(self.num_input_ports())}
 
     def _templates(self):
         timeout = self._timeout
@@ -201,7 +204,7 @@ class GraspSupervisor(LeafSystem):
     def _calc_screw(self, context, output):
         phase = int(self._x(context)[0])
         if phase in (_P["pregrasp"], _P["descend"]):
-            output.SetFromVector(self.GetInputPort("ibvs_screw").Eval(context))
+            output.SetFromVector(self._input_ports["ibvs_screw"].Eval(context))
         elif phase == _P["lift"]:
             output.SetFromVector([0.0, 0.0, self._lift_speed, 0.0, 0.0, 0.0])
         else:
@@ -229,13 +232,13 @@ class GraspSupervisor(LeafSystem):
             log.record(discrete_state, t, x[0], code, a, b)
 
         if phase == "wait":
-            port = self.GetInputPort("start")
+            port = self._input_ports["start"]
             if (not port.HasValue(context)) or port.Eval(context)[0] > 0.5:
                 go("look", _E_LOOK, x[6] + 1)
         elif phase == "look":
             self._look(context, x, go, elapsed)
         elif phase == "clear_view":
-            q = self.GetInputPort("joint_position_measured").Eval(context)
+            q = self._input_ports["joint_position_measured"].Eval(context)
             k = int(x[9])
             target = x[self._WP + 6 * k:self._WP + 6 * k + 6]
             if np.max(np.abs(q - target)) < 2e-3 or t - x[2] > self._clear_timeout:
@@ -259,17 +262,17 @@ class GraspSupervisor(LeafSystem):
                 x[6] += 1                                          # ask for a detection
                 x[7] = 1
                 if x[8] == 0:
-                    x[self._Q0:self._Q0 + 6] = self.GetInputPort("joint_position_measured").Eval(context)
+                    x[self._Q0:self._Q0 + 6] = self._input_ports["joint_position_measured"].Eval(context)
             return
-        status = self.GetInputPort("detection_status").Eval(context)
+        status = self._input_ports["detection_status"].Eval(context)
         if int(status[0]) != int(x[6]):
             if elapsed > delay + self._look_timeout:
                 x[7] = 0
                 go("abort", _E_NO_ANSWER, self._look_timeout)
             return
         x[7] = 0
-        y_r = np.asarray(self.GetInputPort("grasp_reference").Eval(context), float)
-        ok = self.GetInputPort("grasp_reference_valid").Eval(context)
+        y_r = np.asarray(self._input_ports["grasp_reference"].Eval(context), float)
+        ok = self._input_ports["grasp_reference_valid"].Eval(context)
         if status[1] > 0.5 and np.all(ok > 0.5) and np.all(np.isfinite(y_r)):
             n = self._n
             y = y_r.reshape(2, 2 * n, 2)
@@ -300,12 +303,12 @@ class GraspSupervisor(LeafSystem):
     def _servo(self, context, x, go, phase, elapsed):
         t = context.get_time()
         n = self._n
-        valid = self.GetInputPort("feature_valid").Eval(context).reshape(2, n) > 0.5
+        valid = self._input_ports["feature_valid"].Eval(context).reshape(2, n) > 0.5
         lost_both = ~valid.any(axis=0)
         x[3] = x[3] + 1 if lost_both.any() else 0.0
-        status = self.GetInputPort("ibvs_status").Eval(context)
-        screw = self.GetInputPort("ibvs_screw").Eval(context)
-        y = self.GetInputPort("feature_positions").Eval(context)
+        status = self._input_ports["ibvs_status"].Eval(context)
+        screw = self._input_ports["ibvs_screw"].Eval(context)
+        y = self._input_ports["feature_positions"].Eval(context)
         n4 = 4 * n
         start = self._refs + (n4 if phase == "descend" else 0)
         error = np.abs(x[start:start + n4] - y).reshape(2, n, 2)[valid]

@@ -292,6 +292,9 @@ class ScrewToJointTrajectory(LeafSystem):
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("trajectory_status", 2, self._out(18, 20),
                                      prerequisites_of_calc={self.xd_ticket()})
+        # The input ports by name, looked up once (the callbacks run every control sample).
+        self._input_ports = {self.get_input_port(i).get_name(): self.get_input_port(i)
+                             for i in range(self.num_input_ports())}
 
     def _out(self, a, b):
         def calc(context, output):
@@ -310,7 +313,7 @@ class ScrewToJointTrajectory(LeafSystem):
         """(velocity, reference at the segment's start) of a joint-space move toward the
         waypoint (:func:`~vfdrake.control.screw_trajectory.joint_move_velocity`, at half the
         joint speed limit), or None when no waypoint is active."""
-        port = self.GetInputPort("joint_waypoint")
+        port = self._input_ports["joint_waypoint"]
         if not port.HasValue(context):
             return None
         waypoint = port.Eval(context)
@@ -329,14 +332,14 @@ class ScrewToJointTrajectory(LeafSystem):
         return joint_move_velocity(q_reference, v_previous, waypoint[1:], limit, self._h), q_reference
 
     def _update(self, context, discrete_state):
-        q = self.GetInputPort("joint_position_measured").Eval(context)
+        q = self._input_ports["joint_position_measured"].Eval(context)
         move = self._joint_move(context, q)
         if move is not None:
             qdot, q_reference = move
             discrete_state.get_mutable_vector(self._state).set_value(
                 np.concatenate([q_reference + 0.5 * self._h * qdot, qdot, np.zeros(6), [0.0, 1.0], q_reference]))
             return
-        screw = self.GetInputPort("velocity_screw").Eval(context)
+        screw = self._input_ports["velocity_screw"].Eval(context)
         step = self._generator.step(q, screw)
         code = {"ok": 0.0, "scaled": 1.0, "hold": 2.0}[step.status]
         executed = screw * step.scale if step.status != "hold" else np.zeros(6)

@@ -93,6 +93,9 @@ class PlaneEstimator(LeafSystem):
         self.DeclareVectorOutputPort("plane_estimate", 3, self._calc, prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("plane_covariance", 9, lambda context, output: output.SetFromVector(
             context.get_discrete_state(self._state).get_value()[3:12]), prerequisites_of_calc={self.xd_ticket()})
+        # The input ports by name, looked up once (the callbacks run every control sample).
+        self._input_ports = {self.get_input_port(i).get_name(): self.get_input_port(i)
+                             for i in range(self.num_input_ports())}
 
     @staticmethod
     def _initial_state(p_hat0, P0, prior_id):
@@ -111,7 +114,7 @@ class PlaneEstimator(LeafSystem):
 
     def _tip(self, context):
         """The tip centre in G: the input ``tip_G`` when connected and finite, else the constructor's."""
-        port = self.GetInputPort("tip_G")
+        port = self._input_ports["tip_G"]
         if port.HasValue(context):
             tip = np.asarray(port.Eval(context), float)
             if np.all(np.isfinite(tip)):
@@ -123,7 +126,7 @@ class PlaneEstimator(LeafSystem):
 
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._state).get_value()
-        prior_port = self.GetInputPort("plane_prior")
+        prior_port = self._input_ports["plane_prior"]
         if prior_port.HasValue(context):
             prior = prior_port.Eval(context)
             if prior[0] > x[14] and np.all(np.isfinite(prior[1:])):
@@ -131,8 +134,8 @@ class PlaneEstimator(LeafSystem):
                                     x[15:]])
         x = x.copy()
         t = context.get_time()
-        q = self.GetInputPort("joint_position_measured").Eval(context)
-        F = self.GetInputPort("contact_force").Eval(context)[0]
+        q = self._input_ports["joint_position_measured"].Eval(context)
+        F = self._input_ports["contact_force"].Eval(context)[0]
         p_tip = transform_points(self._kin.fk_tool(q), self._tip(context)[None, :])[0] - np.array([0, 0, self._r])
         # The tip through the force's filter (it runs whether or not the rows are enabled).
         x[15:18] = p_tip if not np.all(np.isfinite(x[15:18])) else self._b * x[15:18] + (1.0 - self._b) * p_tip
@@ -140,7 +143,7 @@ class PlaneEstimator(LeafSystem):
             x[18] = t if not np.isfinite(x[18]) else x[18]
         else:
             x[18] = np.nan
-        enable = int(round(self.GetInputPort("estimator_enable").Eval(context)[0]))
+        enable = int(round(self._input_ports["estimator_enable"].Eval(context)[0]))
         if self._fixed or enable == 0:
             discrete_state.get_mutable_vector(self._state).set_value(x)
             return
@@ -150,10 +153,10 @@ class PlaneEstimator(LeafSystem):
             rls.add_contact(x[15:18], F, self._k, press_direction_z=-1.0, t=t)
             if not np.isfinite(t_contact):
                 t_contact = t
-        valid_port = self.GetInputPort("feature_valid")
+        valid_port = self._input_ports["feature_valid"]
         measured = (not valid_port.HasValue(context)) or bool(np.all(valid_port.Eval(context) > 0.5))
         if enable >= 2 and measured and context.get_time() >= t_contact + self._lookahead_delay:
-            v = np.asarray(self.GetInputPort("lookahead_velocity").Eval(context), float)
+            v = np.asarray(self._input_ports["lookahead_velocity"].Eval(context), float)
             speed = float(np.linalg.norm(v)) if np.all(np.isfinite(v)) else 0.0
             if speed > self._min_v:
                 rls.lookahead_std = max(self._options["lookahead_std"], self._depth_std / speed)

@@ -56,9 +56,12 @@ class TaskSequencer(LeafSystem):
             0, 1.0 if self._grasped(context) else 0.0), prerequisites_of_calc=inputs)
         self.DeclareAbstractOutputPort("active_supervisor", lambda: AbstractValue.Make(InputPortIndex(1)),
                                        self._calc_active, prerequisites_of_calc=inputs)
+        # The input ports by name, looked up once (the callbacks run every control sample).
+        self._input_ports = {self.get_input_port(i).get_name(): self.get_input_port(i)
+                             for i in range(self.num_input_ports())}
 
     def _grasp(self, context):
-        return GRASP_PHASES[int(round(self.GetInputPort("grasp_phase").Eval(context)[0]))]
+        return GRASP_PHASES[int(round(self._input_ports["grasp_phase"].Eval(context)[0]))]
 
     def _grasped(self, context):
         return self._grasp(context) == "done"
@@ -68,7 +71,7 @@ class TaskSequencer(LeafSystem):
         grasp = self._grasp(context)
         if grasp != "done":
             return _FROM_GRASP[grasp]
-        return _FROM_DRAW[DRAW_PHASES[int(round(self.GetInputPort("draw_phase").Eval(context)[0]))]]
+        return _FROM_DRAW[DRAW_PHASES[int(round(self._input_ports["draw_phase"].Eval(context)[0]))]]
 
     def _calc_phase(self, context, output):
         output.SetAtIndex(0, TASK_PHASES.index(self.phase(context)))
