@@ -363,6 +363,12 @@ class ArmKinematics:
         """
         X_BF = self._flange_target(X_BT, X_FT)
         q_reference = np.zeros(6) if q_reference is None else self._check_q(q_reference, "q_reference")
+        q, _, within = self._flange_solutions(X_BF, q_reference)
+        return IkSolutions(q, within.any(axis=2).all(axis=1))
+
+    def _flange_solutions(self, X_BF, q_reference):
+        """The branches of a checked flange pose X_BF: (q (k, 6) wrapped, and :meth:`_candidates`
+        of them: values (k, 6, 5), within (k, 6, 5)); :meth:`ik_all` without the argument checks."""
         R_BF = X_BF[:3, :3]
         R_B6 = R_BF @ _R_6F.T
         rows = []
@@ -371,8 +377,8 @@ class ArmKinematics:
             for q4, q5, q6 in self._wrist_solutions(R_B3.T @ R_B6, q_reference[3]):
                 rows.append((q1, q2, q3, q4, q5, q6))
         q = _wrap(np.array(rows, dtype=float).reshape(-1, 6))
-        within = self._candidates(q)[1].any(axis=2).all(axis=1)
-        return IkSolutions(q, within)
+        values, within = self._candidates(q)
+        return q, values, within
 
     def ik(self, X_BT, q_reference, X_FT=None):
         """The inverse-kinematics solution within limits nearest a reference configuration.
@@ -408,8 +414,9 @@ class ArmKinematics:
         """
         q_reference = self._check_q(q_reference, "q_reference")
         X_BF = self._flange_target(X_BT, X_FT)
-        solutions = self.ik_all(X_BF, X_FT=np.eye(4), q_reference=q_reference)
-        if len(solutions.q) == 0:
+        # This runs every control sample: the flange pose is checked once, the candidates formed once.
+        q_solutions, values, within = self._flange_solutions(X_BF, q_reference)
+        if len(q_solutions) == 0:
             p_wrist = self._wrist_target(X_BF)
             distance = float(np.linalg.norm(p_wrist - [0.0, 0.0, self.d1]))
             if distance > self.max_wrist_reach:
@@ -422,13 +429,12 @@ class ArmKinematics:
                 f"shoulder (joint 2), closer than the minimum reach of {self.min_wrist_reach:.4f} m")
         # For each branch, each joint's 2*pi equivalent within limits nearest the reference;
         # then the branch nearest the reference (all at once: this runs every control sample).
-        values, within = self._candidates(solutions.q)
         gap = np.where(within, np.abs(values - q_reference[:, None]), np.inf)
         pick = np.argmin(gap, axis=2)
         chosen = np.take_along_axis(values, pick[..., None], axis=2)[..., 0]
-        usable = solutions.within_limits
+        usable = within.any(axis=2).all(axis=1)
         if not usable.any():
-            raise UnreachableError(self._limit_message(solutions.q))
+            raise UnreachableError(self._limit_message(q_solutions))
         distance = np.where(usable, np.linalg.norm(chosen - q_reference, axis=1), np.inf)
         return chosen[int(np.argmin(distance))]
 
