@@ -251,7 +251,7 @@ class StereoCameras:
         self.X_BC = (check_pose(X_BC1, "X_BC1").copy(), check_pose(X_BC2, "X_BC2").copy())
         self.X_CB = tuple(invert_pose(X_BC) for X_BC in self.X_BC)
         K_unit = [K / K[2, 2] for K in self.K]          # as point_jacobian_pixels scales K
-        self._K_unit = K_unit
+        self._K_stack = np.stack(K_unit)
         self._R_CB = np.stack([X_CB[:3, :3] for X_CB in self.X_CB])          # (2, 3, 3)
         self._p_CB = np.stack([X_CB[:3, 3] for X_CB in self.X_CB])           # (2, 3)
 
@@ -276,15 +276,16 @@ class StereoCameras:
 
     def screw_transforms(self, p_BR=None):
         """M (2, 6, 6) of :func:`screw_transform` for camera 1 and 2 (``p_BR`` finite or None)."""
-        p_CR = self._p_CB.copy()
+        p_CR = self._p_CB
         if p_BR is not None:
-            p_BR = np.asarray(p_BR, dtype=float).reshape(3)
-            p_CR = p_CR + np.stack([self._R_CB[0] @ p_BR, self._R_CB[1] @ p_BR])
+            p_CR = p_CR + self._R_CB @ np.asarray(p_BR, dtype=float).reshape(3)
+        S = np.zeros((2, 3, 3))                                    # skew(p_CR) of each camera
+        S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -p_CR[:, 2], p_CR[:, 1], -p_CR[:, 0]
+        S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = p_CR[:, 2], -p_CR[:, 1], p_CR[:, 0]
         M = np.zeros((2, 6, 6))
         M[:, :3, :3] = self._R_CB
         M[:, 3:, 3:] = self._R_CB
-        for c in range(2):
-            M[c, :3, 3:] = skew(p_CR[c]) @ self._R_CB[c]
+        M[:, :3, 3:] = S @ self._R_CB
         return M
 
     def jacobian_rows(self, points_uv, depths, p_BR=None):
@@ -311,21 +312,31 @@ class StereoCameras:
         Z = np.broadcast_to(np.asarray(depths, dtype=float), (2, n))
         usable = np.isfinite(uv).all(axis=2) & np.isfinite(Z) & (Z > 0.0)
         J = np.full((2, n, 2, 6), np.nan)
+        if not usable.any():
+            return J, usable
         M = self.screw_transforms(p_BR)
-        for c in range(2):
-            ok = usable[c]
-            if not ok.any():
-                continue
-            K = self._K_unit[c]
-            u_px, v_px, z = uv[c, ok, 0], uv[c, ok, 1], Z[c, ok]
-            v = (v_px - K[1, 2]) / K[1, 1]                         # normalize_pixels
-            u = (u_px - K[0, 2] - K[0, 1] * v) / K[0, 0]
-            inv_z = 1.0 / z                                        # point_jacobian, eq. 2.16
-            zeros = np.zeros_like(u)
-            row_u = np.stack([inv_z, zeros, -u * inv_z, -u * v, 1.0 + u ** 2, -v], axis=-1)
-            row_v = np.stack([zeros, inv_z, -v * inv_z, -1.0 - v ** 2, u * v, u], axis=-1)
-            J_points = np.einsum("ij,njk->nik", K[:2, :2], np.stack([row_u, row_v], axis=-2))
-            J[c, ok] = J_points @ M[c]
+        # Both cameras in one pass: the normalized coordinates (normalize_pixels), the rows of
+        # eq. 2.16 (point_jacobian), K's 2x2 block and M per point, element by element as
+        # camera_jacobian does (the unusable points' rows are NaN and not returned as usable).
+        K = self._K_stack                                          # (2, 3, 3), K / K[2, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = (uv[..., 1] - K[:, 1, 2, None]) / K[:, 1, 1, None]
+            u = (uv[..., 0] - K[:, 0, 2, None] - K[:, 0, 1, None] * v) / K[:, 0, 0, None]
+            inv_z = 1.0 / Z
+        J_normalized = np.zeros(u.shape + (2, 6))
+        J_normalized[..., 0, 0] = inv_z
+        J_normalized[..., 0, 2] = -u * inv_z
+        J_normalized[..., 0, 3] = -u * v
+        J_normalized[..., 0, 4] = 1.0 + u ** 2
+        J_normalized[..., 0, 5] = -v
+        J_normalized[..., 1, 1] = inv_z
+        J_normalized[..., 1, 2] = -v * inv_z
+        J_normalized[..., 1, 3] = -1.0 - v ** 2
+        J_normalized[..., 1, 4] = u * v
+        J_normalized[..., 1, 5] = u
+        J_points = np.einsum("cij,cnjk->cnik", K[:, :2, :2], J_normalized)
+        J_all = J_points @ M[:, None]                              # (2, n, 2, 6)
+        J[usable] = J_all[usable]
         return J, usable
 
 

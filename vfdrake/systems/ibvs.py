@@ -178,7 +178,7 @@ class IbvsControllerSystem(LeafSystem):
         status_port = port["feature_status"]
         if status_port.HasValue(context):
             status = np.rint(status_port.Eval(context)).astype(int).reshape(2, n)
-            valid = valid | np.isin(status, _COASTING_CODES)
+            valid = valid | (status == _COASTING_CODES[0]) | (status == _COASTING_CODES[1])   # coasting
         y_r = port["feature_reference"].Eval(context).reshape(2, n, 2)
         X_BG, Z1, Z2, predicted = self._geometry(context, predicted=True)
         p_hat = None
