@@ -225,7 +225,21 @@ class ArmKinematics:
         X_BF : numpy.ndarray, shape (4, 4)
             Pose of the flange frame F in B (the thesis's ``T_g^b`` when the gripper frame is the flange).
         """
-        return self._frames(self._check_q(q))[2]
+        return self._flange_pose(self._check_q(q))
+
+    def _flange_pose(self, q):
+        """X_BF of :meth:`_frames` alone (the same operations, without the joint axes and
+        points): forward kinematics runs several times per control sample."""
+        q1, q2, q3, q4, q5, q6 = q
+        R2 = rot_z(q1) @ rot_y(q2)
+        R3 = R2 @ rot_y(q3)
+        R6 = R3 @ rot_x(q4) @ rot_y(q5) @ rot_x(q6)
+        p_elbow = np.array([0.0, 0.0, self.d1]) + R2 @ np.array([0.0, 0.0, self.a2])
+        p_wrist = p_elbow + R3 @ np.array([self.d4, 0.0, self.a3])
+        X_BF = np.eye(4)
+        X_BF[:3, :3] = R6 @ _R_6F
+        X_BF[:3, 3] = p_wrist + self.d6 * R6[:, 0]
+        return X_BF
 
     def fk_tool(self, q, X_FT=None):
         """Tool pose ``X_BT = X_BF(q) @ X_FT`` in the base frame, shape (4, 4).
@@ -294,7 +308,7 @@ class ArmKinematics:
         cos_elbow = (distance_squared - self.a2 ** 2 - self._rho ** 2) / (2.0 * self.a2 * self._rho)
         if abs(cos_elbow) > 1.0 + 1e-12:
             return []
-        elbow = float(np.arccos(np.clip(cos_elbow, -1.0, 1.0)))
+        elbow = float(np.arccos(min(max(cos_elbow, -1.0), 1.0)))     # np.clip's result, without its overhead
         solutions = []
         for q1, signed_radius in q1_options:
             for q3 in (-self._phi + elbow, -self._phi - elbow):   # elbow up, elbow down
