@@ -367,3 +367,32 @@ def test_stereo_residual_is_zero_for_the_images_of_a_point_and_grows_off_the_epi
     assert np.all(stereo_residual_px(K1, X_BC1, uv1, K2, X_BC2, moved) > 2.0)
     uv1[1] = np.nan
     assert np.isnan(stereo_residual_px(K1, X_BC1, uv1, K2, X_BC2, uv2)[1])
+
+
+def test_one_triangulation_per_step_gives_the_separate_computations_values():
+    """The step triangulates the features once for the stereo check and the look-ahead chord
+    (and the chord's targets in the same call; issue 16 item 3): the residuals equal
+    stereo_residual_px of the pairs both cameras see, and the chord the mean displacement
+    between the separately triangulated features and targets, to the last bit."""
+    from vfdrake.control.ibvs import stereo_residual_px
+    from vfdrake.vision.triangulation import triangulate_points
+    controller = IbvsController(K1, K2, X_BC1, X_BC2, mode="plane", gain=GAIN)
+    rng = np.random.default_rng(8)
+    checked = 0
+    for trial in range(100):
+        X_BG = make_pose(DOWN, TARGET + rng.uniform(-0.1, 0.1, 3))
+        uv1, uv2, Z1, Z2 = observe(X_BG, GRIPPER_POINTS[:2])
+        uv1, uv2 = uv1 + rng.normal(0, 0.3, uv1.shape), uv2 + rng.normal(0, 0.3, uv2.shape)
+        valid2 = rng.random(2) > 0.3
+        ref1, ref2 = uv1 + rng.normal(0, 8, uv1.shape), uv2 + rng.normal(0, 8, uv2.shape)
+        ahead = (uv1 + rng.normal(0, 15, uv1.shape), uv2 + rng.normal(0, 15, uv2.shape))
+        result = controller.step(uv1, uv2, ref1, ref2, Z1, Z2, p_BR=X_BG[:3, 3], p_hat=P_TRUE,
+                                 valid_cam2=valid2, lookahead_references=ahead)
+        both = np.where(valid2[:, None], uv2, np.nan)
+        expected = stereo_residual_px(K1, X_BC1, np.where(valid2[:, None], uv1, np.nan), K2, X_BC2, both)
+        assert np.array_equal(result.stereo_residual, expected, equal_nan=True), f"trial {trial}: residuals differ"
+        if result.unconstrained_translation is not None:
+            points = [triangulate_points(K1, X_BC1, a, K2, X_BC2, b).p_W for a, b in ((uv1, uv2), ahead)]
+            assert np.array_equal(result.unconstrained_translation, np.mean(points[1] - points[0], axis=0))
+            checked += 1
+    assert checked > 20, f"only {checked} trials formed a look-ahead chord"

@@ -4,9 +4,9 @@ import pytest
 
 from vfdrake.camera import make_K, normalize_pixels, project_points
 from vfdrake.control.image_jacobian import (
-    camera_jacobian, damped_pinv, depths_from_points, expand_screw, plane_constrained_jacobian,
-    point_jacobian, point_jacobian_pixels, screw_transform, select_dof, stack_stereo_features,
-    stereo_jacobian,
+    StereoCameras, camera_jacobian, damped_pinv, depths_from_points, expand_screw, plane_constrained_jacobian,
+    point_jacobian, point_jacobian_pixels, screw_transform, select_dof, stack_jacobian_rows,
+    stack_stereo_features, stereo_jacobian,
 )
 from vfdrake.control.screw_trajectory import integrate_screw, screw_step_transform
 from vfdrake.geometry import invert_pose, make_pose, rotation_from_rotvec, transform_points
@@ -349,3 +349,45 @@ def test_stereo_jacobian_drops_a_feature_behind_the_camera():
                                                 valid_cam2=[True, True, False, True])
         assert rows.tolist() == rows_masked.tolist(), f"depth {bad_depth}: rows {rows} vs {rows_masked}"
         np.testing.assert_allclose(J, J_masked, atol=0, rtol=0)
+
+
+def test_stereo_cameras_give_the_reference_functions_values_to_the_last_bit():
+    """The per-sample fast path (poses inverted once, both cameras in one pass) is the same
+    arithmetic as camera_jacobian / stereo_jacobian / depths_from_points / project_points: the
+    closed loop must not change (issue 16 item 3)."""
+    K1, K2, X_BC1, X_BC2 = make_rig()
+    cameras = StereoCameras(K1, K2, X_BC1, X_BC2)
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        X_BG, p_GQ = random_tool(rng)
+        n = int(rng.integers(1, 5))
+        p_BQ = transform_points(X_BG, p_GQ[:n])
+        uv = [project_points(K, X, p_BQ) + rng.normal(0, 0.5, (n, 2)) for K, X in ((K1, X_BC1), (K2, X_BC2))]
+        if trial % 5 == 0:
+            uv[1][0] = np.nan                                  # a lost feature
+        Z = cameras.depths(p_BQ)
+        assert np.array_equal(Z[0], depths_from_points(p_BQ, X_BC1)) and np.array_equal(Z[1], depths_from_points(p_BQ, X_BC2))
+        for c, (K, X) in enumerate(((K1, X_BC1), (K2, X_BC2))):
+            assert np.array_equal(cameras.project(p_BQ)[c], project_points(K, X, p_BQ), equal_nan=True)
+        rows, usable = cameras.jacobian_rows(np.stack(uv), Z, X_BG[:3, 3])
+        valid = [rng.random(n) > 0.2, rng.random(n) > 0.2]
+        for remove_epipolar in (True, False):
+            fast = stack_jacobian_rows(rows, usable, valid[0], valid[1], remove_epipolar)
+            reference = stereo_jacobian(uv[0], uv[1], Z[0], Z[1], K1, K2, X_BC1, X_BC2, X_BG[:3, 3],
+                                        remove_epipolar, valid[0], valid[1])
+            assert np.array_equal(fast.kept_rows, reference.kept_rows), f"trial {trial}: kept rows differ"
+            assert np.array_equal(fast.J, reference.J), f"trial {trial}: Jacobian differs by " \
+                f"{np.max(np.abs(fast.J - reference.J)) if fast.J.shape == reference.J.shape else 'shape'}"
+        for c, (K, X) in enumerate(((K1, X_BC1), (K2, X_BC2))):
+            ok = usable[c]
+            if ok.any():
+                assert np.array_equal(rows[c, ok].reshape(-1, 6), camera_jacobian(uv[c][ok], Z[c][ok], K, X, X_BG[:3, 3]))
+            assert np.all(np.isnan(rows[c, ~ok])), "an unusable point's rows must be NaN"
+
+
+def test_stereo_cameras_reject_a_bad_calibration():
+    K1, K2, X_BC1, X_BC2 = make_rig()
+    with pytest.raises(ValueError, match="X_BC2"):
+        StereoCameras(K1, K2, X_BC1, 2.0 * X_BC2)
+    with pytest.raises(ValueError, match="K1"):
+        StereoCameras(np.full((3, 3), np.nan), K2, X_BC1, X_BC2)

@@ -242,3 +242,12 @@ def test_urdf_matches_closed_form_in_drake():
             np.testing.assert_allclose(arm.jacobian(q), J_drake, atol=1e-9,
                                        err_msg=f"Jacobian differs from Drake's at q = {q}")
     assert worst < 1e-9, f"closed-form FK differs from Drake's by {worst:.2e}"
+
+
+def test_forward_kinematics_fast_path_equals_the_frames_to_the_last_bit():
+    """fk's flange pose without the joint axes (issue 16 item 3) is _frames's, bit for bit."""
+    from vfdrake.kinematics import DEFAULT_ARM
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        q = rng.uniform(DEFAULT_ARM.q_lower, DEFAULT_ARM.q_upper)
+        assert np.array_equal(DEFAULT_ARM.fk(q), DEFAULT_ARM._frames(q)[2])

@@ -6,7 +6,7 @@ from scipy.optimize import least_squares
 from vfdrake.camera import make_K, project_points
 from vfdrake.geometry import invert_pose, transform_points
 from vfdrake.vision.bench import look_at_pose
-from vfdrake.vision.triangulation import triangulate_on_plane, triangulate_points
+from vfdrake.vision.triangulation import StereoTriangulator, triangulate_on_plane, triangulate_points
 
 K1 = make_K(850.0, 850.0, 159.5, 119.5)
 K2 = make_K(840.0, 845.0, 162.0, 118.0)
@@ -206,3 +206,26 @@ def test_raw_pixels_of_a_five_coefficient_lens_are_undistorted_as_opencv_does():
         assert error < 1e-6, f"camera {k + 1}: ideal pixels {error:.2e} px from cv2.undistortPoints"
     truncated = triangulate_points(K1, X_WC1, raw[0], K2, X_WC2, raw[1], dist5[0][:2], dist5[1][:2])
     assert np.abs(truncated.p_W - p_W).max() > 1e-4, "p1, p2, k3 should matter here"
+
+
+def test_stereo_triangulator_matches_triangulate_points_to_the_last_bit():
+    """The control loop's triangulator (poses inverted once, any number of pairs in one call)
+    gives triangulate_points's values (issue 16 item 3: the closed loop must not change)."""
+    rng = np.random.default_rng(5)
+    triangulator = StereoTriangulator(K1, X_WC1, K2, X_WC2)
+    for trial in range(100):
+        p_W = scene_points(rng, int(rng.integers(1, 9)))
+        uv1 = project_points(K1, X_WC1, p_W) + rng.normal(0, 0.5, (len(p_W), 2))
+        uv2 = project_points(K2, X_WC2, p_W) + rng.normal(0, 0.5, (len(p_W), 2))
+        uv1[rng.random(len(p_W)) < 0.2] = np.nan
+        fast = triangulator.triangulate(uv1, uv2)
+        reference = triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2)
+        for name in fast._fields:
+            assert np.array_equal(getattr(fast, name), getattr(reference, name), equal_nan=True), \
+                f"trial {trial}: {name} differs"
+        # Points are triangulated independently: a subset gives the same points.
+        keep = rng.random(len(p_W)) < 0.5
+        if keep.any():
+            subset = triangulator.triangulate(uv1[keep], uv2[keep], reprojection=False)
+            assert np.array_equal(subset.p_W, fast.p_W[keep], equal_nan=True)
+            assert np.all(np.isnan(subset.reprojection_error_px))
