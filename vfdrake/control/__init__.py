@@ -14,9 +14,9 @@ from .drawing_plan import DrawingPlan, first_target_outside_images, plan_drawing
 from .force_law import FORCE_MODES, ForceLawParameters, combined_force_vision_velocity, force_law_screw, force_rate
 from .ibvs import IBVS_MODES, IbvsController, IbvsResult, saturate_screw
 from .image_jacobian import (
-    DOF_COLUMNS, PinvResult, StereoJacobian, camera_jacobian, damped_pinv, depths_from_points,
+    DOF_COLUMNS, PinvResult, StereoCameras, StereoJacobian, camera_jacobian, damped_pinv, depths_from_points,
     expand_screw, plane_constrained_jacobian, point_jacobian, point_jacobian_pixels,
-    screw_transform, select_dof, stack_stereo_features, stereo_jacobian,
+    screw_transform, select_dof, stack_jacobian_rows, stack_stereo_features, stereo_jacobian,
 )
 from .plane_rls import (
     PlaneRls, contact_point_height, convergence_time, plane_normal, plane_offset_error_m,
@@ -29,9 +29,9 @@ from .screw_trajectory import (
 
 __all__ = [
     # image_jacobian
-    "DOF_COLUMNS", "PinvResult", "StereoJacobian", "camera_jacobian", "damped_pinv",
+    "DOF_COLUMNS", "PinvResult", "StereoCameras", "StereoJacobian", "camera_jacobian", "damped_pinv",
     "depths_from_points", "expand_screw", "plane_constrained_jacobian", "point_jacobian",
-    "point_jacobian_pixels", "screw_transform", "select_dof", "stack_stereo_features",
+    "point_jacobian_pixels", "screw_transform", "select_dof", "stack_jacobian_rows", "stack_stereo_features",
     "stereo_jacobian",
     # ibvs
     "IBVS_MODES", "IbvsController", "IbvsResult", "saturate_screw",

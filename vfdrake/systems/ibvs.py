@@ -102,7 +102,7 @@ class IbvsControllerSystem(LeafSystem):
                                                   stereo_gate_px=stereo_gate_px)
                              for mode in IBVS_MODES}
         # The port objects are kept: the hot paths do not look them up by name.
-        self._port = {name: self.DeclareVectorInputPort(name, size) for name, size in (
+        self._input_ports = {name: self.DeclareVectorInputPort(name, size) for name, size in (
             ("feature_positions", 4 * n), ("feature_valid", 2 * n), ("feature_reference", 4 * n),
             ("joint_position_measured", 6), ("commanded_screw", 6), ("servo_mode", 1),
             ("plane_estimate", 3), ("speed_limit", 1), ("feature_status", 2 * n),
@@ -112,11 +112,11 @@ class IbvsControllerSystem(LeafSystem):
         # The geometry of the measured joints (tool pose, depths, the model points' images),
         # the Jacobian rows at the measured features (for the tracker's prediction and the
         # solve) and one solve per sample serve every output: cache entries in the Context.
-        joints = self._port["joint_position_measured"].ticket()
+        joints = self._input_ports["joint_position_measured"].ticket()
         self._geometry_cache = self.DeclareCacheEntry("ibvs geometry", ValueProducer(
             allocate=lambda: AbstractValue.Make(None), calc=lambda context, value: value.set_value(
                 self._calc_geometry(context))), {joints})
-        features = self._port["feature_positions"].ticket()
+        features = self._input_ports["feature_positions"].ticket()
         self._jacobian_cache = self.DeclareCacheEntry("ibvs jacobian rows", ValueProducer(
             allocate=lambda: AbstractValue.Make(None), calc=lambda context, value: value.set_value(
                 self._calc_jacobian_rows(context))), {features, self._geometry_cache.ticket()})
@@ -127,7 +127,7 @@ class IbvsControllerSystem(LeafSystem):
         after = {self._solve.ticket()}
         self.DeclareVectorOutputPort("velocity_screw", 6, self._calc_screw, prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("predicted_image_velocity", 4 * n, self._calc_predicted,
-                                     prerequisites_of_calc={self._port["commanded_screw"].ticket(),
+                                     prerequisites_of_calc={self._input_ports["commanded_screw"].ticket(),
                                                             self._jacobian_cache.ticket()})
         self.DeclareVectorOutputPort("ibvs_status", 4, self._calc_status, prerequisites_of_calc=after)
         self.DeclareVectorOutputPort("image_error_px", 1, self._calc_image_error, prerequisites_of_calc=after)
@@ -136,7 +136,7 @@ class IbvsControllerSystem(LeafSystem):
         self.DeclareVectorOutputPort("rejected_features", 2 * n, self._calc_rejected, prerequisites_of_calc=after)
 
     def _calc_geometry(self, context):
-        q = self._port["joint_position_measured"].Eval(context)
+        q = self._input_ports["joint_position_measured"].Eval(context)
         X_BG = self._kin.fk_tool(q)
         p_B = transform_points(X_BG, self._points)
         # Where the model points should appear (forward kinematics through the calibration):
@@ -149,7 +149,7 @@ class IbvsControllerSystem(LeafSystem):
         """The 6-DOF Jacobian rows at the measured features, both cameras
         (:meth:`~vfdrake.control.ibvs.IbvsController.jacobian_rows`), or None when a feature
         is not finite."""
-        y = self._port["feature_positions"].Eval(context).reshape(2, self._n, 2)
+        y = self._input_ports["feature_positions"].Eval(context).reshape(2, self._n, 2)
         if not np.all(np.isfinite(y)):
             return None
         X_BG, Z1, Z2 = self._geometry(context)
@@ -167,7 +167,7 @@ class IbvsControllerSystem(LeafSystem):
         return self._solve.Eval(context)
 
     def _result(self, context):
-        n, port = self._n, self._port
+        n, port = self._n, self._input_ports
         code = int(round(port["servo_mode"].Eval(context)[0]))
         mode = SERVO_MODE_CODES.get(code, "hold")
         if mode == "hold":           # nothing else to evaluate (the other servo may be driving)
@@ -236,7 +236,7 @@ class IbvsControllerSystem(LeafSystem):
 
     def _calc_predicted(self, context, output):
         n = self._n
-        port = self._port["commanded_screw"]
+        port = self._input_ports["commanded_screw"]
         screw = port.Eval(context) if port.HasValue(context) else np.zeros(6)
         if not np.any(screw):
             output.SetFromVector(np.zeros(4 * n))

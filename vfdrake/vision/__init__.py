@@ -17,7 +17,7 @@ from .grasp_spec import (apply_homography, fit_homography, fit_homography_batch,
                          grasp_reference_from_pose, grasp_reference_planar, grasp_reference_stereo,
                          homography_rms_px, planar_orientation, planar_pose_candidates, pose_from_homography,
                          PoseCandidate, select_pose_by_normal)
-from .triangulation import Triangulation, triangulate_points
+from .triangulation import StereoTriangulator, Triangulation, triangulate_points
 from .image_noise import add_image_noise
 from .lens import LensRemap, apply_lens, lens_remap, render_intrinsics, render_margin_px
 
@@ -34,6 +34,6 @@ __all__ = [
     "TRACK_MISSED", "TRACK_REASONS", "TRACK_UNINITIALIZED",
     "apply_homography", "fit_homography", "fit_homography_batch", "grasp_reference_from_pose",
     "grasp_reference_planar", "homography_rms_px", "planar_orientation", "pose_from_homography",
-    "Triangulation", "triangulate_points", "add_image_noise",
+    "StereoTriangulator", "Triangulation", "triangulate_points", "add_image_noise",
     "LensRemap", "apply_lens", "lens_remap", "render_intrinsics", "render_margin_px",
 ]
