@@ -405,3 +405,32 @@ def test_the_tracker_undistorts_with_all_five_coefficients_as_opencv_does():
     positions = tracker.GetOutputPort("feature_positions").Eval(context).reshape(8, 2)
     error = np.abs(positions - np.vstack(expected).reshape(8, 2)).max()
     assert error < 1e-6, f"the tracked positions are {error:.2e} px from cv2.undistortPoints"
+
+
+def test_an_idle_tracker_keeps_its_tracks_as_the_kalman_step_would():
+    """With no active track the update skips the Kalman step (issue 16 item 3): the state after
+    it is the one tracker_step gives for frozen tracks, reported unmeasured at their
+    predictions (here two lost tracks' coasted state and an uninitialised rest)."""
+    from vfdrake.vision.kalman import KalmanParameters, tracker_step
+    system, context = make()
+    system.GetInputPort("camera1_image").FixValue(context, rgba(draw(BASE)))
+    system.GetInputPort("camera2_image").FixValue(context, rgba(draw(BASE + OFFSET_CAM2)))
+    state = context.get_mutable_discrete_state(0).get_mutable_value()
+    slices = system._slices
+    status = state[slices["status"]]
+    status[:] = TRACK_REASONS.index(TRACK_LOST)
+    status[5:] = TRACK_REASONS.index(TRACK_UNINITIALIZED)
+    state[slices["status"]] = status
+    before = context.get_discrete_state(0).get_value().copy()
+    Simulator(system, context).AdvanceTo(0.5 * H)              # one update, at t = 0
+    after = context.get_discrete_state(0).get_value()
+    P = 8
+    x, cov = before[slices["x"]].reshape(P, 2, 2), before[slices["cov"]].reshape(P, 2, 2, 2)
+    step = tracker_step(x, cov, before[slices["misses"]].astype(int), before[slices["status"]].astype(int),
+                        np.full((P, 2), np.nan), np.zeros(P, bool), np.zeros((P, 2)), KalmanParameters(period=H))
+    np.testing.assert_array_equal(after[slices["x"]], step.x.ravel())
+    np.testing.assert_array_equal(after[slices["cov"]], step.cov.ravel())
+    np.testing.assert_array_equal(after[slices["misses"]], step.misses)
+    np.testing.assert_array_equal(after[slices["status"]], step.status)
+    np.testing.assert_array_equal(after[slices["positions"]], x[:, :, 0].ravel())
+    assert not after[slices["valid"]].any(), "an idle tracker reported a measurement"

@@ -445,7 +445,18 @@ class FeatureTracker(LeafSystem):
             dot_reason[rows] = [_DOT_REASON_CODES[r] for r in result.reasons]
             dot_reason[rows] = np.where(unrendered, _ALL_DOT_REASONS.index(_REASON_NOT_RENDERED), dot_reason[rows])
             dot_reason[rows] = np.where(active[rows], dot_reason[rows], DOT_REASONS.index(REASON_OK))
-        if active.any() and self._velocity_port.HasValue(context):
+        if not active.any():
+            # Idle (nothing initialised, or all lost): tracker_step would freeze every track and
+            # report its prediction, unmeasured; written directly (the same state, one Kalman
+            # step less per sample for the tracker that is not in use).
+            new = vector.copy()
+            new[s["positions"]] = prediction.ravel()
+            new[s["valid"]] = 0.0
+            new[s["dot_reason"]] = dot_reason
+            new[s["last_capture"]] = last_capture
+            discrete_state.set_value(self._state_index, new)
+            return
+        if self._velocity_port.HasValue(context):
             command = np.asarray(self._velocity_port.Eval(context), dtype=float).reshape(P, 2)
         else:
             command = np.zeros((P, 2))
