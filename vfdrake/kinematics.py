@@ -225,7 +225,21 @@ class ArmKinematics:
         X_BF : numpy.ndarray, shape (4, 4)
             Pose of the flange frame F in B (the thesis's ``T_g^b`` when the gripper frame is the flange).
         """
-        return self._frames(self._check_q(q))[2]
+        return self._flange_pose(self._check_q(q))
+
+    def _flange_pose(self, q):
+        """X_BF of :meth:`_frames` alone (the same operations, without the joint axes and
+        points): forward kinematics runs several times per control sample."""
+        q1, q2, q3, q4, q5, q6 = q
+        R2 = rot_z(q1) @ rot_y(q2)
+        R3 = R2 @ rot_y(q3)
+        R6 = R3 @ rot_x(q4) @ rot_y(q5) @ rot_x(q6)
+        p_elbow = np.array([0.0, 0.0, self.d1]) + R2 @ np.array([0.0, 0.0, self.a2])
+        p_wrist = p_elbow + R3 @ np.array([self.d4, 0.0, self.a3])
+        X_BF = np.eye(4)
+        X_BF[:3, :3] = R6 @ _R_6F
+        X_BF[:3, 3] = p_wrist + self.d6 * R6[:, 0]
+        return X_BF
 
     def fk_tool(self, q, X_FT=None):
         """Tool pose ``X_BT = X_BF(q) @ X_FT`` in the base frame, shape (4, 4).
@@ -294,7 +308,7 @@ class ArmKinematics:
         cos_elbow = (distance_squared - self.a2 ** 2 - self._rho ** 2) / (2.0 * self.a2 * self._rho)
         if abs(cos_elbow) > 1.0 + 1e-12:
             return []
-        elbow = float(np.arccos(np.clip(cos_elbow, -1.0, 1.0)))
+        elbow = float(np.arccos(min(max(cos_elbow, -1.0), 1.0)))     # np.clip's result, without its overhead
         solutions = []
         for q1, signed_radius in q1_options:
             for q3 in (-self._phi + elbow, -self._phi - elbow):   # elbow up, elbow down
@@ -363,6 +377,12 @@ class ArmKinematics:
         """
         X_BF = self._flange_target(X_BT, X_FT)
         q_reference = np.zeros(6) if q_reference is None else self._check_q(q_reference, "q_reference")
+        q, _, within = self._flange_solutions(X_BF, q_reference)
+        return IkSolutions(q, within.any(axis=2).all(axis=1))
+
+    def _flange_solutions(self, X_BF, q_reference):
+        """The branches of a checked flange pose X_BF: (q (k, 6) wrapped, and :meth:`_candidates`
+        of them: values (k, 6, 5), within (k, 6, 5)); :meth:`ik_all` without the argument checks."""
         R_BF = X_BF[:3, :3]
         R_B6 = R_BF @ _R_6F.T
         rows = []
@@ -371,8 +391,8 @@ class ArmKinematics:
             for q4, q5, q6 in self._wrist_solutions(R_B3.T @ R_B6, q_reference[3]):
                 rows.append((q1, q2, q3, q4, q5, q6))
         q = _wrap(np.array(rows, dtype=float).reshape(-1, 6))
-        within = self._candidates(q)[1].any(axis=2).all(axis=1)
-        return IkSolutions(q, within)
+        values, within = self._candidates(q)
+        return q, values, within
 
     def ik(self, X_BT, q_reference, X_FT=None):
         """The inverse-kinematics solution within limits nearest a reference configuration.
@@ -408,8 +428,9 @@ class ArmKinematics:
         """
         q_reference = self._check_q(q_reference, "q_reference")
         X_BF = self._flange_target(X_BT, X_FT)
-        solutions = self.ik_all(X_BF, X_FT=np.eye(4), q_reference=q_reference)
-        if len(solutions.q) == 0:
+        # This runs every control sample: the flange pose is checked once, the candidates formed once.
+        q_solutions, values, within = self._flange_solutions(X_BF, q_reference)
+        if len(q_solutions) == 0:
             p_wrist = self._wrist_target(X_BF)
             distance = float(np.linalg.norm(p_wrist - [0.0, 0.0, self.d1]))
             if distance > self.max_wrist_reach:
@@ -422,13 +443,12 @@ class ArmKinematics:
                 f"shoulder (joint 2), closer than the minimum reach of {self.min_wrist_reach:.4f} m")
         # For each branch, each joint's 2*pi equivalent within limits nearest the reference;
         # then the branch nearest the reference (all at once: this runs every control sample).
-        values, within = self._candidates(solutions.q)
         gap = np.where(within, np.abs(values - q_reference[:, None]), np.inf)
         pick = np.argmin(gap, axis=2)
         chosen = np.take_along_axis(values, pick[..., None], axis=2)[..., 0]
-        usable = solutions.within_limits
+        usable = within.any(axis=2).all(axis=1)
         if not usable.any():
-            raise UnreachableError(self._limit_message(solutions.q))
+            raise UnreachableError(self._limit_message(q_solutions))
         distance = np.where(usable, np.linalg.norm(chosen - q_reference, axis=1), np.inf)
         return chosen[int(np.argmin(distance))]
 
