@@ -214,9 +214,9 @@ def test_calibration_failing_after_detection_keeps_the_detection_metrics(tmp_pat
     out = tmp_path / "out"
     code = main(["calibrate", "--images", str(folder), "--pattern", "8x6", "--square", str(rig.square),
                  "--out", str(out)])
-    assert code == 1
+    assert code == EXIT_BAD_INPUT, "an expected failure of the data is reported like bad input"
     metrics = metrics_of(out)
-    assert "RankDeficientPosesError" in metrics["error"]
+    assert "RankDeficientPosesError" in metrics["error"] and "error_log" not in metrics
     assert metrics["cam1_views_with_board"] == 5 and metrics["cam2_views_with_board"] == 5
     assert len(metrics["usable_views"]) == 5 and metrics["skipped_images"] == []
 

@@ -34,8 +34,11 @@ __all__ = [
 SETUPS = ("eye-to-hand", "eye-in-hand", "camera-only")
 
 
-class CalibrationError(ValueError):
-    """Base class of every calibration input or estimation error."""
+class CalibrationError(BadInputError):
+    """Base class of every calibration input or estimation error: an expected failure of the
+    data a user gave (too few or degenerate views, robot poses without rotations, malformed
+    observations), so every command reports it as bad input (:class:`vfdrake.errors.BadInputError`,
+    a ``ValueError``): one ``error:`` line, exit 2, ``metrics.json`` with what was measured."""
 
 
 class ObservationFormatError(CalibrationError):

@@ -201,14 +201,11 @@ def _run_mode(mode, args, out, metrics):
 
 def run(args):
     mode = next(name for name in ("corners", "images", "montecarlo", "simulate") if getattr(args, name))
-    try:
-        with RunRecorder(args.out, command=f"calibrate --{mode}") as run_recorder:
-            check_arguments(args)
-            _run_mode(mode, args, run_recorder.out, run_recorder.metrics)
-    except BadInputError:
-        raise  # vfdrake.cli prints it and exits 2; metrics.json has the error
-    except (ValueError, RuntimeError) as error:  # CalibrationError is a ValueError
-        progress(f"calibrate failed: {error} (see {args.out / 'metrics.json'})")
-        return 1
+    # Bad input and every CalibrationError (an expected failure of these data) propagate:
+    # vfdrake.cli prints one line and exits 2 (metrics.json has the error); anything else is a
+    # bug: one line and error.log's traceback, exit 1.
+    with RunRecorder(args.out, command=f"calibrate --{mode}") as run_recorder:
+        check_arguments(args)
+        _run_mode(mode, args, run_recorder.out, run_recorder.metrics)
     progress(f"wrote {args.out}")
     return 0
