@@ -4,11 +4,18 @@ from __future__ import annotations
 
 from pydrake.systems.primitives import LogVectorOutput
 
+from ..systems.camera_view_logger import CameraViewLogger, FullFrameClock
 from ..systems.render_windows import RenderWindowRequests
 from ..systems.truth import TruthBodyPoses
 
 __all__ = ["servo_loggers", "add_truth_pose_logger", "export_truth_ports", "check_block_ports", "wire_servo",
-           "camera_port", "tracker_measurement", "detector_measurement", "wire_render_windows"]
+           "camera_port", "tracker_measurement", "detector_measurement", "wire_render_windows", "add_camera_view_logger",
+           "CAMERA_VIEW_PERIOD_S", "CAMERA_VIEW_FULL_FRAME_PERIOD_S"]
+
+#: Sample period of the camera views and the video, s (5 Hz: every 6th frame of a 30 Hz camera).
+CAMERA_VIEW_PERIOD_S = 0.2
+#: With windowed rendering, a full frame this often (s) for the camera views' background.
+CAMERA_VIEW_FULL_FRAME_PERIOD_S = 1.0
 
 
 def camera_port(station, i):
@@ -30,19 +37,31 @@ def detector_measurement(station):
     return dict(num_points=station.num_feature_points) if station.features == "projected" else {}
 
 
-def wire_render_windows(builder, station, trackers, detectors):
+def wire_render_windows(builder, station, trackers, detectors, full_frame_period=None):
     """Windowed rendering: the trackers' window requests and the detectors' full-frame requests
     -> one :class:`~vfdrake.systems.RenderWindowRequests` -> the station's
     ``camera<k>_render_window`` inputs; the station's ``camera<k>_rendered_window`` -> every
     tracker and detector (a tracker's uniform test and search windows, a detection's wait for
-    full frames). Returns the RenderWindowRequests system; None with projected features (nothing
-    is rendered: the station, the trackers and the detectors then have no window ports)."""
+    full frames). With ``full_frame_period`` (s; None: :data:`CAMERA_VIEW_FULL_FRAME_PERIOD_S`; 0: never) a
+    :class:`~vfdrake.systems.camera_view_logger.FullFrameClock` also asks for full frames once a
+    period, for the camera views (the trackers measure the same). Returns the
+    RenderWindowRequests system; None with projected features (nothing is rendered: the
+    station, the trackers and the detectors then have no window ports)."""
     if station.features == "projected":
         return None
     sd = station.diagram
     cameras = len(station.names)
-    requests = builder.AddSystem(RenderWindowRequests(cameras, len(trackers), len(detectors)))
+    clock = None
+    if full_frame_period is None:
+        full_frame_period = CAMERA_VIEW_FULL_FRAME_PERIOD_S
+    if full_frame_period:
+        frame_period = max(1.0 / c.frame_rate_hz for c in station.scenario.cameras)
+        clock = builder.AddSystem(FullFrameClock(full_frame_period, hold=2.2 * frame_period))
+        clock.set_name("camera_view_full_frames")
+    requests = builder.AddSystem(RenderWindowRequests(cameras, len(trackers), len(detectors) + (clock is not None)))
     requests.set_name("render_window_requests")
+    if clock is not None:
+        builder.Connect(clock.get_output_port(), requests.GetInputPort(f"full_frame_request{len(detectors) + 1}"))
     for j, tracker in enumerate(trackers, start=1):
         builder.Connect(tracker.GetOutputPort("render_window_request"), requests.GetInputPort(f"tracker{j}_request"))
     for m, detector in enumerate(detectors, start=1):
@@ -121,3 +140,26 @@ def check_block_ports(system, inputs, outputs, role):
     if problems:
         raise ValueError(f"{role} {system.get_name()!r} ({type(system).__name__}) does not fit the slot: "
                          + "; ".join(problems))
+
+
+def add_camera_view_logger(builder, station, vectors, period=CAMERA_VIEW_PERIOD_S, max_frames=1000):
+    """A :class:`~vfdrake.systems.CameraViewLogger` of the station's cameras (their delivered
+    frames and rendered boxes; nothing with projected features) and of the ``vectors``
+    (dict name -> output port: the tracking state to draw), sampled every ``period`` s.
+    Returns the logger; its samples live in the Context (``logger.samples(root_context)``)."""
+    cameras = len(station.names)
+    rendered = station.features != "projected"
+    cam = station.scenario.cameras[0]
+    logger = builder.AddSystem(CameraViewLogger(period, cameras, (cam.width, cam.height) if rendered else None,
+                                                {name: port.size() for name, port in vectors.items()},
+                                                max_frames=max_frames))
+    logger.set_name("camera_view_logger")
+    sd = station.diagram
+    if rendered:
+        for k in range(1, cameras + 1):
+            builder.Connect(sd.GetOutputPort(f"camera{k}_image"), logger.GetInputPort(f"camera{k}_image"))
+            builder.Connect(sd.GetOutputPort(f"camera{k}_rendered_window"),
+                            logger.GetInputPort(f"camera{k}_rendered_window"))
+    for name, port in vectors.items():
+        builder.Connect(port, logger.GetInputPort(name))
+    return logger

@@ -31,7 +31,7 @@ from ..systems.image_mask import StaticDotMask, StaticFeatureMask
 from ..systems.plane_estimator import PlaneEstimator
 from ..tool_geometry import (R_WG_drawing, X_PG_grasp, features, gripper_dots_G, marker_in_tool_frame,
                              marker_offset_while_pressing, pen_dots_P, tip_in_tool_frame, tool_pose_for_tip)
-from .common import (add_truth_pose_logger, camera_port, check_block_ports, detector_measurement, export_truth_ports,
+from .common import (add_camera_view_logger, add_truth_pose_logger, camera_port, check_block_ports, detector_measurement, export_truth_ports,
                      servo_loggers, tracker_measurement, wire_render_windows, wire_servo)
 from .grasp import add_trajectory_block
 
@@ -118,6 +118,8 @@ class DrawDiagram:
     options: DrawOptions
     period: float
     truth_poses: object
+    #: The CameraViewLogger (frames and tracking state at 5 Hz, for the camera views and video).
+    camera_views: object = None
 
     @property
     def force_pipeline(self):
@@ -298,6 +300,16 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
                       force_reference)
 
 
+def draw_view_vectors(blocks, prefix=""):
+    """What the camera views draw of the drawing (name -> output port): the tracked pen marker, its
+    validity and reference y_r, the detected board dots and the plan (all ideal px)."""
+    return {f"{prefix}features": blocks.tracker.GetOutputPort("feature_positions"),
+            f"{prefix}valid": blocks.tracker.GetOutputPort("feature_valid"),
+            f"{prefix}reference": blocks.supervisor.GetOutputPort("feature_reference"),
+            f"{prefix}board_dots": blocks.detector.GetOutputPort("board_dots"),
+            f"{prefix}drawing_plan": blocks.planner.GetOutputPort("drawing_plan")}
+
+
 def draw_loggers(builder, station, blocks, trajectory, period):
     """The drawing's loggers (VectorLogSinks): servo, force, plane, reference and truth force."""
     loggers = servo_loggers(builder, station, blocks.tracker, blocks.supervisor, trajectory, period)
@@ -367,9 +379,10 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None, force_
     truth_poses, truth_log = add_truth_pose_logger(builder, station, min(h, 1 / 60))
     loggers = draw_loggers(builder, station, blocks, trajectory, h)
     loggers["truth_poses"] = truth_log
+    views = add_camera_view_logger(builder, station, draw_view_vectors(blocks))
     diagram = builder.Build()
     diagram.set_name("vfdrake_draw")
-    return DrawDiagram(diagram, station, blocks, trajectory, loggers, calibration, options, h, truth_poses)
+    return DrawDiagram(diagram, station, blocks, trajectory, loggers, calibration, options, h, truth_poses, views)
 
 
 def scenario_at_ready_pose(scenario):

@@ -26,7 +26,7 @@ from ..systems.grasp_reference import GraspReference
 from ..systems.grasp_supervisor import CLEAR_VIEW_MOVES, GRASP_PHASES, GraspSupervisor
 from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
-from .common import (add_truth_pose_logger, camera_port, detector_measurement, export_truth_ports, servo_loggers,
+from .common import (add_camera_view_logger, add_truth_pose_logger, camera_port, detector_measurement, export_truth_ports, servo_loggers,
                      tracker_measurement, wire_render_windows, wire_servo)
 
 __all__ = ["GraspOptions", "GraspBlocks", "GraspDiagram", "build_grasp_diagram", "add_grasp_blocks",
@@ -79,6 +79,8 @@ class GraspDiagram:
     period: float
     options: GraspOptions
     truth_poses: object
+    #: The CameraViewLogger (frames and tracking state at 5 Hz, for the camera views and video).
+    camera_views: object = None
 
     @property
     def tracker(self):
@@ -181,6 +183,15 @@ def add_grasp_blocks(builder, station, calibration, trajectory, options, period)
     return GraspBlocks(detector, reference, tracker, ibvs, supervisor)
 
 
+def grasp_view_vectors(blocks, prefix=""):
+    """What the camera views draw of the grasp (name -> output port): the tracked gripper dots,
+    their validity and references y_r, and the detected pen dots (all ideal px)."""
+    return {f"{prefix}features": blocks.tracker.GetOutputPort("feature_positions"),
+            f"{prefix}valid": blocks.tracker.GetOutputPort("feature_valid"),
+            f"{prefix}reference": blocks.supervisor.GetOutputPort("feature_reference"),
+            f"{prefix}pen_features": blocks.detector.GetOutputPort("pen_features")}
+
+
 def build_grasp_diagram(scenario, calibration, options=None, meshcat=None):
     """The grasp as a Diagram that runs on its own: ``Simulator(grasp.diagram).AdvanceTo(30)``.
 
@@ -221,6 +232,7 @@ def build_grasp_diagram(scenario, calibration, options=None, meshcat=None):
     loggers = servo_loggers(builder, station, blocks.tracker, supervisor, trajectory, h)
     loggers["q_command"] = LogVectorOutput(trajectory.GetOutputPort("joint_position_command"), builder, h)
     loggers["truth_poses"] = truth_log
+    views = add_camera_view_logger(builder, station, grasp_view_vectors(blocks))
     diagram = builder.Build()
     diagram.set_name("vfdrake_grasp")
-    return GraspDiagram(diagram, station, blocks, trajectory, loggers, calibration, h, options, truth_poses)
+    return GraspDiagram(diagram, station, blocks, trajectory, loggers, calibration, h, options, truth_poses, views)

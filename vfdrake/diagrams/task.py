@@ -26,9 +26,9 @@ from pydrake.systems.primitives import LogVectorOutput, PortSwitch
 
 from ..station import build_station
 from ..systems.task_sequencer import TASK_PHASES, TaskSequencer
-from .common import add_truth_pose_logger, export_truth_ports, servo_loggers, wire_render_windows
-from .draw import DrawOptions, add_draw_blocks, draw_loggers
-from .grasp import GraspOptions, add_grasp_blocks, add_trajectory_block
+from .common import add_camera_view_logger, add_truth_pose_logger, export_truth_ports, servo_loggers, wire_render_windows
+from .draw import DrawOptions, add_draw_blocks, draw_loggers, draw_view_vectors
+from .grasp import GraspOptions, add_grasp_blocks, add_trajectory_block, grasp_view_vectors
 
 __all__ = ["TaskDiagram", "build_task_diagram", "TASK_PHASES"]
 
@@ -48,6 +48,8 @@ class TaskDiagram:
     grasp_options: GraspOptions
     draw_options: DrawOptions
     truth_poses: object
+    #: The CameraViewLogger (frames, grasp and drawing state at 5 Hz: camera views and video).
+    camera_views: object = None
 
     @property
     def force_law(self):
@@ -142,7 +144,9 @@ def build_task_diagram(scenario, calibration, *, grasp_options=None, draw_option
     loggers.update(draw_loggers(builder, station, draw, trajectory, h))
     loggers["task_phase"] = LogVectorOutput(sequencer.GetOutputPort("task_phase"), builder, h)
     loggers["truth_poses"] = truth_log
+    views = add_camera_view_logger(builder, station, {**grasp_view_vectors(grasp, "grasp_"), **draw_view_vectors(draw),
+                                                      "task_phase": sequencer.GetOutputPort("task_phase")})
     diagram = builder.Build()
     diagram.set_name("vfdrake_task")
     return TaskDiagram(diagram, station, grasp, draw, sequencer, trajectory, loggers, calibration, h, grasp_options,
-                       draw_options, truth_poses)
+                       draw_options, truth_poses, views)

@@ -18,8 +18,10 @@ plane RLS (2.50-2.51)          PlaneEstimator (:mod:`.plane_estimator`), swappab
 drawing plan (3.3)             DrawingPlanner (:mod:`.drawing_planner`)
 supervisors (3.2, 3.3)         GraspSupervisor, DrawSupervisor, TaskSequencer
 evaluation only                TruthBodyPoses (:mod:`.truth`)
+camera views (logging)         CameraViewLogger (:mod:`.camera_view_logger`)
 =============================  ==========================================================
 """
+from .camera_view_logger import CameraViewLogger
 from .detectors import BoardDotDetector, PenDetector
 from .draw_supervisor import DRAW_PHASES, DrawSupervisor
 from .drawing_planner import DrawingPlanner
@@ -41,4 +43,4 @@ __all__ = ["BoardDotDetector", "PenDetector", "DRAW_PHASES", "DrawSupervisor", "
            "ForcePipeline", "ForcePipeline_", "GraspReference", "GRASP_PHASES", "GraspSupervisor",
            "IbvsControllerSystem", "ScrewToJointTrajectory", "StaticDotMask", "StaticFeatureMask",
            "PlaneEstimator", "RenderWindowRequests", "TASK_PHASES", "TaskSequencer", "TruthBodyPoses",
-           "CameraCapture", "ProjectedFeatureCapture"]
+           "CameraCapture", "ProjectedFeatureCapture", "CameraViewLogger"]
