@@ -126,6 +126,8 @@ def simulate_views(station, joint_waypoints, hold_seconds=HOLD_SECONDS, progress
     for capture in station.captures:
         capture.set_read_times(context, capture_times)     # render only the frames read below
     simulator.Initialize()
+    if station.visualizer is not None:
+        station.visualizer.StartRecording()            # the calibration replay (calibrate/replay.html)
     num_cameras = len(s.cameras)
     images = np.zeros((len(waypoints), num_cameras, s.cameras[0].height, s.cameras[0].width), dtype=np.uint8)
     stamps = np.full((len(waypoints), num_cameras), np.nan)
@@ -145,6 +147,9 @@ def simulate_views(station, joint_waypoints, hold_seconds=HOLD_SECONDS, progress
             progress(f"simulate: {name} ({i + 1}/{len(waypoints)}) held at t = {t_capture:.2f} s, "
                      f"joint error {np.degrees(np.abs(q_measured[i] - waypoints[i]).max()):.3f} deg, "
                      f"frames at t = {', '.join(f'{v:.3f}' for v in stamps[i])} s")
+    if station.visualizer is not None:
+        station.visualizer.StopRecording()
+        station.visualizer.PublishRecording()
     log = q_logger.FindLog(context)
     log_times, log_q = log.sample_times(), log.data()
     for i in range(len(waypoints)):
@@ -171,7 +176,7 @@ class SimulatedCalibration:
 
 
 def simulated_calibration(scenario, num_poses=8, sigma_px=0.0, skew=True, distortion="none", loss="linear",
-                          seed=None, progress=None, metrics=None):
+                          seed=None, progress=None, metrics=None, meshcat=None):
     """Plan, simulate, detect and calibrate (steps 1-4 of the module docstring; no files written).
 
     Parameters
@@ -185,6 +190,8 @@ def simulated_calibration(scenario, num_poses=8, sigma_px=0.0, skew=True, distor
         Seed of the extra noise and of any random poses (default: ``scenario.seed``).
     metrics : dict, optional
         Filled in place as the run goes (so a failure still leaves what was measured).
+    meshcat : pydrake.geometry.Meshcat, optional
+        Records the calibration's motion for a replay.
 
     Returns
     -------
@@ -201,7 +208,7 @@ def simulated_calibration(scenario, num_poses=8, sigma_px=0.0, skew=True, distor
     seed = scenario.seed if seed is None else int(seed)
     pattern, square = target_features(scenario)
     object_points = chessboard_object_points(pattern, square)
-    station = build_station(scenario, cameras=True)
+    station = build_station(scenario, cameras=True, meshcat=meshcat)
     metrics["build_seconds"] = time.perf_counter() - start
     poses = plan_target_poses(station, num_poses, seed=seed)
     names = [p["name"] for p in poses]
@@ -329,7 +336,7 @@ def _scenario(scenario):
 
 
 def run_simulated_calibration(scenario=None, *, poses=8, sigma_px=0.0, out="out/calibrate", seed=None, skew=True,
-                              distortion="none", loss="linear", metrics=None, progress=print_progress):
+                              distortion="none", loss="linear", metrics=None, progress=print_progress, replay=False):
     """The ``vfdrake calibrate --simulate`` run (see the module docstring).
 
     Parameters
@@ -354,6 +361,9 @@ def run_simulated_calibration(scenario=None, *, poses=8, sigma_px=0.0, out="out/
         Filled in place with the run's measurements (the command passes its metrics.json dict).
     progress : callable(str), optional
         Progress lines (default: :func:`vfdrake.runio.progress`, on stderr).
+    replay : bool
+        Also write ``replay.html``: the calibration's robot poses with the target (Meshcat,
+        localhost only), with the cameras' frustums.
 
     Writes ``scenario.yaml`` (resolved, target mounted) and the first view's images
     (``camera1_pose0.png``, ``camera1_pose0_corners.png``, ...) to ``out``; the caller writes
@@ -381,10 +391,23 @@ def run_simulated_calibration(scenario=None, *, poses=8, sigma_px=0.0, out="out/
     say = progress or (lambda message: None)
     say(f"calibrate --simulate: scenario '{scenario.name}', {num_poses} poses, extra corner noise "
         f"{sigma} px, image noise {scenario.image.noise_sigma_gray} gray levels")
+    meshcat = None
+    if replay:
+        from pydrake.geometry import Meshcat, MeshcatParams
+        meshcat = Meshcat(MeshcatParams(host="localhost"))
     run = simulated_calibration(scenario, num_poses=num_poses, sigma_px=sigma, skew=skew,
                                 distortion=distortion or "none", loss=loss or "linear", seed=seed, progress=say,
-                                metrics=metrics)
+                                metrics=metrics, meshcat=meshcat)
+    if meshcat is not None:
+        from .replay import add_camera_frustums, set_close_camera
+        set_close_camera(meshcat, run.station.X_WBoard[:3, 3], offset_W=(-0.8, -0.7, 0.6))
+        add_camera_frustums(meshcat, scenario)
+        (out / "replay.html").write_text(meshcat.StaticHtml())
+        metrics["replay"] = "replay.html"
     metrics["images_written"] = save_first_view_images(out, run)
+    from ..analysis.task_views import write_calibration_views
+    metrics["camera_views"] = write_calibration_views(out, run.images, run.observations.image_points,
+                                                      run.observations.view_names, [p["name"] for p in run.poses])
     return run.observations, run.result, run.truth
 
 
@@ -768,7 +791,7 @@ def calibration_for_scenario(path, scenario, option="--calibration"):
     return {**load_calibration(path), "source": f"file: {path}"}
 
 
-def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None, scenario_path=None):
+def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None, scenario_path=None, replay=False):
     """The calibration the controller uses: ideal, a file, or a fresh simulated calibration.
 
     Parameters
@@ -785,6 +808,8 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
         The scenario file a fresh calibration loads (as ``vfdrake calibrate --simulate --scenario
         PATH``: the run's changes to ``scenario``, e.g. ``--seed`` or ``--rate``, do not reach it);
         default: ``scenario`` itself.
+    replay : bool
+        A fresh calibration also writes ``replay.html`` (its robot poses with the target).
 
     Without ``ideal`` or ``calibration_path``: :func:`run_simulated_calibration` (8 poses, no extra
     corner noise) into ``out_dir/calibrate``, which gets ``scenario.yaml``, the first view's
@@ -818,7 +843,8 @@ def obtain_calibration(scenario, out_dir, *, ideal=False, calibration_path=None,
     calibrated = _scenario(scenario_path if scenario_path is not None else scenario)
     distorted = any(has_distortion(c.distortion) for c in calibrated.cameras)
     observations, result, _ = run_simulated_calibration(calibrated, poses=8, sigma_px=0.0, out=cal_dir,
-                                                        distortion="k1" if distorted else "none", metrics=metrics)
+                                                        distortion="k1" if distorted else "none", metrics=metrics,
+                                                        replay=replay)
     if distorted:
         for k, c in enumerate(calibrated.cameras):
             true, estimated = distortion_coefficients(c.distortion), distortion_coefficients(result.final.dist[k])

@@ -13,12 +13,14 @@ import numpy as np
 
 from ..analysis.task_metrics import ink_polyline
 from ..analysis.task_plots import draw_plots, grasp_plots
+from ..analysis.task_views import write_camera_views
 from ..diagrams.draw import DrawOptions
 from ..diagrams.grasp import GraspOptions
 from ..errors import check_count, check_sim_seconds
 from ..runio import RunRecorder, progress, to_jsonable
 from ..scenario import ScenarioError, load_scenario, save_scenario, with_features
 from .calibration import obtain_calibration
+from .replay import add_camera_frustums, add_detected_dots, add_estimated_plane, add_thick_polyline, set_close_camera
 from .task import run_draw, run_grasp, run_task
 
 __all__ = ["run_demo", "run_grasp_job", "run_draw_job", "run_draw_compare", "start_meshcat", "GRASP_KEYS",
@@ -68,13 +70,35 @@ def _write_metrics(path, metrics):
     Path(path).write_text(json.dumps(to_jsonable(metrics), indent=2, sort_keys=True))
 
 
-def add_ink_to_meshcat(meshcat, station, truth_poses, loggers, context):
-    """The ink (ground truth) as a line in the replay."""
-    ink = ink_polyline(station, truth_poses, loggers, context)
-    if meshcat is None or len(ink) < 2:
+def add_ink_to_meshcat(meshcat, station, truth_poses, loggers, context, metrics=None):
+    """The replay's extras (:mod:`vfdrake.runs.replay`): the view close to the tool, the ink
+    (ground truth) as a thick dark line, the cameras' frustums and, from the drawing's
+    ``metrics``, the detected board dots and the final plane estimate."""
+    if meshcat is None:
         return
-    from pydrake.geometry import Rgba
-    meshcat.SetLine("ink", ink.T + np.array([[0.0], [0.0], [0.0005]]), 3.0, Rgba(0.1, 0.1, 0.8, 1.0))
+    s = station.scenario
+    set_close_camera(meshcat, station.X_WBoard[:3, 3])
+    add_camera_frustums(meshcat, s)
+    ink = ink_polyline(station, truth_poses, loggers, context) if loggers is not None else np.zeros((0, 3))
+    if len(ink) >= 2:
+        add_thick_polyline(meshcat, "ink", ink + 0.0008 * station.X_WBoard[:3, 2])
+    metrics = metrics or {}
+    if metrics.get("dots_detected_B"):
+        add_detected_dots(meshcat, metrics["dots_detected_B"])
+    if metrics.get("p_hat") is not None:
+        add_estimated_plane(meshcat, metrics["p_hat"], s.whiteboard.center_xy, s.whiteboard.half_size)
+
+
+def _camera_views(built, context, calibration, out, stages, undistort, metrics):
+    """Write the run's annotated camera views and video (:func:`vfdrake.analysis.task_views.write_camera_views`)
+    and record their names (relative to ``out``) in ``metrics`` as ``camera_views`` and ``video``."""
+    if getattr(built, "camera_views", None) is None:
+        return
+    info = write_camera_views(built.camera_views, context, built.station, calibration, out, stages=stages,
+                              undistort=undistort)
+    metrics.update({k: info.get(k) for k in ("camera_views", "video", "video_frames", "video_fps",
+                                             "camera_view_samples_dropped")})
+    progress(f"camera views: {len(info['camera_views'])} images and {info['video']} ({info['video_frames']} frames)")
 
 
 def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_seconds=120.0, undistort=True,
@@ -97,7 +121,7 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
         scenario = scenario_for_run(scenario_path, seed, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
         rec.metrics["rendering"] = scenario.image.features == "rendered"
-        calibration = obtain_calibration(scenario, rec.out, scenario_path=scenario_path)
+        calibration = obtain_calibration(scenario, rec.out, scenario_path=scenario_path, replay=replay)
         rec.metrics["calibration_source"] = calibration["source"]
         progress(f"demo: calibration from {calibration['source']}")
         cal_metrics = json.loads((rec.out / "calibrate" / "metrics.json").read_text())
@@ -128,8 +152,13 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
                        {"command": "demo", **{k: v for k, v in metrics.items() if k.startswith(("grasp", "camera", "pen_"))}})
         _write_metrics(rec.out / "draw" / "metrics.json",
                        {"command": "demo", **{k: v for k, v in metrics.items() if not k.startswith(("grasp", "camera"))}})
+        _camera_views(task, context, calibration, rec.out, {"grasp": rec.out / "grasp", "draw": rec.out / "draw"},
+                      bool(undistort), rec.metrics)
+        rec.metrics["camera_views"] = ([f"calibrate/{name}" for name in cal_metrics.get("camera_views", [])]
+                                       + (rec.metrics.get("camera_views") or []))
+        rec.metrics["replays"] = [name for name in ("replay.html", "calibrate/replay.html") if replay]
         if meshcat is not None:
-            add_ink_to_meshcat(meshcat, task.station, task.truth_poses, task.loggers, context)
+            add_ink_to_meshcat(meshcat, task.station, task.truth_poses, task.loggers, context, metrics)
             rec.path("replay.html").write_text(meshcat.StaticHtml())
         rec.metrics.update({k: metrics.get(k) for k in GRASP_KEYS + DRAW_KEYS + IMPERFECTION_KEYS})
         rec.metrics["task_phase"] = metrics["task_phase"]
@@ -162,14 +191,17 @@ def run_grasp_job(scenario_path=None, out="out/grasp", *, seed=None, ideal=False
         scenario = scenario_for_run(scenario_path, seed, ideal_images=ideal, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
         calibration = obtain_calibration(scenario, rec.out, ideal=ideal, calibration_path=calibration_path,
-                                         scenario_path=scenario_path)
+                                         scenario_path=scenario_path, replay=replay)
         rec.metrics["calibration_source"] = calibration["source"]
         meshcat = start_meshcat() if replay else None
         progress(f"grasp: scenario '{scenario.name}', calibration from {calibration['source']}")
         run = run_grasp(scenario, calibration, sim_seconds=sim_seconds, meshcat=meshcat)
         rec.metrics.update(run.metrics)
         grasp_plots(run.built.loggers, run.context, run.built.station, rec.out)
+        _camera_views(run.built, run.context, calibration, rec.out, {"grasp": rec.out}, run.built.options.undistort,
+                      rec.metrics)
         if meshcat is not None:
+            add_ink_to_meshcat(meshcat, run.built.station, None, None, None)
             rec.path("replay.html").write_text(meshcat.StaticHtml())
         progress(f"grasp: success {run.metrics['grasp_success']}, image error "
                  f"{run.metrics.get('grasp_image_error_px')} px; wrote {rec.out}")
@@ -179,7 +211,7 @@ def run_grasp_job(scenario_path=None, out="out/grasp", *, seed=None, ideal=False
 def _draw_outputs(run, out, meshcat=None):
     draw = run.built
     draw_plots(draw.loggers, run.context, draw.station, draw.truth_poses, out, draw.options, run.metrics)
-    add_ink_to_meshcat(meshcat, draw.station, draw.truth_poses, draw.loggers, run.context)
+    add_ink_to_meshcat(meshcat, draw.station, draw.truth_poses, draw.loggers, run.context, run.metrics)
 
 
 def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None, ideal=False, calibration_path=None,
@@ -192,7 +224,7 @@ def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None,
         scenario = scenario_for_run(scenario_path, seed, rate_hz, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
         calibration = obtain_calibration(scenario, rec.out, ideal=ideal, calibration_path=calibration_path,
-                                         scenario_path=scenario_path)
+                                         scenario_path=scenario_path, replay=replay)
         rec.metrics["calibration_source"] = calibration["source"]
         progress(f"draw: calibration from {calibration['source']}")
         if compare:
@@ -203,6 +235,8 @@ def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None,
         run = run_draw(scenario, calibration, sim_seconds=sim_seconds, meshcat=meshcat)
         rec.metrics.update(run.metrics)
         _draw_outputs(run, rec.out, meshcat)
+        _camera_views(run.built, run.context, calibration, rec.out, {"draw": rec.out}, run.built.options.undistort,
+                      rec.metrics)
         if meshcat is not None:
             rec.path("replay.html").write_text(meshcat.StaticHtml())
         slope = run.metrics.get("plane_slope_error_deg")
