@@ -155,3 +155,26 @@ def test_a_pen_slipping_in_the_gripper_while_drawing_carries_on():
     assert abs(F[settled].mean() - 2.0) < 0.3, f"2 N re-found after the slip: {F[settled].mean():.2f} N"
     assert metrics["force_max_N"] < 15.0 and metrics["contact_lost_s"] == 0.0, metrics
     assert metrics["dot_error_max_mm"] < 2.0, metrics
+
+
+def test_the_camera_views_log_the_rendered_frames_and_the_video_has_one_frame_per_sample(tmp_path):
+    """A short drawing run: the CameraViewLogger holds the frames the cameras delivered (5 Hz), with
+    a full frame at least once a second, and the video written from them has one frame per sample."""
+    import cv2
+
+    from vfdrake.analysis.task_views import write_camera_views
+    s = short_drawing_scenario()
+    calibration = ideal_calibration(s)
+    run = run_draw(s, calibration, sim_seconds=2.1)
+    logger = run.built.camera_views
+    samples = logger.samples(run.context)
+    assert [round(sample.time, 6) for sample in samples] == [round(0.2 * k, 6) for k in range(11)]
+    assert all(len(sample.images) == 2 and sample.images[0].shape == (240, 320) for sample in samples)
+    full = [sample.time for sample in samples if np.allclose(sample.windows, [[0, 0, 320, 240]] * 2)]
+    assert full and max(np.diff([0.0] + full + [2.0])) <= 1.2 + 1e-9, f"full frames at {full}"
+    tracked = [sample for sample in samples if sample.vectors["valid"].min() > 0.5]
+    assert tracked, "the pen marker is tracked in the logged samples"
+    info = write_camera_views(logger, run.context, run.built.station, calibration, tmp_path, stages={"draw": tmp_path})
+    capture = cv2.VideoCapture(str(tmp_path / info["video"]))
+    assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == len(samples) == info["video_frames"]
+    assert info["camera_views"] and all((tmp_path / name).exists() for name in info["camera_views"])

@@ -74,8 +74,10 @@ def test_station_cameras_look_into_the_render_scene_graph():
     assert station.scene_graph.RendererCount() == 0
     render_sg = [s for s in station.diagram.GetSystems() if s.get_name() == "render_scene_graph"][0]
     inspector = station.scene_graph.model_inspector()
+    # The plant's perception geometry, and the ink's dashes the cameras see (vfdrake.systems.ink).
+    assert station.ink is not None and station.ink.num_dashes > 0
     assert render_sg.model_inspector().NumGeometriesWithRole(Role.kPerception) == \
-        inspector.NumGeometriesWithRole(Role.kPerception)
+        inspector.NumGeometriesWithRole(Role.kPerception) + station.ink.num_dashes
 
 
 def test_a_plant_scene_graph_that_already_renders_is_refused():

@@ -147,6 +147,10 @@ class ImageConfig:
     #: a detection needs them (:mod:`vfdrake.vision.render_window`); False: every frame is a
     #: full render. Rendered features only (projected features render nothing).
     windowed_rendering: bool = True
+    #: Simulation only: the ink the pen leaves is visible to the cameras (thin dark boxes laid on
+    #: the board along the true tip's path while it presses, :mod:`vfdrake.systems.ink`); False:
+    #: the ink exists only in the replay, as before. Rendered features only.
+    ink_visible: bool = True
 
 
 @dc.dataclass

@@ -682,7 +682,7 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
 
     # --- cameras ---
     camera_poses, camera_K, captures = [], [], []
-    render_scene_graph = None
+    render_scene_graph, ink = None, None
     projected = cameras and s.image.features == "projected"
     known = known_feature_points(plant, scene_graph) if projected else None
     if cameras and not projected:
@@ -690,6 +690,8 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
         # a renderer in the plant's SceneGraph would be re-posed at every 1 ms contact query.
         render_scene_graph, _ = add_render_scene_graph(builder, scene_graph, plant.get_geometry_pose_output_port(),
                                                        "vtk", MakeRenderEngineVtk(render_params()))
+        if s.image.ink_visible:
+            ink = _add_ink(builder, s, plant, pen, tip, render_scene_graph, X_WBoard)
     for i, c in enumerate(s.cameras):
         K, X_WC = camera_intrinsics_and_pose(c)
         u0, v0 = K[0, 2], K[1, 2]
@@ -769,7 +771,31 @@ def build_station(scenario: Scenario, cameras=True, meshcat=None, check_visibili
                       ft_sensor=ft, captures=captures, names=[c.name for c in s.cameras],
                       features=s.image.features if cameras else "none", known_features=known)
     station.visualizer = visualizer
+    station.ink = ink
     return station
+
+
+def _add_ink(builder, s, plant, pen, tip, render_scene_graph, X_WBoard, spacing_m=0.004, length_m=0.005):
+    """The ink the cameras see (:mod:`vfdrake.systems.ink`): dashes ``length_m`` long every
+    ``spacing_m`` (at 320x240 a pixel spans about 2.4 mm of the board: a continuous line),
+    registered in the render SceneGraph, enough for the scenario's dots' path 1.2 times over plus
+    10, laid by an :class:`~vfdrake.systems.ink.InkDashes` from the true tip pose and contact
+    force. Each registered dash costs the renderer about 0.05 ms per render, laid or not
+    (measured: a 40x40 window render 4 ms without dashes, 7-9 ms with 200, 27-33 ms with 480)."""
+    from .systems.ink import InkDashes, register_ink_dashes
+    dots = np.array([[d.x, d.y] for d in s.whiteboard.dots]).reshape(-1, 2)
+    length = float(np.sum(np.linalg.norm(np.diff(dots, axis=0), axis=1))) if len(dots) > 1 else 0.0
+    count = int(np.ceil(1.2 * length / spacing_m)) + 10
+    source_id, frames = register_ink_dashes(render_scene_graph, count, length_m=length_m)
+    ink = builder.AddSystem(InkDashes(frames, plant.get_body_poses_output_port().Allocate(),
+                                      plant.GetBodyByName("pen_tip", pen).index(), load_features("pen")["tip_radius"],
+                                      X_WBoard, period=1.0 / 30.0, spacing_m=spacing_m))
+    ink.set_name("ink_dashes (the world's ink, seen by the cameras)")
+    builder.Connect(plant.get_body_poses_output_port(), ink.GetInputPort("body_poses"))
+    builder.Connect(tip.get_output_port(0), ink.GetInputPort("tip_force_W"))
+    builder.Connect(ink.GetOutputPort("dash_poses"), render_scene_graph.get_source_pose_port(source_id))
+    builder.ExportOutput(ink.GetOutputPort("ink_status"), "truth_ink_status")
+    return ink
 
 
 #: The visual geometries that are the cameras' known feature points in projected mode (name

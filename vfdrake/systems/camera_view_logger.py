@@ -137,19 +137,21 @@ class FullFrameClock(LeafSystem):
     """Asks the cameras for full frames now and then, so that the camera views show the whole
     scene (and the ink) as the cameras rendered it, not only the trackers' windows.
 
-    Output ``full_frame_request`` (1) is 1 while ``t mod period < hold`` (hold: long enough for one
-    capture of every camera, e.g. two frame periods), else 0; for a
+    Output ``full_frame_request`` (1) is 1 while ``t mod period >= period - hold``, i.e. during the
+    ``hold`` seconds before each multiple of ``period`` (long enough for a capture of every camera),
+    else 0: the frame a :class:`CameraViewLogger` sampling at multiples of ``period`` reads then is
+    a full frame (its update at t sees the state before the captures at t); for a
     :class:`~vfdrake.systems.RenderWindowRequests` ``full_frame_request`` input. A full frame equals
     the windowed one inside the window (:class:`~vfdrake.systems.CameraCapture`), so the trackers
     measure the same; only the render costs more (about 15 ms instead of 3 ms per camera, once a
     period). Stateless: a function of time.
     """
 
-    def __init__(self, period=1.0, hold=0.07):
+    def __init__(self, period=1.0, hold=0.15):
         super().__init__()
         if not (period > 0 and 0 < hold < period):
             raise ValueError(f"FullFrameClock: need period > hold > 0 s, got period {period}, hold {hold}")
         self._period, self._hold = float(period), float(hold)
         self.DeclareVectorOutputPort("full_frame_request", 1, lambda context, output: output.SetAtIndex(
-            0, 1.0 if (context.get_time() + 1e-9) % self._period < self._hold else 0.0),
+            0, 1.0 if (context.get_time() + 1e-9) % self._period >= self._period - self._hold else 0.0),
             prerequisites_of_calc={self.time_ticket()})
