@@ -39,7 +39,7 @@ def test_grasp_and_draw_calibrate_first_alike_and_say_where_the_calibration_came
     out = tmp_path / job.__name__
     with pytest.raises(StopAfterCalibration):
         job(None, out, replay=False)
-    assert calls == [{"ideal": False, "calibration_path": None, "scenario_path": None}], \
+    assert calls == [{"ideal": False, "calibration_path": None, "scenario_path": None, "replay": False}], \
         "without --calibration or --ideal the job must calibrate the rig itself (obtain_calibration)"
     source = f"calibrated: rendered images, 8 views ({out / 'calibrate' / 'calibration.yaml'})"
     assert json.loads((out / "metrics.json").read_text())["calibration_source"] == source
@@ -50,7 +50,8 @@ def test_grasp_and_draw_calibrate_first_alike_and_say_where_the_calibration_came
 def test_a_given_calibration_file_is_passed_on(tmp_path, calls, job):
     with pytest.raises(StopAfterCalibration):
         job(None, tmp_path / "out", calibration_path=tmp_path / "calibration.yaml", replay=False)
-    assert calls == [{"ideal": False, "calibration_path": tmp_path / "calibration.yaml", "scenario_path": None}]
+    assert calls == [{"ideal": False, "calibration_path": tmp_path / "calibration.yaml", "scenario_path": None,
+                      "replay": False}]
 
 
 def test_the_demo_records_its_calibration_source(tmp_path, capsys, calls):

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ..camera import distort_pixels
 from .camera_views import (BACKGROUND_NOTE_PROJECTED, BACKGROUND_NOTE_WINDOWED, COLOURS, CameraOverlay, compose_view,
                            write_video)
 
-__all__ = ["sample_stage", "sample_overlays", "render_views", "stale_background", "write_camera_views", "DRAW_FROM_TASK_PHASE"]
+__all__ = ["sample_stage", "sample_overlays", "render_views", "stale_background", "write_camera_views",
+           "write_calibration_views", "DRAW_FROM_TASK_PHASE", "BACKGROUND_NOTE_STALE"]
 
 #: The task phase index (``vfdrake.TASK_PHASES``) from which on the drawing's state is drawn ("detect_dots").
 DRAW_FROM_TASK_PHASE = 8
@@ -28,13 +30,13 @@ def _per_camera(vector, cameras, width=2):
     return x.reshape(cameras, -1, width)
 
 
-def sample_stage(sample, default="draw"):
-    """"grasp" or "draw": the stage whose state a task sample shows (by its ``task_phase``); a
-    grasp-only or draw-only run's samples are that stage's (``default``)."""
+def sample_stage(sample):
+    """"grasp" or "draw": the stage whose state a sample shows: in the task by its ``task_phase``;
+    a grasp diagram's samples (they have ``pen_features``) are the grasp's, a drawing's the drawing's."""
     vectors = sample.vectors
     if "task_phase" in vectors:
         return "grasp" if vectors["task_phase"][0] < DRAW_FROM_TASK_PHASE else "draw"
-    return "grasp" if "features" in vectors and "pen_features" in vectors else default
+    return "grasp" if "pen_features" in vectors else "draw"
 
 
 def _lens(points, K, dist):
@@ -98,13 +100,13 @@ def sample_overlays(sample, stage, cameras, path, K=None, dist=None):
             path.append(marker)
     for c in range(cameras):
         Kc = None if K is None else K[c]
-        dc_ = None if dist is None else dist[c]
+        lens = None if dist is None else dist[c]
         f = np.where(valid[c][:, None] & np.any(features[c] != 0, axis=1)[:, None], features[c], np.nan)
         r = np.where(np.any(references[c] != 0, axis=1)[:, None], references[c], np.nan)
+        marker_path = np.array([p[c] for p in path]).reshape(-1, 2) if stage == "draw" else np.zeros((0, 2))
         overlays[c] = CameraOverlay(
-            features=_lens(f, Kc, dc_), references=_lens(r, Kc, dc_), detected=_lens(detected[c], Kc, dc_),
-            plan=_lens(plan[c], Kc, dc_),
-            path=_lens(np.array([p[c] for p in path]).reshape(-1, 2), Kc, dc_) if stage == "draw" else np.zeros((0, 2)))
+            features=_lens(f, Kc, lens), references=_lens(r, Kc, lens), detected=_lens(detected[c], Kc, lens),
+            plan=_lens(plan[c], Kc, lens), path=_lens(marker_path, Kc, lens))
     return overlays
 
 
@@ -122,7 +124,7 @@ def stale_background(full, image, box):
     return out
 
 
-def render_views(samples, image_size, cameras, K=None, dist=None, scale=2, default_stage="draw"):
+def render_views(samples, image_size, cameras, K=None, dist=None, scale=2):
     """Every sample as an annotated side-by-side view.
 
     Returns
@@ -134,7 +136,7 @@ def render_views(samples, image_size, cameras, K=None, dist=None, scale=2, defau
     last_full = [None] * cameras                 # (time, image) of each camera's last full frame
     full_box = (0, 0, int(image_size[0]), int(image_size[1]))
     for sample in samples:
-        stage = sample_stage(sample, default_stage)
+        stage = sample_stage(sample)
         overlays = sample_overlays(sample, stage, cameras, path, K, dist)
         notes = []
         if not len(sample.images):
@@ -201,15 +203,13 @@ def write_camera_views(logger, context, station, calibration, out, stages=None, 
     K = [np.asarray(calibration[f"K{c + 1}"], float) for c in range(cameras)]
     dist = ([np.asarray(calibration.get(f"dist{c + 1}", np.zeros(5)), float) for c in range(cameras)]
             if undistort else None)
-    default = next(iter(stages)) if stages and len(stages) == 1 else "draw"
-    views = render_views(samples, size, cameras, K, dist, scale, default_stage=default)
+    views = render_views(samples, size, cameras, K, dist, scale)
     written = []
     for stage in dict.fromkeys(stage for _, stage, _ in views):
         folder = Path((stages or {}).get(stage, out)) / "camera_views"
         folder.mkdir(parents=True, exist_ok=True)
         index = [k for k, (_, s, _) in enumerate(views) if s == stage]
         picks = sorted(set(np.linspace(0, len(index) - 1, min(snapshots, len(index))).round().astype(int).tolist()))
-        import cv2
         for k in picks:
             t, _, view = views[index[k]]
             name = folder / f"t{t:06.1f}s.png"
@@ -243,7 +243,6 @@ def write_calibration_views(out, images, image_points, view_names, image_view_na
     list of str
         The written files relative to ``out``.
     """
-    import cv2
     out = Path(out)
     folder = out / "camera_views"
     folder.mkdir(parents=True, exist_ok=True)
