@@ -3,7 +3,8 @@
 
 Plain numpy/cv2 (no Drake). A view is both cameras side by side, each upscaled by an integer
 factor with nearest-neighbour sampling (every camera pixel a ``scale`` x ``scale`` block), the
-overlays drawn at the upscaled resolution (one pixel wide, not anti-aliased: exact colours), and a legend strip below naming the colours:
+overlays drawn at the upscaled resolution (one pixel wide, not anti-aliased: exact colours), and a
+legend strip below naming the colours:
 
 - tracked features: crosses (``feature``), their 15x15 extraction windows (``window``, thesis
   sec. 2.3, centred on the feature);

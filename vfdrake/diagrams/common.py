@@ -9,8 +9,8 @@ from ..systems.render_windows import RenderWindowRequests
 from ..systems.truth import TruthBodyPoses
 
 __all__ = ["servo_loggers", "add_truth_pose_logger", "export_truth_ports", "check_block_ports", "wire_servo",
-           "camera_port", "tracker_measurement", "detector_measurement", "wire_render_windows", "add_camera_view_logger",
-           "CAMERA_VIEW_PERIOD_S", "CAMERA_VIEW_FULL_FRAME_PERIOD_S"]
+           "camera_port", "tracker_measurement", "detector_measurement", "wire_render_windows",
+           "add_camera_view_logger", "CAMERA_VIEW_PERIOD_S", "CAMERA_VIEW_FULL_FRAME_PERIOD_S"]
 
 #: Sample period of the camera views and the video, s (5 Hz: every 6th frame of a 30 Hz camera).
 CAMERA_VIEW_PERIOD_S = 0.2

@@ -31,7 +31,8 @@ from ..systems.image_mask import StaticDotMask, StaticFeatureMask
 from ..systems.plane_estimator import PlaneEstimator
 from ..tool_geometry import (R_WG_drawing, X_PG_grasp, features, gripper_dots_G, marker_in_tool_frame,
                              marker_offset_while_pressing, pen_dots_P, tip_in_tool_frame, tool_pose_for_tip)
-from .common import (add_camera_view_logger, add_truth_pose_logger, camera_port, check_block_ports, detector_measurement, export_truth_ports,
+from .common import (add_camera_view_logger, add_truth_pose_logger, camera_port, check_block_ports,
+                     detector_measurement, export_truth_ports,
                      servo_loggers, tracker_measurement, wire_render_windows, wire_servo)
 from .grasp import add_trajectory_block
 

@@ -26,7 +26,8 @@ from ..systems.grasp_reference import GraspReference
 from ..systems.grasp_supervisor import CLEAR_VIEW_MOVES, GRASP_PHASES, GraspSupervisor
 from ..systems.ibvs import IbvsControllerSystem, ScrewToJointTrajectory
 from ..tool_geometry import X_PG_grasp, gripper_dots_G, pen_dots_P
-from .common import (add_camera_view_logger, add_truth_pose_logger, camera_port, detector_measurement, export_truth_ports, servo_loggers,
+from .common import (add_camera_view_logger, add_truth_pose_logger, camera_port, detector_measurement,
+                     export_truth_ports, servo_loggers,
                      tracker_measurement, wire_render_windows, wire_servo)
 
 __all__ = ["GraspOptions", "GraspBlocks", "GraspDiagram", "build_grasp_diagram", "add_grasp_blocks",

@@ -26,7 +26,8 @@ from pydrake.systems.primitives import LogVectorOutput, PortSwitch
 
 from ..station import build_station
 from ..systems.task_sequencer import TASK_PHASES, TaskSequencer
-from .common import add_camera_view_logger, add_truth_pose_logger, export_truth_ports, servo_loggers, wire_render_windows
+from .common import (add_camera_view_logger, add_truth_pose_logger, export_truth_ports, servo_loggers,
+                     wire_render_windows)
 from .draw import DrawOptions, add_draw_blocks, draw_loggers, draw_view_vectors
 from .grasp import GraspOptions, add_grasp_blocks, add_trajectory_block, grasp_view_vectors
 

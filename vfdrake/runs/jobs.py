@@ -1,6 +1,7 @@
 """The task's command-line jobs: ``vfdrake demo``, ``vfdrake grasp``, ``vfdrake draw`` (and its
 ``--compare``). Each composes the scenario, the calibration and a run of :mod:`vfdrake.runs.task`
-and writes its outputs (``metrics.json``, ``scenario.yaml``, plots, ``replay.html``) to ``out``;
+and writes its outputs (``metrics.json``, ``scenario.yaml``, plots, ``replay.html``, camera views and
+``camera_views.mp4``) to ``out``;
 a failed run still writes the metrics it measured (:class:`vfdrake.runio.RunRecorder`).
 """
 from __future__ import annotations
@@ -105,7 +106,9 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
              features=None):
     """The whole task on a scenario: calibrate the rig from rendered images (``calibrate/``), then
     grasp and draw in one simulation of the task diagram (``grasp/`` and ``draw/`` plots and
-    metrics, ``replay.html``); top-level ``metrics.json`` with each stage's figures, the
+    metrics, ``replay.html``, the annotated camera views ``<stage>/camera_views/*.png`` and
+    ``camera_views.mp4``, listed in ``metrics.json`` as ``camera_views`` and ``video``,
+    :func:`vfdrake.analysis.task_views.write_camera_views`); top-level ``metrics.json`` with each stage's figures, the
     real-time factor over all simulated time and ``task_success``. ``undistort=False`` is the
     ablation of the lens model: the controller uses the distorted pixels as they are.
     ``features="projected"``: the task's cameras project the known dots instead of rendering
