@@ -46,7 +46,7 @@ def test_a_windowed_frame_is_drawn_on_the_last_full_frame_faded_and_the_legend_s
     assert composed[120, 160] == 30 and composed[10, 10] == 177, "the window as rendered, the rest faded"
     samples = [draw_sample(0.0, (full, full), np.array([[0, 0, 320, 240]] * 2)),
                draw_sample(0.2, (window, window), np.array([[140, 100, 180, 140]] * 2))]
-    views = render_views(samples, (320, 240), 2, [K, K], None)
+    views = list(render_views(samples, (320, 240), 2, [K, K], None))
     assert [v[1] for v in views] == ["draw", "draw"] and views[1][2].shape == views[0][2].shape
     assert views[1][2][2 * 10, 2 * 10].tolist() == [177, 177, 177]
     assert BACKGROUND_NOTE_STALE.startswith("windowed rendering")

@@ -20,9 +20,10 @@ Points with a NaN coordinate are not drawn.
 from __future__ import annotations
 
 import dataclasses as dc
+import itertools
 import warnings
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Iterable, Optional, Sequence
 
 import cv2
 import numpy as np
@@ -221,20 +222,23 @@ def compose_view(images: Sequence[Optional[np.ndarray]], overlays: Sequence[Came
     return np.vstack([top, legend_strip(top.shape[1], items, notes)])
 
 
-def write_video(path, frames: Sequence[np.ndarray], fps: float) -> Path:
-    """Write ``frames`` (BGR uint8, all one size) as an MP4 (fourcc 'mp4v'); where OpenCV cannot
-    open that writer, an MJPG ``.avi`` next to it instead, with a warning.
+def write_video(path, frames: Iterable[np.ndarray], fps: float) -> Path:
+    """Write ``frames`` (BGR uint8, all one size; any iterable, consumed one frame at a time, so a
+    long run is never held in memory) as an MP4 (fourcc 'mp4v'); where OpenCV cannot open that
+    writer, an MJPG ``.avi`` next to it instead, with a warning.
 
     Returns
     -------
     Path
         The file written.
     """
-    if not len(frames):
-        raise ValueError("write_video: no frames")
     if not fps > 0:
         raise ValueError(f"write_video: fps must be > 0, got {fps}")
-    height, width = frames[0].shape[:2]
+    frames = iter(frames)
+    first = next(frames, None)
+    if first is None:
+        raise ValueError("write_video: no frames")
+    height, width = first.shape[:2]
     path = Path(path)
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (width, height))
     if not writer.isOpened():
@@ -246,7 +250,7 @@ def write_video(path, frames: Sequence[np.ndarray], fps: float) -> Path:
         if not writer.isOpened():
             raise RuntimeError(f"write_video: OpenCV can open neither an mp4v nor an MJPG writer for {path}")
     try:
-        for k, frame in enumerate(frames):
+        for k, frame in enumerate(itertools.chain([first], frames)):
             if frame.shape[:2] != (height, width) or frame.dtype != np.uint8:
                 raise ValueError(f"write_video: frame {k} is {frame.shape} {frame.dtype}, expected "
                                  f"({height}, {width}, 3) uint8")

@@ -125,14 +125,14 @@ def stale_background(full, image, box):
 
 
 def render_views(samples, image_size, cameras, K=None, dist=None, scale=2):
-    """Every sample as an annotated side-by-side view.
+    """Every sample as an annotated side-by-side view, one at a time (a generator: a run's views
+    are never all in memory).
 
-    Returns
-    -------
-    list of (time s, stage, (H, W, 3) uint8 BGR view)
+    Yields
+    ------
+    (time s, stage, (H, W, 3) uint8 BGR view)
     """
     path = []
-    views = []
     last_full = [None] * cameras                 # (time, image) of each camera's last full frame
     full_box = (0, 0, int(image_size[0]), int(image_size[1]))
     for sample in samples:
@@ -162,8 +162,7 @@ def render_views(samples, image_size, cameras, K=None, dist=None, scale=2):
                 notes.append("full frames rendered")
         titles = [f"camera {c + 1}  t = {sample.time:.1f} s  ({stage})" for c in range(cameras)]
         items = ("feature", "window", "reference", "detected") + (("plan", "path") if stage == "draw" else ())
-        views.append((sample.time, stage, compose_view(images, overlays, image_size, scale, titles, items, notes)))
-    return views
+        yield sample.time, stage, compose_view(images, overlays, image_size, scale, titles, items, notes)
 
 
 def write_camera_views(logger, context, station, calibration, out, stages=None, undistort=True, snapshots=6,
@@ -203,20 +202,27 @@ def write_camera_views(logger, context, station, calibration, out, stages=None, 
     K = [np.asarray(calibration[f"K{c + 1}"], float) for c in range(cameras)]
     dist = ([np.asarray(calibration.get(f"dist{c + 1}", np.zeros(5)), float) for c in range(cameras)]
             if undistort else None)
-    views = render_views(samples, size, cameras, K, dist, scale)
-    written = []
-    for stage in dict.fromkeys(stage for _, stage, _ in views):
-        folder = Path((stages or {}).get(stage, out)) / "camera_views"
-        folder.mkdir(parents=True, exist_ok=True)
-        index = [k for k, (_, s, _) in enumerate(views) if s == stage]
-        picks = sorted(set(np.linspace(0, len(index) - 1, min(snapshots, len(index))).round().astype(int).tolist()))
-        for k in picks:
-            t, _, view = views[index[k]]
-            name = folder / f"t{t:06.1f}s.png"
-            cv2.imwrite(str(name), view)
-            written.append(str(name.relative_to(out)))
-    video = write_video(out / video_name, [view for _, _, view in views], 1.0 / logger.period)
-    return {"camera_views": written, "video": video.name, "video_frames": len(views),
+    sample_stages = [sample_stage(sample) for sample in samples]
+    folders = {}
+    for stage in dict.fromkeys(sample_stages):               # the snapshots: evenly over each stage
+        index = [k for k, s in enumerate(sample_stages) if s == stage]
+        for k in np.linspace(0, len(index) - 1, min(snapshots, len(index))).round().astype(int):
+            folders[index[k]] = Path((stages or {}).get(stage, out)) / "camera_views"
+    written, count = [], 0
+
+    def frames():
+        nonlocal count
+        for k, (t, _, view) in enumerate(render_views(samples, size, cameras, K, dist, scale)):
+            if k in folders:
+                folders[k].mkdir(parents=True, exist_ok=True)
+                name = folders[k] / f"t{t:06.1f}s.png"
+                cv2.imwrite(str(name), view)
+                written.append(str(name.relative_to(out)))
+            count += 1
+            yield view
+
+    video = write_video(out / video_name, frames(), 1.0 / logger.period)
+    return {"camera_views": written, "video": video.name, "video_frames": count,
             "video_fps": 1.0 / logger.period, "camera_view_samples": len(samples),
             "camera_view_samples_dropped": logger.dropped(context), "camera_view_colours": dict(COLOURS)}
 
