@@ -20,6 +20,8 @@ from .camera_views import (BACKGROUND_NOTE_PROJECTED, BACKGROUND_NOTE_WINDOWED, 
 __all__ = ["sample_stage", "sample_overlays", "render_views", "stale_background", "write_camera_views",
            "write_calibration_views", "DRAW_FROM_TASK_PHASE", "BACKGROUND_NOTE_STALE"]
 
+#: PNG at the highest compression: a noisy 2x view is ~180 kB instead of ~730 kB.
+PNG_OPTIONS = [cv2.IMWRITE_PNG_COMPRESSION, 9]
 #: The task phase index (``vfdrake.TASK_PHASES``) from which on the drawing's state is drawn ("detect_dots").
 DRAW_FROM_TASK_PHASE = 8
 
@@ -216,7 +218,7 @@ def write_camera_views(logger, context, station, calibration, out, stages=None, 
             if k in folders:
                 folders[k].mkdir(parents=True, exist_ok=True)
                 name = folders[k] / f"t{t:06.1f}s.png"
-                cv2.imwrite(str(name), view)
+                cv2.imwrite(str(name), view, PNG_OPTIONS)
                 written.append(str(name.relative_to(out)))
             count += 1
             yield view
@@ -266,6 +268,6 @@ def write_calibration_views(out, images, image_points, view_names, image_view_na
         view = compose_view(list(images[i]), overlays, size, scale, titles, items=("detected",),
                             notes=["detected = chessboard corners found in the rendered image (full frames)"])
         path = folder / f"{name}.png"
-        cv2.imwrite(str(path), view)
+        cv2.imwrite(str(path), view, PNG_OPTIONS)
         written.append(str(path.relative_to(out)))
     return written
