@@ -133,13 +133,13 @@ def annotate_camera(image: Optional[np.ndarray], overlay: CameraOverlay, image_s
         base = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
     view = cv2.resize(base, (width * scale, height * scale), interpolation=cv2.INTER_NEAREST)
     half = overlay.window_size_px / 2.0
-    path = _finite(to_view_pixels(_points(overlay.path), scale))
-    if len(path) >= 2:
-        cv2.polylines(view, [np.round(path).astype(np.int32).reshape(-1, 1, 2)], False, COLOURS["path"], 1)
     plan = to_view_pixels(_points(overlay.plan), scale)
     for a, b in zip(plan[:-1], plan[1:]):
         if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
             cv2.line(view, _pt(a), _pt(b), COLOURS["plan"], 1)
+    path = _finite(to_view_pixels(_points(overlay.path), scale))          # over the plan it follows
+    if len(path) >= 2:
+        cv2.polylines(view, [np.round(path).astype(np.int32).reshape(-1, 1, 2)], False, COLOURS["path"], 1)
     for p in _finite(to_view_pixels(_points(overlay.detected), scale)):
         cv2.circle(view, _pt(p), 2 * scale + 2, COLOURS["detected"], 1)
     for p in _finite(to_view_pixels(_points(overlay.references), scale)):
