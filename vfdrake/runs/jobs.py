@@ -90,6 +90,11 @@ def add_ink_to_meshcat(meshcat, station, truth_poses, loggers, context, metrics=
         add_estimated_plane(meshcat, metrics["p_hat"], s.whiteboard.center_xy, s.whiteboard.half_size)
 
 
+def _replays(out):
+    """The replays a run wrote (paths relative to ``out``): its own and its calibration's."""
+    return [name for name in ("replay.html", "calibrate/replay.html") if (Path(out) / name).exists()]
+
+
 def _camera_views(built, context, calibration, out, stages, undistort, metrics):
     """Write the run's annotated camera views and video (:func:`vfdrake.analysis.task_views.write_camera_views`)
     and record their names (relative to ``out``) in ``metrics`` as ``camera_views`` and ``video``."""
@@ -159,10 +164,10 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
                       bool(undistort), rec.metrics)
         rec.metrics["camera_views"] = ([f"calibrate/{name}" for name in cal_metrics.get("camera_views", [])]
                                        + (rec.metrics.get("camera_views") or []))
-        rec.metrics["replays"] = [name for name in ("replay.html", "calibrate/replay.html") if replay]
         if meshcat is not None:
             add_ink_to_meshcat(meshcat, task.station, task.truth_poses, task.loggers, context, metrics)
             rec.path("replay.html").write_text(meshcat.StaticHtml())
+        rec.metrics["replays"] = _replays(rec.out)
         rec.metrics.update({k: metrics.get(k) for k in GRASP_KEYS + DRAW_KEYS + IMPERFECTION_KEYS})
         rec.metrics["task_phase"] = metrics["task_phase"]
         rec.metrics["realtime_factor_task"] = metrics["realtime_factor"]
@@ -206,6 +211,7 @@ def run_grasp_job(scenario_path=None, out="out/grasp", *, seed=None, ideal=False
         if meshcat is not None:
             add_ink_to_meshcat(meshcat, run.built.station, None, None, None)
             rec.path("replay.html").write_text(meshcat.StaticHtml())
+        rec.metrics["replays"] = _replays(rec.out)
         progress(f"grasp: success {run.metrics['grasp_success']}, image error "
                  f"{run.metrics.get('grasp_image_error_px')} px; wrote {rec.out}")
     return 0 if rec.metrics.get("grasp_success") else 1
@@ -242,6 +248,7 @@ def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None,
                       rec.metrics)
         if meshcat is not None:
             rec.path("replay.html").write_text(meshcat.StaticHtml())
+        rec.metrics["replays"] = _replays(rec.out)
         slope = run.metrics.get("plane_slope_error_deg")
         progress(f"draw: force RMS error {run.metrics.get('force_rms_error_N')} N, line deviation max "
                  f"{run.metrics.get('line_deviation_max_mm')} mm, plane slope error "
