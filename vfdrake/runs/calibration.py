@@ -203,8 +203,10 @@ def simulated_calibration(scenario, num_poses=8, sigma_px=0.0, skew=True, distor
     metrics = {} if metrics is None else metrics
     start = time.perf_counter()
     # The calibration reads the chessboard's corners from rendered images, whatever the run's
-    # ``image.features`` (projected dots have no chessboard).
+    # ``image.features`` (projected dots have no chessboard). Nothing draws: no ink dashes (their
+    # presence alone changes a few far pixels of VTK's render, corners by up to 0.47 px).
     scenario = with_features(calibration_scenario(scenario), "rendered")
+    scenario = dc.replace(scenario, image=dc.replace(scenario.image, ink_visible=False))
     seed = scenario.seed if seed is None else int(seed)
     pattern, square = target_features(scenario)
     object_points = chessboard_object_points(pattern, square)
