@@ -5,7 +5,7 @@ from pydrake.geometry import SceneGraph
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
-from vfdrake.systems.ink import INK_PARK_DEPTH_M, InkDashes, register_ink_dashes
+from vfdrake.systems.ink import INK_PARK_W, InkDashes, register_ink_dashes
 
 TIP_RADIUS = 0.002
 X_WBoard = np.eye(4)
@@ -43,8 +43,7 @@ def test_dashes_follow_the_pressing_tip_every_spacing_and_stop_when_it_lifts():
     assert np.allclose(xs, [0.0, 0.0015, 0.003, 0.0045], atol=1e-9), xs
     z = poses.value(frames[1]).translation()[2]
     assert abs(z - 0.8002) < 1e-9, f"on the board surface, 0.2 mm above it, not at the pressed tip: {z}"
-    assert np.allclose(poses.value(frames[4]).translation(), [0.0, 0.0, 0.8 - INK_PARK_DEPTH_M]), \
-        "unused dashes are parked inside the board"
+    assert np.allclose(poses.value(frames[4]).translation(), INK_PARK_W), "unused dashes are parked out of view"
 
 
 def test_more_dashes_than_registered_are_counted_not_laid():

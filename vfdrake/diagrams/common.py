@@ -55,9 +55,10 @@ def wire_render_windows(builder, station, trackers, detectors, full_frame_period
     if full_frame_period is None:
         full_frame_period = CAMERA_VIEW_FULL_FRAME_PERIOD_S
     if full_frame_period:
-        # Two captures of the slowest schedule (the station renders only the frames the 15 Hz controller reads).
+        # Just over one capture period of the slowest schedule (the station renders only the
+        # frames the controller reads, at least 15 Hz): one full frame per camera and period.
         frame_period = max([1.0 / c.frame_rate_hz for c in station.scenario.cameras] + [1.0 / 15.0])
-        clock = builder.AddSystem(FullFrameClock(full_frame_period, hold=min(2.2 * frame_period,
+        clock = builder.AddSystem(FullFrameClock(full_frame_period, hold=min(1.1 * frame_period,
                                                                              0.5 * full_frame_period)))
         clock.set_name("camera_view_full_frames")
     requests = builder.AddSystem(RenderWindowRequests(cameras, len(trackers), len(detectors) + (clock is not None)))

@@ -5,10 +5,9 @@ variants (``RegisterGeometry(context, ...)``, ``ChangeShape(context, ...)``, ``A
 ...)``) are callable only from outside the simulation (Python writing into the Context between
 ``AdvanceTo`` calls, which this project does not do). What a built diagram can change is the
 POSE of registered geometry: so the render SceneGraph gets ``count`` thin dark boxes (dashes)
-at build time, parked inside the board (7 mm under its surface: hidden from every camera, and
-inside the scene's bounds: parked far away, e.g. 50 m below the floor, they changed the VTK
-renders of the calibration's chessboard by up to 0.47 px of corner position, presumably through
-the scene bounds VTK derives its depth range from), and :class:`InkDashes` lays them down one
+at build time, parked 50 m below the floor (beyond every camera's far clipping plane: culled,
+and a render of the task's station is pixel for pixel the one without dashes; parked inside
+the board they cost twice as much per full render), and :class:`InkDashes` lays them down one
 after another along the tip's path while the tip presses on the board; its output poses them
 (the render SceneGraph's ``ink`` source). The laid dashes are state in the Context.
 
@@ -23,10 +22,10 @@ from pydrake.geometry import Box, FramePoseVector, GeometryFrame, GeometryInstan
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
-__all__ = ["InkDashes", "register_ink_dashes", "INK_PARK_DEPTH_M"]
+__all__ = ["InkDashes", "register_ink_dashes", "INK_PARK_W"]
 
-#: Where an unused dash waits: this far under the board's surface, inside the board, m.
-INK_PARK_DEPTH_M = 0.007
+#: Where an unused dash waits, m (world; far below the floor, beyond every camera's far plane).
+INK_PARK_W = np.array([0.0, 0.0, -50.0])
 
 
 def register_ink_dashes(scene_graph, count, length_m=0.003, width_m=0.003, thickness_m=0.0002,
@@ -82,8 +81,7 @@ class InkDashes(LeafSystem):
     -----
     body_poses (input, abstract std::vector<RigidTransform>): the plant's body poses.
     tip_force_W (input, 3, N): the true contact force on the tip, world frame.
-    dash_poses (output, FramePoseVector): every dash's pose (unused ones parked inside the board,
-        ``INK_PARK_DEPTH_M`` under its surface at its origin).
+    dash_poses (output, FramePoseVector): every dash's pose (unused ones parked at INK_PARK_W).
     ink_status (output, 2): [dashes laid, dashes wanted beyond the registered count].
     """
 
@@ -101,7 +99,7 @@ class InkDashes(LeafSystem):
         # State: [laid, overflow, in_stroke, last point (3)], then per dash [x, y, z, yaw in the board plane].
         self._state = self.DeclareDiscreteState(np.concatenate([np.zeros(6), np.zeros(4 * self._n)]))
         self.DeclarePeriodicDiscreteUpdateEvent(float(period), 0.0, self._update)
-        self._parked = RigidTransform(RotationMatrix(self._R_WBoard), self._origin - INK_PARK_DEPTH_M * self._normal)
+        self._parked = RigidTransform(INK_PARK_W)
         self.DeclareAbstractOutputPort("dash_poses", lambda: AbstractValue.Make(FramePoseVector()), self._calc_poses,
                                        prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("ink_status", 2, lambda context, output: output.SetFromVector(
