@@ -170,8 +170,8 @@ def render_views(samples, image_size, cameras, K=None, dist=None, scale=2):
 def write_camera_views(logger, context, station, calibration, out, stages=None, undistort=True, snapshots=6,
                        video_name="camera_views.mp4", scale=2):
     """Write the annotated views of a finished run: per stage a few snapshots
-    (``<stage dir>/camera_views/t<seconds>.png``, evenly spaced over the stage, and its last
-    sample) and one video of all samples (``out/<video_name>``).
+    (``<stage dir>/camera_views/t<seconds>.png``, evenly spaced over the stage from its first
+    sample with images to its last) and one video of all samples (``out/<video_name>``).
 
     Parameters
     ----------
@@ -208,6 +208,8 @@ def write_camera_views(logger, context, station, calibration, out, stages=None, 
     folders = {}
     for stage in dict.fromkeys(sample_stages):               # the snapshots: evenly over each stage
         index = [k for k, s in enumerate(sample_stages) if s == stage]
+        # Not the samples before the cameras' first frames (their images are still white).
+        index = [k for k in index if not any(image.min() == 255 for image in samples[k].images)] or index
         for k in np.linspace(0, len(index) - 1, min(snapshots, len(index))).round().astype(int):
             folders[index[k]] = Path((stages or {}).get(stage, out)) / "camera_views"
     written, count = [], 0
