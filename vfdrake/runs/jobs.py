@@ -97,13 +97,18 @@ def _replays(out):
 
 def _camera_views(built, context, calibration, out, stages, undistort, metrics):
     """Write the run's annotated camera views and video (:func:`vfdrake.analysis.task_views.write_camera_views`)
-    and record their names (relative to ``out``) in ``metrics`` as ``camera_views`` and ``video``."""
+    and record their names (relative to ``out``) in ``metrics`` as ``camera_views`` (with those of
+    the calibration the run made first, ``calibrate/camera_views/*.png``) and ``video``."""
     if getattr(built, "camera_views", None) is None:
         return
     info = write_camera_views(built.camera_views, context, built.station, calibration, out, stages=stages,
                               undistort=undistort)
     metrics.update({k: info.get(k) for k in ("camera_views", "video", "video_frames", "video_fps",
                                              "camera_view_samples_dropped")})
+    calibrate = Path(out) / "calibrate" / "metrics.json"         # a calibration the run made first
+    if calibrate.exists():
+        calibrated = json.loads(calibrate.read_text()).get("camera_views") or []
+        metrics["camera_views"] = [f"calibrate/{name}" for name in calibrated] + metrics["camera_views"]
     progress(f"camera views: {len(info['camera_views'])} images and {info['video']} ({info['video_frames']} frames)")
 
 
@@ -162,8 +167,6 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
                        {"command": "demo", **{k: v for k, v in metrics.items() if not k.startswith(("grasp", "camera"))}})
         _camera_views(task, context, calibration, rec.out, {"grasp": rec.out / "grasp", "draw": rec.out / "draw"},
                       bool(undistort), rec.metrics)
-        rec.metrics["camera_views"] = ([f"calibrate/{name}" for name in cal_metrics.get("camera_views", [])]
-                                       + (rec.metrics.get("camera_views") or []))
         if meshcat is not None:
             add_ink_to_meshcat(meshcat, task.station, task.truth_poses, task.loggers, context, metrics)
             rec.path("replay.html").write_text(meshcat.StaticHtml())
