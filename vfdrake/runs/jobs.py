@@ -1,6 +1,7 @@
 """The task's command-line jobs: ``vfdrake demo``, ``vfdrake grasp``, ``vfdrake draw`` (and its
 ``--compare``). Each composes the scenario, the calibration and a run of :mod:`vfdrake.runs.task`
-and writes its outputs (``metrics.json``, ``scenario.yaml``, plots, ``replay.html``) to ``out``;
+and writes its outputs (``metrics.json``, ``scenario.yaml``, plots, ``replay.html``, camera views and
+``camera_views.mp4``) to ``out``;
 a failed run still writes the metrics it measured (:class:`vfdrake.runio.RunRecorder`).
 """
 from __future__ import annotations
@@ -14,12 +15,14 @@ import numpy as np
 from ..analysis.run_page import figure_notes
 from ..analysis.task_metrics import ink_polyline
 from ..analysis.task_plots import draw_plots, grasp_plots
+from ..analysis.task_views import write_camera_views
 from ..diagrams.draw import DrawOptions
 from ..diagrams.grasp import GraspOptions
 from ..errors import check_count, check_sim_seconds
 from ..runio import RunRecorder, progress, to_jsonable
 from ..scenario import ScenarioError, load_scenario, save_scenario, with_features
 from .calibration import obtain_calibration
+from .replay import add_camera_frustums, add_detected_dots, add_estimated_plane, add_thick_polyline, set_close_camera
 from .task import run_draw, run_grasp, run_task
 
 __all__ = ["run_demo", "close_with_page", "run_grasp_job", "run_draw_job", "run_draw_compare", "start_meshcat", "GRASP_KEYS",
@@ -69,20 +72,54 @@ def _write_metrics(path, metrics):
     Path(path).write_text(json.dumps(to_jsonable(metrics), indent=2, sort_keys=True))
 
 
-def add_ink_to_meshcat(meshcat, station, truth_poses, loggers, context):
-    """The ink (ground truth) as a line in the replay."""
-    ink = ink_polyline(station, truth_poses, loggers, context)
-    if meshcat is None or len(ink) < 2:
+def add_ink_to_meshcat(meshcat, station, truth_poses, loggers, context, metrics=None):
+    """The replay's extras (:mod:`vfdrake.runs.replay`): the view close to the tool, the ink
+    (ground truth) as a thick dark line, the cameras' frustums and, from the drawing's
+    ``metrics``, the detected board dots and the final plane estimate."""
+    if meshcat is None:
         return
-    from pydrake.geometry import Rgba
-    meshcat.SetLine("ink", ink.T + np.array([[0.0], [0.0], [0.0005]]), 3.0, Rgba(0.1, 0.1, 0.8, 1.0))
+    s = station.scenario
+    set_close_camera(meshcat, station.X_WBoard[:3, 3])
+    add_camera_frustums(meshcat, s)
+    ink = ink_polyline(station, truth_poses, loggers, context) if loggers is not None else np.zeros((0, 3))
+    if len(ink) >= 2:
+        add_thick_polyline(meshcat, "ink", ink + 0.0008 * station.X_WBoard[:3, 2])
+    metrics = metrics or {}
+    if metrics.get("dots_detected_B"):
+        add_detected_dots(meshcat, metrics["dots_detected_B"])
+    if metrics.get("p_hat") is not None:
+        add_estimated_plane(meshcat, metrics["p_hat"], s.whiteboard.center_xy, s.whiteboard.half_size)
+
+
+def _replays(out):
+    """The replays a run wrote (paths relative to ``out``): its own and its calibration's."""
+    return [name for name in ("replay.html", "calibrate/replay.html") if (Path(out) / name).exists()]
+
+
+def _camera_views(built, context, calibration, out, stages, undistort, metrics):
+    """Write the run's annotated camera views and video (:func:`vfdrake.analysis.task_views.write_camera_views`)
+    and record their names (relative to ``out``) in ``metrics`` as ``camera_views`` (with those of
+    the calibration the run made first, ``calibrate/camera_views/*.png``) and ``video``."""
+    if getattr(built, "camera_views", None) is None:
+        return
+    info = write_camera_views(built.camera_views, context, built.station, calibration, out, stages=stages,
+                              undistort=undistort)
+    metrics.update({k: info.get(k) for k in ("camera_views", "video", "video_frames", "video_fps",
+                                             "camera_view_samples_dropped")})
+    calibrate = Path(out) / "calibrate" / "metrics.json"         # a calibration the run made first
+    if calibrate.exists():
+        calibrated = json.loads(calibrate.read_text()).get("camera_views") or []
+        metrics["camera_views"] = [f"calibrate/{name}" for name in calibrated] + metrics["camera_views"]
+    progress(f"camera views: {len(info['camera_views'])} images and {info['video']} ({info['video_frames']} frames)")
 
 
 def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_seconds=120.0, undistort=True,
              features=None):
     """The whole task on a scenario: calibrate the rig from rendered images (``calibrate/``), then
     grasp and draw in one simulation of the task diagram (``grasp/`` and ``draw/`` plots and
-    metrics, ``replay.html``); top-level ``metrics.json`` with each stage's figures, the
+    metrics, ``replay.html``, the annotated camera views ``<stage>/camera_views/*.png`` and
+    ``camera_views.mp4``, listed in ``metrics.json`` as ``camera_views`` and ``video``,
+    :func:`vfdrake.analysis.task_views.write_camera_views`); top-level ``metrics.json`` with each stage's figures, the
     real-time factor over all simulated time and ``task_success``. ``undistort=False`` is the
     ablation of the lens model: the controller uses the distorted pixels as they are.
     ``features="projected"``: the task's cameras project the known dots instead of rendering
@@ -98,7 +135,7 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
         scenario = scenario_for_run(scenario_path, seed, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
         rec.metrics["rendering"] = scenario.image.features == "rendered"
-        calibration = obtain_calibration(scenario, rec.out, scenario_path=scenario_path)
+        calibration = obtain_calibration(scenario, rec.out, scenario_path=scenario_path, replay=replay)
         rec.metrics["calibration_source"] = calibration["source"]
         progress(f"demo: calibration from {calibration['source']}")
         cal_metrics = json.loads((rec.out / "calibrate" / "metrics.json").read_text())
@@ -131,9 +168,12 @@ def run_demo(scenario_path=None, out="out/demo", *, seed=None, replay=True, sim_
         _write_metrics(rec.out / "draw" / "metrics.json",
                        {"command": "demo", "stage": "draw",
                         **{k: v for k, v in metrics.items() if not k.startswith(("grasp", "camera"))}})
+        _camera_views(task, context, calibration, rec.out, {"grasp": rec.out / "grasp", "draw": rec.out / "draw"},
+                      bool(undistort), rec.metrics)
         if meshcat is not None:
-            add_ink_to_meshcat(meshcat, task.station, task.truth_poses, task.loggers, context)
+            add_ink_to_meshcat(meshcat, task.station, task.truth_poses, task.loggers, context, metrics)
             rec.path("replay.html").write_text(meshcat.StaticHtml())
+        rec.metrics["replays"] = _replays(rec.out)
         rec.metrics.update({k: metrics.get(k) for k in GRASP_KEYS + DRAW_KEYS + IMPERFECTION_KEYS})
         rec.metrics["task_phase"] = metrics["task_phase"]
         rec.metrics["realtime_factor_task"] = metrics["realtime_factor"]
@@ -176,15 +216,19 @@ def run_grasp_job(scenario_path=None, out="out/grasp", *, seed=None, ideal=False
         scenario = scenario_for_run(scenario_path, seed, ideal_images=ideal, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
         calibration = obtain_calibration(scenario, rec.out, ideal=ideal, calibration_path=calibration_path,
-                                         scenario_path=scenario_path)
+                                         scenario_path=scenario_path, replay=replay)
         rec.metrics["calibration_source"] = calibration["source"]
         meshcat = start_meshcat() if replay else None
         progress(f"grasp: scenario '{scenario.name}', calibration from {calibration['source']}")
         run = run_grasp(scenario, calibration, sim_seconds=sim_seconds, meshcat=meshcat)
         rec.metrics.update(run.metrics)
         grasp_plots(run.built.loggers, run.context, run.built.station, rec.out)
+        _camera_views(run.built, run.context, calibration, rec.out, {"grasp": rec.out}, run.built.options.undistort,
+                      rec.metrics)
         if meshcat is not None:
+            add_ink_to_meshcat(meshcat, run.built.station, None, None, None)
             rec.path("replay.html").write_text(meshcat.StaticHtml())
+        rec.metrics["replays"] = _replays(rec.out)
         progress(f"grasp: success {run.metrics['grasp_success']}, image error "
                  f"{run.metrics.get('grasp_image_error_px')} px; wrote {rec.out}")
     return 0 if rec.metrics.get("grasp_success") else 1
@@ -193,7 +237,7 @@ def run_grasp_job(scenario_path=None, out="out/grasp", *, seed=None, ideal=False
 def _draw_outputs(run, out, meshcat=None):
     draw = run.built
     draw_plots(draw.loggers, run.context, draw.station, draw.truth_poses, out, draw.options, run.metrics)
-    add_ink_to_meshcat(meshcat, draw.station, draw.truth_poses, draw.loggers, run.context)
+    add_ink_to_meshcat(meshcat, draw.station, draw.truth_poses, draw.loggers, run.context, run.metrics)
 
 
 def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None, ideal=False, calibration_path=None,
@@ -206,7 +250,7 @@ def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None,
         scenario = scenario_for_run(scenario_path, seed, rate_hz, features=features)
         save_scenario(scenario, rec.path("scenario.yaml"))
         calibration = obtain_calibration(scenario, rec.out, ideal=ideal, calibration_path=calibration_path,
-                                         scenario_path=scenario_path)
+                                         scenario_path=scenario_path, replay=replay)
         rec.metrics["calibration_source"] = calibration["source"]
         progress(f"draw: calibration from {calibration['source']}")
         if compare:
@@ -217,8 +261,11 @@ def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None,
         run = run_draw(scenario, calibration, sim_seconds=sim_seconds, meshcat=meshcat)
         rec.metrics.update(run.metrics)
         _draw_outputs(run, rec.out, meshcat)
+        _camera_views(run.built, run.context, calibration, rec.out, {"draw": rec.out}, run.built.options.undistort,
+                      rec.metrics)
         if meshcat is not None:
             rec.path("replay.html").write_text(meshcat.StaticHtml())
+        rec.metrics["replays"] = _replays(rec.out)
         slope = run.metrics.get("plane_slope_error_deg")
         progress(f"draw: force RMS error {run.metrics.get('force_rms_error_N')} N, line deviation max "
                  f"{run.metrics.get('line_deviation_max_mm')} mm, plane slope error "
