@@ -56,6 +56,26 @@ def _depths(X_WC, p_W):
     return p_W @ X_CW[2, :3] + X_CW[2, 3]
 
 
+def _linear_triangulation(P1, P2, uv1, uv2, normalize1, normalize2):
+    """The linear (DLT) step shared by :func:`triangulate_points` and :class:`StereoTriangulator`:
+    ``cv2.triangulatePoints`` on the normalised image points of the rows finite in both cameras.
+
+    Returns (uv1 (N, 2), uv2 (N, 2), finite (N,) bool, p_W (N, 3) with NaN in the other rows).
+    """
+    uv1 = np.atleast_2d(np.asarray(uv1, dtype=float))
+    uv2 = np.atleast_2d(np.asarray(uv2, dtype=float))
+    if uv1.shape != uv2.shape or uv1.shape[-1] != 2:
+        raise ValueError(f"uv1 and uv2 must both have shape (N, 2), got {uv1.shape} and {uv2.shape}")
+    finite = np.isfinite(uv1).all(axis=1) & np.isfinite(uv2).all(axis=1)
+    p_W = np.full((uv1.shape[0], 3), np.nan)
+    if finite.any():
+        x1, x2 = normalize1(uv1[finite]), normalize2(uv2[finite])
+        homogeneous = cv2.triangulatePoints(P1, P2, x1.T.copy(), x2.T.copy())
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p_W[finite] = (homogeneous[:3] / homogeneous[3]).T
+    return uv1, uv2, finite, p_W
+
+
 def triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2, dist1=None, dist2=None, refine=False,
                        iterations=5):
     """Triangulate N stereo correspondences.
@@ -87,21 +107,10 @@ def triangulate_points(K1, X_WC1, uv1, K2, X_WC2, uv2, dist1=None, dist2=None, r
     """
     X_WC1 = check_pose(X_WC1, "X_WC1")
     X_WC2 = check_pose(X_WC2, "X_WC2")
-    uv1 = np.atleast_2d(np.asarray(uv1, dtype=float))
-    uv2 = np.atleast_2d(np.asarray(uv2, dtype=float))
-    if uv1.shape != uv2.shape or uv1.shape[-1] != 2:
-        raise ValueError(f"uv1 and uv2 must both have shape (N, 2), got {uv1.shape} and {uv2.shape}")
+    uv1, uv2, finite, p_W = _linear_triangulation(
+        invert_pose(X_WC1)[:3], invert_pose(X_WC2)[:3], uv1, uv2,
+        lambda uv: normalize_pixels(K1, uv, dist1), lambda uv: normalize_pixels(K2, uv, dist2))
     count = uv1.shape[0]
-    finite = np.isfinite(uv1).all(axis=1) & np.isfinite(uv2).all(axis=1)
-    p_W = np.full((count, 3), np.nan)
-    if finite.any():
-        x1 = normalize_pixels(K1, uv1[finite], dist1)
-        x2 = normalize_pixels(K2, uv2[finite], dist2)
-        P1 = invert_pose(X_WC1)[:3]
-        P2 = invert_pose(X_WC2)[:3]
-        homogeneous = cv2.triangulatePoints(P1, P2, x1.T.copy(), x2.T.copy())
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p_W[finite] = (homogeneous[:3] / homogeneous[3]).T
     if refine and finite.any():
         p = p_W[finite]
         measured = np.concatenate([uv1[finite], uv2[finite]], axis=1)          # (n, 4)
@@ -192,19 +201,10 @@ class StereoTriangulator:
         -------
         Triangulation
         """
-        uv1 = np.atleast_2d(np.asarray(uv1, dtype=float))
-        uv2 = np.atleast_2d(np.asarray(uv2, dtype=float))
-        if uv1.shape != uv2.shape or uv1.shape[-1] != 2:
-            raise ValueError(f"uv1 and uv2 must both have shape (N, 2), got {uv1.shape} and {uv2.shape}")
+        uv1, uv2, finite, p_W = _linear_triangulation(self._P[0], self._P[1], uv1, uv2,
+                                                      lambda uv: normalize_pixels(self.K1, uv),
+                                                      lambda uv: normalize_pixels(self.K2, uv))
         count = uv1.shape[0]
-        finite = np.isfinite(uv1).all(axis=1) & np.isfinite(uv2).all(axis=1)
-        p_W = np.full((count, 3), np.nan)
-        if finite.any():
-            x1 = normalize_pixels(self.K1, uv1[finite])
-            x2 = normalize_pixels(self.K2, uv2[finite])
-            homogeneous = cv2.triangulatePoints(self._P[0], self._P[1], x1.T.copy(), x2.T.copy())
-            with np.errstate(divide="ignore", invalid="ignore"):
-                p_W[finite] = (homogeneous[:3] / homogeneous[3]).T
         X_CW1, X_CW2 = self._X_CW
         depth = np.column_stack([p_W @ X_CW1[2, :3] + X_CW1[2, 3], p_W @ X_CW2[2, :3] + X_CW2[2, 3]])
         with np.errstate(invalid="ignore"):
