@@ -114,6 +114,8 @@ def test_each_figure_says_what_it_shows_and_its_thesis_figure(run_folder):
     assert describe_file("features.png")[1] == "Fig. 3.7"
     assert describe_file("plane.png")[1] == "Fig. 3.15"
     assert describe_file("camera2_pose3_corners.png")[0].startswith("camera 2, calibration view pose3")
+    assert describe_file("grasp/camera_views/t0002.8s.png")[0].startswith("both cameras at t = 2.8 s")
+    assert describe_file("calibrate/camera_views/pose3.png")[0].startswith("calibration view pose3: both cameras")
     notes = figure_notes(run_folder)
     assert any(n.startswith("draw/force.png: ") and "Fig. 3.14" in n for n in notes), notes
     assert any(n.startswith("grasp/cameras.mp4") for n in notes), notes

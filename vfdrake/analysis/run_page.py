@@ -100,7 +100,10 @@ def describe_file(name):
     Known names come from :data:`FIGURES`; others get their name in words (``camera_views.png``:
     "camera views").
     """
-    name = Path(name).name
+    path = Path(name)
+    name = path.name
+    if path.parent.name == "camera_views" and path.suffix == ".png" and not re.fullmatch(r"t\d+\.\d+s\.png", name):
+        return (f"calibration view {path.stem}: both cameras' images with the chessboard corners found", "sec. 3.1")
     if name in FIGURES:
         return FIGURES[name]
     for known, entry in FIGURES.items():
@@ -113,6 +116,13 @@ def describe_file(name):
             return (f"camera {camera}, calibration view {view}: the chessboard corners found (upscaled)",
                     "sec. 3.1")
         return (f"camera {camera}, {view.replace('_', ' ')}: the rendered image", None)
+    match = re.fullmatch(r"t(\d+\.\d+)s\.png", name)
+    if match:                    # analysis.task_views: a camera view at a simulated time
+        return (f"both cameras at t = {float(match.group(1)):.1f} s as they delivered the frame, with the tracked "
+                f"features, their 15x15 windows, the references, the detected dots, the plan and the pen's path "
+                f"drawn on it (legend in the image)", "sec. 2.3")
+    if name in ("camera_views.mp4", "camera_views.avi"):
+        return ("the run from both cameras with the same overlays, one frame per logged sample", "sec. 2.3")
     return (Path(name).stem.replace("_", " ").replace("-", " "), None)
 
 
@@ -283,7 +293,7 @@ def _metrics_table(metrics):
 
 
 def _caption(rel):
-    what, figure = describe_file(rel.name)
+    what, figure = describe_file(rel.as_posix())
     text = f"<b>{html.escape(rel.as_posix())}</b>: {html.escape(what)}"
     if figure:
         text += f" (thesis {html.escape(figure)})"
@@ -387,7 +397,7 @@ def figure_notes(out_dir):
         for rel in files["images"] + files["videos"]:
             if rel in views:
                 continue
-            what, figure = describe_file(rel.name)
+            what, figure = describe_file(rel.as_posix())
             lines.append(f"{rel.as_posix()}: {what}" + (f" (thesis {figure})" if figure else ""))
         if views:
             lines.append(f"{(folder / 'camera*_*_corners.png').as_posix()}: the chessboard corners found in each "
