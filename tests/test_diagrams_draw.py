@@ -157,9 +157,12 @@ def test_a_pen_slipping_in_the_gripper_while_drawing_carries_on():
     assert metrics["dot_error_max_mm"] < 2.0, metrics
 
 
-def test_the_camera_views_log_the_rendered_frames_and_the_video_has_one_frame_per_sample(tmp_path):
-    """A short drawing run: the CameraViewLogger holds the frames the cameras delivered (5 Hz), with
-    a full frame at least once a second, and the video written from them has one frame per sample."""
+def test_the_camera_views_log_every_delivered_frame_and_the_video_has_one_frame_per_camera_frame(tmp_path):
+    """A short drawing run: the CameraViewLogger holds a sample per frame camera 1 delivered (the
+    station renders the frames the 15 Hz controller may read: every other frame of the 30 Hz
+    cameras, and with the 2 ms capture jitter sometimes its neighbour too), each camera's rendered
+    crop, a full frame at least once a second; the video has as many frames as camera 1
+    delivered, at their mean rate."""
     import cv2
 
     from vfdrake.analysis.task_views import write_camera_views
@@ -168,13 +171,21 @@ def test_the_camera_views_log_the_rendered_frames_and_the_video_has_one_frame_pe
     run = run_draw(s, calibration, sim_seconds=2.1)
     logger = run.built.camera_views
     samples = logger.samples(run.context)
-    assert [round(sample.time, 6) for sample in samples] == [round(0.2 * k, 6) for k in range(11)]
-    assert all(len(sample.images) == 2 and sample.images[0].shape == (240, 320) for sample in samples)
-    full = [sample.time for sample in samples if np.allclose(sample.windows, [[0, 0, 320, 240]] * 2)]
-    assert full and max(np.diff([0.0] + full + [2.0])) <= 1.2 + 1e-9, f"full frames at {full}"
+    frames = logger.frames(run.context)
+    assert frames[0] == len(samples) and min(frames) >= 31, f"frames {frames}, {len(samples)} samples"
+    steps = np.diff([sample.capture_times[0] for sample in samples])
+    assert np.all((steps > 0.02) & (steps < 0.11)), f"a sample per delivered frame of camera 1 (1-3 frame periods): {steps}"
+    full = [sample.time for sample in samples
+            if all(image is not None and image.shape == (240, 320) for image in sample.images)]
+    assert full and max(np.diff([0.0] + full + [2.1])) <= 1.2, f"full frames at {full}"
+    crops = [image.size for sample in samples for image in sample.images if image is not None and image.size < 76800]
+    assert crops and np.median(crops) <= 100 * 100, f"windowed frames log their crop only ({np.median(crops)} px)"
     tracked = [sample for sample in samples if sample.vectors["valid"].min() > 0.5]
     assert tracked, "the pen marker is tracked in the logged samples"
     info = write_camera_views(logger, run.context, run.built.station, calibration, tmp_path, stages={"draw": tmp_path})
     capture = cv2.VideoCapture(str(tmp_path / info["video"]))
-    assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == len(samples) == info["video_frames"]
+    assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == frames[0] == info["video_frames"] == info["camera_frames"]
+    duration = samples[-1].capture_times[0] - samples[0].capture_times[0]
+    assert info["video_fps"] == pytest.approx((len(samples) - 1) / duration), "real-time playback"
+    assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(info["video_fps"], rel=0.01)
     assert info["camera_views"] and all((tmp_path / name).exists() for name in info["camera_views"])

@@ -14,10 +14,11 @@ import cv2
 import numpy as np
 
 from ..camera import distort_pixels
+from ..vision.render_window import NOT_RENDERED_GRAY
 from .camera_views import (BACKGROUND_NOTE_PROJECTED, BACKGROUND_NOTE_WINDOWED, COLOURS, CameraOverlay, compose_view,
                            write_video)
 
-__all__ = ["sample_stage", "sample_overlays", "render_views", "stale_background", "write_camera_views",
+__all__ = ["sample_stage", "sample_overlays", "render_views", "fade", "stale_background", "video_frame_rate", "write_camera_views",
            "write_calibration_views", "DRAW_FROM_TASK_PHASE", "BACKGROUND_NOTE_STALE"]
 
 #: PNG at the highest compression: a noisy 2x view is ~180 kB instead of ~730 kB.
@@ -117,61 +118,105 @@ BACKGROUND_NOTE_STALE = ("windowed rendering: only the bright square(s) are this
                          "background is the camera's last full frame")
 
 
-def stale_background(full, image, box):
-    """A windowed frame ``image`` (H, W) uint8 with its rendered ``box`` = (u0, v0, u1, v1) pasted
-    on the camera's last full frame ``full``, faded halfway to white (so it reads as old)."""
-    out = (np.asarray(full, np.float32) * 0.5 + 127.5).astype(np.uint8)
+def fade(full):
+    """A full frame (H, W) uint8 faded halfway to white (so it reads as old)."""
+    return (np.asarray(full, np.float32) * 0.5 + 127.5).astype(np.uint8)
+
+
+def stale_background(faded, crop, box, image_size=None):
+    """A windowed frame's rendered pixels ``crop`` (v1 - v0, u1 - u0) uint8 of ``box`` = (u0, v0,
+    u1, v1) pasted on the camera's last full frame, already faded (:func:`fade`, (H, W) uint8);
+    ``faded`` None: on a not-rendered (white) frame of ``image_size`` (W, H)."""
+    if faded is None:
+        out = np.full((int(image_size[1]), int(image_size[0])), NOT_RENDERED_GRAY, np.uint8)
+    else:
+        out = np.array(faded, np.uint8)
     u0, v0, u1, v1 = box
-    out[v0:v1, u0:u1] = image[v0:v1, u0:u1]
+    out[v0:v0 + crop.shape[0], u0:u0 + crop.shape[1]] = crop
     return out
 
 
-def render_views(samples, image_size, cameras, K=None, dist=None, scale=2):
+def _box(window, image_size):
+    u0, v0, u1, v1 = (int(round(x)) for x in window)
+    width, height = int(image_size[0]), int(image_size[1])
+    return max(u0, 0), max(v0, 0), min(max(u1, 0), width), min(max(v1, 0), height)
+
+
+def render_views(samples, image_size, cameras, K=None, dist=None, scale=2, notes=()):
     """Every sample as an annotated side-by-side view, one at a time (a generator: a run's views
     are never all in memory).
+
+    Each camera's image is its newest frame: a full frame as delivered; a windowed frame's
+    rendered crop at full contrast on the camera's last full frame, faded (white before the
+    first one); with no images (projected features) a blank background. ``notes``: more legend
+    lines (e.g. that the video subsamples the frames).
 
     Yields
     ------
     (time s, stage, (H, W, 3) uint8 BGR view)
     """
     path = []
-    last_full = [None] * cameras                 # (time, image) of each camera's last full frame
+    background = [None] * cameras                # (capture time, faded image) of each camera's last full frame
+    current = [None] * cameras                   # (crop, box) of each camera's newest frame
     full_box = (0, 0, int(image_size[0]), int(image_size[1]))
     for sample in samples:
         stage = sample_stage(sample)
         overlays = sample_overlays(sample, stage, cameras, path, K, dist)
-        notes = []
+        lines = []
         if not len(sample.images):
             images = [None] * cameras
-            notes.append(BACKGROUND_NOTE_PROJECTED)
+            lines.append(BACKGROUND_NOTE_PROJECTED)
         else:
-            images, stale = [], []
-            for c, (image, window) in enumerate(zip(sample.images, np.asarray(sample.windows))):
-                box = tuple(int(round(x)) for x in window)
+            for c, (crop, window) in enumerate(zip(sample.images, np.asarray(sample.windows))):
+                if crop is None:
+                    continue                      # the same frame as the previous sample's
+                box = _box(window, image_size)
+                current[c] = (crop, box)
                 if box == full_box:
-                    last_full[c] = (sample.time, image)
-                    images.append(image)
-                elif last_full[c] is not None:
-                    images.append(stale_background(last_full[c][1], image, box))
-                    stale.append(f"camera {c + 1}: {last_full[c][0]:.1f} s")
+                    background[c] = (sample.capture_times[c], fade(crop))
+            images, stale = [], []
+            for c in range(cameras):
+                if current[c] is None:
+                    images.append(None)
+                elif current[c][1] == full_box:
+                    images.append(current[c][0])
                 else:
-                    images.append(image)
+                    faded = background[c][1] if background[c] is not None else None
+                    images.append(stale_background(faded, current[c][0], current[c][1], image_size))
+                    if background[c] is not None:
+                        stale.append(f"camera {c + 1}: {background[c][0]:.1f} s")
             if stale:
-                notes.append(BACKGROUND_NOTE_STALE + " (" + ", ".join(stale) + ")")
-            elif any(tuple(int(round(x)) for x in w) != full_box for w in np.asarray(sample.windows)):
-                notes.append(BACKGROUND_NOTE_WINDOWED)
+                lines.append(BACKGROUND_NOTE_STALE + " (" + ", ".join(stale) + ")")
+            elif any(c is not None and c[1] != full_box for c in current):
+                lines.append(BACKGROUND_NOTE_WINDOWED)
             else:
-                notes.append("full frames rendered")
-        titles = [f"camera {c + 1}  t = {sample.time:.1f} s  ({stage})" for c in range(cameras)]
+                lines.append("full frames rendered")
+        titles = [f"camera {c + 1}  t = {sample.time:.2f} s  ({stage})" for c in range(cameras)]
         items = ("feature", "window", "reference", "detected") + (("plan", "path") if stage == "draw" else ())
-        yield sample.time, stage, compose_view(images, overlays, image_size, scale, titles, items, notes)
+        yield sample.time, stage, compose_view(images, overlays, image_size, scale, titles, items,
+                                               lines + list(notes))
+
+
+def video_frame_rate(samples, logger):
+    """The video's frame rate, Hz: the samples' mean rate over their camera-1 capture times
+    ((n - 1) / (last - first): the delivered frames' rate over the stride, so that playback is in
+    real time; with capture jitter the station renders some frames a 15 Hz reader may not read
+    too, so the delivered frames are not evenly spaced); with fewer than two samples, one over the
+    logger's poll period times its stride."""
+    times = np.array([sample.capture_times[0] for sample in samples], float)
+    times = times[np.isfinite(times)]
+    if len(times) >= 2 and times[-1] > times[0]:
+        return float((len(times) - 1) / (times[-1] - times[0]))
+    return float(1.0 / (logger.period * logger.frame_stride))
 
 
 def write_camera_views(logger, context, station, calibration, out, stages=None, undistort=True, snapshots=6,
                        video_name="camera_views.mp4", scale=2):
     """Write the annotated views of a finished run: per stage a few snapshots
     (``<stage dir>/camera_views/t<seconds>.png``, evenly spaced over the stage from its first
-    sample with images to its last) and one video of all samples (``out/<video_name>``).
+    sample with every camera's frame to its last) and one video of all samples (``out/<video_name>``):
+    every frame camera 1 delivered (each camera's newest frame in it), or every
+    ``logger.frame_stride``-th one (the legend says so), at the delivered rate (real time).
 
     Parameters
     ----------
@@ -191,32 +236,45 @@ def write_camera_views(logger, context, station, calibration, out, stages=None, 
     -------
     dict
         ``camera_views`` (list of the written PNG paths relative to ``out``), ``video`` (the video's
-        name relative to ``out``), ``video_frames``, ``video_fps``, ``camera_view_samples``,
-        ``camera_view_samples_dropped``.
+        name relative to ``out``), ``video_frames``, ``video_fps`` (Hz), ``video_frame_stride``
+        (1: every frame of camera 1), ``camera_frames`` (the frames camera 1 delivered),
+        ``camera_frames_per_camera``, ``camera_frame_rate_hz`` (camera 1's delivered rate),
+        ``camera_view_samples``, ``camera_view_samples_dropped``, ``camera_view_log_MB`` (the log's
+        pixels and vectors).
     """
     out = Path(out)
     samples = logger.samples(context)
+    frames = logger.frames(context)
+    counts = {"camera_frames": frames[0] if frames else 0, "camera_frames_per_camera": frames,
+              "video_frame_stride": logger.frame_stride, "camera_view_samples": len(samples),
+              "camera_view_samples_dropped": logger.dropped(context),
+              "camera_view_log_MB": logger.logged_bytes(context) / 1e6}
     if not samples:
-        return {"camera_views": [], "video": None, "video_frames": 0, "camera_view_samples": 0}
+        return {"camera_views": [], "video": None, "video_frames": 0, **counts}
     cameras = len(station.names)
     cam = station.scenario.cameras[0]
     size = (cam.width, cam.height)
     K = [np.asarray(calibration[f"K{c + 1}"], float) for c in range(cameras)]
     dist = ([np.asarray(calibration.get(f"dist{c + 1}", np.zeros(5)), float) for c in range(cameras)]
             if undistort else None)
+    fps = video_frame_rate(samples, logger)
+    notes = []
+    if logger.frame_stride > 1:
+        notes.append(f"video: every {logger.frame_stride}th camera frame ({fps:.1f} of {fps * logger.frame_stride:.1f} "
+                     "Hz): full frames at the camera rate would exceed the memory bound")
     sample_stages = [sample_stage(sample) for sample in samples]
     folders = {}
     for stage in dict.fromkeys(sample_stages):               # the snapshots: evenly over each stage
         index = [k for k, s in enumerate(sample_stages) if s == stage]
-        # Not the samples before the cameras' first frames (their images are still white).
-        index = [k for k in index if not any(image.min() == 255 for image in samples[k].images)] or index
+        # Not the samples before every camera's first frame.
+        index = [k for k in index if np.all(np.isfinite(samples[k].capture_times))] or index
         for k in np.linspace(0, len(index) - 1, min(snapshots, len(index))).round().astype(int):
             folders[index[k]] = Path((stages or {}).get(stage, out)) / "camera_views"
     written, count = [], 0
 
-    def frames():
+    def views():
         nonlocal count
-        for k, (t, _, view) in enumerate(render_views(samples, size, cameras, K, dist, scale)):
+        for k, (t, _, view) in enumerate(render_views(samples, size, cameras, K, dist, scale, notes)):
             if k in folders:
                 folders[k].mkdir(parents=True, exist_ok=True)
                 name = folders[k] / f"t{t:06.1f}s.png"
@@ -225,10 +283,9 @@ def write_camera_views(logger, context, station, calibration, out, stages=None, 
             count += 1
             yield view
 
-    video = write_video(out / video_name, frames(), 1.0 / logger.period)
-    return {"camera_views": written, "video": video.name, "video_frames": count,
-            "video_fps": 1.0 / logger.period, "camera_view_samples": len(samples),
-            "camera_view_samples_dropped": logger.dropped(context), "camera_view_colours": dict(COLOURS)}
+    video = write_video(out / video_name, views(), fps)
+    return {"camera_views": written, "video": video.name, "video_frames": count, "video_fps": fps,
+            "camera_frame_rate_hz": fps * logger.frame_stride, **counts, "camera_view_colours": dict(COLOURS)}
 
 
 def write_calibration_views(out, images, image_points, view_names, image_view_names, scale=2):

@@ -2,6 +2,8 @@
 and the port check of a swapped-in block."""
 from __future__ import annotations
 
+import math
+
 from pydrake.systems.primitives import LogVectorOutput
 
 from ..systems.camera_view_logger import CameraViewLogger, FullFrameClock
@@ -10,10 +12,14 @@ from ..systems.truth import TruthBodyPoses
 
 __all__ = ["servo_loggers", "add_truth_pose_logger", "export_truth_ports", "check_block_ports", "wire_servo",
            "camera_port", "tracker_measurement", "detector_measurement", "wire_render_windows",
-           "add_camera_view_logger", "CAMERA_VIEW_PERIOD_S", "CAMERA_VIEW_FULL_FRAME_PERIOD_S"]
+           "add_camera_view_logger", "camera_view_frame_stride", "camera_view_poll_period", "CAMERA_VIEW_FULL_FRAME_PERIOD_S"]
 
-#: Sample period of the camera views and the video, s (5 Hz: every 6th frame of a 30 Hz camera).
-CAMERA_VIEW_PERIOD_S = 0.2
+#: Without windowed rendering: at most this many bytes of full frames per this many seconds of
+#: a run (else the video subsamples the frames, :func:`camera_view_frame_stride`).
+CAMERA_VIEW_BUDGET_BYTES = 100e6
+CAMERA_VIEW_BUDGET_SECONDS = 60.0
+#: The camera views' log holds at most this many bytes (later samples are counted, not kept).
+CAMERA_VIEW_MAX_BYTES = 200e6
 #: With windowed rendering, a full frame this often (s) for the camera views' background.
 CAMERA_VIEW_FULL_FRAME_PERIOD_S = 1.0
 
@@ -145,21 +151,60 @@ def check_block_ports(system, inputs, outputs, role):
                          + "; ".join(problems))
 
 
-def add_camera_view_logger(builder, station, vectors, period=CAMERA_VIEW_PERIOD_S, max_frames=1000):
-    """A :class:`~vfdrake.systems.CameraViewLogger` of the station's cameras (their delivered
-    frames and rendered boxes; nothing with projected features) and of the ``vectors``
-    (dict name -> output port: the tracking state to draw), sampled every ``period`` s.
-    Returns the logger; its samples live in the Context (``logger.samples(root_context)``)."""
+def camera_view_frame_stride(station, reader_period=None, budget_bytes=CAMERA_VIEW_BUDGET_BYTES,
+                             budget_seconds=CAMERA_VIEW_BUDGET_SECONDS):
+    """Every how many delivered frames of camera 1 the camera views log a sample: 1 (every frame)
+    with windowed rendering (a crop per frame, full frames once a second) or projected features;
+    without windowed rendering (full frames at the camera rate, W H bytes per camera and frame)
+    the smallest stride that keeps ``budget_seconds`` of frames under ``budget_bytes``.
+
+    ``reader_period`` (s): the controller's period the station renders for (it then delivers only
+    the frames the controller reads, :func:`vfdrake.station.used_frame_schedule`)."""
+    from ..station import used_frame_schedule
+    s = station.scenario
+    if station.features == "projected" or s.image.windowed_rendering:
+        return 1
+    cam = s.cameras[0]
+    period = 1.0 / cam.frame_rate_hz
+    if reader_period is not None:
+        period = used_frame_schedule(period, cam.capture_offset_s, reader_period)[0]
+    frame_bytes = sum(c.width * c.height for c in s.cameras)
+    return max(1, int(math.ceil(frame_bytes * budget_seconds / period / budget_bytes - 1e-9)))
+
+
+def camera_view_poll_period(station):
+    """The camera views' poll period, s: a whole fraction of the fastest camera's frame period P,
+    short enough that no two frames are delivered within one poll (capture jitter bounded by
+    min(3 sigma, 0.45 P), as :class:`~vfdrake.systems.CameraCapture` bounds it, brings two frames
+    as close as P - 2 bound): P without jitter, P / 2 for the default 2 ms."""
+    periods = []
+    for c in station.scenario.cameras:
+        P = 1.0 / c.frame_rate_hz
+        closest = P - 2.0 * min(3.0 * c.capture_jitter_s, 0.45 * P)
+        periods.append(P / math.ceil(P / closest - 1e-9))
+    return min(periods)
+
+
+def add_camera_view_logger(builder, station, vectors, reader_period=None, max_bytes=CAMERA_VIEW_MAX_BYTES):
+    """A :class:`~vfdrake.systems.CameraViewLogger` of the station's cameras (every frame they
+    deliver: its capture time and, with images, its rendered pixels; subsampled by
+    :func:`camera_view_frame_stride`) and of the ``vectors`` (dict name -> output port: the
+    tracking state to draw), polled at :func:`camera_view_poll_period`. ``reader_period``: as
+    :func:`camera_view_frame_stride`. Returns the logger; its samples live in the Context
+    (``logger.samples(root_context)``)."""
     cameras = len(station.names)
     rendered = station.features != "projected"
     cam = station.scenario.cameras[0]
+    period = camera_view_poll_period(station)
     logger = builder.AddSystem(CameraViewLogger(period, cameras, (cam.width, cam.height) if rendered else None,
                                                 {name: port.size() for name, port in vectors.items()},
-                                                max_frames=max_frames))
+                                                frame_stride=camera_view_frame_stride(station, reader_period),
+                                                max_bytes=max_bytes))
     logger.set_name("camera_view_logger")
     sd = station.diagram
-    if rendered:
-        for k in range(1, cameras + 1):
+    for k in range(1, cameras + 1):
+        builder.Connect(sd.GetOutputPort(f"camera{k}_capture_time"), logger.GetInputPort(f"camera{k}_capture_time"))
+        if rendered:
             builder.Connect(sd.GetOutputPort(f"camera{k}_image"), logger.GetInputPort(f"camera{k}_image"))
             builder.Connect(sd.GetOutputPort(f"camera{k}_rendered_window"),
                             logger.GetInputPort(f"camera{k}_rendered_window"))

@@ -120,7 +120,7 @@ class DrawDiagram:
     options: DrawOptions
     period: float
     truth_poses: object
-    #: The CameraViewLogger (frames and tracking state at 5 Hz, for the camera views and video).
+    #: The CameraViewLogger (every camera frame and the tracking state, for the camera views and video).
     camera_views: object = None
 
     @property
@@ -384,7 +384,7 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None, force_
     truth_poses, truth_log = add_truth_pose_logger(builder, station, min(h, 1 / 60))
     loggers = draw_loggers(builder, station, blocks, trajectory, h)
     loggers["truth_poses"] = truth_log
-    views = add_camera_view_logger(builder, station, draw_view_vectors(blocks))
+    views = add_camera_view_logger(builder, station, draw_view_vectors(blocks), reader_period=h)
     diagram = builder.Build()
     diagram.set_name("vfdrake_draw")
     return DrawDiagram(diagram, station, blocks, trajectory, loggers, calibration, options, h, truth_poses, views)

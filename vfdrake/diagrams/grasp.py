@@ -80,7 +80,7 @@ class GraspDiagram:
     period: float
     options: GraspOptions
     truth_poses: object
-    #: The CameraViewLogger (frames and tracking state at 5 Hz, for the camera views and video).
+    #: The CameraViewLogger (every camera frame and the tracking state, for the camera views and video).
     camera_views: object = None
 
     @property
@@ -233,7 +233,7 @@ def build_grasp_diagram(scenario, calibration, options=None, meshcat=None):
     loggers = servo_loggers(builder, station, blocks.tracker, supervisor, trajectory, h)
     loggers["q_command"] = LogVectorOutput(trajectory.GetOutputPort("joint_position_command"), builder, h)
     loggers["truth_poses"] = truth_log
-    views = add_camera_view_logger(builder, station, grasp_view_vectors(blocks))
+    views = add_camera_view_logger(builder, station, grasp_view_vectors(blocks), reader_period=h)
     diagram = builder.Build()
     diagram.set_name("vfdrake_grasp")
     return GraspDiagram(diagram, station, blocks, trajectory, loggers, calibration, h, options, truth_poses, views)

@@ -49,7 +49,7 @@ class TaskDiagram:
     grasp_options: GraspOptions
     draw_options: DrawOptions
     truth_poses: object
-    #: The CameraViewLogger (frames, grasp and drawing state at 5 Hz: camera views and video).
+    #: The CameraViewLogger (frames, grasp and drawing state at every camera frame: camera views and video).
     camera_views: object = None
 
     @property
@@ -146,7 +146,8 @@ def build_task_diagram(scenario, calibration, *, grasp_options=None, draw_option
     loggers["task_phase"] = LogVectorOutput(sequencer.GetOutputPort("task_phase"), builder, h)
     loggers["truth_poses"] = truth_log
     views = add_camera_view_logger(builder, station, {**grasp_view_vectors(grasp, "grasp_"), **draw_view_vectors(draw),
-                                                      "task_phase": sequencer.GetOutputPort("task_phase")})
+                                                      "task_phase": sequencer.GetOutputPort("task_phase")},
+                                   reader_period=h)
     diagram = builder.Build()
     diagram.set_name("vfdrake_task")
     return TaskDiagram(diagram, station, grasp, draw, sequencer, trajectory, loggers, calibration, h, grasp_options,
