@@ -194,7 +194,7 @@ def legend_strip(width: int, items: Sequence[str] = tuple(COLOURS), notes: Seque
 
 def compose_view(images: Sequence[Optional[np.ndarray]], overlays: Sequence[CameraOverlay], image_size: Sequence[int],
                  scale: int = 2, titles: Sequence[str] = (), items: Sequence[str] = tuple(COLOURS),
-                 notes: Sequence[str] = ()) -> np.ndarray:
+                 notes: Sequence[str] = (), legend: Optional[np.ndarray] = None) -> np.ndarray:
     """The cameras side by side (a 4 px dark gap between them) above a legend strip.
 
     Parameters
@@ -204,6 +204,9 @@ def compose_view(images: Sequence[Optional[np.ndarray]], overlays: Sequence[Came
     image_size, scale : as :func:`annotate_camera`
     titles : one per camera (default "camera 1", "camera 2", ...)
     items, notes : as :func:`legend_strip`
+    legend : (L, C W scale + 4 (C - 1), 3) uint8, optional
+        A legend strip made before (:func:`legend_strip`; a video's frames share it); then
+        ``items`` and ``notes`` are not used.
 
     Returns
     -------
@@ -214,12 +217,17 @@ def compose_view(images: Sequence[Optional[np.ndarray]], overlays: Sequence[Came
                          f"{len(overlays)} overlays")
     titles = list(titles) or [f"camera {k + 1}" for k in range(len(images))]
     panels = [annotate_camera(im, ov, image_size, scale, title) for im, ov, title in zip(images, overlays, titles)]
-    gap = np.full((panels[0].shape[0], 4, 3), 40, np.uint8)
-    row = [panels[0]]
-    for panel in panels[1:]:
-        row += [gap, panel]
-    top = np.hstack(row)
-    return np.vstack([top, legend_strip(top.shape[1], items, notes)])
+    height, width = panels[0].shape[:2]
+    total = len(panels) * width + 4 * (len(panels) - 1)
+    if legend is None:
+        legend = legend_strip(total, items, notes)
+    elif legend.shape[1:] != (total, 3):
+        raise ValueError(f"compose_view: the legend is {legend.shape[1]} px wide, the view {total} px")
+    view = np.full((height + legend.shape[0], total, 3), 40, np.uint8)        # the gaps dark
+    for k, panel in enumerate(panels):
+        view[:height, k * (width + 4):k * (width + 4) + width] = panel
+    view[height:] = legend
+    return view
 
 
 def write_video(path, frames: Iterable[np.ndarray], fps: float) -> Path:

@@ -16,7 +16,7 @@ import numpy as np
 from ..camera import distort_pixels
 from ..vision.render_window import NOT_RENDERED_GRAY
 from .camera_views import (BACKGROUND_NOTE_PROJECTED, BACKGROUND_NOTE_WINDOWED, COLOURS, CameraOverlay, compose_view,
-                           write_video)
+                           legend_strip, write_video)
 
 __all__ = ["sample_stage", "sample_overlays", "render_views", "fade", "stale_background", "video_frame_rate", "write_camera_views",
            "write_calibration_views", "DRAW_FROM_TASK_PHASE", "BACKGROUND_NOTE_STALE"]
@@ -107,9 +107,9 @@ def sample_overlays(sample, stage, cameras, path, K=None, dist=None):
         f = np.where(valid[c][:, None] & np.any(features[c] != 0, axis=1)[:, None], features[c], np.nan)
         r = np.where(np.any(references[c] != 0, axis=1)[:, None], references[c], np.nan)
         marker_path = np.array([p[c] for p in path]).reshape(-1, 2) if stage == "draw" else np.zeros((0, 2))
-        overlays[c] = CameraOverlay(
-            features=_lens(f, Kc, lens), references=_lens(r, Kc, lens), detected=_lens(detected[c], Kc, lens),
-            plan=_lens(plan[c], Kc, lens), path=_lens(marker_path, Kc, lens))
+        parts = [np.asarray(x, float).reshape(-1, 2) for x in (f, r, detected[c], plan[c], marker_path)]
+        raw = np.split(_lens(np.vstack(parts), Kc, lens), np.cumsum([len(x) for x in parts])[:-1])   # one lens call
+        overlays[c] = CameraOverlay(features=raw[0], references=raw[1], detected=raw[2], plan=raw[3], path=raw[4])
     return overlays
 
 
@@ -155,7 +155,7 @@ def render_views(samples, image_size, cameras, K=None, dist=None, scale=2, notes
     ------
     (time s, stage, (H, W, 3) uint8 BGR view)
     """
-    path = []
+    path, legend = [], None
     background = [None] * cameras                # (capture time, faded image) of each camera's last full frame
     current = [None] * cameras                   # (crop, box) of each camera's newest frame
     full_box = (0, 0, int(image_size[0]), int(image_size[1]))
@@ -193,8 +193,10 @@ def render_views(samples, image_size, cameras, K=None, dist=None, scale=2, notes
                 lines.append("full frames rendered")
         titles = [f"camera {c + 1}  t = {sample.time:.2f} s  ({stage})" for c in range(cameras)]
         items = ("feature", "window", "reference", "detected") + (("plan", "path") if stage == "draw" else ())
-        yield sample.time, stage, compose_view(images, overlays, image_size, scale, titles, items,
-                                               lines + list(notes))
+        key = (items, tuple(lines) + tuple(notes))
+        if legend is None or legend[0] != key:           # the legend changes once a full frame at most
+            legend = (key, legend_strip(cameras * int(image_size[0]) * scale + 4 * (cameras - 1), *key))
+        yield sample.time, stage, compose_view(images, overlays, image_size, scale, titles, legend=legend[1])
 
 
 def video_frame_rate(samples, logger):
