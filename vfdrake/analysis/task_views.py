@@ -262,7 +262,9 @@ def write_camera_views(logger, context, station, calibration, out, stages=None, 
     fps = video_frame_rate(samples, logger)
     notes = []
     if logger.frame_stride > 1:
-        notes.append(f"video: every {logger.frame_stride}th camera frame ({fps:.1f} of {fps * logger.frame_stride:.1f} "
+        n = logger.frame_stride
+        nth = f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
+        notes.append(f"video: every {nth} camera frame ({fps:.1f} of {fps * logger.frame_stride:.1f} "
                      "Hz): full frames at the camera rate would exceed the memory bound")
     sample_stages = [sample_stage(sample) for sample in samples]
     folders = {}

@@ -105,7 +105,8 @@ def _camera_views(built, context, calibration, out, stages, undistort, metrics):
     info = write_camera_views(built.camera_views, context, built.station, calibration, out, stages=stages,
                               undistort=undistort)
     metrics.update({k: info.get(k) for k in ("camera_views", "video", "video_frames", "video_fps", "video_frame_stride",
-                                             "camera_frames", "camera_frame_rate_hz", "camera_view_samples_dropped")})
+                                             "camera_frames", "camera_frame_rate_hz", "camera_view_samples_dropped",
+                                             "camera_view_log_MB")})
     calibrate = Path(out) / "calibrate" / "metrics.json"         # a calibration the run made first
     if calibrate.exists():
         calibrated = json.loads(calibrate.read_text()).get("camera_views") or []
