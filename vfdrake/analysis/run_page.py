@@ -122,7 +122,7 @@ def describe_file(name):
                 f"features, their 15x15 windows, the references, the detected dots, the plan and the pen's path "
                 f"drawn on it (legend in the image)", "sec. 2.3")
     if name in ("camera_views.mp4", "camera_views.avi"):
-        return ("the run from both cameras with the same overlays, one frame per logged sample", "sec. 2.3")
+        return ("the run from both cameras with the same overlays, a frame for every frame camera 1 delivered", "sec. 2.3")
     return (Path(name).stem.replace("_", " ").replace("-", " "), None)
 
 
