@@ -285,6 +285,10 @@ class ControlConfig:
     #: commanded image velocity (:class:`vfdrake.systems.FeatureTracker` ``compensate_capture_time``).
     #: Off: the thesis's system (a measurement counts as taken at the control instant).
     timestamp_compensation: bool = False
+    #: 6-DOF drawing (thesis 5.2, future work): "fixed" keeps the drawing orientation (the
+    #: thesis: the servo translates the pen); "normal" turns the pen toward the estimated board
+    #: normal while servoing (:mod:`vfdrake.control.pen_orientation`). ``vfdrake draw --orientation``.
+    draw_orientation: str = "fixed"
 
 
 @dc.dataclass
@@ -551,6 +555,8 @@ def validate_scenario(s: Scenario, path="<scenario>"):
         _check_pen_on_table_and_in_reach(s, path)
     _check(pen.tip_stiffness_N_per_m > 0, path, "pen.tip_stiffness_N_per_m", "must be > 0")
     _validate_faults(s, path)
+    _check(s.control.draw_orientation in ("fixed", "normal"), path, "control.draw_orientation",
+           f"must be 'fixed' or 'normal', got {s.control.draw_orientation!r}")
     _check(s.control.rate_hz in (15.0, 30.0) or 1 <= s.control.rate_hz <= 100, path, "control.rate_hz",
            "must be in [1, 100] Hz (the thesis: 15 or 30)")
 

@@ -153,6 +153,7 @@ def draw_metrics(blocks, loggers, context, station, truth_poses, options):
         dt = np.diff(tf).mean()
         m["contact_lost_s"] = float(np.sum(F_true[seg] < 0.05) * dt)
         m["drawing_seconds"] = float(t_end - t_contact)
+        m.update(pen_tilt_metrics(truth_poses, loggers, context, n_true, t_contact + 0.5, t_end))
     else:
         m["force_max_N"] = float(F_true.max()) if F_true.size else None
     # Plane estimate at the end, and when it converged (slope within 0.2 deg and stayed).
@@ -182,6 +183,23 @@ def draw_metrics(blocks, loggers, context, station, truth_poses, options):
     m.update(line_metrics(ink, true_dots, planned if len(planned) else None))
     m["draw_log"] = [f"{t:.2f} s {p}: {msg}" for t, p, msg in sup.messages(context)]
     return m
+
+
+def pen_tilt_metrics(truth_poses, loggers, context, normal_W, t_start, t_end):
+    """The pen's tilt from the TRUE board normal (ground truth, evaluation only) between
+    ``t_start`` and ``t_end``, s: ``pen_tilt_mean_deg``, ``pen_tilt_max_deg`` (the pen body's
+    x axis, toward the tip, against the inward normal; :func:`vfdrake.control.pen_orientation.pen_tilt_deg`)."""
+    from ..control.pen_orientation import pen_tilt_deg
+    if "pen_body" not in truth_poses.names:
+        return {}
+    poses = loggers["truth_poses"].FindLog(context)
+    k = truth_poses.names.index("pen_body")
+    t = poses.sample_times()
+    rows = poses.data().T[(t >= t_start) & (t <= t_end)]
+    tilts = [pen_tilt_deg(row[12 * k:12 * k + 12].reshape(3, 4)[:, 0], normal_W) for row in rows]
+    if not tilts:
+        return {"pen_tilt_mean_deg": None, "pen_tilt_max_deg": None}
+    return {"pen_tilt_mean_deg": float(np.mean(tilts)), "pen_tilt_max_deg": float(np.max(tilts))}
 
 
 def ink_polyline(station, truth_poses, loggers, context, threshold_N=0.05, board_tolerance_m=0.003):

@@ -26,6 +26,7 @@ EXAMPLES = [
     "vfdrake draw --out out/draw",
     "vfdrake draw --calibration out/calibrate/calibration.yaml --rate 30 --out out/draw30",
     "vfdrake draw --ideal --compare --out out/draw_compare",
+    "vfdrake draw --orientation normal --out out/draw_6dof",
 ]
 
 
@@ -44,6 +45,9 @@ def register(subparsers):
     p.add_argument("--features", choices=("rendered", "projected"), default=None,
                    help="how the cameras measure: rendered images (the scenario's default) or the known "
                         "dots projected through the true camera models, without rendering (fast)")
+    p.add_argument("--orientation", choices=("fixed", "normal"), default=None,
+                   help="the pen's orientation while drawing: fixed (the thesis, 3-DOF translation) or turned "
+                        "toward the estimated board normal (6-DOF; default: the scenario's control.draw_orientation)")
     p.set_defaults(func=run)
 
 
@@ -51,4 +55,4 @@ def run(args):
     from ..runs.jobs import run_draw_job
     return run_draw_job(args.scenario, args.out, seed=args.seed, rate_hz=args.rate, ideal=args.ideal,
                         calibration_path=args.calibration, replay=not args.no_replay, compare=args.compare,
-                        features=args.features)
+                        features=args.features, orientation=args.orientation)

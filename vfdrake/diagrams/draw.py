@@ -91,6 +91,13 @@ class DrawOptions:
     #: Undistort the images' features with the calibration's lens model (``dist1``, ``dist2``);
     #: False ignores it (the ablation that shows the undistortion matters).
     undistort: bool = True
+    #: 6-DOF drawing (thesis 5.2): "fixed" (the thesis: the pen keeps the drawing orientation)
+    #: or "normal" (the pen turned about its tip toward the estimated board normal, in transport,
+    #: approach and drawing; :mod:`vfdrake.control.pen_orientation`); None: the scenario's
+    #: ``control.draw_orientation``.
+    orientation: object = None
+    orientation_gain: float = 1.0          # K_w of the orientation law, 1/s
+    orientation_rate_limit: float = 0.1    # rad/s (5.7 deg/s)
 
 
 @dc.dataclass
@@ -166,6 +173,15 @@ def controller_pen_stiffness(scenario, options):
     return float(scenario.pen.tip_stiffness_N_per_m)
 
 
+def draw_orientation(scenario, options):
+    """The drawing's orientation mode: ``options.orientation``, else the scenario's
+    ``control.draw_orientation`` ("fixed" or "normal")."""
+    mode = scenario.control.draw_orientation if options.orientation is None else options.orientation
+    if mode not in ("fixed", "normal"):
+        raise ValueError(f"DrawOptions.orientation: must be 'fixed' or 'normal', got {mode!r}")
+    return mode
+
+
 def controller_force_gains(scenario, options):
     """(K_F m/(N s), approach speed m/s) of the default force law: ``options.force_gain`` and
     ``options.approach_speed``, else the scenario's ``control`` values."""
@@ -210,10 +226,15 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
                                                compensate_capture_time=s.control.timestamp_compensation,
                                                **tracker_measurement(station)))
     tracker.set_name("pen_marker_tracker")
-    ibvs = builder.AddSystem(IbvsControllerSystem(calibration, station.kinematics, marker_G[None, :],
-                                                  gain=options.vision_gain,
-                                                  max_translational_speed=max(0.1, options.transport_speed),
-                                                  max_angular_speed=0.2, lookahead=options.lookahead_direction))
+    orientation = draw_orientation(s, options)
+    ibvs = builder.AddSystem(IbvsControllerSystem(
+        calibration, station.kinematics, marker_G[None, :], gain=options.vision_gain,
+        max_translational_speed=max(0.1, options.transport_speed), max_angular_speed=0.2,
+        lookahead=options.lookahead_direction, orientation=orientation, pen_axis_G=[1.0, 0.0, 0.0], tip_G=tip_G,
+        # The tip-to-marker vector while pressing, in G (the planner's offset at R = I).
+        marker_from_tip_G=marker_offset_while_pressing(np.eye(3), options.force_reference_N / k_z),
+        R_BG_nominal=R_WG_drawing(), orientation_gain=options.orientation_gain,
+        max_orientation_rate=options.orientation_rate_limit))
     ibvs.set_name("draw_ibvs")
     cutoff = force_filter_cutoff_hz(options, period)
     pen_axis_cutoff = cutoff if options.plane_force_filter_hz is None else float(options.plane_force_filter_hz)

@@ -241,13 +241,16 @@ def _draw_outputs(run, out, meshcat=None):
 
 
 def run_draw_job(scenario_path=None, out="out/draw", *, seed=None, rate_hz=None, ideal=False, calibration_path=None,
-                 replay=True, compare=False, sim_seconds=90.0, features=None):
+                 replay=True, compare=False, sim_seconds=90.0, features=None, orientation=None):
     """``vfdrake draw``: the drawing alone, the pen held at the ready pose; metrics, the plots of
     thesis Figs. 3.10-3.15, replay; with ``compare`` the ablations instead (:func:`run_draw_compare`);
-    ``features``: the cameras' ``image.features`` (None: the scenario's).
+    ``features``: the cameras' ``image.features`` (None: the scenario's); ``orientation``: the
+    scenario's ``control.draw_orientation`` ("fixed" or "normal"; None: the scenario's).
     Returns 0 when the drawing reached done, else 1."""
     with RunRecorder(out, "draw") as rec:
         scenario = scenario_for_run(scenario_path, seed, rate_hz, features=features)
+        if orientation is not None:
+            scenario = dc.replace(scenario, control=dc.replace(scenario.control, draw_orientation=str(orientation)))
         save_scenario(scenario, rec.path("scenario.yaml"))
         calibration = obtain_calibration(scenario, rec.out, ideal=ideal, calibration_path=calibration_path,
                                          scenario_path=scenario_path, replay=replay)

@@ -18,8 +18,11 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from ..control.ibvs import IBVS_MODES, IbvsController, IbvsResult, saturate_screw
+from ..control.pen_orientation import (ORIENTATION_MODES, marker_shift_B, normal_alignment_rate,
+                                      screw_about_tip_at_reference, shift_image_references)
 from ..control.screw_trajectory import ScrewTrajectoryGenerator, joint_move_velocity
 from ..geometry import transform_points
+from ..vision.triangulation import StereoTriangulator
 from ..vision.kalman import TRACK_GATED, TRACK_MISSED, TRACK_REASONS
 
 __all__ = ["IbvsControllerSystem", "ScrewToJointTrajectory", "SERVO_MODE_CODES", "IBVS_STATUS_CODES"]
@@ -84,11 +87,42 @@ class IbvsControllerSystem(LeafSystem):
     measured joints through the calibration: a camera's feature that is not the image of the
     point the other camera sees, and is far from its prediction while the other is not, is
     dropped (the servo goes on with the other camera's rows).
+
+    6-DOF drawing (``orientation="normal"``, thesis 5.2; :mod:`vfdrake.control.pen_orientation`):
+    in the 3-DOF and plane modes the angular part of the screw turns the pen axis toward the
+    estimated board normal (``plane_estimate``; gain ``orientation_gain`` 1/s, at most
+    ``max_orientation_rate`` rad/s) about the pen tip, while the translational part stays the
+    (plane-constrained) IBVS, which then servoes the tip: the references, planned for the
+    nominal orientation ``R_BG_nominal``, are shifted by the marker's displacement
+    ``(R_BG - R_BG_nominal) marker_from_tip_G`` (R_BG from the measured joints). The IBVS uses
+    only the translational Jacobian columns there, which do not depend on the screw's reference
+    point; the output screw is referred from the tip to the tool origin (like every screw of
+    this block, and the tracker's prediction).
     """
 
     def __init__(self, calibration, kinematics, model_points_G, gain=1.0, max_translational_speed=0.1,
-                 max_angular_speed=0.5, damping=0.05, cond_limit=1e3, lookahead="chord", stereo_gate_px=3.0):
+                 max_angular_speed=0.5, damping=0.05, cond_limit=1e3, lookahead="chord", stereo_gate_px=3.0,
+                 orientation="fixed", pen_axis_G=None, tip_G=None, marker_from_tip_G=None, R_BG_nominal=None,
+                 orientation_gain=1.0, max_orientation_rate=0.1):
         super().__init__()
+        if orientation not in ORIENTATION_MODES:
+            raise ValueError(f"IbvsControllerSystem: orientation must be one of {ORIENTATION_MODES}, got {orientation!r}")
+        self._orientation = orientation
+        if orientation == "normal":
+            missing = [name for name, value in (("pen_axis_G", pen_axis_G), ("tip_G", tip_G),
+                                                ("marker_from_tip_G", marker_from_tip_G),
+                                                ("R_BG_nominal", R_BG_nominal)) if value is None]
+            if missing:
+                raise ValueError(f"IbvsControllerSystem: orientation 'normal' needs {', '.join(missing)}")
+            self._pen_axis_G = np.asarray(pen_axis_G, float).reshape(3)
+            self._tip_G = np.asarray(tip_G, float).reshape(3)
+            self._marker_from_tip_G = np.asarray(marker_from_tip_G, float).reshape(3)
+            self._R_BG_nominal = np.asarray(R_BG_nominal, float).reshape(3, 3)
+            self._orientation_gain = float(orientation_gain)
+            self._max_orientation_rate = float(max_orientation_rate)
+            if not (self._orientation_gain >= 0 and self._max_orientation_rate > 0):
+                raise ValueError(f"IbvsControllerSystem: orientation_gain {orientation_gain} must be >= 0 and "
+                                 f"max_orientation_rate {max_orientation_rate} > 0")
         self._K1, self._K2 = np.asarray(calibration["K1"]), np.asarray(calibration["K2"])
         self._X_BC1, self._X_BC2 = np.asarray(calibration["X_BC1"]), np.asarray(calibration["X_BC2"])
         self._kin = kinematics
@@ -109,6 +143,7 @@ class IbvsControllerSystem(LeafSystem):
             ("lookahead_reference", 4 * n))}
         # The calibration's cameras, checked and inverted once (the same for every mode).
         self._cameras = self._controllers["6dof"].cameras
+        self._triangulator = StereoTriangulator(self._K1, self._X_BC1, self._K2, self._X_BC2)
         # The geometry of the measured joints (tool pose, depths, the model points' images),
         # the Jacobian rows at the measured features (for the tracker's prediction and the
         # solve) and one solve per sample serve every output: cache entries in the Context.
@@ -181,15 +216,29 @@ class IbvsControllerSystem(LeafSystem):
             valid = valid | (status == _COASTING_CODES[0]) | (status == _COASTING_CODES[1])   # coasting
         y_r = port["feature_reference"].Eval(context).reshape(2, n, 2)
         X_BG, Z1, Z2, predicted = self._geometry(context, predicted=True)
+        plane_port = port["plane_estimate"]
         p_hat = None
         if mode == "plane":
-            plane_port = port["plane_estimate"]
             p_hat = plane_port.Eval(context) if plane_port.HasValue(context) else None
         lookahead = None
         lookahead_port = port["lookahead_reference"]
         if mode == "plane" and lookahead_port.HasValue(context):
             y_la = lookahead_port.Eval(context).reshape(2, n, 2)
             lookahead = (y_la[0], y_la[1]) if np.all(np.isfinite(y_la)) else None
+        omega = None
+        if self._orientation == "normal" and mode in ("plane", "3dof") and plane_port.HasValue(context):
+            plane = plane_port.Eval(context)
+            if np.all(np.isfinite(plane[:2])):
+                omega = normal_alignment_rate(X_BG[:3, :3], self._pen_axis_G, plane, self._orientation_gain,
+                                              self._max_orientation_rate)
+                # The references of the tip's targets, shifted to where the marker sits with the
+                # pen as it is now (the tip fixed): the image error is the tip's error.
+                shift = marker_shift_B(X_BG[:3, :3], self._R_BG_nominal, self._marker_from_tip_G)
+                y_r = np.stack(shift_image_references(self._cameras, self._triangulator,
+                                                      y_r[0], y_r[1], shift))
+                if lookahead is not None:
+                    lookahead = shift_image_references(self._cameras, self._triangulator,
+                                                       lookahead[0], lookahead[1], shift)
         # The Jacobian rows cached for the tracker's prediction serve the solve too (all
         # features finite; otherwise the controller forms them itself).
         rows = self._jacobian_cache.Eval(context)
@@ -205,6 +254,11 @@ class IbvsControllerSystem(LeafSystem):
                 if scale < 1.0:
                     res = res._replace(screw=screw, status="saturated" if res.status == "ok" else res.status,
                                        saturation_scale=res.saturation_scale * scale)
+        if omega is not None and res.status != "hold":
+            # The translation is the tip's (a translation moves every point alike); the turn is
+            # about the tip, referred to the tool origin the trajectory block integrates.
+            p_B_tip = X_BG[:3, :3] @ self._tip_G + X_BG[:3, 3]
+            res = res._replace(screw=screw_about_tip_at_reference(res.screw[:3], omega, p_B_tip, X_BG[:3, 3]))
         return res
 
     def _calc_screw(self, context, output):
