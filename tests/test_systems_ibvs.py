@@ -218,3 +218,49 @@ def test_the_ibvs_works_in_the_ideal_pixels_of_opencvs_undistortion(station_geom
     # (ibvs_output puts the reference 10 px from the features, so the raw pixels change the screw only
     # through the Jacobian and the depths: measured 6e-6.)
     assert np.abs(screw_raw - screw_ideal).max() > 1e-6, "the raw pixels should give another screw"
+
+
+# ------------------------------------------------------------------ 6-DOF drawing (orientation)
+@pytest.mark.parametrize("orientation", ["fixed", "normal"])
+def test_the_normal_orientation_turns_the_pen_about_its_tip_toward_the_estimated_normal(station_geometry,
+                                                                                         orientation):
+    from vfdrake.diagrams.draw import scenario_at_ready_pose
+    from vfdrake.geometry import transform_points
+    from vfdrake.systems.ibvs import IbvsControllerSystem
+    from vfdrake.tool_geometry import R_WG_drawing, marker_in_tool_frame, marker_offset_while_pressing, \
+        tip_in_tool_frame
+    scenario, station, calibration = station_geometry
+    q = np.radians(scenario_at_ready_pose(scenario).robot.q_initial_deg)      # the pen straight down
+    marker_G, tip_G = marker_in_tool_frame(), tip_in_tool_frame()
+    ibvs = IbvsControllerSystem(calibration, station.kinematics, marker_G[None, :], gain=1.5, orientation=orientation,
+                                pen_axis_G=[1.0, 0.0, 0.0], tip_G=tip_G,
+                                marker_from_tip_G=marker_offset_while_pressing(np.eye(3), 0.0),
+                                R_BG_nominal=R_WG_drawing(), orientation_gain=1.0, max_orientation_rate=0.1)
+    context = ibvs.CreateDefaultContext()
+    X_BG = station.kinematics.fk_tool(q)
+    uv1, uv2 = ibvs._cameras.project(transform_points(X_BG, marker_G[None, :]))
+    y = np.concatenate([uv1.ravel(), uv2.ravel()])
+    for name, value in (("feature_positions", y), ("feature_valid", np.ones(2)), ("feature_reference", y),
+                        ("joint_position_measured", q), ("commanded_screw", np.zeros(6)), ("servo_mode", [2.0]),
+                        ("plane_estimate", [np.tan(np.radians(5.0)), 0.0, 0.8])):
+        ibvs.GetInputPort(name).FixValue(context, value)
+    screw = ibvs.GetOutputPort("velocity_screw").Eval(context)
+    p_tip, p_G = transform_points(X_BG, tip_G[None, :])[0], X_BG[:3, 3]
+    v_tip = screw[:3] + np.cross(screw[3:], p_tip - p_G)
+    assert np.linalg.norm(v_tip) < 1e-6, f"no image error: the tip stays ({v_tip} m/s)"
+    if orientation == "fixed":
+        assert np.allclose(screw[3:], 0.0), screw
+    else:
+        # 5 deg about -y (the board rises along +x), gain 1/s: 0.087 rad/s, under the 0.1 limit.
+        assert np.allclose(screw[3:], [0.0, -np.radians(5.0), 0.0], atol=1e-9), screw
+        assert np.linalg.norm(screw[:3]) > 0.01, "the tool origin swings about the tip"
+
+
+def test_the_normal_orientation_needs_the_pen_geometry(station_geometry):
+    from vfdrake.systems.ibvs import IbvsControllerSystem
+    _, station, calibration = station_geometry
+    with pytest.raises(ValueError, match="tip_G"):
+        IbvsControllerSystem(calibration, station.kinematics, np.zeros((1, 3)), orientation="normal",
+                             pen_axis_G=[1, 0, 0], marker_from_tip_G=[0, 0, 0], R_BG_nominal=np.eye(3))
+    with pytest.raises(ValueError, match="orientation"):
+        IbvsControllerSystem(calibration, station.kinematics, np.zeros((1, 3)), orientation="tilted")

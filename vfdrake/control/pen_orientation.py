@@ -24,7 +24,8 @@ import numpy as np
 from .plane_rls import plane_normal
 
 __all__ = ["ORIENTATION_MODES", "pen_axis_B", "rotation_vector_between", "normal_alignment_rate",
-           "screw_about_tip_at_reference", "marker_shift_B", "shift_image_references", "pen_tilt_deg"]
+           "screw_about_tip_at_reference", "marker_shift_B", "shift_image_references", "pen_tilt_deg",
+           "tool_weight_change_S"]
 
 #: ``DrawOptions.orientation``: "fixed" keeps the drawing orientation (the thesis, 3-DOF
 #: translation); "normal" turns the pen toward the estimated board normal (6-DOF).
@@ -146,3 +147,15 @@ def pen_tilt_deg(pen_axis, normal):
     board (evaluation: with the plant's true poses)."""
     a, n = _unit(pen_axis, "pen_axis"), _unit(normal, "normal")
     return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, -n)), float(a @ -n))))
+
+
+def tool_weight_change_S(R_BS, R_BS_tare, mass_kg, g_B=(0.0, 0.0, -9.81)):
+    """How much the tool's weight in the F/T sensor frame has changed since the tare, N, (3,):
+    ``m (R_BS^T - R_BS_tare^T) g_B``. A sensor tared with the tool at ``R_BS_tare`` reads the
+    environment's force plus this (the tared offset is the weight at the tare's orientation);
+    the 6-DOF drawing turns the tool after the tare (10 deg on a 10 deg board: ~0.03 m g along
+    the normal, 0.2 N for this tool). Subtracting it is the usual tool-load compensation with a
+    known tool mass."""
+    g = np.asarray(g_B, dtype=float).reshape(3)
+    R, R0 = np.asarray(R_BS, float).reshape(3, 3), np.asarray(R_BS_tare, float).reshape(3, 3)
+    return float(mass_kg) * (R.T @ g - R0.T @ g)

@@ -25,7 +25,7 @@ from ..systems.draw_supervisor import DRAW_PHASES, DrawSupervisor
 from ..systems.drawing_planner import DrawingPlanner
 from ..systems.feature_tracker import FeatureTracker
 from ..systems.force_law import FORCE_LAW_INPUTS, FORCE_LAW_OUTPUTS, ForceLaw
-from ..systems.force_sensing import BoardNormalInSensorFrame, ForcePipeline
+from ..systems.force_sensing import BoardNormalInSensorFrame, ForcePipeline, ToolWeightCompensation
 from ..systems.ibvs import IbvsControllerSystem
 from ..systems.image_mask import StaticDotMask, StaticFeatureMask
 from ..systems.plane_estimator import PlaneEstimator
@@ -98,6 +98,9 @@ class DrawOptions:
     orientation: object = None
     orientation_gain: float = 1.0          # K_w of the orientation law, 1/s
     orientation_rate_limit: float = 0.1    # rad/s (5.7 deg/s)
+    #: The controller's tool load (gripper and pen below the F/T sensor), kg, for the weight
+    #: compensation of the turned tool (orientation "normal" only); None: the models' masses.
+    tool_mass_kg: object = None
 
 
 @dc.dataclass
@@ -180,6 +183,16 @@ def draw_orientation(scenario, options):
     if mode not in ("fixed", "normal"):
         raise ValueError(f"DrawOptions.orientation: must be 'fixed' or 'normal', got {mode!r}")
     return mode
+
+
+def tool_mass(station, options):
+    """The controller's tool load below the F/T sensor, kg: ``options.tool_mass_kg``, else the
+    masses of the gripper's and the pen's models (what a load identification would give)."""
+    if options.tool_mass_kg is not None:
+        return float(options.tool_mass_kg)
+    plant = station.plant
+    return float(sum(plant.get_body(index).default_mass() for model in (station.gripper, station.pen)
+                     for index in plant.GetBodyIndices(model)))
 
 
 def controller_force_gains(scenario, options):
@@ -301,7 +314,17 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
     for name in ("lookahead_reference", "speed_limit"):
         C(supervisor.GetOutputPort(name), ibvs.GetInputPort(name))
     C(estimator.GetOutputPort("plane_estimate"), ibvs.GetInputPort("plane_estimate"))
-    C(sd.GetOutputPort("ft_wrench"), pipeline.GetInputPort("ft_wrench"))
+    if orientation == "normal":
+        # The tool turns after the tare: its weight's change in the sensor frame is removed.
+        weight = builder.AddSystem(ToolWeightCompensation(station.kinematics, period, tool_mass(station, options),
+                                                          station.plant.gravity_field().gravity_vector()))
+        weight.set_name("tool_weight_compensation")
+        C(sd.GetOutputPort("ft_wrench"), weight.GetInputPort("ft_wrench"))
+        C(q, weight.GetInputPort("joint_position_measured"))
+        C(supervisor.GetOutputPort("ft_tare_request"), weight.GetInputPort("tare_request"))
+        C(weight.GetOutputPort("ft_wrench_compensated"), pipeline.GetInputPort("ft_wrench"))
+    else:
+        C(sd.GetOutputPort("ft_wrench"), pipeline.GetInputPort("ft_wrench"))
     if options.force_along_normal:
         normal_axis = builder.AddSystem(BoardNormalInSensorFrame(station.kinematics))
         normal_axis.set_name("board_normal_in_sensor_frame")

@@ -13,10 +13,11 @@ from pydrake.autodiffutils import AutoDiffXd
 from pydrake.systems.framework import LeafSystem, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from ..control.pen_orientation import tool_weight_change_S
 from ..control.plane_rls import plane_normal
 from .force_law import scalar_value as _scalar_value
 
-__all__ = ["ForcePipeline", "ForcePipeline_", "BoardNormalInSensorFrame"]
+__all__ = ["ForcePipeline", "ForcePipeline_", "BoardNormalInSensorFrame", "ToolWeightCompensation"]
 
 
 @TemplateSystem.define("ForcePipeline_", T_list=(float, AutoDiffXd))
@@ -139,3 +140,60 @@ class BoardNormalInSensorFrame(LeafSystem):
         p_hat = self._input_ports["plane_estimate"].Eval(context)
         R_BS = self._kin.fk_tool(self._input_ports["joint_position_measured"].Eval(context))[:3, :3] @ self._R_GS
         output.SetFromVector(R_BS.T @ -plane_normal(p_hat))
+
+
+class ToolWeightCompensation(LeafSystem):
+    """The tared F/T wrench with the change of the tool's weight since the tare removed.
+
+    The sensor is tared once, at the ready pose; the 6-DOF drawing then turns the tool (toward
+    the board normal), and the tool's weight in the sensor frame turns with it:
+    :func:`vfdrake.control.pen_orientation.tool_weight_change_S` is subtracted from the force
+    (the torque is passed on as it is: nothing downstream reads it). ``R_BS`` comes from the
+    measured joints; the orientation at the tare is kept in the state, sampled while
+    ``tare_request`` is raised (the tool at rest). Before any tare the wrench passes unchanged.
+
+    Parameters
+    ----------
+    kinematics : vfdrake.kinematics.ArmKinematics
+        With the tool frame G (``fk_tool``).
+    period : float
+        s, the controller's period (the tare request's rate).
+    tool_mass_kg : float
+        The tool's mass below the sensor (gripper and pen), kg: the controller's load model.
+    g_B : array_like, shape (3,)
+        Gravity in the base frame, m/s^2.
+    R_GS : array_like, shape (3, 3)
+        The sensor's orientation in G (identity on this station).
+
+    Inputs: ft_wrench (6, N and N m, sensor frame S), joint_position_measured (6, rad),
+    tare_request (1, optional). Output: ft_wrench_compensated (6).
+    """
+
+    def __init__(self, kinematics, period, tool_mass_kg, g_B=(0.0, 0.0, -9.81), R_GS=np.eye(3)):
+        super().__init__()
+        if not (math.isfinite(tool_mass_kg) and tool_mass_kg >= 0):
+            raise ValueError(f"ToolWeightCompensation: tool_mass_kg must be finite and >= 0, got {tool_mass_kg}")
+        self._kin, self._m = kinematics, float(tool_mass_kg)
+        self._g = np.asarray(g_B, float).reshape(3)
+        self._R_GS = np.asarray(R_GS, float).reshape(3, 3)
+        self._input_ports = {name: self.DeclareVectorInputPort(name, size) for name, size in (
+            ("ft_wrench", 6), ("joint_position_measured", 6), ("tare_request", 1))}
+        self._state = self.DeclareDiscreteState(np.full(9, np.nan))     # R_BS at the tare, row-major
+        self.DeclarePeriodicDiscreteUpdateEvent(float(period), 0.0, self._update)
+        self.DeclareVectorOutputPort("ft_wrench_compensated", 6, self._calc,
+                                     prerequisites_of_calc={self.xd_ticket(), self.all_input_ports_ticket()})
+
+    def _R_BS(self, context):
+        return self._kin.fk_tool(self._input_ports["joint_position_measured"].Eval(context))[:3, :3] @ self._R_GS
+
+    def _update(self, context, discrete_state):
+        port = self._input_ports["tare_request"]
+        if port.HasValue(context) and port.Eval(context)[0] > 0.5:
+            discrete_state.get_mutable_vector(self._state).set_value(self._R_BS(context).ravel())
+
+    def _calc(self, context, output):
+        wrench = np.array(self._input_ports["ft_wrench"].Eval(context), float)
+        R_tare = context.get_discrete_state(self._state).get_value()
+        if np.all(np.isfinite(R_tare)):
+            wrench[:3] -= tool_weight_change_S(self._R_BS(context), R_tare.reshape(3, 3), self._m, self._g)
+        output.SetFromVector(wrench)
