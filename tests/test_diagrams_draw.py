@@ -178,3 +178,22 @@ def test_the_camera_views_log_the_rendered_frames_and_the_video_has_one_frame_pe
     capture = cv2.VideoCapture(str(tmp_path / info["video"]))
     assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == len(samples) == info["video_frames"]
     assert info["camera_views"] and all((tmp_path / name).exists() for name in info["camera_views"])
+
+
+@pytest.mark.slow
+def test_the_6dof_drawing_holds_the_pen_along_the_normal_of_a_10_degree_board():
+    """Thesis 5.2 (future work): the pen turned toward the estimated board normal while drawing
+    (``DrawOptions(orientation="normal")``) on a board tilted 10 deg; projected features (fast)."""
+    from vfdrake.diagrams.draw import DrawOptions
+    from vfdrake.scenario import models_dir, with_features
+    s = with_features(load_scenario(models_dir() / "scenarios" / "board_tilt_10deg.yaml"), "projected")
+    run = run_draw(s, ideal_calibration(s), sim_seconds=60.0, options=DrawOptions(orientation="normal"))
+    metrics = run.metrics
+    assert metrics["draw_phase"] == "done", metrics["draw_log"]
+    # Measured (README, 6-DOF drawing): tilt from the TRUE normal MEAN_MEASURED / MAX_MEASURED deg.
+    assert metrics["pen_tilt_mean_deg"] < 1.0, metrics["pen_tilt_mean_deg"]
+    assert metrics["pen_tilt_max_deg"] < MAX_BOUND, metrics["pen_tilt_max_deg"]
+    assert metrics["force_rms_error_N"] < FORCE_BOUND, metrics
+    assert metrics["contact_lost_s"] == 0.0, metrics
+    assert metrics["line_deviation_max_mm"] < LINE_BOUND, metrics
+    assert metrics["dot_error_max_mm"] < 2.0, metrics

@@ -246,6 +246,7 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
         lookahead=options.lookahead_direction, orientation=orientation, pen_axis_G=[1.0, 0.0, 0.0], tip_G=tip_G,
         # The tip-to-marker vector while pressing, in G (the planner's offset at R = I).
         marker_from_tip_G=marker_offset_while_pressing(np.eye(3), options.force_reference_N / k_z),
+        marker_free_from_tip_G=marker_offset_while_pressing(np.eye(3), 0.0),
         R_BG_nominal=R_WG_drawing(), orientation_gain=options.orientation_gain,
         max_orientation_rate=options.orientation_rate_limit))
     ibvs.set_name("draw_ibvs")

@@ -94,7 +94,11 @@ class IbvsControllerSystem(LeafSystem):
     ``max_orientation_rate`` rad/s) about the pen tip, while the translational part stays the
     (plane-constrained) IBVS, which then servoes the tip: the references, planned for the
     nominal orientation ``R_BG_nominal``, are shifted by the marker's displacement
-    ``(R_BG - R_BG_nominal) marker_from_tip_G`` (R_BG from the measured joints). The IBVS uses
+    ``(R_BG - R_BG_nominal) w_G`` (R_BG from the measured joints), ``w_G`` the tip-to-marker
+    vector: ``marker_from_tip_G`` while pressing (plane mode), ``marker_free_from_tip_G`` in the
+    air (3-DOF mode: transport, approach; default the same). The references are planned with the
+    spring compressed; in the air the marker sits that much further up the pen axis, which,
+    tilted, would also shift the tip along the board (0.9 mm at 10 deg and 5 mm). The IBVS uses
     only the translational Jacobian columns there, which do not depend on the screw's reference
     point; the output screw is referred from the tip to the tool origin (like every screw of
     this block, and the tracker's prediction).
@@ -103,7 +107,7 @@ class IbvsControllerSystem(LeafSystem):
     def __init__(self, calibration, kinematics, model_points_G, gain=1.0, max_translational_speed=0.1,
                  max_angular_speed=0.5, damping=0.05, cond_limit=1e3, lookahead="chord", stereo_gate_px=3.0,
                  orientation="fixed", pen_axis_G=None, tip_G=None, marker_from_tip_G=None, R_BG_nominal=None,
-                 orientation_gain=1.0, max_orientation_rate=0.1):
+                 orientation_gain=1.0, max_orientation_rate=0.1, marker_free_from_tip_G=None):
         super().__init__()
         if orientation not in ORIENTATION_MODES:
             raise ValueError(f"IbvsControllerSystem: orientation must be one of {ORIENTATION_MODES}, got {orientation!r}")
@@ -116,7 +120,9 @@ class IbvsControllerSystem(LeafSystem):
                 raise ValueError(f"IbvsControllerSystem: orientation 'normal' needs {', '.join(missing)}")
             self._pen_axis_G = np.asarray(pen_axis_G, float).reshape(3)
             self._tip_G = np.asarray(tip_G, float).reshape(3)
-            self._marker_from_tip_G = np.asarray(marker_from_tip_G, float).reshape(3)
+            self._marker_from_tip_G = {"plane": np.asarray(marker_from_tip_G, float).reshape(3)}
+            self._marker_from_tip_G["3dof"] = self._marker_from_tip_G["plane"] if marker_free_from_tip_G is None \
+                else np.asarray(marker_free_from_tip_G, float).reshape(3)
             self._R_BG_nominal = np.asarray(R_BG_nominal, float).reshape(3, 3)
             self._orientation_gain = float(orientation_gain)
             self._max_orientation_rate = float(max_orientation_rate)
@@ -233,7 +239,7 @@ class IbvsControllerSystem(LeafSystem):
                                               self._max_orientation_rate)
                 # The references of the tip's targets, shifted to where the marker sits with the
                 # pen as it is now (the tip fixed): the image error is the tip's error.
-                shift = marker_shift_B(X_BG[:3, :3], self._R_BG_nominal, self._marker_from_tip_G)
+                shift = marker_shift_B(X_BG[:3, :3], self._R_BG_nominal, self._marker_from_tip_G[mode])
                 y_r = np.stack(shift_image_references(self._cameras, self._triangulator,
                                                       y_r[0], y_r[1], shift))
                 if lookahead is not None:
