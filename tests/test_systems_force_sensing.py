@@ -55,3 +55,40 @@ def test_force_along_the_board_normal_leaves_out_the_friction():
     assert pipeline_force(force_S, axis_S, "contact_force") == pytest.approx(along_normal, abs=1e-12)
     assert pipeline_force(force_S, axis_S, "pen_axis_force") == pytest.approx(along_pen, abs=1e-12), \
         "the spring's force (for the plane estimate's F / k_z) stays along the pen axis"
+
+
+class Turnable:
+    """Kinematics test double whose tool turns about base y by q[0] rad."""
+
+    def fk_tool(self, q):
+        return Rotated(q[0]).fk_tool(q)
+
+
+def test_the_weight_compensation_removes_the_turned_tools_weight_change_since_the_tare():
+    from vfdrake.systems.force_sensing import ToolWeightCompensation
+    m, g = 1.4, np.array([0.0, 0.0, -9.81])
+    block = ToolWeightCompensation(Turnable(), 1 / 15, m, g)
+    context = block.CreateDefaultContext()
+    R0, R = Rotated(0.0).R, Rotated(np.radians(10.0)).R
+    F_env_W = np.array([0.0, 0.0, 2.0])
+
+    def reading(R_now):                     # what a sensor tared at R0 reads
+        return np.concatenate([R_now.T @ (F_env_W + m * g) - R0.T @ (m * g), np.zeros(3)])
+    block.GetInputPort("ft_wrench").FixValue(context, reading(R))
+    block.GetInputPort("joint_position_measured").FixValue(context, [np.radians(10.0), 0, 0, 0, 0, 0])
+    out = block.GetOutputPort("ft_wrench_compensated").Eval(context)
+    assert np.allclose(out, reading(R)), "before any tare the wrench passes unchanged"
+    # The tare at R0 (q = 0), then the tool turned by 10 deg.
+    from pydrake.systems.analysis import Simulator
+    simulator = Simulator(block, context)
+    block.GetInputPort("joint_position_measured").FixValue(context, np.zeros(6))
+    block.GetInputPort("tare_request").FixValue(context, [1.0])
+    simulator.AdvanceTo(0.1)
+    block.GetInputPort("tare_request").FixValue(context, [0.0])
+    block.GetInputPort("joint_position_measured").FixValue(context, [np.radians(10.0), 0, 0, 0, 0, 0])
+    simulator.AdvanceTo(0.2)
+    out = block.GetOutputPort("ft_wrench_compensated").Eval(context)
+    assert np.allclose(out[:3], R.T @ F_env_W, atol=1e-9), f"the environment's force alone: {out[:3]}"
+    assert np.linalg.norm(reading(R)[:3] - R.T @ F_env_W) > 1.0, "uncompensated, the weight change is > 1 N"
+    with pytest.raises(ValueError, match="tool_mass_kg"):
+        ToolWeightCompensation(Turnable(), 1 / 15, -1.0)
