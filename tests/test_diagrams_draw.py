@@ -190,10 +190,13 @@ def test_the_6dof_drawing_holds_the_pen_along_the_normal_of_a_10_degree_board():
     run = run_draw(s, ideal_calibration(s), sim_seconds=60.0, options=DrawOptions(orientation="normal"))
     metrics = run.metrics
     assert metrics["draw_phase"] == "done", metrics["draw_log"]
-    # Measured (README, 6-DOF drawing): tilt from the TRUE normal MEAN_MEASURED / MAX_MEASURED deg.
+    # Measured (README, status "6-DOF drawing"): the tilt from the TRUE normal 0.70 deg mean,
+    # 1.16 deg at most (segment 1, while the plane RLS still converges; 10.5 / 11.2 deg with the
+    # orientation fixed); force RMS error 0.097 N (fixed 0.106), lines within 1.78 mm (1.94),
+    # dots within 1.17 mm (1.00).
     assert metrics["pen_tilt_mean_deg"] < 1.0, metrics["pen_tilt_mean_deg"]
-    assert metrics["pen_tilt_max_deg"] < MAX_BOUND, metrics["pen_tilt_max_deg"]
-    assert metrics["force_rms_error_N"] < FORCE_BOUND, metrics
+    assert metrics["pen_tilt_max_deg"] < 1.4, metrics["pen_tilt_max_deg"]
+    assert metrics["force_rms_error_N"] < 0.12, metrics
     assert metrics["contact_lost_s"] == 0.0, metrics
-    assert metrics["line_deviation_max_mm"] < LINE_BOUND, metrics
-    assert metrics["dot_error_max_mm"] < 2.0, metrics
+    assert metrics["line_deviation_max_mm"] < 2.2, metrics
+    assert metrics["dot_error_max_mm"] < 1.5, metrics
