@@ -61,7 +61,8 @@ class IbvsControllerSystem(LeafSystem):
     feature_positions (4n, px), feature_valid (2n, 0/1), feature_reference (4n, px: y_r),
     joint_position_measured (6, rad), commanded_screw (6: the screw last sent to the robot, for
     the tracker's prediction), servo_mode (1: a key of ``SERVO_MODE_CODES``),
-    plane_estimate (3: p1, p2, p4 of Z = p1 X + p2 Y + p4; only read in plane mode),
+    plane_estimate (3: p1, p2, p4 of Z = p1 X + p2 Y + p4; read in plane mode, and in 3-DOF mode
+    with ``orientation="normal"``),
     speed_limit (1, m/s, optional: a lower translational speed limit than the parameter, e.g.
     while drawing), feature_status (2n, optional: the tracker's track status codes; when
     connected, a feature the tracker coasts through a short occlusion counts as usable, at its
