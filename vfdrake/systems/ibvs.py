@@ -111,7 +111,8 @@ class IbvsControllerSystem(LeafSystem):
                  orientation_gain=1.0, max_orientation_rate=0.1, marker_free_from_tip_G=None):
         super().__init__()
         if orientation not in ORIENTATION_MODES:
-            raise ValueError(f"IbvsControllerSystem: orientation must be one of {ORIENTATION_MODES}, got {orientation!r}")
+            raise ValueError(f"IbvsControllerSystem: orientation must be one of {ORIENTATION_MODES}, "
+                             f"got {orientation!r}")
         self._orientation = orientation
         if orientation == "normal":
             missing = [name for name, value in (("pen_axis_G", pen_axis_G), ("tip_G", tip_G),
