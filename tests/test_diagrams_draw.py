@@ -189,3 +189,25 @@ def test_the_camera_views_log_every_delivered_frame_and_the_video_has_one_frame_
     assert info["video_fps"] == pytest.approx((len(samples) - 1) / duration), "real-time playback"
     assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(info["video_fps"], rel=0.01)
     assert info["camera_views"] and all((tmp_path / name).exists() for name in info["camera_views"])
+
+
+@pytest.mark.slow
+def test_the_6dof_drawing_holds_the_pen_along_the_normal_of_a_10_degree_board():
+    """Thesis 5.2 (future work): the pen turned toward the estimated board normal while drawing
+    (``DrawOptions(orientation="normal")``) on a board tilted 10 deg; projected features (fast)."""
+    from vfdrake.diagrams.draw import DrawOptions
+    from vfdrake.scenario import models_dir, with_features
+    s = with_features(load_scenario(models_dir() / "scenarios" / "board_tilt_10deg.yaml"), "projected")
+    run = run_draw(s, ideal_calibration(s), sim_seconds=60.0, options=DrawOptions(orientation="normal"))
+    metrics = run.metrics
+    assert metrics["draw_phase"] == "done", metrics["draw_log"]
+    # Measured (README, status "6-DOF drawing"): the tilt from the TRUE normal 0.70 deg mean,
+    # 1.16 deg at most (segment 1, while the plane RLS still converges; 10.5 / 11.2 deg with the
+    # orientation fixed); force RMS error 0.097 N (fixed 0.106), lines within 1.78 mm (1.94),
+    # dots within 1.17 mm (1.00).
+    assert metrics["pen_tilt_mean_deg"] < 1.0, metrics["pen_tilt_mean_deg"]
+    assert metrics["pen_tilt_max_deg"] < 1.4, metrics["pen_tilt_max_deg"]
+    assert metrics["force_rms_error_N"] < 0.12, metrics
+    assert metrics["contact_lost_s"] == 0.0, metrics
+    assert metrics["line_deviation_max_mm"] < 2.2, metrics
+    assert metrics["dot_error_max_mm"] < 1.5, metrics
