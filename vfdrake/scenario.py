@@ -260,6 +260,10 @@ class CalibrationTargetConfig:
     xyz_GT: List[float] = dc.field(default_factory=lambda: [-0.09906, -0.02939, 0.0227])
 
 
+#: Values of ``control.force_law``.
+FORCE_LAW_CHOICES = ("p", "impedance")
+
+
 @dc.dataclass
 class ControlConfig:
     """Controller rates and gains used by the diagrams."""
@@ -285,6 +289,16 @@ class ControlConfig:
     #: commanded image velocity (:class:`vfdrake.systems.FeatureTracker` ``compensate_capture_time``).
     #: Off: the thesis's system (a measurement counts as taken at the control instant).
     timestamp_compensation: bool = False
+    #: The drawing's force law (thesis 5.2, ref. [10]): "p", the thesis's P law with the vision
+    #: feed-forward (eqs. 2.47-2.49, :class:`vfdrake.systems.ForceLaw`), or "impedance", a target
+    #: stiffness and damping along the pressing direction in its admittance form
+    #: (:class:`vfdrake.systems.ImpedanceForceLaw`, :mod:`vfdrake.control.impedance`).
+    force_law: str = "p"
+    #: The impedance law's target stiffness K (N/m), damping D (N s/m) and inertia M (kg, 0: first
+    #: order). Defaults: tau = D / (K + k_z) = 0.5 s on the 400 N/m pen, the P law's 1 / (K_F k_z).
+    impedance_stiffness_N_per_m: float = 100.0
+    impedance_damping_Ns_per_m: float = 250.0
+    impedance_inertia_kg: float = 0.0
 
 
 @dc.dataclass
@@ -691,6 +705,12 @@ def check_plausible(s: Scenario, path="<scenario>"):
     _check_range(s.control.force_gain_m_per_Ns, 1e-4, 0.1, path, "control.force_gain_m_per_Ns", "m/(N s)")
     _check_range(s.control.approach_speed_m_per_s, 1e-4, 0.1, path, "control.approach_speed_m_per_s", "m/s",
                  millimetre_hint(s.control.approach_speed_m_per_s, 0.1))
+    _check(s.control.force_law in FORCE_LAW_CHOICES, path, "control.force_law",
+           f"one of {list(FORCE_LAW_CHOICES)}, got {s.control.force_law!r}")
+    _check_range(s.control.impedance_stiffness_N_per_m, 0.0, 1.0e5, path, "control.impedance_stiffness_N_per_m", "N/m")
+    _check_range(s.control.impedance_damping_Ns_per_m, 1.0, 1.0e5, path, "control.impedance_damping_Ns_per_m",
+                 "N s/m")
+    _check_range(s.control.impedance_inertia_kg, 0.0, 1.0e4, path, "control.impedance_inertia_kg", "kg")
 
 
 def _check_optional_vector(values, size, path, field, unit, plausible_max, minimum=None):

@@ -12,6 +12,10 @@ from .error_analysis import (
 )
 from .drawing_plan import DrawingPlan, first_target_outside_images, plan_drawing, reorient_waypoints, tip_targets
 from .force_law import FORCE_MODES, ForceLawParameters, combined_force_vision_velocity, force_law_screw, force_rate
+from .impedance import (
+    ImpedanceParameters, impedance_reference, impedance_screw, impedance_steady_state_force, impedance_time_constant,
+    impedance_update,
+)
 from .ibvs import IBVS_MODES, IbvsController, IbvsResult, saturate_screw
 from .image_jacobian import (
     DOF_COLUMNS, PinvResult, StereoCameras, StereoJacobian, camera_jacobian, damped_pinv, depths_from_points,
@@ -40,6 +44,9 @@ __all__ = [
     "screw_step_transform",
     # force_law
     "FORCE_MODES", "ForceLawParameters", "combined_force_vision_velocity", "force_law_screw", "force_rate",
+    # impedance
+    "ImpedanceParameters", "impedance_reference", "impedance_screw", "impedance_steady_state_force",
+    "impedance_time_constant", "impedance_update",
     # drawing_plan
     "DrawingPlan", "first_target_outside_images", "plan_drawing", "reorient_waypoints", "tip_targets",
     # plane_rls

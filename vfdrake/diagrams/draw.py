@@ -25,6 +25,7 @@ from ..systems.draw_supervisor import DRAW_PHASES, DrawSupervisor
 from ..systems.drawing_planner import DrawingPlanner
 from ..systems.feature_tracker import FeatureTracker
 from ..systems.force_law import FORCE_LAW_INPUTS, FORCE_LAW_OUTPUTS, ForceLaw
+from ..systems.impedance_force_law import ImpedanceForceLaw
 from ..systems.force_sensing import BoardNormalInSensorFrame, ForcePipeline
 from ..systems.ibvs import IbvsControllerSystem
 from ..systems.image_mask import StaticDotMask, StaticFeatureMask
@@ -174,6 +175,30 @@ def controller_force_gains(scenario, options):
     return float(gain), float(speed)
 
 
+def default_force_law(scenario, options, period):
+    """The force law ``control.force_law`` selects, named "force_law": the P law of eqs. 2.47-2.49
+    (``"p"``, :class:`ForceLaw`) or the impedance law (``"impedance"``, :class:`ImpedanceForceLaw`
+    with ``control.impedance_*``, the controller's k_z and, as its contact lag, the controller's
+    model of the delay from command to measured force: T_rob, the dead time, the F/T reading's
+    age and the force filter's first-order lag)."""
+    gain, approach_speed = controller_force_gains(scenario, options)
+    c = scenario.control
+    if c.force_law == "impedance":
+        from .force_loop import sensor_delay_s
+        cutoff = force_filter_cutoff_hz(options, period)
+        lag = c.T_rob_s + c.servo_dead_time_s + sensor_delay_s(scenario, period) \
+            + (1.0 / (2.0 * np.pi * cutoff) if cutoff > 0 else 0.0)
+        law = ImpedanceForceLaw(period, stiffness=c.impedance_stiffness_N_per_m, damping=c.impedance_damping_Ns_per_m,
+                                inertia=c.impedance_inertia_kg, pen_stiffness=controller_pen_stiffness(scenario, options),
+                                approach_speed=approach_speed, feed_forward=options.feed_forward, contact_lag=lag)
+    elif c.force_law == "p":
+        law = ForceLaw(gain=gain, approach_speed=approach_speed, feed_forward=options.feed_forward)
+    else:
+        raise ValueError(f"control.force_law must be 'p' or 'impedance', got {c.force_law!r}")
+    law.set_name("force_law")
+    return law
+
+
 def add_draw_blocks(builder, station, calibration, trajectory, options, period, force_law=None,
                     plane_estimator=None):
     """Add the drawing's systems and wire them to the station, to each other and to the trajectory
@@ -221,9 +246,7 @@ def add_draw_blocks(builder, station, calibration, trajectory, options, period, 
                                                pen_axis_cutoff_hz=pen_axis_cutoff))
     pipeline.set_name("ft_pipeline")
     if force_law is None:
-        gain, approach_speed = controller_force_gains(s, options)
-        force_law = ForceLaw(gain=gain, approach_speed=approach_speed, feed_forward=options.feed_forward)
-        force_law.set_name("force_law")
+        force_law = default_force_law(s, options, period)
     check_block_ports(force_law, FORCE_LAW_INPUTS, FORCE_LAW_OUTPUTS, "force_law")
     builder.AddSystem(force_law)
     if plane_estimator is None:
