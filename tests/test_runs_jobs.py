@@ -134,3 +134,35 @@ def test_the_demo_ends_with_its_page_whose_every_link_resolves(tmp_path, capsys)
         assert f"Fig{'s' if '-' in figure else ''}. {figure})" in captured.err, f"the closing note lacks Fig. {figure}"
     for stage in ("calibrate", "grasp", "draw"):
         assert "command" in json.loads((out / stage / "metrics.json").read_text()), f"{stage}/metrics.json"
+
+
+def test_the_seeded_compare_runs_each_block_on_three_seeds_and_tabulates_mean_and_spread(tmp_path, monkeypatch):
+    """Issue 20 item 4: compensation off/on and P law vs impedance, each on three seeds (the runs
+    replaced by stubs that report the settings they were given)."""
+    from types import SimpleNamespace
+
+    from vfdrake.scenario import load_scenario
+    given = []
+
+    def fake_run_draw(scenario, calibration, **kwargs):
+        given.append((scenario.seed, scenario.image.features, scenario.control.force_law,
+                      scenario.control.timestamp_compensation))
+        rms = 0.1 + 0.01 * scenario.seed + (0.05 if scenario.control.force_law == "impedance" else 0.0)
+        return SimpleNamespace(metrics={"draw_phase": "done", "force_rms_error_N": rms, "force_overshoot_N": 0.0,
+                                        "line_deviation_max_mm": 1.5, "dot_error_max_mm": 1.0, "contact_lost_s": 0.0,
+                                        "plane_slope_error_deg": None})
+
+    monkeypatch.setattr(jobs, "run_draw", fake_run_draw)
+    monkeypatch.setattr(jobs, "_draw_outputs", lambda run, sub: None)
+    s = load_scenario()
+    summaries, lines = jobs.run_seeded_compare(s, {}, tmp_path)
+    assert len(given) == 3 * len(jobs.SEEDED_COMPARISONS)
+    assert {g[0] for g in given} == {s.seed, s.seed + 1, s.seed + 2} and {g[1] for g in given} == {"projected"}
+    assert ("impedance", False) in {g[2:] for g in given} and ("p", True) in {g[2:] for g in given}
+    assert ("p", False) in {g[2:] for g in given}, "the baseline is the thesis's method"
+    impedance = summaries["impedance force law"]["force_rms_error_N"]
+    assert impedance["mean"] == pytest.approx(0.15 + 0.01 * (s.seed + 1)) and impedance["std"] == pytest.approx(0.01)
+    assert summaries["impedance force law"]["plane_slope_error_deg"] is None
+    table = "\n".join(lines)
+    assert "projected" in table and "| impedance force law | 3/3 |" in table and "±" in table
+    assert len(list((tmp_path / "seeded").glob("*/metrics.json"))) == 3 * len(jobs.SEEDED_COMPARISONS)

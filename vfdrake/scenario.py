@@ -295,9 +295,12 @@ class ControlConfig:
     #: (:class:`vfdrake.systems.ImpedanceForceLaw`, :mod:`vfdrake.control.impedance`).
     force_law: str = "p"
     #: The impedance law's target stiffness K (N/m), damping D (N s/m) and inertia M (kg, 0: first
-    #: order). Defaults: tau = D / (K + k_z) = 0.5 s on the 400 N/m pen, the P law's 1 / (K_F k_z).
-    impedance_stiffness_N_per_m: float = 100.0
-    impedance_damping_Ns_per_m: float = 250.0
+    #: order). Defaults: tau = D / (K + k_z) = 0.5 s on the 400 N/m pen, the P law's 1 / (K_F k_z);
+    #: tuned on ``vfdrake draw --features projected --no-replay`` (seed 0, true-force RMS error):
+    #: K, D = 100, 250: 0.120 N; 50, 225: 0.095 N (the P law 0.101 N). A larger K holds the pen
+    #: nearer the law's surface and costs force accuracy where the surface or k_z is off.
+    impedance_stiffness_N_per_m: float = 50.0
+    impedance_damping_Ns_per_m: float = 225.0
     impedance_inertia_kg: float = 0.0
 
 

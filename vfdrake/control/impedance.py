@@ -89,8 +89,8 @@ class ImpedanceParameters(NamedTuple):
         starts there (0: no correction; the spring would then push that much further).
     """
 
-    stiffness: float = 100.0
-    damping: float = 250.0
+    stiffness: float = 50.0
+    damping: float = 225.0
     inertia: float = 0.0
     pen_stiffness: float = 400.0
     approach_speed: float = 0.006

@@ -26,7 +26,8 @@ from .replay import add_camera_frustums, add_detected_dots, add_estimated_plane,
 from .task import run_draw, run_grasp, run_task
 
 __all__ = ["run_demo", "close_with_page", "run_grasp_job", "run_draw_job", "run_draw_compare", "start_meshcat", "GRASP_KEYS",
-           "DRAW_KEYS", "IMPERFECTION_KEYS", "ABLATIONS", "COMPARE_KEYS"]
+           "DRAW_KEYS", "IMPERFECTION_KEYS", "ABLATIONS", "COMPARE_KEYS", "SEEDED_COMPARISONS", "SEEDED_KEYS",
+           "run_seeded_compare", "seeded_summary"]
 
 GRASP_KEYS = ["grasp_success", "grasp_image_error_px", "grasp_position_error_x_mm", "grasp_position_error_y_mm",
               "grasp_position_error_z_mm", "grasp_rotation_error_deg", "grasp_converged_s"]
@@ -287,9 +288,74 @@ COMPARE_KEYS = ["draw_phase", "force_rms_error_N", "force_max_N", "force_oversho
                 "line_deviation_max_mm", "dot_error_max_mm", "realtime_factor"]
 
 
+#: Blocks beyond the thesis (issue 20) against its method, each run on several seeds: a row's
+#: ``control`` changes on top of :data:`SEEDED_BASELINE` (the thesis's method).
+SEEDED_BASELINE = {"timestamp_compensation": False, "force_law": "p"}
+SEEDED_COMPARISONS = {
+    "thesis method (P law, no time-stamp compensation)": {},
+    "time-stamp compensation on": {"timestamp_compensation": True},
+    "impedance force law": {"force_law": "impedance"},
+}
+#: The figures of the seeded rows (mean and spread over the seeds).
+SEEDED_KEYS = ["force_rms_error_N", "force_overshoot_N", "line_deviation_max_mm", "dot_error_max_mm",
+               "contact_lost_s", "plane_slope_error_deg"]
+
+
+def seeded_summary(runs_by_seed, keys=SEEDED_KEYS):
+    """Mean, standard deviation (ddof 1), min and max over seeds of each figure, and how many
+    seeds reached done: ``{key: {"mean", "std", "min", "max"}, "seeds", "done"}``; a figure a run
+    did not measure (None) is left out of its statistics."""
+    summary = {"seeds": len(runs_by_seed), "done": sum(m.get("draw_phase") == "done" for m in runs_by_seed)}
+    for key in keys:
+        values = np.array([m[key] for m in runs_by_seed if isinstance(m.get(key), (int, float))], float)
+        summary[key] = None if values.size == 0 else {
+            "mean": float(values.mean()), "std": float(values.std(ddof=1)) if values.size > 1 else 0.0,
+            "min": float(values.min()), "max": float(values.max())}
+    return summary
+
+
+def seeded_table(summaries, features, seeds, keys=SEEDED_KEYS):
+    """Markdown table of :func:`seeded_summary` rows: each cell ``mean ± sd`` over the seeds."""
+    lines = [f"Beyond the thesis (issue 20), image.features = {features}, seeds {list(seeds)}: mean ± sd over the seeds",
+             "", "| run | done/seeds | " + " | ".join(keys) + " |", "|---" * (len(keys) + 2) + "|"]
+    for name, row in summaries.items():
+        cells = ["-" if row[k] is None else f"{row[k]['mean']:.3f} ± {row[k]['std']:.3f}" for k in keys]
+        lines.append(f"| {name} | {row['done']}/{row['seeds']} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def run_seeded_compare(scenario, calibration, out, comparisons=None, n_seeds=3, features="projected"):
+    """Each of ``comparisons`` (default :data:`SEEDED_COMPARISONS`) on ``n_seeds`` seeds (the
+    scenario's and the next ones) with ``image.features = features`` (projected: fast; the
+    controller is the same); one sub-folder per run under ``out/seeded``. Returns
+    ``({name: seeded_summary}, markdown lines)``."""
+    comparisons = SEEDED_COMPARISONS if comparisons is None else comparisons
+    base = with_features(scenario, features)
+    seeds = [base.seed + i for i in range(n_seeds)]
+    summaries = {}
+    for name, changes in comparisons.items():
+        control = dc.replace(base.control, **{**SEEDED_BASELINE, **changes})
+        metrics = []
+        for seed in seeds:
+            progress(f"draw --compare: {name}, seed {seed}")
+            sub = Path(out) / "seeded" / (_folder_name(name) + f"_seed{seed}")
+            sub.mkdir(parents=True, exist_ok=True)
+            run = run_draw(dc.replace(base, control=control, seed=seed), calibration)
+            _draw_outputs(run, sub)
+            _write_metrics(sub / "metrics.json", {"command": "draw --compare", "stage": name, "seed": seed, **run.metrics})
+            metrics.append(run.metrics)
+        summaries[name] = seeded_summary(metrics)
+    return summaries, seeded_table(summaries, features, seeds)
+
+
+def _folder_name(name):
+    return name.replace(" ", "_").replace(",", "").replace("(", "").replace(")", "").replace(".", "")
+
+
 def run_draw_compare(scenario, calibration, out):
-    """The ablations at the scenario's rate and the full method at 15 and 30 Hz; ``compare.md``,
-    ``compare.json`` and one sub-folder per run. Returns ``{"compare": rows}``."""
+    """The ablations at the scenario's rate and the full method at 15 and 30 Hz, then the blocks
+    beyond the thesis on three seeds (:func:`run_seeded_compare`); ``compare.md``,
+    ``compare.json`` and one sub-folder per run. Returns ``{"compare": rows, "compare_seeded": ...}``."""
     rows = {}
     runs = [(name, scenario, DrawOptions(**changes)) for name, changes in ABLATIONS.items()]
     other = 30.0 if scenario.control.rate_hz == 15.0 else 15.0
@@ -308,7 +374,9 @@ def run_draw_compare(scenario, calibration, out):
     for name, row in rows.items():
         cells = [f"{row[k]:.3f}" if isinstance(row[k], float) else str(row[k]) for k in COMPARE_KEYS]
         lines.append(f"| {name} | {row['rate_hz']:g} | " + " | ".join(cells) + " |")
+    seeded, seeded_lines = run_seeded_compare(scenario, calibration, out)
+    lines += [""] + seeded_lines
     (Path(out) / "compare.md").write_text("\n".join(lines) + "\n")
-    (Path(out) / "compare.json").write_text(json.dumps(to_jsonable(rows), indent=2))
+    (Path(out) / "compare.json").write_text(json.dumps(to_jsonable({**rows, "seeded": seeded}), indent=2))
     progress("draw --compare: wrote compare.md")
-    return {"compare": rows}
+    return {"compare": rows, "compare_seeded": seeded}

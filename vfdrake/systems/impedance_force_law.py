@@ -41,9 +41,9 @@ def ImpedanceForceLaw_(T):
         period : float
             The controller period, s.
         stiffness : float
-            K, N/m (default 100).
+            K, N/m (default 50).
         damping : float
-            D, N s/m (default 250: on the 400 N/m pen tau = D / (K + k_z) = 0.5 s, the P law's
+            D, N s/m (default 225: on the 400 N/m pen tau = D / (K + k_z) = 0.5 s, the P law's
             1 / (K_F k_z) at K_F = 0.005).
         inertia : float
             M, kg (0: first order).
@@ -65,7 +65,7 @@ def ImpedanceForceLaw_(T):
             A parameter out of range (:func:`~vfdrake.control.impedance.check_impedance_parameters`).
         """
 
-        def _construct(self, period, stiffness=100.0, damping=250.0, inertia=0.0, pen_stiffness=400.0,
+        def _construct(self, period, stiffness=50.0, damping=225.0, inertia=0.0, pen_stiffness=400.0,
                        approach_speed=0.006, retract_speed=0.03, max_press_speed=0.03, press_z=-1.0,
                        feed_forward=True, contact_lag=0.0, converter=None):
             LeafSystem_[T].__init__(self, converter)
