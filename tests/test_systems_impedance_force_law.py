@@ -92,7 +92,9 @@ def test_the_scenario_selects_the_law_and_the_force_loop_linearizes_it():
 
 @pytest.mark.slow
 def test_the_drawing_holds_2_N_with_the_impedance_law():
-    """Closed loop: the default scenario's short drawing (2 dots, 5 cm), projected features."""
+    """Closed loop: the default scenario's short drawing (2 dots, 5 cm), projected features.
+    Measured: true-force RMS error 0.081 N (the P law 0.076 N), first-contact overshoot 0.04 N,
+    lines within 0.30 mm (the controller's k_z is 400 N/m, the pen's 450: 11 % off)."""
     from vfdrake.runs.calibration import calibration_from_station
     from vfdrake.runs.task import run_draw
     from vfdrake.scenario import BoardDot, load_scenario, with_features
@@ -104,6 +106,6 @@ def test_the_drawing_holds_2_N_with_the_impedance_law():
     m = run.metrics
     assert m["draw_phase"] == "done", m["draw_log"]
     assert m["contact_lost_s"] == 0.0, m
-    assert m["force_rms_error_N"] < 0.2, m["force_rms_error_N"]
-    assert m["force_overshoot_N"] < 0.3, m["force_overshoot_N"]
-    assert m["line_deviation_max_mm"] < 2.5, m["line_deviation_max_mm"]
+    assert m["force_rms_error_N"] < 0.1, m["force_rms_error_N"]
+    assert m["force_overshoot_N"] < 0.15, m["force_overshoot_N"]
+    assert m["line_deviation_max_mm"] < 0.5, m["line_deviation_max_mm"]

@@ -372,8 +372,9 @@ def build_draw_diagram(scenario, calibration, options=None, meshcat=None, force_
     options : DrawOptions, optional
     meshcat : pydrake.geometry.Meshcat, optional
     force_law : pydrake System, optional
-        Replaces the default :class:`vfdrake.systems.ForceLaw` (ports: see
-        :mod:`vfdrake.systems.force_law`).
+        Replaces the default (:func:`default_force_law`: :class:`vfdrake.systems.ForceLaw`, or
+        :class:`vfdrake.systems.ImpedanceForceLaw` with ``control.force_law: impedance``; ports:
+        see :mod:`vfdrake.systems.force_law`).
     plane_estimator : pydrake System, optional
         Replaces the default :class:`vfdrake.systems.PlaneEstimator` (same ports).
 

@@ -80,7 +80,9 @@ def build_task_diagram(scenario, calibration, *, grasp_options=None, draw_option
     draw_options : vfdrake.diagrams.draw.DrawOptions, optional
     force_law : pydrake System, optional
         Any system with the ports of :class:`vfdrake.systems.ForceLaw` (see
-        :mod:`vfdrake.systems.force_law`); default ``ForceLaw(gain=draw_options.force_gain)``.
+        :mod:`vfdrake.systems.force_law`); default the law ``scenario.control.force_law``
+        selects (:func:`vfdrake.diagrams.draw.default_force_law`: the P law ``ForceLaw`` or
+        ``ImpedanceForceLaw``).
     plane_estimator : pydrake System, optional
         Any system with the ports of :class:`vfdrake.systems.PlaneEstimator`.
     meshcat : pydrake.geometry.Meshcat, optional
