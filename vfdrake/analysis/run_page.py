@@ -70,6 +70,8 @@ FIGURES = {
     "fig3_5_X_GT.png": ("errors of T_g^t (X_GT) against the corner noise (Monte Carlo)", "Fig. 3.5"),
     "force_loop_bode.png": ("the force loop's Bode plot, linear model and measured response", "eqs. 2.45-2.47"),
     "stereo_error.png": ("the stationary position error of the stereo servo against eq. 2.44", "eq. 2.44"),
+    "view_rms.png": ("the reprojection RMS of every calibration view and camera (px), outlier views marked and named",
+                     "sec. 3.1"),
     "replay.html": ("the run in Meshcat (opens offline in a browser)", None),
     "scenario.yaml": ("the resolved scenario the run used", None),
 }
@@ -390,15 +392,26 @@ def figure_notes(out_dir):
     """Lines naming each figure of a run folder, what it shows and its thesis figure (the closing
     note of ``vfdrake demo``)."""
     out_dir = Path(out_dir)
-    lines = []
+    lines, seen = [], set()
     for folder in run_folders(out_dir):
         files = _folder_files(out_dir, folder, _read_metrics(out_dir / folder))
         views = [rel for rel in files["images"] if re.fullmatch(r"camera\d+_.+_corners\.png", rel.name)]
+        snapshots = {}                    # camera_views/ folders: one line each
         for rel in files["images"] + files["videos"]:
-            if rel in views:
+            if rel in views or rel in seen:
+                continue
+            seen.add(rel)
+            if rel.parent.name == "camera_views":
+                snapshots.setdefault(rel.parent, []).append(rel)
                 continue
             what, figure = describe_file(rel.as_posix())
             lines.append(f"{rel.as_posix()}: {what}" + (f" (thesis {figure})" if figure else ""))
+        for parent, images in snapshots.items():
+            what, figure = describe_file(images[0].as_posix())
+            what = re.sub(r"^both cameras at t = [\d.]+ s as they delivered the frame",
+                          f"both cameras at {len(images)} instants as they delivered their frames", what)
+            what = re.sub(r"^calibration view \S+: ", f"each of the {len(images)} calibration views: ", what)
+            lines.append(f"{(parent / '*.png').as_posix()}: {what}" + (f" (thesis {figure})" if figure else ""))
         if views:
             lines.append(f"{(folder / 'camera*_*_corners.png').as_posix()}: the chessboard corners found in each "
                          f"calibration view of each camera, upscaled ({len(views)} images; thesis sec. 3.1)")
