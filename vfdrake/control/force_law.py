@@ -25,7 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["FORCE_MODES", "ForceLawParameters", "force_rate", "combined_force_vision_velocity", "force_law_screw"]
+__all__ = ["FORCE_MODES", "ForceLawParameters", "force_rate", "combined_force_vision_velocity", "force_law_screw",
+           "pressing_screw"]
 
 #: Codes of the force law's ``force_mode`` input (set by the drawing supervisor).
 FORCE_MODES = {0: "vision only", 1: "guarded approach", 2: "force control (2.49)", 3: "retract", 4: "stop"}
@@ -143,6 +144,33 @@ def force_law_screw(vision_screw, force_measured, force_reference, mode, paramet
         The screw, same scalar type as the inputs.
     """
     p = parameters
+    dz = 0.0 * vision_screw[0]
+    if mode == 2:
+        dz = force_rate(force_reference, force_measured, p.gain)     # eq. 2.47
+        dz = min(max(dz, -p.max_press_speed), p.max_press_speed)
+    return pressing_screw(vision_screw, dz, mode, p)
+
+
+def pressing_screw(vision_screw, normal_rate, mode, parameters=ForceLawParameters()):
+    """The screw of a force block per ``mode`` (:data:`FORCE_MODES`), given the force part: in
+    mode 2 the vision screw plus ``press_z normal_rate`` along base z (eq. 2.49; without
+    feed-forward the vision Z is dropped), the other modes as :func:`force_law_screw`. The P law
+    passes ``K_F (F_r - F)`` (eq. 2.47), the impedance law (:mod:`vfdrake.control.impedance`) its
+    admittance's velocity; ``parameters.gain`` is not used here.
+
+    Parameters
+    ----------
+    vision_screw : sequence of 6 scalars
+    normal_rate : scalar
+        m/s toward the board, used in mode 2 only.
+    mode : int
+    parameters : ForceLawParameters
+
+    Returns
+    -------
+    list of 6 scalars
+    """
+    p = parameters
     vision = list(vision_screw)
     zero = 0.0 * vision[0]
     if mode not in (0, 1, 2, 3):
@@ -155,7 +183,5 @@ def force_law_screw(vision_screw, force_measured, force_reference, mode, paramet
     elif mode == 2:
         if not p.feed_forward:
             screw[2] = zero                                          # ablation: no eq. 2.48 term
-        dz = force_rate(force_reference, force_measured, p.gain)     # eq. 2.47
-        dz = min(max(dz, -p.max_press_speed), p.max_press_speed)
-        screw[2] = screw[2] + p.press_z * dz                         # eq. 2.49
+        screw[2] = screw[2] + p.press_z * normal_rate                # eq. 2.49
     return screw

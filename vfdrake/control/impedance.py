@@ -53,7 +53,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from .force_law import ForceLawParameters, force_law_screw
+from .force_law import ForceLawParameters, pressing_screw
 
 __all__ = ["ImpedanceParameters", "impedance_reference", "impedance_time_constant",
            "impedance_steady_state_force", "impedance_update", "impedance_screw"]
@@ -207,13 +207,5 @@ def impedance_screw(vision_screw, normal_velocity, mode, parameters: ImpedancePa
     list of 6 scalars
     """
     p = parameters
-    vision = list(vision_screw)
-    if mode != FORCE_CONTROL_MODE:
-        law = ForceLawParameters(0.0, p.approach_speed, p.retract_speed, p.max_press_speed, p.press_z,
-                                 p.feed_forward)
-        return force_law_screw(vision, 0.0 * vision[0], 0.0 * vision[0], mode, law)
-    screw = list(vision)
-    if not p.feed_forward:
-        screw[2] = 0.0 * vision[0]
-    screw[2] = screw[2] + p.press_z * normal_velocity
-    return screw
+    law = ForceLawParameters(0.0, p.approach_speed, p.retract_speed, p.max_press_speed, p.press_z, p.feed_forward)
+    return pressing_screw(vision_screw, normal_velocity, mode, law)
