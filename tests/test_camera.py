@@ -151,3 +151,17 @@ def test_the_largest_distortion_displacement_is_at_the_farthest_corner():
     K_station = make_K(816.0, 854.0, 159.5, 119.5)
     lens = [-0.25, 0.1, 5e-4, -5e-4]
     assert distortion_max_displacement_px(K_station, lens, size) == pytest.approx(2.913, abs=0.01)
+
+
+def test_project_pinhole_is_project_points_with_the_pose_inverted_once():
+    from vfdrake.camera import project_pinhole, project_points
+    from vfdrake.geometry import invert_pose, make_pose, rotation_from_rotvec
+    rng = np.random.default_rng(4)
+    K = np.array([[816.0, 0.0, 160.0], [0.0, 854.0, 120.0], [0.0, 0.0, 1.0]])
+    X_WC = make_pose(rotation_from_rotvec([0.2, -0.1, 0.05]), [0.1, -0.2, -2.0])
+    p_W = rng.uniform(-0.3, 0.3, (40, 3))
+    p_W[0] = X_WC[:3, 3] - 0.5 * X_WC[:3, 2]                  # behind the camera
+    uv = project_pinhole(K, invert_pose(X_WC), p_W)
+    reference = project_points(K, X_WC, p_W)
+    np.testing.assert_allclose(uv[1:], reference[1:], atol=1e-9)
+    assert np.isnan(uv[0]).all(), "a point behind the camera has no image"

@@ -22,7 +22,7 @@ from .geometry import invert_pose
 
 __all__ = [
     "make_K", "K_parameters", "K_from_drake_intrinsics", "drake_intrinsics_from_K",
-    "project_points", "normalize_pixels", "distortion_coefficients", "has_distortion", "distort_normalized",
+    "project_points", "project_pinhole", "normalize_pixels", "distortion_coefficients", "has_distortion", "distort_normalized",
     "undistort_normalized", "distort_pixels", "undistort_pixels", "distortion_max_displacement_px",
 ]
 
@@ -274,6 +274,19 @@ def project_points(K, X_WC, p_WQ, dist=None, return_depth=False):
     uv[Z <= 0] = np.nan
     if return_depth:
         return uv, Z
+    return uv
+
+
+def project_pinhole(K, X_CW, p_W):
+    """Pinhole images (N, 2) px of world points p_W (N, 3) with the camera's INVERTED pose
+    ``X_CW`` (4, 4) precomputed (no distortion; NaN behind the camera): the hot-path form of
+    :func:`project_points` for cameras whose pose does not change (the controller's calibration)."""
+    p_C = p_W @ X_CW[:3, :3].T + X_CW[:3, 3]
+    Z = p_C[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xn = p_C[:, :2] / Z[:, None]
+    uv = xn @ K[:2, :2].T + K[:2, 2]
+    uv[Z <= 0] = np.nan
     return uv
 
 

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..camera import normalize_pixels
+from ..camera import normalize_pixels, project_pinhole
 from ..geometry import check_pose, invert_pose, skew
 
 __all__ = [
@@ -263,16 +263,7 @@ class StereoCameras:
     def project(self, p_BQ):
         """Images (uv1 (n, 2), uv2 (n, 2)) of base-frame points p_BQ (n, 3), px (NaN behind a camera)."""
         p_BQ = np.atleast_2d(np.asarray(p_BQ, dtype=float))
-        images = []
-        for K, X_CB in zip(self.K, self.X_CB):
-            p_CQ = p_BQ @ X_CB[:3, :3].T + X_CB[:3, 3]
-            Z = p_CQ[:, 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                xn = p_CQ[:, :2] / Z[:, None]
-            uv = xn @ K[:2, :2].T + K[:2, 2]
-            uv[Z <= 0] = np.nan
-            images.append(uv)
-        return tuple(images)
+        return tuple(project_pinhole(K, X_CB, p_BQ) for K, X_CB in zip(self.K, self.X_CB))
 
     def screw_transforms(self, p_BR=None):
         """M (2, 6, 6) of :func:`screw_transform` for camera 1 and 2 (``p_BR`` finite or None)."""

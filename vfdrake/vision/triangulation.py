@@ -14,7 +14,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from ..camera import normalize_pixels, project_points
+from ..camera import normalize_pixels, project_pinhole, project_points
 from ..geometry import check_pose, invert_pose
 
 __all__ = ["Triangulation", "StereoTriangulator", "triangulate_points", "triangulate_on_plane",
@@ -178,14 +178,7 @@ class StereoTriangulator:
 
     def _project(self, camera, p_W):
         """:func:`vfdrake.camera.project_points` without distortion, with the inverted pose."""
-        X_CW, K = self._X_CW[camera], (self.K1, self.K2)[camera]
-        p_C = p_W @ X_CW[:3, :3].T + X_CW[:3, 3]
-        Z = p_C[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xn = p_C[:, :2] / Z[:, None]
-        uv = xn @ K[:2, :2].T + K[:2, 2]
-        uv[Z <= 0] = np.nan
-        return uv
+        return project_pinhole((self.K1, self.K2)[camera], self._X_CW[camera], p_W)
 
     def triangulate(self, uv1, uv2, reprojection=True):
         """Triangulate N stereo correspondences (as :func:`triangulate_points` without refinement).
